@@ -1,0 +1,98 @@
+"""Small discrete filters for the per-step path: plain floats, no numpy, no scipy.
+
+A :class:`DigitalFilter` realises a :class:`agent.discretize.DiscreteTF` in the
+transposed direct form II.  Coefficients are copied to tuples once; ``step`` is a
+few multiply-adds on Python floats.
+"""
+
+from __future__ import annotations
+
+from agent.discretize import DiscreteTF
+
+
+class DigitalFilter:
+    """y[k] = G(z) x[k], transposed direct form II.
+
+    Parameters
+    ----------
+    tf : DiscreteTF
+        Proper transfer function (monic denominator).
+    """
+
+    __slots__ = ("tf", "_b0", "_taps", "_state", "_n")
+
+    def __init__(self, tf: DiscreteTF) -> None:
+        self.tf = tf
+        self._b0 = tf.num[0]
+        self._n = tf.order
+        # (b_i, a_i) for i = 1..n
+        self._taps = tuple(zip(tf.num[1:], tf.den[1:]))
+        self._state = [0.0] * self._n
+
+    def reset(self, input_value: float = 0.0) -> None:
+        """Reset to rest, or to the steady state for a constant ``input_value``.
+
+        The steady state needs a finite DC gain; for a pole at z = 1 the state is
+        set to zero.
+        """
+        n = self._n
+        state = [0.0] * n
+        if input_value != 0.0 and n:
+            gain = self.tf.dc_gain()
+            if gain != float("inf"):
+                out = gain * input_value
+                # s_{n-1} = b_n x - a_n y ; s_{i-1} = b_i x - a_i y + s_i
+                acc = 0.0
+                for i in range(n - 1, -1, -1):
+                    b_i, a_i = self._taps[i]
+                    acc = b_i * input_value - a_i * out + acc
+                    state[i] = acc
+        self._state = state
+
+    def output(self) -> float:
+        """Next output of a strictly proper filter, before its input is known."""
+        return self._state[0] if self._n else 0.0
+
+    def step(self, value: float) -> float:
+        """Feed one input sample; return the output sample."""
+        state = self._state
+        out = self._b0 * value + (state[0] if self._n else 0.0)
+        n = self._n
+        taps = self._taps
+        for i in range(n - 1):
+            b_i, a_i = taps[i]
+            state[i] = b_i * value - a_i * out + state[i + 1]
+        if n:
+            b_n, a_n = taps[n - 1]
+            state[n - 1] = b_n * value - a_n * out
+        return out
+
+
+class DelayLine:
+    """Pure delay of a whole number of samples, z^-N (ring buffer of floats)."""
+
+    __slots__ = ("steps", "_buffer", "_index")
+
+    def __init__(self, steps: int) -> None:
+        if steps < 0:
+            raise ValueError(f"delay: must be >= 0 samples (got {steps})")
+        self.steps = int(steps)
+        self._buffer = [0.0] * self.steps
+        self._index = 0
+
+    def reset(self, fill_value: float = 0.0) -> None:
+        """Empty the line, or fill it with a constant (steady-state start)."""
+        self._buffer = [float(fill_value)] * self.steps
+        self._index = 0
+
+    def step(self, value: float) -> float:
+        """Push ``value``; return the value pushed ``steps`` samples ago."""
+        if not self.steps:
+            return value
+        buffer = self._buffer
+        index = self._index
+        out = buffer[index]
+        buffer[index] = value
+        index += 1
+        self._index = 0 if index == self.steps else index
+        return out

@@ -1,0 +1,144 @@
+"""Single-track (bicycle) lateral model in the path frame (paper eq. 1-3 and 5).
+
+The dynamics are pure functions of the parameters and the operating point; they
+return matrices and hold no state.  Integration lives in :mod:`agent.discretize`.
+
+State ``x = [beta, r, dpsi, y]``:
+
+=========  =========================================================  ======
+beta       vehicle side-slip angle                                     rad
+r          yaw rate                                                    rad/s
+dpsi       yaw angle error with respect to the path                   rad
+y          lateral deviation at the preview distance l_s              m
+=========  =========================================================  ======
+
+Input ``w = [delta_f, rho_ref, F_wind]``: front-wheel steering angle [rad], path
+curvature [1/m] and crosswind force [N].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.params import VehicleParams
+
+STATE_NAMES = ("side_slip_rad", "yaw_rate_rps", "heading_error_rad", "lateral_deviation_m")
+INPUT_NAMES = ("steering_rad", "curvature_1pm", "wind_force_n")
+
+# Paper eq. (21), as printed: G_n(s) = num / (s^2 * den_quadratic).
+PUBLISHED_GN_NUM_S = (4713.0, 1.598e5, 7.51e5)
+PUBLISHED_GN_DEN_S = (1.242, 933.8, 10610.0, 0.0, 0.0)
+
+
+def path_frame_matrices(
+    params: VehicleParams,
+    speed_mps: float,
+    virtual_mass_kg: float,
+    wind_arm_m: float = 0.0,
+    friction: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous single-track model in the path frame, paper eq. (2)-(3).
+
+    Parameters
+    ----------
+    params : VehicleParams
+        Parameter set (Table I or the eq. 21 set).
+    speed_mps : float
+        Vehicle speed V [m/s], > 0.
+    virtual_mass_kg : float
+        Virtual mass m~ = m / mu [kg], > 0; used in a_11, a_12 and b_11 (eq. 3).
+    wind_arm_m : float
+        l_wind, distance from the crosswind's point of action to the CG [m].
+    friction : float
+        Road-tyre friction mu [-]; only the crosswind term uses the physical mass
+        m = mu * m~ (eq. 2), the tyre terms use m~.
+
+    Returns
+    -------
+    A : ndarray, shape (4, 4)
+        System matrix of eq. (2).  a_22 uses the dimensionally correct
+        -(c_r l_r^2 + c_f l_f^2) / (J V) (NOTES.md section 2).
+    B : ndarray, shape (4, 3)
+        Input matrix for ``[delta_f, rho_ref, F_wind]``.
+    """
+    if speed_mps <= 0.0:
+        raise ValueError(f"speed: must be > 0 m/s (got {speed_mps})")
+    if virtual_mass_kg <= 0.0:
+        raise ValueError(f"mass: must be > 0 kg (got {virtual_mass_kg})")
+    v = float(speed_mps)
+    m = float(virtual_mass_kg)
+    cf = params.cornering_stiffness_front_npr
+    cr = params.cornering_stiffness_rear_npr
+    lf = params.cg_to_front_axle_m
+    lr = params.cg_to_rear_axle_m
+    inertia = params.yaw_inertia_kgm2
+    ls = params.preview_distance_m
+
+    a11 = -(cr + cf) / (m * v)
+    a12 = -1.0 + (cr * lr - cf * lf) / (m * v * v)
+    a21 = (cr * lr - cf * lf) / inertia
+    a22 = -(cr * lr * lr + cf * lf * lf) / (inertia * v)
+    b11 = cf / (m * v)
+    b21 = cf * lf / inertia
+
+    a_matrix = np.array(
+        [
+            [a11, a12, 0.0, 0.0],
+            [a21, a22, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [v, ls, v, 0.0],
+        ]
+    )
+    physical_mass = friction * m
+    b_matrix = np.array(
+        [
+            [b11, 0.0, 1.0 / (physical_mass * v)],
+            [b21, 0.0, wind_arm_m / inertia],
+            [0.0, -v, 0.0],
+            [0.0, -ls * v, 0.0],
+        ]
+    )
+    return a_matrix, b_matrix
+
+
+def steering_to_deviation_tf(
+    params: VehicleParams, speed_mps: float, virtual_mass_kg: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous G(s) = y / delta_f of eq. (5), as (num, den) in descending powers of s.
+
+    The denominator is monic.  For the ``eq21`` set at 60 km/h and 2000 kg this is
+    the paper's eq. (21) with the s^4 coefficient corrected (NOTES.md section 2).
+    """
+    a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg)
+    b_col = b_matrix[:, 0]
+    den = np.poly(a_matrix)
+    # Numerator via the adjugate identity num(s) = det(sI - A + b c) - det(sI - A).
+    c_row = np.array([0.0, 0.0, 0.0, 1.0])
+    num = np.poly(a_matrix - np.outer(b_col, c_row)) - den
+    num = np.trim_zeros(np.where(np.abs(num) < 1e-9 * np.max(np.abs(num)), 0.0, num), "f")
+    den = np.where(np.abs(den) < 1e-12 * np.max(np.abs(den)), 0.0, den)
+    return num, den
+
+
+def steady_cornering(
+    params: VehicleParams, speed_mps: float, virtual_mass_kg: float, curvature_1pm: float
+) -> tuple[np.ndarray, float]:
+    """Steady-state cornering on the path at constant curvature (y = 0).
+
+    Solves rows 1-2 of eq. (1) for (beta, delta_f) with r = V rho, then the heading
+    error that keeps y' = 0: dpsi = -(V beta + l_s r) / V.
+
+    Returns
+    -------
+    state : ndarray, shape (4,)
+        ``[beta, r, dpsi, 0]``.
+    steering_rad : float
+        The steady front-wheel angle delta_f [rad].
+    """
+    a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg)
+    yaw_rate = speed_mps * curvature_1pm
+    lhs = np.array([[a_matrix[0, 0], b_matrix[0, 0]], [a_matrix[1, 0], b_matrix[1, 0]]])
+    rhs = -np.array([a_matrix[0, 1], a_matrix[1, 1]]) * yaw_rate
+    side_slip, steering = np.linalg.solve(lhs, rhs)
+    heading_error = -(speed_mps * side_slip + params.preview_distance_m * yaw_rate) / speed_mps
+    return np.array([side_slip, yaw_rate, heading_error, 0.0]), float(steering)

@@ -1,0 +1,263 @@
+"""The Python API behind the ``dobdrive`` command: build a case, run it, summarise.
+
+A case is a :class:`scenarios.config.Scenario` plus a controller name.  Set-up
+(ZOH, filters, curvature and wind along the path) happens in :func:`build_case`;
+:func:`run_case` then runs the deterministic loop of :mod:`agent.sim`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.controllers import CDOBController, DOBController, PDController, PDGains
+from agent.discretize import DiscreteTF, derived_gn_z, published_gn_z, q_cdob_z, q_dob_z
+from agent.filters import DelayLine
+from agent.model import steady_cornering
+from agent.params import PAPER_TABLE2_RMS_M, get_param_set
+from agent.path import EllipsePath, StraightPath, wind_force_along
+from agent.sim import LinearPlant, LoopTrace, run_closed_loop
+from scenarios.config import Scenario, ScenarioError
+
+WARMUP_S = 30.0  # constant-curvature warm-up for the steady-state start [s]
+WARMUP_SETTLED_M = 1e-6  # |y| change over the last second that counts as settled [m]
+
+
+def make_path(scenario: Scenario):
+    """The path object of a scenario."""
+    if scenario.path_kind == "ellipse":
+        return EllipsePath(scenario.semi_axis_x_m, scenario.semi_axis_y_m)
+    return StraightPath(scenario.straight_length_m)
+
+
+def nominal_model(scenario: Scenario) -> DiscreteTF:
+    """The observers' nominal model G_n(z): published eq. 23, or derived from the parameter set."""
+    if scenario.nominal_model == "published":
+        return published_gn_z(scenario.sample_time_s)
+    params = get_param_set(scenario.params)
+    return derived_gn_z(params, params.nominal_speed_kmh / 3.6, params.nominal_mass_kg, scenario.sample_time_s)
+
+
+def make_controller(scenario: Scenario, controller: str | None = None):
+    """Controller object for ``controller`` (default: the scenario's)."""
+    name = controller or scenario.controller
+    dt = scenario.sample_time_s
+    pd = PDController(PDGains(scenario.kp, scenario.kd, scenario.pd_form), dt)
+    if name == "pd":
+        return pd
+    if name == "pd+dob":
+        return DOBController(pd, nominal_model(scenario), q_dob_z(dt))
+    if name == "pd+cdob":
+        return CDOBController(pd, nominal_model(scenario), q_cdob_z(dt))
+    raise ScenarioError(f"controller: unknown controller {name!r} (allowed: pd, pd+dob, pd+cdob)")
+
+
+@dataclass
+class CaseSetup:
+    """Everything a run needs, computed once before the loop."""
+
+    scenario: Scenario
+    controller_name: str
+    plant: LinearPlant
+    controller: object
+    arc_length_m: np.ndarray
+    curvature_1pm: np.ndarray
+    wind_force_n: np.ndarray
+    reference_m: np.ndarray | None = None
+
+
+def build_case(scenario: Scenario, controller: str | None = None, reference_m=None) -> CaseSetup:
+    """Discretise the plant, build the controller and the per-step input sequences."""
+    params = get_param_set(scenario.params)
+    dt = scenario.sample_time_s
+    plant = LinearPlant.path_frame(
+        params, scenario.speed_mps, scenario.mass_kg, dt, scenario.wind_arm_m, scenario.friction
+    )
+    path = make_path(scenario)
+    arc = np.arange(scenario.steps) * dt * scenario.speed_mps
+    lap = path.length_m if path.closed else None
+    curvature = path.curvature_at(arc)
+    wind = wind_force_along(scenario.crosswind, arc, lap)
+    return CaseSetup(
+        scenario, controller or scenario.controller, plant, make_controller(scenario, controller),
+        arc, curvature, wind, None if reference_m is None else np.asarray(reference_m, dtype=float),
+    )
+
+
+@dataclass
+class CaseResult:
+    """One run: the time series (numpy arrays) and the summary.
+
+    ``summary`` holds ``stable``, ``rms_lateral_m``, ``max_lateral_m`` (None when
+    unstable), ``unstable_at_s``, ``steps``, ``wall_s`` and the case parameters.
+    """
+
+    scenario: Scenario
+    controller: str
+    trace: LoopTrace
+    arc_length_m: np.ndarray
+    summary: dict = field(default_factory=dict)
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """Sample times [s]."""
+        return self.trace.time_s
+
+    @property
+    def lateral_deviation_m(self) -> np.ndarray:
+        """Lateral deviation y at the preview distance [m]."""
+        return self.trace.lateral_deviation_m
+
+    @property
+    def steering_rad(self) -> np.ndarray:
+        """Front-wheel steering angle applied [rad]."""
+        return self.trace.steering_rad
+
+    @property
+    def stable(self) -> bool:
+        """False if the run diverged."""
+        return self.trace.stable
+
+    @property
+    def rms_lateral_m(self) -> float | None:
+        """RMS lateral deviation over every sample [m], None if unstable."""
+        return self.summary["rms_lateral_m"]
+
+    def describe(self) -> str:
+        """One line for humans."""
+        s = self.summary
+        head = f"{self.scenario.name} {self.controller} V={s['speed_kmh']:g} km/h m={s['mass_kg']:g} kg"
+        if not s["stable"]:
+            return f"{head}: unstable at t = {s['unstable_at_s']:.2f} s"
+        return f"{head}: RMS {s['rms_lateral_m']:.4f} m, max {s['max_lateral_m']:.4f} m"
+
+
+def _steady_start(setup: CaseSetup, actuator: DelayLine, sensor: DelayLine):
+    """Warm the loop up on a constant-curvature arc; return the plant state to start from.
+
+    The vehicle starts in steady cornering for the start curvature (on the path),
+    the actuator delay line full of the steady steering angle; the whole loop then
+    drives the arc for ``WARMUP_S`` so controller and observer states settle.  If
+    the loop does not settle (unstable, or a drifting observer) the warm-up is
+    discarded and the run starts from the open-loop steady state instead.
+    """
+    scenario = setup.scenario
+    params = get_param_set(scenario.params)
+    rho0 = float(setup.curvature_1pm[0])
+    state, steering = steady_cornering(params, scenario.speed_mps, scenario.mass_kg, rho0)
+    steps = int(round(WARMUP_S / scenario.sample_time_s))
+
+    def fresh():
+        setup.controller.reset()
+        actuator.reset(steering)
+        sensor.reset(0.0)
+
+    fresh()
+    warm = run_closed_loop(
+        setup.plant, setup.controller, np.full(steps, rho0), np.zeros(steps), scenario.sample_time_s,
+        actuator_delay=actuator, sensor_delay=sensor,
+        divergence_limit_m=scenario.divergence_limit_m, initial_state=tuple(state),
+    )
+    last = warm.lateral_deviation_m[-int(round(1.0 / scenario.sample_time_s)):]
+    settled = warm.stable and np.ptp(last) < WARMUP_SETTLED_M
+    if settled:
+        return warm.final_state, "settled"
+    fresh()
+    return tuple(state), "open-loop steady state (warm-up did not settle)"
+
+
+def run_case(scenario: Scenario, controller: str | None = None, reference_m=None) -> CaseResult:
+    """Run one case and summarise it.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The case (use :meth:`Scenario.with_overrides` to change parameters).
+    controller : str, optional
+        ``pd``, ``pd+dob`` or ``pd+cdob``; default the scenario's.
+    reference_m : array_like, optional
+        Lateral reference r_k [m] per sample (default 0: follow the path).
+    """
+    wall0 = time.perf_counter()
+    setup = build_case(scenario, controller, reference_m)
+    actuator = DelayLine(scenario.actuator_delay_steps)
+    sensor = DelayLine(scenario.sensor_delay_steps)
+    initial_state = None
+    start_note = "rest"
+    if scenario.start == "steady-state":
+        initial_state, start_note = _steady_start(setup, actuator, sensor)
+    else:
+        setup.controller.reset()
+    trace = run_closed_loop(
+        setup.plant, setup.controller, setup.curvature_1pm, setup.wind_force_n, scenario.sample_time_s,
+        reference_m=setup.reference_m, actuator_delay=actuator, sensor_delay=sensor,
+        divergence_limit_m=scenario.divergence_limit_m, initial_state=initial_state,
+    )
+    wall = time.perf_counter() - wall0
+    y = trace.lateral_deviation_m
+    stable = trace.stable
+    summary = {
+        "scenario": scenario.name,
+        "controller": setup.controller_name,
+        "params": scenario.params,
+        "pd_form": scenario.pd_form,
+        "speed_kmh": scenario.speed_kmh,
+        "mass_kg": scenario.mass_kg,
+        "actuator_delay_s": scenario.actuator_delay_s,
+        "sensor_delay_s": scenario.sensor_delay_s,
+        "wind_n": float(np.max(np.abs(setup.wind_force_n))) if setup.wind_force_n.size else 0.0,
+        "start": start_note,
+        "stable": stable,
+        "unstable_at_s": trace.unstable_at_s,
+        "rms_lateral_m": float(np.sqrt(np.mean(y * y))) if stable else None,
+        "max_lateral_m": float(np.max(np.abs(y))) if stable else None,
+        "steps": trace.steps,
+        "loop_wall_s": trace.wall_s,
+        "wall_s": wall,
+    }
+    return CaseResult(scenario, setup.controller_name, trace, setup.arc_length_m[: trace.steps], summary)
+
+
+def run_cases(scenario: Scenario, controllers=("pd", "pd+dob")) -> list[CaseResult]:
+    """Run every operating point of ``scenario.cases`` with each controller."""
+    return [run_case(case, name) for case in scenario.case_scenarios() for name in controllers]
+
+
+def table2_rows(scenario: Scenario) -> list[dict]:
+    """Table II: PD and PD+DOB RMS at each case, beside the paper's values."""
+    rows = []
+    names = [c.name for c in scenario.cases] or [scenario.name]
+    for name, case in zip(names, scenario.case_scenarios()):
+        pd = run_case(case, "pd")
+        dob = run_case(case, "pd+dob")
+        paper = PAPER_TABLE2_RMS_M.get((case.speed_kmh, case.mass_kg), (None, None))
+        ratio = (
+            dob.rms_lateral_m / pd.rms_lateral_m if pd.stable and dob.stable and pd.rms_lateral_m else None
+        )
+        rows.append(
+            {
+                "corner": name,
+                "speed_kmh": case.speed_kmh,
+                "mass_kg": case.mass_kg,
+                "pd_rms_m": pd.rms_lateral_m,
+                "pd_dob_rms_m": dob.rms_lateral_m,
+                "ratio": ratio,
+                "pd_stable": pd.stable,
+                "pd_dob_stable": dob.stable,
+                "pd_unstable_at_s": pd.summary["unstable_at_s"],
+                "pd_dob_unstable_at_s": dob.summary["unstable_at_s"],
+                "paper_pd_rms_m": paper[0],
+                "paper_pd_dob_rms_m": paper[1],
+                "paper_ratio": paper[1] / paper[0] if paper[0] else None,
+            }
+        )
+    return rows
+
+
+def run_table2(scenario: Scenario | None = None) -> list[dict]:
+    """Table II on ``paper-ellipse`` (or the given scenario)."""
+    from scenarios.config import load_scenario
+
+    return table2_rows(scenario or load_scenario("paper-ellipse"))

@@ -1,0 +1,237 @@
+"""The ``dobdrive`` command line: a thin layer over :mod:`scenarios.api`.
+
+Bad input ends with one line ``dobdrive: error: FIELD: ...`` on stderr and exit
+status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+from scenarios.config import CONTROLLERS, ScenarioError
+
+EXIT_BAD_INPUT = 2
+
+
+class UsageError(Exception):
+    """Bad command-line input (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but errors are one line and raise instead of printing usage."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise UsageError(message)
+
+
+def _positive_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: must be a number (got {text!r})") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{name}: must be finite (got {text!r})")
+        return value
+
+    return parse
+
+
+def _add_case_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", default="paper-ellipse", help="scenario name or .toml path (default: %(default)s)")
+    parser.add_argument("--params", choices=("eq21", "table1"), help="vehicle parameter set (default: the scenario's, eq21)")
+    parser.add_argument("--pd-form", choices=("backward", "backward-ts"), help="PD form (default: backward)")
+    parser.add_argument("--kp", type=_positive_float("kp"), help="PD proportional gain [rad/m]")
+    parser.add_argument("--kd", type=_positive_float("kd"), help="PD derivative gain")
+    parser.add_argument("--nominal-model", choices=("published", "params"), help="observer nominal model")
+    parser.add_argument("--duration-s", type=_positive_float("duration_s"), help="simulated time [s]")
+    parser.add_argument("--host", choices=("none",), default="none", help="simulation host (default: none)")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="dobdrive", description="Digital PD + DOB/CDOB path following (Wang & Guvenc).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="run one case")
+    _add_case_options(run)
+    run.add_argument("--controller", choices=CONTROLLERS, help="controller (default: the scenario's)")
+    run.add_argument("--speed-kmh", type=_positive_float("speed_kmh"), help="speed V [km/h]")
+    run.add_argument("--mass-kg", type=_positive_float("mass_kg"), help="virtual mass m~ [kg]")
+    run.add_argument("--delay-s", type=_positive_float("actuator_delay_s"), help="actuator (CAN) delay [s]")
+    run.add_argument("--sensor-delay-s", type=_positive_float("sensor_delay_s"), help="sensor (CAN) delay [s]")
+    run.add_argument("--wind-n", type=_positive_float("wind_n"), help="crosswind force in every zone of the scenario [N]")
+
+    table2 = sub.add_parser("table2", help="reproduce the paper's Table II")
+    _add_case_options(table2)
+
+    disc = sub.add_parser("discretize", help="print the ZOH-discretised nominal plant and Q filters")
+    disc.add_argument("--sample-time-s", type=_positive_float("sample_time_s"), default=0.01)
+    disc.add_argument("--json", action="store_true")
+
+    bench = sub.add_parser("bench", help="measure closed-loop steps per second")
+    bench.add_argument("--steps", type=int, default=60_000, help="samples per timed run (default: %(default)s)")
+    bench.add_argument("--repeat", type=int, default=3, help="timed runs, best kept (default: %(default)s)")
+    bench.add_argument("--json", action="store_true")
+    return parser
+
+
+def _scenario_from_args(args):
+    from scenarios.config import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    overrides = {
+        "params": args.params,
+        "pd_form": args.pd_form,
+        "kp": args.kp,
+        "kd": args.kd,
+        "nominal_model": args.nominal_model,
+        "duration_s": args.duration_s,
+    }
+    for attr, field_name in (("speed_kmh", "speed_kmh"), ("mass_kg", "mass_kg"),
+                             ("delay_s", "actuator_delay_s"), ("sensor_delay_s", "sensor_delay_s")):
+        if hasattr(args, attr):
+            overrides[field_name] = getattr(args, attr)
+    scenario = scenario.with_overrides(**overrides)
+    if getattr(args, "wind_n", None) is not None:
+        if not scenario.crosswind:
+            raise ScenarioError(f"wind_n: scenario {scenario.name!r} has no crosswind zone to set")
+        from dataclasses import replace
+
+        zones = tuple(replace(z, force_n=args.wind_n) for z in scenario.crosswind)
+        scenario = scenario.with_overrides(crosswind=zones)
+    return scenario
+
+
+def _fmt(value, digits: int = 4) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def cmd_run(args) -> int:
+    from scenarios.api import run_case
+
+    scenario = _scenario_from_args(args)
+    result = run_case(scenario, args.controller)
+    if args.json:
+        print(json.dumps(result.summary))
+    else:
+        print(result.describe())
+        if result.summary["start"] != "rest":
+            print(f"  start: {result.summary['start']}")
+        print(f"  {result.summary['steps']} steps in {result.summary['wall_s']:.3f} s")
+    return 0
+
+
+def _cell(rms, stable, unstable_at) -> str:
+    if not stable:
+        return f"unstable at t = {unstable_at:.2f} s"
+    return f"{rms:.4f}"
+
+
+def cmd_table2(args) -> int:
+    from scenarios.api import table2_rows
+
+    scenario = _scenario_from_args(args)
+    t0 = time.perf_counter()
+    rows = table2_rows(scenario)
+    wall = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(f"Table II: RMS lateral deviation [m] on {scenario.name}, params {scenario.params}, "
+          f"PD form {scenario.pd_form} (kp={scenario.kp:g}, kd={scenario.kd:g}), nominal model {scenario.nominal_model}")
+    header = f"{'corner':<7}{'V km/h':>7}{'m~ kg':>7}  {'PD':>24}{'PD+DOB':>24}{'ratio':>7}   {'paper PD':>9}{'paper DOB':>10}{'ratio':>7}"
+    print(header)
+    print("-" * len(header))
+    for row in rows:
+        print(
+            f"{row['corner']:<7}{row['speed_kmh']:>7g}{row['mass_kg']:>7g}  "
+            f"{_cell(row['pd_rms_m'], row['pd_stable'], row['pd_unstable_at_s']):>24}"
+            f"{_cell(row['pd_dob_rms_m'], row['pd_dob_stable'], row['pd_dob_unstable_at_s']):>24}"
+            f"{_fmt(row['ratio'], 2):>7}   {_fmt(row['paper_pd_rms_m']):>9}{_fmt(row['paper_pd_dob_rms_m']):>10}"
+            f"{_fmt(row['paper_ratio'], 2):>7}"
+        )
+    ratios = [r["ratio"] for r in rows]
+    if all(r is not None for r in ratios):
+        worst = max(ratios)
+        verdict = "holds" if worst <= 0.55 else "does NOT hold"
+        print(f"PD+DOB / PD at most {worst:.2f} (paper: 0.51; claim 'PD+DOB <= 0.55 PD' {verdict}).")
+    else:
+        print("Some cases are unstable: the paper's claim cannot be checked there (see the cells).")
+    print(f"({len(rows) * 2} runs in {wall:.2f} s)")
+    return 0
+
+
+def cmd_discretize(args) -> int:
+    from agent.discretize import published_gn_z, q_cdob_z, q_dob_z
+
+    dt = args.sample_time_s
+    if not dt > 0:
+        raise ScenarioError(f"sample_time_s: must be > 0 s (got {dt:g})")
+    out = {"Gn_z": published_gn_z(dt).as_dict(), "Q_dob_z": q_dob_z(dt).as_dict(),
+           "Q_cdob_z": q_cdob_z(dt).as_dict(), "sample_time_s": dt}
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    for key in ("Gn_z", "Q_dob_z", "Q_cdob_z"):
+        num = " ".join(f"{c:+.6g}" for c in out[key]["num"])
+        den = " ".join(f"{c:+.6g}" for c in out[key]["den"])
+        print(f"{key}: num [{num}]  den [{den}]")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from scenarios.api import build_case
+    from scenarios.config import load_scenario
+    from agent.sim import run_closed_loop
+
+    if args.steps < 1 or args.repeat < 1:
+        raise ScenarioError("steps: --steps and --repeat must be >= 1")
+    scenario = load_scenario("paper-ellipse").with_overrides(duration_s=args.steps * 0.01, cases=())
+    best = math.inf
+    for _ in range(args.repeat):
+        setup = build_case(scenario, "pd+dob")
+        setup.controller.reset()
+        trace = run_closed_loop(setup.plant, setup.controller, setup.curvature_1pm, setup.wind_force_n, 0.01)
+        best = min(best, trace.wall_s)
+    t0 = time.perf_counter()
+    from scenarios.api import run_table2
+
+    run_table2()
+    table2_wall = time.perf_counter() - t0
+    out = {"controller": "pd+dob", "host": "none", "steps": args.steps, "steps_per_s": args.steps / best,
+           "table2_wall_s": table2_wall}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"PD+DOB closed loop without SUMO: {out['steps_per_s']:,.0f} steps/s (best of {args.repeat} x {args.steps} steps)")
+        print(f"dobdrive table2 (8 runs of 60 s): {table2_wall:.2f} s")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench}
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``dobdrive`` console script."""
+    parser = _build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return COMMANDS[args.command](args)
+    except (UsageError, ScenarioError, ValueError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
+        print(f"dobdrive: error: {message}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("dobdrive: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
