@@ -10,9 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-import control
 import numpy as np
-import scipy.linalg
 
 from agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S
 
@@ -68,8 +66,10 @@ class DiscreteTF:
             num.pop(0)
         return num
 
-    def to_control(self) -> control.TransferFunction:
-        """The python-control object (for analysis and tests, never in the loop)."""
+    def to_control(self):
+        """The python-control ``TransferFunction`` (for analysis and tests, never in the loop)."""
+        import control
+
         return control.tf(list(self.num), list(self.den), self.dt)
 
     def freqresp(self, omega_rps: np.ndarray) -> np.ndarray:
@@ -107,6 +107,8 @@ def zoh_tf(num_s, den_s, dt: float) -> DiscreteTF:
     exactly z = 1 (the state-space round trip would put a double integrator at
     1 +/- 1e-7).
     """
+    import control  # set-up only; imported lazily to keep the command line fast
+
     sys_c = control.tf(list(num_s), list(den_s))
     sys_d = control.c2d(sys_c, dt, "zoh")
     num_z = np.array(sys_d.num[0][0], dtype=float)
@@ -122,6 +124,8 @@ def zoh_state_space(a_matrix: np.ndarray, b_matrix: np.ndarray, dt: float) -> tu
 
     Uses the augmented matrix exponential ``expm([[A, B], [0, 0]] dt)``.
     """
+    import scipy.linalg
+
     n_states = a_matrix.shape[0]
     n_inputs = b_matrix.shape[1]
     augmented = np.zeros((n_states + n_inputs, n_states + n_inputs))

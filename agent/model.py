@@ -126,7 +126,7 @@ def steady_cornering(
     """Steady-state cornering on the path at constant curvature (y = 0).
 
     Solves rows 1-2 of eq. (1) for (beta, delta_f) with r = V rho, then the heading
-    error that keeps y' = 0: dpsi = -(V beta + l_s r) / V.
+    error that keeps y' = 0: V beta + l_s r + V dpsi - l_s V rho = 0, i.e. dpsi = -beta.
 
     Returns
     -------
@@ -140,5 +140,7 @@ def steady_cornering(
     lhs = np.array([[a_matrix[0, 0], b_matrix[0, 0]], [a_matrix[1, 0], b_matrix[1, 0]]])
     rhs = -np.array([a_matrix[0, 1], a_matrix[1, 1]]) * yaw_rate
     side_slip, steering = np.linalg.solve(lhs, rhs)
-    heading_error = -(speed_mps * side_slip + params.preview_distance_m * yaw_rate) / speed_mps
+    heading_error = -(
+        a_matrix[3, 0] * side_slip + a_matrix[3, 1] * yaw_rate + b_matrix[3, 1] * curvature_1pm
+    ) / a_matrix[3, 2]
     return np.array([side_slip, yaw_rate, heading_error, 0.0]), float(steering)

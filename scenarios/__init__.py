@@ -9,17 +9,25 @@ The Python API for headless scenario scripts::
     print(result.summary["rms_lateral_m"], result.lateral_deviation_m[:10])
 """
 
-from scenarios.api import CaseResult, run_case, run_cases, run_table2, table2_rows
-from scenarios.config import Scenario, ScenarioError, available_scenarios, load_scenario
+from importlib import import_module
 
-__all__ = [
-    "CaseResult",
-    "Scenario",
-    "ScenarioError",
-    "available_scenarios",
-    "load_scenario",
-    "run_case",
-    "run_cases",
-    "run_table2",
-    "table2_rows",
-]
+_EXPORTS = {
+    "CaseResult": "scenarios.api",
+    "run_case": "scenarios.api",
+    "run_cases": "scenarios.api",
+    "run_table2": "scenarios.api",
+    "table2_rows": "scenarios.api",
+    "Scenario": "scenarios.config",
+    "ScenarioError": "scenarios.config",
+    "available_scenarios": "scenarios.config",
+    "load_scenario": "scenarios.config",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    """Import the API lazily, so ``dobdrive --help`` and input errors answer at once."""
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'scenarios' has no attribute {name!r}")

@@ -1,0 +1,39 @@
+"""Shared test helpers: a SISO loop harness built only from the project's own filters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agent.filters import DelayLine, DigitalFilter
+
+
+def simulate_siso_loop(plant_tf, controller, reference, output_disturbance, delay_steps=0):
+    """Run ``controller`` against a strictly proper plant ``plant_tf`` (DiscreteTF).
+
+    y_k = G(z) u_delayed + d_k ; u_k = controller.step(y_k, r_k); u_delayed = z^-N u.
+    Returns y as an array.
+    """
+    plant = DigitalFilter(plant_tf)
+    delay = DelayLine(delay_steps)
+    controller.reset()
+    y_out = np.zeros(len(reference))
+    for k, (r_k, d_k) in enumerate(zip(reference, output_disturbance)):
+        y = plant.output() + d_k
+        u = controller.step(y, r_k)
+        plant.step(delay.step(u))
+        y_out[k] = y
+    return y_out
+
+
+@pytest.fixture
+def siso_loop():
+    """The SISO loop harness as a fixture."""
+    return simulate_siso_loop
+
+
+def impulse(n: int) -> np.ndarray:
+    """Unit impulse of length n."""
+    x = np.zeros(n)
+    x[0] = 1.0
+    return x
