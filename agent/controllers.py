@@ -38,7 +38,31 @@ class PDGains:
         return DiscreteTF.from_coefficients((self.kp + kd_eff, -kd_eff), (1.0, 0.0), dt)
 
 
-class PDController:
+class Controller:
+    """What the loop needs of a controller: ``reset``, ``step`` and the warm-start hooks."""
+
+    name = "controller"
+    estimate = 0.0  # the observer's estimate (0 without an observer)
+    delay_estimate_s = 0.0  # the controller's estimate of the round-trip delay [s] (0: it does not estimate)
+
+    def reset(self) -> None:  # pragma: no cover - overridden
+        """Back to rest."""
+        raise NotImplementedError
+
+    def warm_start(self, steering_rad: float, curvature_1pm: float, start_m: float = 0.0) -> None:
+        """Prepare a steady-state start (arc of ``curvature_1pm`` ending at ``start_m``);
+        a warm-up run then settles the states."""
+        self.reset()
+
+    def end_warm_start(self) -> None:
+        """Undo what :meth:`warm_start` changed for the warm-up (nothing by default)."""
+
+    def step(self, lateral_deviation_m: float, reference_m: float = 0.0, arc_length_m: float = 0.0) -> float:
+        """Steering command [rad]."""
+        raise NotImplementedError
+
+
+class PDController(Controller):
     """Digital PD, C(z) = kp + kd (1 - z^-1) [/ Ts] acting on e = r - y."""
 
     name = "pd"
@@ -65,12 +89,12 @@ class PDController:
         self._last_error = error_m
         return out
 
-    def step(self, lateral_deviation_m: float, reference_m: float = 0.0) -> float:
-        """Steering command [rad] for the measured deviation [m]."""
+    def step(self, lateral_deviation_m: float, reference_m: float = 0.0, arc_length_m: float = 0.0) -> float:
+        """Steering command [rad] for the measured deviation [m] (arc length unused)."""
         return self.control(reference_m - lateral_deviation_m)
 
 
-class DOBController:
+class DOBController(Controller):
     """PD with disturbance observer, paper eq. (11) / Figure 4.
 
     ``u = u1 - (Q / G_n) y + Q u`` with ``u1 = C (r - y)``.  ``estimate`` is the
@@ -96,8 +120,8 @@ class DOBController:
         self._q_u.reset()
         self.estimate = 0.0
 
-    def step(self, lateral_deviation_m: float, reference_m: float = 0.0) -> float:
-        """Steering command [rad] for the measured deviation [m]."""
+    def step(self, lateral_deviation_m: float, reference_m: float = 0.0, arc_length_m: float = 0.0) -> float:
+        """Steering command [rad] for the measured deviation [m] (arc length unused)."""
         u1 = self.pd.control(reference_m - lateral_deviation_m)
         qy = self._q_over_gn.step(lateral_deviation_m)
         qu = self._q_u.output()
@@ -108,7 +132,7 @@ class DOBController:
         return u
 
 
-class CDOBController:
+class CDOBController(Controller):
     """PD with communication disturbance observer, paper eq. (15)-(18) / Figure 7.
 
     ``d^ = Q (u - G_n^-1 y)`` and the feedback signal is ``y_fb = y + G_n d^``,
@@ -137,8 +161,8 @@ class CDOBController:
         self._q_gn_u.reset()
         self.estimate = 0.0
 
-    def step(self, lateral_deviation_m: float, reference_m: float = 0.0) -> float:
-        """Steering command [rad] for the measured (delayed) deviation [m]."""
+    def step(self, lateral_deviation_m: float, reference_m: float = 0.0, arc_length_m: float = 0.0) -> float:
+        """Steering command [rad] for the measured (delayed) deviation [m] (arc length unused)."""
         correction = self._q_gn_u.output() - self._q_y.step(lateral_deviation_m)
         u = self.pd.control(reference_m - lateral_deviation_m - correction)
         self._q_gn_u.step(u)

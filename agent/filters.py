@@ -69,7 +69,11 @@ class DigitalFilter:
 
 
 class DelayLine:
-    """Pure delay of a whole number of samples, z^-N (ring buffer of floats)."""
+    """Pure delay of a whole number of samples, z^-N (ring buffer).
+
+    The values are usually floats; any object can be carried (the sensor line
+    carries (deviation, arc length) pairs).
+    """
 
     __slots__ = ("steps", "_buffer", "_index")
 
@@ -80,12 +84,20 @@ class DelayLine:
         self._buffer = [0.0] * self.steps
         self._index = 0
 
-    def reset(self, fill_value: float = 0.0) -> None:
+    def reset(self, fill_value=0.0) -> None:
         """Empty the line, or fill it with a constant (steady-state start)."""
-        self._buffer = [float(fill_value)] * self.steps
+        self._buffer = [fill_value] * self.steps
         self._index = 0
 
-    def step(self, value: float) -> float:
+    def fill(self, history) -> None:
+        """Set the contents from a sequence, oldest first (len == steps)."""
+        history = list(history)
+        if len(history) != self.steps:
+            raise ValueError(f"delay: history needs {self.steps} values (got {len(history)})")
+        self._buffer = history
+        self._index = 0
+
+    def step(self, value):
         """Push ``value``; return the value pushed ``steps`` samples ago."""
         if not self.steps:
             return value

@@ -85,6 +85,7 @@ class LoopTrace:
     steering_rad: np.ndarray  # steering applied to the plant (after the actuator delay) [rad]
     command_rad: np.ndarray  # controller output (before the actuator delay) [rad]
     observer_estimate: np.ndarray  # DOB: d^ [rad]; CDOB: G_n d^ [m]; PD: 0
+    delay_estimate_s: np.ndarray  # the controller's estimate of the round-trip delay [s] (pd+pdob; else 0)
     curvature_1pm: np.ndarray
     wind_force_n: np.ndarray
     states: np.ndarray  # shape (n_states, steps)
@@ -112,6 +113,7 @@ def run_closed_loop(
     sensor_delay: DelayLine | None = None,
     divergence_limit_m: float = 10.0,
     initial_state=None,
+    arc_length_m=None,
 ) -> LoopTrace:
     """Run the loop for ``len(curvature_1pm)`` samples.
 
@@ -121,7 +123,9 @@ def run_closed_loop(
     |y| exceeds ``divergence_limit_m`` or stops being finite.
 
     The controller and the delay lines are used as they are (not reset), so a
-    run can continue where a warm-up run left them.
+    run can continue where a warm-up run left them.  The measurement that goes
+    through the sensor delay is the pair (lateral deviation, arc length): a
+    controller that previews the road knows where the car was, not where it is.
 
     Returns
     -------
@@ -133,6 +137,7 @@ def run_closed_loop(
     if len(wind) != steps:
         raise ValueError("run: curvature and wind sequences differ in length")
     reference = [0.0] * steps if reference_m is None else [float(v) for v in reference_m]
+    arc = [0.0] * steps if arc_length_m is None else [float(v) for v in arc_length_m]
     rows = plant.rows
     n = plant.n_states
     out = plant.output_index
@@ -144,6 +149,7 @@ def run_closed_loop(
     u_log = [0.0] * steps
     cmd_log = [0.0] * steps
     est_log = [0.0] * steps
+    delay_log = [0.0] * steps
     x_log = [[0.0] * steps for _ in range(n)]
     limit = float(divergence_limit_m)
     unstable_at = None
@@ -158,12 +164,14 @@ def run_closed_loop(
         if not (abs(y) <= limit and isfinite(y)):
             unstable_at = k * dt
             break
-        command = ctrl_step(sen_step(y), reference[k])
+        y_measured, s_measured = sen_step((y, arc[k]))
+        command = ctrl_step(y_measured, reference[k], s_measured)
         steering = act_step(command)
         y_log[k] = y
         cmd_log[k] = command
         u_log[k] = steering
         est_log[k] = controller.estimate
+        delay_log[k] = controller.delay_estimate_s
         for i in range(n):
             x_log[i][k] = x[i]
         xw = x + [steering, curvature[k], wind[k]]
@@ -178,6 +186,7 @@ def run_closed_loop(
         steering_rad=np.asarray(u_log[:done]),
         command_rad=np.asarray(cmd_log[:done]),
         observer_estimate=np.asarray(est_log[:done]),
+        delay_estimate_s=np.asarray(delay_log[:done]),
         curvature_1pm=np.asarray(curvature[:done]),
         wind_force_n=np.asarray(wind[:done]),
         states=np.asarray([row[:done] for row in x_log]).reshape(n, done),

@@ -14,6 +14,7 @@ import numpy as np
 
 from agent.controllers import CDOBController, DOBController, PDController, PDGains
 from agent.discretize import DiscreteTF, derived_gn_z, published_gn_z, q_cdob_z, q_dob_z
+from agent.delay import CurvatureTable, PreviewDOBController, VariableDelayLine, delay_schedule
 from agent.filters import DelayLine
 from agent.model import steady_cornering
 from agent.params import PAPER_TABLE2_RMS_M, get_param_set
@@ -21,8 +22,8 @@ from agent.path import EllipsePath, StraightPath, wind_force_along
 from agent.sim import LinearPlant, LoopTrace, run_closed_loop
 from scenarios.config import Scenario, ScenarioError
 
-WARMUP_S = 30.0  # constant-curvature warm-up for the steady-state start [s]
-WARMUP_SETTLED_M = 1e-6  # |y| change over the last second that counts as settled [m]
+WARMUP_S = 60.0  # constant-curvature warm-up for the steady-state start [s]
+WARMUP_SETTLED_M = 1e-5  # change of the 1 s mean of y between the last two seconds that counts as settled [m]
 
 
 def make_path(scenario: Scenario):
@@ -51,7 +52,33 @@ def make_controller(scenario: Scenario, controller: str | None = None):
         return DOBController(pd, nominal_model(scenario), q_dob_z(dt))
     if name == "pd+cdob":
         return CDOBController(pd, nominal_model(scenario), q_cdob_z(dt))
-    raise ScenarioError(f"controller: unknown controller {name!r} (allowed: pd, pd+dob, pd+cdob)")
+    if name == "pd+pdob":
+        return PreviewDOBController(
+            get_param_set(scenario.params), scenario.speed_mps, CurvatureTable(make_path(scenario)), dt,
+            kp=scenario.pdob_kp, kd=scenario.pdob_kd,
+            q_bandwidth_rps=scenario.pdob_q_bandwidth_rps, learn_rate=scenario.pdob_learn_rate,
+            identifier_kwargs={
+                "amplitude_rad": scenario.dither_rad,
+                "max_delay_steps": int(round(scenario.identification_max_s / dt)),
+            },
+        )
+    raise ScenarioError(f"controller: unknown controller {name!r} (allowed: pd, pd+dob, pd+cdob, pd+pdob)")
+
+
+def make_actuator_delay(scenario: Scenario):
+    """The CAN delay line in the steering path: fixed, or varying per ``delay_profile``."""
+    if scenario.delay_profile == "constant":
+        return DelayLine(scenario.actuator_delay_steps)
+    dt = scenario.sample_time_s
+    schedule = delay_schedule(
+        scenario.delay_profile,
+        scenario.actuator_delay_steps,
+        int(round(scenario.actuator_delay_max_s / dt)),
+        max(1, int(round(scenario.delay_period_s / dt))),
+        scenario.steps,
+        int(scenario.delay_seed),
+    )
+    return VariableDelayLine(schedule)
 
 
 @dataclass
@@ -134,38 +161,46 @@ class CaseResult:
         return f"{head}: RMS {s['rms_lateral_m']:.4f} m, max {s['max_lateral_m']:.4f} m"
 
 
-def _steady_start(setup: CaseSetup, actuator: DelayLine, sensor: DelayLine):
+def _steady_start(setup: CaseSetup, actuator, sensor: DelayLine):
     """Warm the loop up on a constant-curvature arc; return the plant state to start from.
 
     The vehicle starts in steady cornering for the start curvature (on the path),
     the actuator delay line full of the steady steering angle; the whole loop then
     drives the arc for ``WARMUP_S`` so controller and observer states settle.  If
-    the loop does not settle (unstable, or a drifting observer) the warm-up is
-    discarded and the run starts from the open-loop steady state instead.
+    the warm-up diverges (an unstable loop, a drifting observer) it is discarded
+    and the run starts from the open-loop steady state instead.
     """
     scenario = setup.scenario
     params = get_param_set(scenario.params)
+    dt = scenario.sample_time_s
     rho0 = float(setup.curvature_1pm[0])
+    s0 = float(setup.arc_length_m[0])
     state, steering = steady_cornering(params, scenario.speed_mps, scenario.mass_kg, rho0)
-    steps = int(round(WARMUP_S / scenario.sample_time_s))
+    steps = int(round(WARMUP_S / dt))
 
     def fresh():
-        setup.controller.reset()
+        setup.controller.warm_start(steering, rho0, s0)
         actuator.reset(steering)
-        sensor.reset(0.0)
+        sensor.fill([(0.0, s0 - scenario.speed_mps * dt * (sensor.steps - i)) for i in range(sensor.steps)])
 
     fresh()
     warm = run_closed_loop(
-        setup.plant, setup.controller, np.full(steps, rho0), np.zeros(steps), scenario.sample_time_s,
+        setup.plant, setup.controller, np.full(steps, rho0), np.zeros(steps), dt,
         actuator_delay=actuator, sensor_delay=sensor,
         divergence_limit_m=scenario.divergence_limit_m, initial_state=tuple(state),
+        arc_length_m=s0 + scenario.speed_mps * dt * (np.arange(steps) - steps),
     )
-    last = warm.lateral_deviation_m[-int(round(1.0 / scenario.sample_time_s)):]
-    settled = warm.stable and np.ptp(last) < WARMUP_SETTLED_M
-    if settled:
-        return warm.final_state, "settled"
-    fresh()
-    return tuple(state), "open-loop steady state (warm-up did not settle)"
+    second = int(round(1.0 / dt))
+    y = warm.lateral_deviation_m
+    settled = abs(np.mean(y[-second:]) - np.mean(y[-2 * second:-second])) < WARMUP_SETTLED_M
+    if not warm.stable:
+        fresh()
+    setup.controller.end_warm_start()
+    if hasattr(actuator, "rewind"):
+        actuator.rewind()
+    if not warm.stable:
+        return tuple(state), f"open-loop steady state (the warm-up diverged at t = {warm.unstable_at_s:.2f} s)"
+    return warm.final_state, "steady state (settled)" if settled else f"after a {WARMUP_S:g} s warm-up (still settling)"
 
 
 def run_case(scenario: Scenario, controller: str | None = None, reference_m=None) -> CaseResult:
@@ -182,7 +217,7 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
     """
     wall0 = time.perf_counter()
     setup = build_case(scenario, controller, reference_m)
-    actuator = DelayLine(scenario.actuator_delay_steps)
+    actuator = make_actuator_delay(scenario)
     sensor = DelayLine(scenario.sensor_delay_steps)
     initial_state = None
     start_note = "rest"
@@ -194,6 +229,7 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         setup.plant, setup.controller, setup.curvature_1pm, setup.wind_force_n, scenario.sample_time_s,
         reference_m=setup.reference_m, actuator_delay=actuator, sensor_delay=sensor,
         divergence_limit_m=scenario.divergence_limit_m, initial_state=initial_state,
+        arc_length_m=setup.arc_length_m,
     )
     wall = time.perf_counter() - wall0
     y = trace.lateral_deviation_m
@@ -206,6 +242,7 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         "speed_kmh": scenario.speed_kmh,
         "mass_kg": scenario.mass_kg,
         "actuator_delay_s": scenario.actuator_delay_s,
+        "delay_profile": scenario.delay_profile,
         "sensor_delay_s": scenario.sensor_delay_s,
         "wind_n": float(np.max(np.abs(setup.wind_force_n))) if setup.wind_force_n.size else 0.0,
         "start": start_note,

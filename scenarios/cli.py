@@ -9,8 +9,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 from scenarios.config import CONTROLLERS, ScenarioError
 
@@ -72,6 +75,16 @@ def _build_parser() -> argparse.ArgumentParser:
     disc = sub.add_parser("discretize", help="print the ZOH-discretised nominal plant and Q filters")
     disc.add_argument("--sample-time-s", type=_positive_float("sample_time_s"), default=0.01)
     disc.add_argument("--json", action="store_true")
+
+    study = sub.add_parser("delay-study", help="PD, published CDOB and pd+pdob against CAN delay (Figs. 18-19)")
+    study.add_argument("--delays", type=_positive_float("delays"), nargs="+", default=None,
+                       help="actuator delays [s] (default: 0 0.1 0.2 0.3 0.5 0.7 1.0)")
+    study.add_argument("--corners", choices=("all", "nominal"), default="all",
+                       help="nominal corner and the four box corners, or the nominal only")
+    study.add_argument("--scenario", default="paper-delay", help="scenario (default: %(default)s)")
+    study.add_argument("--host", choices=("none",), default="none", help="simulation host (default: none)")
+    study.add_argument("--plot", help="write a PNG of RMS against delay")
+    study.add_argument("--json", action="store_true")
 
     bench = sub.add_parser("bench", help="measure closed-loop steps per second")
     bench.add_argument("--steps", type=int, default=60_000, help="samples per timed run (default: %(default)s)")
@@ -213,7 +226,60 @@ def cmd_bench(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench}
+def check_writable(path_text: str, field: str) -> Path:
+    """Fail before any work if ``path_text`` cannot be written (missing folder, no permission)."""
+    path = Path(path_text)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise ScenarioError(f"{field}: folder {str(folder)!r} does not exist")
+    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise ScenarioError(f"{field}: cannot write {path_text!r} (permission denied)")
+    if path.is_dir():
+        raise ScenarioError(f"{field}: {path_text!r} is a folder, not a file")
+    return path
+
+
+def write_atomically(path: Path, write) -> None:
+    """Call ``write(temporary_path)`` and rename onto ``path``: a failed run never truncates ``path``."""
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    os.close(handle)
+    try:
+        write(temporary)
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def cmd_delay_study(args) -> int:
+    from scenarios.config import load_scenario
+    from scenarios.delay_study import DEFAULT_DELAYS_S, delay_study, findings, format_table, plot, study_points
+
+    delays = tuple(args.delays) if args.delays else DEFAULT_DELAYS_S
+    plot_path = check_writable(args.plot, "plot") if args.plot else None
+    scenario = load_scenario(args.scenario)
+    for delay in delays:
+        scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
+    points = study_points()[:1] if args.corners == "nominal" else None
+    t0 = time.perf_counter()
+    rows = delay_study(delays, scenario, points)
+    wall = time.perf_counter() - t0
+    if plot_path:
+        write_atomically(plot_path, lambda tmp: plot(rows, tmp))
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(format_table(rows))
+    print()
+    for line in findings(rows):
+        print(f"- {line}")
+    print(f"({len(rows)} runs in {wall:.1f} s{'; plot: ' + str(plot_path) if plot_path else ''})")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench,
+            "delay-study": cmd_delay_study}
 
 
 def main(argv=None) -> int:

@@ -16,10 +16,11 @@ from importlib import resources
 from pathlib import Path
 
 from agent.controllers import PD_FORMS
+from agent.delay import DELAY_PROFILES
 from agent.params import PARAM_SETS
 from agent.path import CrosswindZone
 
-CONTROLLERS = ("pd", "pd+dob", "pd+cdob")
+CONTROLLERS = ("pd", "pd+dob", "pd+cdob", "pd+pdob")
 NOMINAL_MODELS = ("published", "params")
 PATH_KINDS = ("ellipse", "straight")
 START_MODES = ("rest", "steady-state")
@@ -57,6 +58,16 @@ _SCHEMA: dict[str, tuple] = {
     "nominal_model": ("controller", "choice", NOMINAL_MODELS),
     "actuator_delay_s": ("controller", "float", 0.0, 10.0, False, "s"),
     "sensor_delay_s": ("controller", "float", 0.0, 10.0, False, "s"),
+    "delay_profile": ("controller", "choice", DELAY_PROFILES),
+    "actuator_delay_max_s": ("controller", "float", 0.0, 10.0, False, "s"),
+    "delay_period_s": ("controller", "float", 0.0, 3600.0, True, "s"),
+    "delay_seed": ("controller", "float", 0.0, 2.0**31, False, ""),
+    "pdob_kp": ("controller", "float", 0.0, 10.0, False, "rad/m"),
+    "pdob_kd": ("controller", "float", 0.0, 10.0, False, "rad s/m"),
+    "dither_rad": ("controller", "float", 0.0, 0.01, False, "rad"),
+    "pdob_q_bandwidth_rps": ("controller", "float", 0.0, 100.0, True, "rad/s"),
+    "pdob_learn_rate": ("controller", "float", 0.0, 10.0, False, "1/s"),
+    "identification_max_s": ("controller", "float", 0.0, 5.0, True, "s"),
     "sample_time_s": ("simulation", "float", 0.0, 1.0, True, "s"),
     "duration_s": ("simulation", "float", 0.0, 36_000.0, True, "s"),
     "divergence_limit_m": ("simulation", "float", 0.0, 1e3, True, "m"),
@@ -124,6 +135,16 @@ class Scenario:
     nominal_model: str = "published"  # observer nominal model: eq. 23, or derived from params
     actuator_delay_s: float = 0.0  # CAN delay command -> steering [s]
     sensor_delay_s: float = 0.0  # CAN delay measurement -> controller [s]
+    delay_profile: str = "constant"  # actuator delay over time: constant, random, triangle
+    actuator_delay_max_s: float = 0.0  # upper bound of a varying actuator delay [s]
+    delay_period_s: float = 5.0  # hold time (random) or period (triangle) of a varying delay [s]
+    delay_seed: float = 0  # seed of the random delay profile
+    pdob_kp: float = 0.004  # pd+pdob: slow PD proportional gain at 60 km/h [rad/m]
+    pdob_kd: float = 0.012  # pd+pdob: slow PD derivative gain at 60 km/h [rad s/m]
+    dither_rad: float = 2e-4  # pd+pdob: identification dither amplitude [rad]
+    pdob_q_bandwidth_rps: float = 4.0  # pd+pdob: DOB Q-filter bandwidth [rad/s]
+    pdob_learn_rate: float = 0.05  # pd+pdob: road-gain learning rate [1/s]
+    identification_max_s: float = 1.5  # pd+pdob: longest round-trip delay it looks for [s]
     sample_time_s: float = 0.01  # Ts [s]
     duration_s: float = 60.0  # [s]
     divergence_limit_m: float = 10.0  # |y| beyond this ends the run as unstable [m]
@@ -136,6 +157,15 @@ class Scenario:
             object.__setattr__(self, name, _check_field(name, getattr(self, name)))
         _whole_samples("actuator_delay_s", self.actuator_delay_s, self.sample_time_s)
         _whole_samples("sensor_delay_s", self.sensor_delay_s, self.sample_time_s)
+        if self.delay_profile != "constant":
+            _whole_samples("actuator_delay_max_s", self.actuator_delay_max_s, self.sample_time_s)
+            if not self.actuator_delay_max_s >= self.actuator_delay_s:
+                raise ScenarioError(
+                    f"actuator_delay_max_s: must be >= actuator_delay_s = {self.actuator_delay_s:g} s "
+                    f"for a varying delay (got {self.actuator_delay_max_s:g})"
+                )
+        if self.delay_seed != int(self.delay_seed):
+            raise ScenarioError(f"delay_seed: must be a whole number (got {self.delay_seed:g})")
         if self.path_kind == "ellipse" and self.semi_axis_x_m < self.semi_axis_y_m:
             raise ScenarioError("semi_axis_x_m: must be >= semi_axis_y_m (the x axis is the major axis)")
         object.__setattr__(self, "crosswind", tuple(self.crosswind))

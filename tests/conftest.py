@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import shutil
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -37,3 +41,10 @@ def impulse(n: int) -> np.ndarray:
     x = np.zeros(n)
     x[0] = 1.0
     return x
+
+
+def run_dobdrive(*args, check=False, timeout=600):
+    """Run the installed ``dobdrive`` command (or ``python -m scenarios.cli`` beside this interpreter)."""
+    exe = shutil.which("dobdrive")
+    cmd = [exe, *args] if exe else [sys.executable, "-m", "scenarios.cli", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=check)

@@ -1,20 +1,15 @@
 """The dobdrive command line, run as a user runs it (subprocess of the installed script)."""
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from conftest import run_dobdrive as dobdrive
+
 REPO = Path(__file__).resolve().parents[2]
-
-
-def dobdrive(*args, check=False):
-    exe = shutil.which("dobdrive")
-    cmd = [exe, *args] if exe else [sys.executable, "-m", "scenarios.cli", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=check)
 
 
 def test_run_json_has_the_summary():

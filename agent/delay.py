@@ -1,0 +1,413 @@
+"""Delay: time-varying CAN delay lines, and a delay-tolerant path follower.
+
+The published CDOB (:class:`agent.controllers.CDOBController`) removes the delay
+from the characteristic equation but passes disturbances through (eq. 20 -> 1);
+on a curved road the curvature is such a disturbance and the CDOB loop drifts
+(NOTES.md s. 5, README "Delay").  :class:`PreviewDOBController` ("pd+pdob") is
+dobdrive's delay-tolerant design.  It is *not told* the delay: it measures it.
+
+Structure (u: steering command before the CAN delay, y: measured deviation,
+s: measured arc length, V: speed)::
+
+                 road map rho(s)                       dither w (+-a, high-passed PRBS)
+                     |                                     |
+      s --> [ preview s + V N^ dt ] --> [ -F(z) ] --> u_ff  |
+                                                      |     v
+      y --> [ C_slow(z) ] ---------------------- u_fb -(+)-(+)--> u --> [ z^-N (CAN) ] --> vehicle
+      |                                               ^ -d^
+      +--> [ Q/G_n ] --(+)-------------------------- d^     |
+              [ Q ] <-- u[k - N^] + F(z) rho(s) <---------- u
+      y --> [ Q_c/G_n ] --> v --> correlate with w[k - n] --> N^ = argmax_n - lag
+
+- u_ff = -F(z) rho(s + V N^ dt): model inversion of the road, F = G_rho / G_n
+  (curvature -> y over steering -> y, both ZOH; the common double integrator
+  cancels, F is proper and stable), previewed by the identified delay.
+- d^ = (Q / G_n) y - Q (u[k - N^] + F rho(s)): a DOB whose nominal model is the
+  *delayed* G_n z^-N^ with the known road effect removed, so it estimates only
+  what the model does not know (mass, friction, wind, timing).  Q is the
+  critically damped low-pass of eq. 22 with its bandwidth doubled (4 rad/s).
+- theta: the static part of d^ that follows the road (d^ ~ theta Q rho: the
+  understeer the nominal mass gets wrong) is learned by normalised LMS and added
+  to the road inversion, so the preview, not the late DOB, removes it.
+- C_slow: PD with kp, kd scheduled as (V_nom / V)^2, stable for delays up to
+  the identification range at every corner of the box.
+- N^: the dither w passes through the CAN delay and the vehicle; v = (Q_c / G_n) y
+  recovers it (Q_c = Q_CDOB, eq. 25); the lag of the peak of the correlation of v
+  with past w, minus the model's own lag, is the round-trip delay.  Exponential
+  forgetting lets it track a delay that changes at run time.
+
+G_n here is derived from the parameter set at the measured speed and the nominal
+mass (speed scheduling; the speed is measured, the mass is not).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.controllers import Controller
+from agent.discretize import DiscreteTF, q_cdob_z, zoh_state_space, zoh_tf
+from agent.filters import DigitalFilter
+from agent.model import path_frame_matrices
+from agent.params import VehicleParams
+
+DELAY_PROFILES = ("constant", "random", "triangle")
+ROAD_POWER_SMOOTHING = 1e-3  # per-sample smoothing of the road regressor's power
+
+
+def q_lowpass_z(bandwidth_rps: float, dt: float) -> DiscreteTF:
+    """ZOH of the critically damped Q(s) = 1 / ((s / w)^2 + 2 s / w + 1); w = 2 rad/s is eq. 22."""
+    if not bandwidth_rps > 0:
+        raise ValueError(f"q_bandwidth_rps: must be > 0 rad/s (got {bandwidth_rps})")
+    w = float(bandwidth_rps)
+    return zoh_tf((1.0,), (1.0 / (w * w), 2.0 / w, 1.0), dt)
+
+
+class VariableDelayLine:
+    """A CAN delay that changes over time: sample k leaves after ``schedule[k]`` samples.
+
+    Parameters
+    ----------
+    schedule_steps : sequence of int
+        Delay [samples] for each sample (the last value holds after the end).
+    """
+
+    def __init__(self, schedule_steps) -> None:
+        schedule = [int(v) for v in schedule_steps]
+        if not schedule or min(schedule) < 0:
+            raise ValueError("delay: schedule must be non-empty with delays >= 0 samples")
+        self.schedule = schedule
+        self.steps = max(schedule)
+        self._size = self.steps + 1
+        self._buffer = [0.0] * self._size
+        self._k = 0
+
+    def reset(self, fill_value=0.0) -> None:
+        """Fill with a constant and restart the schedule."""
+        self._buffer = [fill_value] * self._size
+        self._k = 0
+
+    def rewind(self) -> None:
+        """Restart the schedule, keep the contents (after a warm-up run)."""
+        self._k = 0
+
+    def step(self, value):
+        """Push ``value``; return the value pushed ``schedule[k]`` samples ago."""
+        k = self._k
+        schedule = self.schedule
+        delay = schedule[k] if k < len(schedule) else schedule[-1]
+        size = self._size
+        self._buffer[k % size] = value
+        self._k = k + 1
+        return self._buffer[(k - delay) % size]
+
+
+def delay_schedule(profile: str, min_steps: int, max_steps: int, period_steps: int, n_steps: int, seed: int) -> list[int]:
+    """Per-sample delays [samples] for a time-varying delay between ``min_steps`` and ``max_steps``.
+
+    ``random``: a new delay, uniform in [min, max], every ``period_steps``;
+    ``triangle``: a triangle wave min -> max -> min with period ``period_steps``;
+    ``constant``: ``min_steps`` throughout.
+    """
+    if profile == "constant" or max_steps == min_steps:
+        return [min_steps] * max(n_steps, 1)
+    if profile == "random":
+        rng = np.random.default_rng(seed)
+        n_hold = -(-n_steps // period_steps) + 1
+        values = rng.integers(min_steps, max_steps + 1, size=n_hold)
+        return [int(v) for v in np.repeat(values, period_steps)[:n_steps]]
+    if profile == "triangle":
+        phase = (np.arange(n_steps) % period_steps) / period_steps
+        tri = 1.0 - np.abs(2.0 * phase - 1.0)
+        return [int(round(min_steps + (max_steps - min_steps) * t)) for t in tri]
+    raise ValueError(f"delay_profile: unknown profile {profile!r} (allowed: {', '.join(DELAY_PROFILES)})")
+
+
+class CurvatureTable:
+    """Curvature of the road ahead as a dense table, looked up with floats only.
+
+    Parameters
+    ----------
+    path : EllipsePath or StraightPath
+        The road; a closed path wraps at its length.
+    spacing_m : float
+        Table spacing [m].
+    """
+
+    def __init__(self, path, spacing_m: float = 0.05) -> None:
+        self.closed = bool(path.closed)
+        self.length_m = float(path.length_m)
+        s = np.arange(0.0, self.length_m + 2 * spacing_m, spacing_m)
+        self._values = [float(v) for v in path.curvature_at(s)]
+        self._spacing = float(spacing_m)
+        self._last = len(self._values) - 2
+
+    def with_lead_in(self, start_m: float, curvature_1pm: float) -> "CurvatureTable":
+        """This road, preceded by a circular arc of ``curvature_1pm`` that ends at ``start_m``.
+
+        Used for the warm-up before a steady-state start: the car drives the arc, and
+        what it previews beyond ``start_m`` is the real road.
+        """
+        table = CurvatureTable.__new__(CurvatureTable)
+        table.__dict__.update(self.__dict__)
+        table._lead_in = (float(start_m), float(curvature_1pm))
+        return table
+
+    _lead_in = None
+
+    def at(self, arc_length_m: float) -> float:
+        """rho [1/m] at arc length s [m] (linear interpolation)."""
+        if self._lead_in is not None and arc_length_m < self._lead_in[0]:
+            return self._lead_in[1]
+        x = arc_length_m % self.length_m if self.closed else arc_length_m
+        pos = x / self._spacing
+        j = int(pos)
+        if j < 0:
+            return self._values[0]
+        if j > self._last:
+            return self._values[-1]
+        frac = pos - j
+        return self._values[j] * (1.0 - frac) + self._values[j + 1] * frac
+
+
+def road_models(params: VehicleParams, speed_mps: float, mass_kg: float, dt: float) -> tuple[DiscreteTF, DiscreteTF]:
+    """ZOH models y/delta_f = G_n(z) and the road inversion F(z) = G_rho(z) / G_n(z).
+
+    Both inputs see the same (A, C), so G_rho / G_n is the ratio of the two ZOH
+    numerators: the common denominator (with its double integrator) cancels.
+    """
+    a_matrix, b_matrix = path_frame_matrices(params, speed_mps, mass_kg)
+    ad, bd = zoh_state_space(a_matrix, b_matrix, dt)
+    c_row = np.array([0.0, 0.0, 0.0, 1.0])
+    den = np.real(np.poly(ad))
+    nums = []
+    for col in (0, 1):
+        b = bd[:, col]
+        num = np.real(np.poly(ad - np.outer(b, c_row))) - den  # c adj(zI - A) b
+        nums.append(num)
+    gn = DiscreteTF.from_coefficients(nums[0], den, dt)
+    road = DiscreteTF.from_coefficients(nums[1], nums[0], dt)
+    return gn, road
+
+
+class DelayIdentifier:
+    """Round-trip delay from a dither: N^ = argmax_n sum_k v_k w_{k-n} - lag.
+
+    Parameters
+    ----------
+    nominal : DiscreteTF
+        G_n(z) used to recover the input from the output.
+    dt : float
+        Sample time [s].
+    amplitude_rad : float
+        Dither amplitude a [rad]; the dither is a (p_k - 2 p_{k-1} + p_{k-2}) / 4 for
+        a seeded random +-1 sequence p: a second difference, so that its response
+        through the double-integrating vehicle stays bounded.
+    max_delay_steps : int
+        Identification range [samples].
+    forgetting : float
+        Per-sample forgetting factor of the correlation.
+    seed : int
+        Seed of the dither sequence (runs are deterministic).
+    initial_steps : int
+        Estimate before enough data arrived.
+    """
+
+    BLOCK = 20  # samples per correlation update
+    SHAPE = (0.25, -0.5, 0.25)  # dither = a * (SHAPE convolved with p)
+
+    def __init__(self, nominal: DiscreteTF, dt: float, amplitude_rad: float = 2e-4, max_delay_steps: int = 150,
+                 forgetting: float = 0.998, seed: int = 1, initial_steps: int = 50) -> None:
+        self.nominal = nominal
+        self.dt = dt
+        self.amplitude_rad = float(amplitude_rad)
+        self.max_delay_steps = int(max_delay_steps)
+        self.forgetting = float(forgetting)
+        self.seed = int(seed)
+        self.initial_steps = int(initial_steps)
+        self._inverse = q_cdob_z(dt) / nominal
+        self.lag_steps = self._model_lag()
+        self.reset()
+
+    def _model_lag(self) -> int:
+        """Lag of the correlation peak through the undelayed nominal model.
+
+        The response h of v to an input impulse, correlated with the dither's own
+        autocorrelation (the autocorrelation of SHAPE, since p is white).
+        """
+        plant = DigitalFilter(self.nominal)
+        recover = DigitalFilter(self._inverse)
+        response = []
+        for i in range(60):
+            response.append(recover.step(plant.output()))
+            plant.step(1.0 if i == 0 else 0.0)
+        autocorrelation = np.correlate(self.SHAPE, self.SHAPE, "full")  # lags -m..m
+        m = len(self.SHAPE) - 1
+        expected = np.correlate(np.asarray(response), autocorrelation, "full")[m: m + len(response)]
+        return int(np.argmax(expected))
+
+    def reset(self) -> None:
+        """Forget everything (the dither sequence restarts too)."""
+        self._rng = np.random.default_rng(self.seed)
+        self._chunk = [float(v) for v in self._rng.choice((-1.0, 1.0), size=4096)]
+        self._chunk_index = 0
+        self._signs = [0.0] * len(self.SHAPE)
+        self._recover = DigitalFilter(self._inverse)
+        span = self.max_delay_steps + self.BLOCK
+        self._dither_history = [0.0] * span
+        self._v_block: list[float] = []
+        self._correlation = np.zeros(self.max_delay_steps + 1)
+        self._energy = 0.0
+        self.estimate_steps = self.initial_steps
+
+    def next_dither(self) -> float:
+        """The dither sample to add to this step's command [rad]."""
+        if self._chunk_index == len(self._chunk):
+            self._chunk = [float(v) for v in self._rng.choice((-1.0, 1.0), size=4096)]
+            self._chunk_index = 0
+        signs = self._signs
+        signs.insert(0, self._chunk[self._chunk_index])
+        signs.pop()
+        self._chunk_index += 1
+        dither = self.amplitude_rad * sum(c * p for c, p in zip(self.SHAPE, signs))
+        self._dither_history.append(dither)
+        return dither
+
+    def observe(self, lateral_deviation_m: float) -> int:
+        """Feed the measured deviation of this step; returns the current estimate [samples]."""
+        self._v_block.append(self._recover.step(lateral_deviation_m))
+        if len(self._v_block) == self.BLOCK:
+            self._update()
+        return self.estimate_steps
+
+    def _update(self) -> None:
+        block = self.BLOCK
+        n_max = self.max_delay_steps
+        v = np.asarray(self._v_block)
+        w = np.asarray(self._dither_history[-(n_max + block):])
+        # c[n] += sum_j v_j w_{j-n}; w[-block:] are this block's dither samples
+        lagged = np.lib.stride_tricks.sliding_window_view(w, block)[::-1]  # row n: w shifted by n
+        decay = self.forgetting**block
+        self._correlation = self._correlation * decay + lagged @ v
+        self._energy = self._energy * decay + float(np.dot(w[-block:], w[-block:]))
+        self._v_block = []
+        del self._dither_history[:block]
+        if self.amplitude_rad > 0 and self._energy > 50.0 * self.amplitude_rad**2:
+            peak = int(np.argmax(self._correlation))
+            self.estimate_steps = min(max(peak - self.lag_steps, 0), n_max)
+
+
+class PreviewDOBController(Controller):
+    """Delay-tolerant path follower ``pd+pdob`` (see the module docstring for the structure).
+
+    Parameters
+    ----------
+    params : VehicleParams
+        Parameter set for the nominal model (nominal mass, measured speed).
+    speed_mps : float
+        Measured speed V [m/s].
+    road : CurvatureTable
+        The road ahead (from the map).
+    dt : float
+        Sample time [s].
+    kp, kd : float
+        Slow PD gains at the nominal speed, backward form kp + kd (1 - z^-1) / dt
+        with kd in [rad s/m]; scaled by (V_nom / V)^2.
+    identifier_kwargs : dict, optional
+        Passed to :class:`DelayIdentifier`.
+    q_bandwidth_rps : float
+        Bandwidth of the DOB's Q filter [rad/s].
+    learn_rate : float
+        Normalised LMS rate of the road-gain correction theta [1/s] (0: off).
+    """
+
+    name = "pd+pdob"
+    HISTORY = 512  # command history [samples], must exceed the identification range
+
+    def __init__(self, params: VehicleParams, speed_mps: float, road: CurvatureTable, dt: float,
+                 kp: float = 0.004, kd: float = 0.012, identifier_kwargs: dict | None = None,
+                 q_bandwidth_rps: float = 4.0, learn_rate: float = 0.05) -> None:
+        self.params = params
+        self.speed_mps = float(speed_mps)
+        self.road = road
+        self.dt = dt
+        self.learn_rate = float(learn_rate)
+        scale = (params.nominal_speed_kmh / 3.6 / self.speed_mps) ** 2
+        self._kp = kp * scale
+        self._kd = kd * scale / dt
+        self.nominal, self.road_inverse = road_models(params, self.speed_mps, params.nominal_mass_kg, dt)
+        q_filter = q_lowpass_z(q_bandwidth_rps, dt)
+        self._q_over_gn_tf = q_filter / self.nominal
+        self._q_tf = q_filter
+        self.identifier = DelayIdentifier(self.nominal, dt, **(identifier_kwargs or {}))
+        if self.identifier.max_delay_steps >= self.HISTORY:
+            raise ValueError("pd+pdob: identification range exceeds the command history")
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to rest (the command history is zero)."""
+        self._last_error = 0.0
+        self._q_over_gn = DigitalFilter(self._q_over_gn_tf)
+        self._q_u = DigitalFilter(self._q_tf)
+        self._ff_preview = DigitalFilter(self.road_inverse)
+        self._ff_now = DigitalFilter(self.road_inverse)
+        self.identifier.reset()
+        self._q_road = DigitalFilter(self._q_tf)
+        self._road_power = 1e-12
+        self.road_gain_correction = 0.0
+        self._history = [0.0] * self.HISTORY
+        self._index = 0
+        self.estimate = 0.0
+        self.delay_estimate_s = self.identifier.estimate_steps * self.dt
+
+    def warm_start(self, steering_rad: float, curvature_1pm: float, start_m: float = 0.0) -> None:
+        """Prepare a steady-state start on an arc of constant curvature ending at ``start_m``.
+
+        The command history holds the steady steering angle, the road filters sit
+        at their steady state, and until :meth:`end_warm_start` the road is the
+        arc followed, from ``start_m`` on, by the real road (which the preview sees
+        before the recording begins).
+        """
+        self.reset()
+        self._history = [float(steering_rad)] * self.HISTORY
+        self._ff_preview.reset(curvature_1pm)
+        self._ff_now.reset(curvature_1pm)
+        self._map = self.road
+        self.road = self.road.with_lead_in(start_m, curvature_1pm)
+
+    def end_warm_start(self) -> None:
+        """Back to the real road after the warm-up."""
+        self.road = getattr(self, "_map", self.road)
+
+    def step(self, lateral_deviation_m: float, reference_m: float = 0.0, arc_length_m: float = 0.0) -> float:
+        """Steering command [rad] from the measured deviation [m] and arc length [m]."""
+        dither = self.identifier.next_dither()
+        n_hat = self.identifier.observe(lateral_deviation_m)
+        index = self._index
+        size = self.HISTORY
+        error = reference_m - lateral_deviation_m
+        u_fb = self._kp * error + self._kd * (error - self._last_error)
+        self._last_error = error
+        road = self.road
+        # road inversion previewed by the identified delay: the command acts n_hat samples later
+        rho_ahead = road.at(arc_length_m + self.speed_mps * n_hat * self.dt)
+        rho_now = road.at(arc_length_m)
+        theta = self.road_gain_correction
+        u_ff = -self._ff_preview.step(rho_ahead) - theta * rho_ahead
+        road_now = self._ff_now.step(rho_now) + theta * rho_now
+        # DOB on the delayed model G_n z^-n_hat, the known road effect removed
+        q_y = self._q_over_gn.step(lateral_deviation_m)
+        d_hat = q_y - self._q_u.output()
+        # learn the static error of the road model (mass, friction): d^ ~ theta_err Q rho
+        q_rho = self._q_road.step(rho_now)
+        self._road_power += ROAD_POWER_SMOOTHING * (q_rho * q_rho - self._road_power)
+        if self.learn_rate:
+            self.road_gain_correction = theta + self.learn_rate * self.dt * d_hat * q_rho / self._road_power
+        u = u_fb + u_ff - d_hat + dither
+        history = self._history
+        u_delayed = u if n_hat == 0 else history[(index - n_hat) % size]
+        self._q_u.step(u_delayed + road_now)
+        history[index % size] = u
+        self._index = index + 1
+        self.estimate = d_hat
+        self.delay_estimate_s = n_hat * self.dt
+        return u

@@ -1,0 +1,115 @@
+"""Tier 2: the delay study's claims (issue: CDOB as published, and a delay-tolerant design)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import run_dobdrive
+from scenarios import load_scenario, run_case
+from scenarios.api import make_actuator_delay
+from scenarios.delay_study import delay_study, findings
+
+DELAYS = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
+
+
+@pytest.fixture(scope="module")
+def nominal_rows():
+    return delay_study(DELAYS, points=[("nominal", 60.0, 2000.0)])
+
+
+def _row(rows, controller, delay):
+    return next(r for r in rows if r["controller"] == controller and r["delay_s"] == delay)
+
+
+def test_pd_alone_is_unstable_from_a_delay_below_half_a_second(nominal_rows):
+    assert _row(nominal_rows, "pd", 0.0)["stable"] and _row(nominal_rows, "pd", 0.1)["stable"]
+    unstable = [d for d in DELAYS if not _row(nominal_rows, "pd", d)["stable"]]
+    assert unstable and min(unstable) < 0.5
+    assert all(not _row(nominal_rows, "pd", d)["stable"] for d in DELAYS if d >= 0.3)
+
+
+def test_published_cdob_drifts_off_and_the_study_says_why(nominal_rows):
+    for delay in DELAYS:
+        row = _row(nominal_rows, "pd+cdob", delay)
+        assert not row["stable"] and row["rms_lateral_m"] is None
+    text = " ".join(findings(nominal_rows))
+    assert "eq. 20 -> 1" in text and "curvature" in text
+
+
+def test_pdob_meets_the_papers_claim_at_the_nominal_corner(nominal_rows):
+    reference = _row(nominal_rows, "pd", 0.0)["rms_lateral_m"]
+    assert reference == pytest.approx(nominal_rows[0]["reference_rms_m"])
+    for delay in DELAYS:
+        row = _row(nominal_rows, "pd+pdob", delay)
+        assert row["stable"]
+        assert row["rms_lateral_m"] <= 1.5 * reference
+        assert row["delay_estimate_s"] == pytest.approx(delay, abs=0.011)  # it found the delay itself
+    assert _row(nominal_rows, "pd+pdob", 1.0)["rms_lateral_m"] <= 1.2 * _row(nominal_rows, "pd+pdob", 0.1)["rms_lateral_m"]
+
+
+@pytest.mark.parametrize("corner", [(50, 1600), (50, 3200), (90, 1600), (90, 3200)])
+def test_pdob_is_stable_at_every_corner_for_every_delay(corner):
+    base = load_scenario("paper-delay").with_overrides(speed_kmh=corner[0], mass_kg=corner[1])
+    for delay in DELAYS:
+        result = run_case(base.with_overrides(actuator_delay_s=delay), "pd+pdob")
+        assert result.stable, (corner, delay)
+        assert result.summary["max_lateral_m"] < 0.1  # inside the lane, by far
+
+
+@pytest.mark.parametrize("corner", [(60, 2000), (50, 1600), (50, 3200), (90, 1600), (90, 3200)])
+def test_pdob_is_stable_in_crosswind_with_delay(corner):
+    base = load_scenario("paper-crosswind").with_overrides(start="steady-state", speed_kmh=corner[0], mass_kg=corner[1])
+    for delay in (0.0, 0.5, 1.0):
+        result = run_case(base.with_overrides(actuator_delay_s=delay), "pd+pdob")
+        assert result.stable, (corner, delay)
+
+
+@pytest.mark.parametrize("profile", ["random", "triangle"])
+@pytest.mark.parametrize("corner", [(60, 2000), (90, 1600), (90, 3200)])
+def test_pdob_survives_a_delay_that_changes_at_run_time(profile, corner):
+    scenario = load_scenario("paper-delay").with_overrides(
+        speed_kmh=corner[0], mass_kg=corner[1], actuator_delay_s=0.2, actuator_delay_max_s=0.8,
+        delay_profile=profile, delay_period_s=5.0)
+    result = run_case(scenario, "pd+pdob")
+    assert result.stable
+    assert result.summary["max_lateral_m"] < 1.0
+    if profile == "random":  # CAN delay that jumps every 5 s: the estimate follows it
+        true_delay = np.asarray(make_actuator_delay(scenario).schedule) * 0.01
+        assert np.median(np.abs(result.trace.delay_estimate_s - true_delay)) <= 0.06
+
+
+def test_sensor_delay_is_separate_and_adds_up():
+    scenario = load_scenario("paper-delay").with_overrides(actuator_delay_s=0.3, sensor_delay_s=0.2)
+    result = run_case(scenario, "pd+pdob")
+    assert result.stable and result.trace.delay_estimate_s[-1] == pytest.approx(0.5, abs=0.011)
+    pd = run_case(scenario.with_overrides(actuator_delay_s=0.0, sensor_delay_s=0.3), "pd")
+    assert not pd.stable  # a sensor delay destabilises PD just as an actuator delay does
+
+
+def test_steady_state_start_is_steady():
+    """At t = 0 the delayed loops start in steady cornering: no start transient."""
+    result = run_case(load_scenario("paper-delay").with_overrides(actuator_delay_s=1.0), "pd+pdob")
+    assert result.summary["start"].startswith(("steady state", "after a"))
+    from agent.model import steady_cornering
+    from agent.params import EQ21
+
+    _, steady = steady_cornering(EQ21, 60 / 3.6, 2000.0, float(result.trace.curvature_1pm[0]))
+    assert abs(result.lateral_deviation_m[0]) < 1e-4
+    assert np.all(np.abs(result.steering_rad[:100] - steady) < 0.02 * steady)
+
+
+def test_cli_delay_study_json(tmp_path):
+    plot = tmp_path / "delay.png"
+    out = run_dobdrive("delay-study", "--corners", "nominal", "--delays", "0", "0.5", "--json", "--plot", str(plot),
+                       check=True)
+    rows = json.loads(out.stdout)
+    assert len(rows) == 6
+    for row in rows:
+        assert {"delay_s", "controller", "speed_kmh", "mass_kg", "stable", "rms_lateral_m", "max_lateral_m",
+                "reference_rms_m"} <= set(row)
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = run_dobdrive("delay-study", "--delays", "0.005")
+    assert bad.returncode == 2 and "actuator_delay_s" in bad.stderr and "Traceback" not in bad.stderr
+    missing = run_dobdrive("delay-study", "--plot", str(tmp_path / "no" / "x.png"))
+    assert missing.returncode == 2 and "plot" in missing.stderr
