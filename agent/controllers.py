@@ -57,6 +57,9 @@ class Controller:
     def end_warm_start(self) -> None:
         """Undo what :meth:`warm_start` changed for the warm-up (nothing by default)."""
 
+    def schedule_speed(self, speed_mps: float) -> None:
+        """Adapt to the measured speed (no-op for controllers with a fixed design)."""
+
     def step(self, lateral_deviation_m: float, reference_m: float = 0.0, arc_length_m: float = 0.0) -> float:
         """Steering command [rad]."""
         raise NotImplementedError
@@ -112,6 +115,21 @@ class DOBController(Controller):
         self._q_over_gn = DigitalFilter(q_filter / nominal)
         self._q_u = DigitalFilter(q_filter)
         self.estimate = 0.0
+        self._schedule = None
+
+    def set_schedule(self, grid, nominals) -> None:
+        """Schedule the nominal model on speed: ``nominals[i]`` is G_n(z) at ``grid.speeds[i]`` (precomputed)."""
+        self._schedule = (grid, [self.q_filter / gn for gn in nominals], -1)
+
+    def schedule_speed(self, speed_mps: float) -> None:
+        """Use the precomputed nominal model of the current speed cell."""
+        if self._schedule is None:
+            return
+        grid, filters, current = self._schedule
+        cell = grid.index(speed_mps)
+        if cell != current:
+            self._q_over_gn.retune(filters[cell])
+            self._schedule = (grid, filters, cell)
 
     def reset(self) -> None:
         """Back to rest."""
@@ -153,6 +171,21 @@ class CDOBController(Controller):
         self._q_y = DigitalFilter(q_filter)
         self._q_gn_u = DigitalFilter(q_gn)
         self.estimate = 0.0
+        self._schedule = None
+
+    def set_schedule(self, grid, nominals) -> None:
+        """Schedule the nominal model on speed: ``nominals[i]`` is G_n(z) at ``grid.speeds[i]`` (precomputed)."""
+        self._schedule = (grid, [self.q_filter * gn for gn in nominals], -1)
+
+    def schedule_speed(self, speed_mps: float) -> None:
+        """Use the precomputed nominal model of the current speed cell."""
+        if self._schedule is None:
+            return
+        grid, filters, current = self._schedule
+        cell = grid.index(speed_mps)
+        if cell != current:
+            self._q_gn_u.retune(filters[cell])
+            self._schedule = (grid, filters, cell)
 
     def reset(self) -> None:
         """Back to rest."""

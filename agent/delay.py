@@ -213,10 +213,11 @@ class DelayIdentifier:
     """
 
     BLOCK = 20  # samples per correlation update
+    HYSTERESIS = 1.1  # a new lag must correlate 10% better than the current one
     SHAPE = (0.25, -0.5, 0.25)  # dither = a * (SHAPE convolved with p)
 
-    def __init__(self, nominal: DiscreteTF, dt: float, amplitude_rad: float = 2e-4, max_delay_steps: int = 150,
-                 forgetting: float = 0.998, seed: int = 1, initial_steps: int = 50) -> None:
+    def __init__(self, nominal: DiscreteTF, dt: float, amplitude_rad: float = 1e-3, max_delay_steps: int = 150,
+                 forgetting: float = 0.9995, seed: int = 1, initial_steps: int = 50) -> None:
         self.nominal = nominal
         self.dt = dt
         self.amplitude_rad = float(amplitude_rad)
@@ -292,8 +293,12 @@ class DelayIdentifier:
         self._v_block = []
         del self._dither_history[:block]
         if self.amplitude_rad > 0 and self._energy > 50.0 * self.amplitude_rad**2:
-            peak = int(np.argmax(self._correlation))
-            self.estimate_steps = min(max(peak - self.lag_steps, 0), n_max)
+            correlation = self._correlation
+            peak = int(np.argmax(correlation))
+            current = min(self.estimate_steps + self.lag_steps, n_max)
+            # hysteresis: move only to a clearly better lag (noise must not make the estimate jump)
+            if correlation[current] <= 0.0 or correlation[peak] > self.HYSTERESIS * correlation[current]:
+                self.estimate_steps = min(max(peak - self.lag_steps, 0), n_max)
 
 
 class PreviewDOBController(Controller):
@@ -358,6 +363,35 @@ class PreviewDOBController(Controller):
         self._index = 0
         self.estimate = 0.0
         self.delay_estimate_s = self.identifier.estimate_steps * self.dt
+
+    def set_schedule(self, grid) -> None:
+        """Precompute the speed-dependent models for every cell of ``grid`` (set-up only)."""
+        cells = []
+        for v in grid.speeds:
+            gn, road = road_models(self.params, v, self.params.nominal_mass_kg, self.dt)
+            cells.append((v, self._q_tf / gn, road, q_cdob_z(self.dt) / gn))
+        self._schedule = (grid, cells, -1)
+
+    _schedule = None
+
+    def schedule_speed(self, speed_mps: float) -> None:
+        """Measured speed: preview distance and PD gains follow it; the models switch per speed cell."""
+        if self._schedule is None:
+            return
+        grid, cells, current = self._schedule
+        cell = grid.index(speed_mps)
+        if cell == current:
+            return
+        v, q_over_gn, road, recover = cells[cell]
+        scale = (self.speed_mps / v) ** 2
+        self._kp *= scale
+        self._kd *= scale
+        self.speed_mps = v
+        self._q_over_gn.retune(q_over_gn)
+        self._ff_preview.retune(road)
+        self._ff_now.retune(road)
+        self.identifier._recover.retune(recover)
+        self._schedule = (grid, cells, cell)
 
     def warm_start(self, steering_rad: float, curvature_1pm: float, start_m: float = 0.0) -> None:
         """Prepare a steady-state start on an arc of constant curvature ending at ``start_m``.

@@ -29,6 +29,14 @@ class DigitalFilter:
         self._taps = tuple(zip(tf.num[1:], tf.den[1:]))
         self._state = [0.0] * self._n
 
+    def retune(self, tf: DiscreteTF) -> None:
+        """Swap the coefficients for another filter of the same order, keeping the state (gain scheduling)."""
+        if tf.order != self._n:
+            raise ValueError(f"filter: retune needs order {self._n} (got {tf.order})")
+        self.tf = tf
+        self._b0 = tf.num[0]
+        self._taps = tuple(zip(tf.num[1:], tf.den[1:]))
+
     def reset(self, input_value: float = 0.0) -> None:
         """Reset to rest, or to the steady state for a constant ``input_value``.
 

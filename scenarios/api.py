@@ -38,7 +38,18 @@ def nominal_model(scenario: Scenario) -> DiscreteTF:
     if scenario.nominal_model == "published":
         return published_gn_z(scenario.sample_time_s)
     params = get_param_set(scenario.params)
-    return derived_gn_z(params, params.nominal_speed_kmh / 3.6, params.nominal_mass_kg, scenario.sample_time_s)
+    speed = scenario.speed_mps if scenario.nominal_model == "scheduled" else params.nominal_speed_kmh / 3.6
+    return derived_gn_z(params, speed, params.nominal_mass_kg, scenario.sample_time_s)
+
+
+def schedule_controller(controller, scenario: Scenario, grid) -> None:
+    """Precompute the controller's speed-dependent models on ``grid`` (SUMO host, speed set by traffic)."""
+    if isinstance(controller, PreviewDOBController):
+        controller.set_schedule(grid)
+    elif isinstance(controller, (DOBController, CDOBController)) and scenario.nominal_model == "scheduled":
+        params = get_param_set(scenario.params)
+        controller.set_schedule(grid, [derived_gn_z(params, v, params.nominal_mass_kg, scenario.sample_time_s)
+                                       for v in grid.speeds])
 
 
 def make_controller(scenario: Scenario, controller: str | None = None):
@@ -203,18 +214,30 @@ def _steady_start(setup: CaseSetup, actuator, sensor: DelayLine):
     return warm.final_state, "steady state (settled)" if settled else f"after a {WARMUP_S:g} s warm-up (still settling)"
 
 
-def run_case(scenario: Scenario, controller: str | None = None, reference_m=None) -> CaseResult:
+def run_case(scenario: Scenario, controller: str | None = None, reference_m=None, net_dir=None) -> CaseResult:
     """Run one case and summarise it.
 
     Parameters
     ----------
     scenario : Scenario
         The case (use :meth:`Scenario.with_overrides` to change parameters).
+        ``scenario.host`` chooses the runner: ``none`` (this module's loop) or
+        ``sumo`` (:func:`scenarios.sumo_host.run_case_sumo`).
     controller : str, optional
-        ``pd``, ``pd+dob`` or ``pd+cdob``; default the scenario's.
+        ``pd``, ``pd+dob``, ``pd+cdob`` or ``pd+pdob``; default the scenario's.
     reference_m : array_like, optional
-        Lateral reference r_k [m] per sample (default 0: follow the path).
+        Lateral reference r_k [m] per sample (default 0: follow the path; host none only).
+    net_dir : path, optional
+        A prebuilt SUMO network folder (default: the cache, built when needed).
     """
+    if scenario.host == "sumo":
+        if reference_m is not None:
+            raise ScenarioError("reference_m: a lateral reference is supported without SUMO only (host = none)")
+        from scenarios.sumo_host import run_case_sumo
+
+        return run_case_sumo(scenario, controller, net_files=net_dir)
+    if scenario.plant == "nonlinear":
+        raise ScenarioError("plant: the nonlinear global plant needs a world (host = sumo); use plant = linear")
     wall0 = time.perf_counter()
     setup = build_case(scenario, controller, reference_m)
     actuator = make_actuator_delay(scenario)
@@ -253,22 +276,24 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         "steps": trace.steps,
         "loop_wall_s": trace.wall_s,
         "wall_s": wall,
+        "host": "none",
+        "plant": "linear",
     }
     return CaseResult(scenario, setup.controller_name, trace, setup.arc_length_m[: trace.steps], summary)
 
 
-def run_cases(scenario: Scenario, controllers=("pd", "pd+dob")) -> list[CaseResult]:
+def run_cases(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None) -> list[CaseResult]:
     """Run every operating point of ``scenario.cases`` with each controller."""
-    return [run_case(case, name) for case in scenario.case_scenarios() for name in controllers]
+    return [run_case(case, name, net_dir=net_dir) for case in scenario.case_scenarios() for name in controllers]
 
 
-def table2_rows(scenario: Scenario) -> list[dict]:
+def table2_rows(scenario: Scenario, net_dir=None) -> list[dict]:
     """Table II: PD and PD+DOB RMS at each case, beside the paper's values."""
     rows = []
     names = [c.name for c in scenario.cases] or [scenario.name]
     for name, case in zip(names, scenario.case_scenarios()):
-        pd = run_case(case, "pd")
-        dob = run_case(case, "pd+dob")
+        pd = run_case(case, "pd", net_dir=net_dir)
+        dob = run_case(case, "pd+dob", net_dir=net_dir)
         paper = PAPER_TABLE2_RMS_M.get((case.speed_kmh, case.mass_kg), (None, None))
         ratio = (
             dob.rms_lateral_m / pd.rms_lateral_m if pd.stable and dob.stable and pd.rms_lateral_m else None
@@ -288,6 +313,8 @@ def table2_rows(scenario: Scenario) -> list[dict]:
                 "paper_pd_rms_m": paper[0],
                 "paper_pd_dob_rms_m": paper[1],
                 "paper_ratio": paper[1] / paper[0] if paper[0] else None,
+                "host": pd.summary["host"],
+                "plant": pd.summary["plant"],
             }
         )
     return rows

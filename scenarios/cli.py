@@ -15,7 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from agent.sumo_adapter import SumoError
 from scenarios.config import CONTROLLERS, ScenarioError
+from sumo_net.builder import NetworkError
 
 EXIT_BAD_INPUT = 2
 
@@ -50,9 +52,15 @@ def _add_case_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pd-form", choices=("backward", "backward-ts"), help="PD form (default: backward)")
     parser.add_argument("--kp", type=_positive_float("kp"), help="PD proportional gain [rad/m]")
     parser.add_argument("--kd", type=_positive_float("kd"), help="PD derivative gain")
-    parser.add_argument("--nominal-model", choices=("published", "params"), help="observer nominal model")
+    parser.add_argument("--nominal-model", choices=("published", "params", "scheduled"), help="observer nominal model")
     parser.add_argument("--duration-s", type=_positive_float("duration_s"), help="simulated time [s]")
-    parser.add_argument("--host", choices=("none",), default="none", help="simulation host (default: none)")
+    parser.add_argument("--host", choices=("none", "sumo"), help="simulation host (run: the scenario's; table2: sumo)")
+    parser.add_argument("--plant", choices=("linear", "nonlinear"),
+                        help="lateral plant (default: linear without SUMO, nonlinear with SUMO)")
+    parser.add_argument("--vehicles", type=int, help="background vehicles on the SUMO loop")
+    parser.add_argument("--sublane", type=_positive_float("sublane_resolution_m"), metavar="RES_M",
+                        help="turn on SUMO's sublane model with this lateral resolution [m]")
+    parser.add_argument("--net-dir", help="a prebuilt network folder (default: built into the cache when needed)")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -71,6 +79,15 @@ def _build_parser() -> argparse.ArgumentParser:
 
     table2 = sub.add_parser("table2", help="reproduce the paper's Table II")
     _add_case_options(table2)
+    table2.set_defaults(default_host="sumo")
+
+    net = sub.add_parser("net", help="the SUMO network")
+    net_sub = net.add_subparsers(dest="net_command", required=True, parser_class=_Parser)
+    net_build = net_sub.add_parser("build", help="write the network, routes, zones and .sumocfg")
+    net_build.add_argument("--out", default="dobdrive-net", help="folder (default: %(default)s)")
+    net_build.add_argument("--scenario", default="paper-crosswind", help="scenario whose zones and traffic to build (default: %(default)s)")
+    net_build.add_argument("--vehicles", type=int, help="background vehicles")
+    net_build.add_argument("--json", action="store_true")
 
     disc = sub.add_parser("discretize", help="print the ZOH-discretised nominal plant and Q filters")
     disc.add_argument("--sample-time-s", type=_positive_float("sample_time_s"), default=0.01)
@@ -82,13 +99,16 @@ def _build_parser() -> argparse.ArgumentParser:
     study.add_argument("--corners", choices=("all", "nominal"), default="all",
                        help="nominal corner and the four box corners, or the nominal only")
     study.add_argument("--scenario", default="paper-delay", help="scenario (default: %(default)s)")
-    study.add_argument("--host", choices=("none",), default="none", help="simulation host (default: none)")
+    study.add_argument("--host", choices=("none", "sumo"), default="none", help="simulation host (default: none)")
+    study.add_argument("--plant", choices=("linear", "nonlinear"), help="lateral plant with --host sumo (default: nonlinear)")
     study.add_argument("--plot", help="write a PNG of RMS against delay")
     study.add_argument("--json", action="store_true")
 
     bench = sub.add_parser("bench", help="measure closed-loop steps per second")
     bench.add_argument("--steps", type=int, default=60_000, help="samples per timed run (default: %(default)s)")
     bench.add_argument("--repeat", type=int, default=3, help="timed runs, best kept (default: %(default)s)")
+    bench.add_argument("--host", choices=("none", "sumo"), default="none")
+    bench.add_argument("--vehicles", type=int, default=20, help="background vehicles for --host sumo (default: %(default)s)")
     bench.add_argument("--json", action="store_true")
     return parser
 
@@ -104,7 +124,13 @@ def _scenario_from_args(args):
         "kd": args.kd,
         "nominal_model": args.nominal_model,
         "duration_s": args.duration_s,
+        "host": args.host or getattr(args, "default_host", None),
+        "plant": args.plant,
+        "traffic_vehicles": args.vehicles,
+        "sublane_resolution_m": args.sublane,
     }
+    if args.vehicles is not None and args.vehicles < 0:
+        raise ScenarioError(f"vehicles: must be >= 0 (got {args.vehicles})")
     for attr, field_name in (("speed_kmh", "speed_kmh"), ("mass_kg", "mass_kg"),
                              ("delay_s", "actuator_delay_s"), ("sensor_delay_s", "sensor_delay_s")):
         if hasattr(args, attr):
@@ -128,14 +154,23 @@ def cmd_run(args) -> int:
     from scenarios.api import run_case
 
     scenario = _scenario_from_args(args)
-    result = run_case(scenario, args.controller)
+    result = run_case(scenario, args.controller, net_dir=args.net_dir)
     if args.json:
         print(json.dumps(result.summary))
     else:
         print(result.describe())
         if result.summary["start"] != "rest":
             print(f"  start: {result.summary['start']}")
-        print(f"  {result.summary['steps']} steps in {result.summary['wall_s']:.3f} s")
+        print(f"  {result.summary['steps']} steps in {result.summary['wall_s']:.3f} s (host {result.summary['host']}, "
+              f"plant {result.summary['plant']})")
+        if result.summary.get("event"):
+            print(f"  event: {result.summary['event']}")
+        if result.summary["host"] == "sumo":
+            s = result.summary
+            print(f"  SUMO: {s['background_vehicles']} background vehicles; ego slowed by traffic "
+                  f"{100 * s['slowed_fraction']:.1f}% of the time (min {s['min_speed_kmh']:.1f} km/h); "
+                  f"collisions {s['collisions']}, teleports {s['teleports']}, samples outside its lane {s['lane_violations']}; "
+                  f"lane centre vs ellipse {1000 * s['lane_error_m']:.2f} mm")
     return 0
 
 
@@ -150,12 +185,13 @@ def cmd_table2(args) -> int:
 
     scenario = _scenario_from_args(args)
     t0 = time.perf_counter()
-    rows = table2_rows(scenario)
+    rows = table2_rows(scenario, net_dir=args.net_dir)
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps(rows))
         return 0
-    print(f"Table II: RMS lateral deviation [m] on {scenario.name}, params {scenario.params}, "
+    print(f"Table II: RMS lateral deviation [m] on {scenario.name}, host {rows[0]['host']} "
+          f"({rows[0]['plant']} plant), params {scenario.params}, "
           f"PD form {scenario.pd_form} (kp={scenario.kp:g}, kd={scenario.kd:g}), nominal model {scenario.nominal_model}")
     header = f"{'corner':<7}{'V km/h':>7}{'m~ kg':>7}  {'PD':>24}{'PD+DOB':>24}{'ratio':>7}   {'paper PD':>9}{'paper DOB':>10}{'ratio':>7}"
     print(header)
@@ -197,6 +233,73 @@ def cmd_discretize(args) -> int:
     return 0
 
 
+def cmd_net(args) -> int:
+    from scenarios.config import load_scenario
+    from scenarios.sumo_host import network_config
+    from sumo_net.builder import build_network
+
+    scenario = load_scenario(args.scenario)
+    if args.vehicles is not None:
+        if args.vehicles < 0:
+            raise ScenarioError(f"vehicles: must be >= 0 (got {args.vehicles})")
+        scenario = scenario.with_overrides(traffic_vehicles=args.vehicles)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"out: {args.out!r} exists and is not a folder")
+    check_writable(str(out / "x"), "out") if out.is_dir() else check_writable(str(out), "out")
+    files = build_network(out, network_config(scenario))
+    report = dict(files.report, folder=str(files.folder), config=str(files.config))
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"wrote {files.folder}: {files.net.name}, {files.routes.name}, {files.additional.name}, {files.config.name}")
+        print(f"  loop {report['loop_length_m']:.2f} m, {len(report['zones'])} crosswind zone(s), "
+              f"{report['traffic']['vehicles']} background vehicles")
+        print(f"  ego lane centre line vs the analytic ellipse: max {1000 * report['ego_lane_max_error_m']:.3f} mm")
+        print(f"  open it: sumo-gui -c {files.config}")
+    return 0
+
+
+def _bench_sumo(args) -> dict:
+    from agent.sumo_adapter import SumoAdapter
+    from agent.geometry import PolylineTrack
+    from scenarios.api import run_case
+    from scenarios.config import load_scenario
+    from scenarios.sumo_host import network_config
+    from sumo_net.builder import cached_network, ego_lane_polyline
+
+    steps = args.steps
+    scenario = load_scenario("paper-crosswind").with_overrides(
+        host="sumo", traffic_vehicles=args.vehicles, duration_s=steps * 0.01)
+    files = cached_network(network_config(scenario))
+    # bare SUMO stepping with the same traffic and one moveToXY per step
+    track = PolylineTrack(ego_lane_polyline(files.net))
+    bare = math.inf
+    for _ in range(args.repeat):
+        adapter = SumoAdapter(files.config)
+        adapter.start()
+        try:
+            adapter.add_ego("loop", 0, 4.0, scenario.speed_mps)
+            s = 4.0
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                x, y, heading = track.pose_at(s)
+                adapter.move_ego(x, y, (90.0 - math.degrees(heading)) % 360.0)
+                adapter.step()
+                adapter.set_ego_speed(scenario.speed_mps)
+                s += scenario.speed_mps * 0.01
+            bare = min(bare, time.perf_counter() - t0)
+        finally:
+            adapter.close()
+    full = math.inf
+    for _ in range(args.repeat):
+        result = run_case(scenario, "pd+dob", net_dir=files.folder)
+        full = min(full, result.summary["loop_wall_s"])
+    return {"host": "sumo", "controller": "pd+dob", "plant": "nonlinear", "background_vehicles": args.vehicles,
+            "steps": steps, "steps_per_s": steps / full, "bare_sumo_steps_per_s": steps / bare,
+            "cost_ratio": full / bare}
+
+
 def cmd_bench(args) -> int:
     from scenarios.api import build_case
     from scenarios.config import load_scenario
@@ -204,6 +307,17 @@ def cmd_bench(args) -> int:
 
     if args.steps < 1 or args.repeat < 1:
         raise ScenarioError("steps: --steps and --repeat must be >= 1")
+    if args.host == "sumo":
+        if args.vehicles < 0:
+            raise ScenarioError(f"vehicles: must be >= 0 (got {args.vehicles})")
+        out = _bench_sumo(args)
+        if args.json:
+            print(json.dumps(out))
+        else:
+            print(f"SUMO-hosted PD+DOB loop (nonlinear plant, {args.vehicles} vehicles): {out['steps_per_s']:,.0f} steps/s")
+            print(f"bare SUMO stepping + one moveToXY per step:  {out['bare_sumo_steps_per_s']:,.0f} steps/s")
+            print(f"cost ratio full / bare: {out['cost_ratio']:.3f} (target <= 1.25)")
+        return 0
     scenario = load_scenario("paper-ellipse").with_overrides(duration_s=args.steps * 0.01, cases=())
     best = math.inf
     for _ in range(args.repeat):
@@ -258,7 +372,7 @@ def cmd_delay_study(args) -> int:
 
     delays = tuple(args.delays) if args.delays else DEFAULT_DELAYS_S
     plot_path = check_writable(args.plot, "plot") if args.plot else None
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario).with_overrides(host=args.host, plant=args.plant)
     for delay in delays:
         scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
     points = study_points()[:1] if args.corners == "nominal" else None
@@ -279,7 +393,7 @@ def cmd_delay_study(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench,
-            "delay-study": cmd_delay_study}
+            "delay-study": cmd_delay_study, "net": cmd_net}
 
 
 def main(argv=None) -> int:
@@ -288,7 +402,7 @@ def main(argv=None) -> int:
     try:
         args = parser.parse_args(argv)
         return COMMANDS[args.command](args)
-    except (UsageError, ScenarioError, ValueError) as exc:
+    except (UsageError, ScenarioError, ValueError, NetworkError, SumoError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
         print(f"dobdrive: error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT

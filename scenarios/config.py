@@ -21,9 +21,11 @@ from agent.params import PARAM_SETS
 from agent.path import CrosswindZone
 
 CONTROLLERS = ("pd", "pd+dob", "pd+cdob", "pd+pdob")
-NOMINAL_MODELS = ("published", "params")
+NOMINAL_MODELS = ("published", "params", "scheduled")
 PATH_KINDS = ("ellipse", "straight")
 START_MODES = ("rest", "steady-state")
+HOSTS = ("none", "sumo")
+PLANTS = ("auto", "linear", "nonlinear")
 
 
 class ScenarioError(ValueError):
@@ -72,6 +74,15 @@ _SCHEMA: dict[str, tuple] = {
     "duration_s": ("simulation", "float", 0.0, 36_000.0, True, "s"),
     "divergence_limit_m": ("simulation", "float", 0.0, 1e3, True, "m"),
     "start": ("simulation", "choice", START_MODES),
+    "host": ("simulation", "choice", HOSTS),
+    "plant": ("simulation", "choice", PLANTS),
+    "traffic_vehicles": ("traffic", "float", 0.0, 500.0, False, "vehicles"),
+    "traffic_speed_min_kmh": ("traffic", "float", 0.0, 200.0, True, "km/h"),
+    "traffic_speed_max_kmh": ("traffic", "float", 0.0, 200.0, True, "km/h"),
+    "traffic_seed": ("traffic", "float", 0.0, 2.0**31, False, ""),
+    "sublane_resolution_m": ("traffic", "float", 0.0, 10.0, False, "m"),
+    "lanes": ("traffic", "float", 1.0, 6.0, False, "lanes"),
+    "ego_lane": ("traffic", "float", 0.0, 5.0, False, ""),
 }
 # TOML key inside its section -> field name, where they differ
 _TOML_ALIASES = {("path", "kind"): "path_kind", ("path", "length_m"): "straight_length_m"}
@@ -132,7 +143,7 @@ class Scenario:
     pd_form: str = "backward"
     kp: float = 0.2  # [rad/m]
     kd: float = 0.07  # [rad/m] (backward) or [rad s/m] (backward-ts)
-    nominal_model: str = "published"  # observer nominal model: eq. 23, or derived from params
+    nominal_model: str = "published"  # observer nominal model: eq. 23; "params": derived at the set's nominal point; "scheduled": derived at the measured speed
     actuator_delay_s: float = 0.0  # CAN delay command -> steering [s]
     sensor_delay_s: float = 0.0  # CAN delay measurement -> controller [s]
     delay_profile: str = "constant"  # actuator delay over time: constant, random, triangle
@@ -141,7 +152,7 @@ class Scenario:
     delay_seed: float = 0  # seed of the random delay profile
     pdob_kp: float = 0.004  # pd+pdob: slow PD proportional gain at 60 km/h [rad/m]
     pdob_kd: float = 0.012  # pd+pdob: slow PD derivative gain at 60 km/h [rad s/m]
-    dither_rad: float = 2e-4  # pd+pdob: identification dither amplitude [rad]
+    dither_rad: float = 1e-3  # pd+pdob: identification dither amplitude [rad]
     pdob_q_bandwidth_rps: float = 4.0  # pd+pdob: DOB Q-filter bandwidth [rad/s]
     pdob_learn_rate: float = 0.05  # pd+pdob: road-gain learning rate [1/s]
     identification_max_s: float = 1.5  # pd+pdob: longest round-trip delay it looks for [s]
@@ -149,6 +160,15 @@ class Scenario:
     duration_s: float = 60.0  # [s]
     divergence_limit_m: float = 10.0  # |y| beyond this ends the run as unstable [m]
     start: str = "rest"  # "rest" (zero state) or "steady-state" cornering
+    host: str = "none"  # "none": the loop without SUMO; "sumo": SUMO hosts the ego
+    plant: str = "auto"  # "linear" path-frame, "nonlinear" global; auto: linear without SUMO, nonlinear with
+    traffic_vehicles: float = 0  # background vehicles on the loop (SUMO host)
+    traffic_speed_min_kmh: float = 60.0  # slowest background vehicle [km/h]
+    traffic_speed_max_kmh: float = 100.0  # fastest background vehicle [km/h]
+    traffic_seed: float = 7  # seed of the background traffic
+    sublane_resolution_m: float = 0.0  # > 0 turns SUMO's sublane model on [m]
+    lanes: float = 2  # lanes of the SUMO road
+    ego_lane: float = 0  # the ego's lane (0 = rightmost); its centre line is the ellipse
     crosswind: tuple[CrosswindZone, ...] = ()
     cases: tuple[Case, ...] = ()
 
@@ -164,8 +184,11 @@ class Scenario:
                     f"actuator_delay_max_s: must be >= actuator_delay_s = {self.actuator_delay_s:g} s "
                     f"for a varying delay (got {self.actuator_delay_max_s:g})"
                 )
-        if self.delay_seed != int(self.delay_seed):
-            raise ScenarioError(f"delay_seed: must be a whole number (got {self.delay_seed:g})")
+        for name in ("delay_seed", "traffic_vehicles", "traffic_seed", "lanes", "ego_lane"):
+            if getattr(self, name) != int(getattr(self, name)):
+                raise ScenarioError(f"{name}: must be a whole number (got {getattr(self, name):g})")
+        if self.traffic_speed_min_kmh > self.traffic_speed_max_kmh:
+            raise ScenarioError(f"traffic_speed_min_kmh: must be <= traffic_speed_max_kmh = {self.traffic_speed_max_kmh:g}")
         if self.path_kind == "ellipse" and self.semi_axis_x_m < self.semi_axis_y_m:
             raise ScenarioError("semi_axis_x_m: must be >= semi_axis_y_m (the x axis is the major axis)")
         object.__setattr__(self, "crosswind", tuple(self.crosswind))
@@ -210,7 +233,7 @@ class Scenario:
         return [self.with_overrides(speed_kmh=c.speed_kmh, mass_kg=c.mass_kg, cases=()) for c in self.cases]
 
 
-_SECTIONS = ("path", "vehicle", "controller", "simulation")
+_SECTIONS = ("path", "vehicle", "controller", "simulation", "traffic")
 
 
 def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:

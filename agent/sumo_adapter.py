@@ -1,0 +1,209 @@
+"""The one module that talks to libsumo.
+
+Conventions converted here (pure functions, round-trip tested):
+
+- position: the model uses the centre of gravity (CG); SUMO uses the front-bumper
+  centre (``moveToXY`` takes it, ``getPosition`` returns it);
+- heading: the model uses the mathematical heading [rad] (0 = +x, counter-
+  clockwise); SUMO uses navigational degrees (0 = north, clockwise).
+
+libsumo allows one simulation per process: :class:`SumoAdapter` refuses a second
+concurrent start instead of silently replacing the first.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+
+_ACTIVE = {"adapter": None}
+
+
+def heading_to_sumo_deg(heading_rad: float) -> float:
+    """Mathematical heading [rad] -> SUMO angle [deg] in [0, 360)."""
+    return (90.0 - math.degrees(heading_rad)) % 360.0
+
+
+def sumo_deg_to_heading(angle_deg: float) -> float:
+    """SUMO angle [deg] -> mathematical heading [rad] in (-pi, pi]."""
+    heading = math.radians(90.0 - angle_deg)
+    return math.atan2(math.sin(heading), math.cos(heading))
+
+
+def cg_to_front_bumper(x_m: float, y_m: float, heading_rad: float, cg_to_front_m: float) -> tuple[float, float]:
+    """CG position -> front-bumper centre [m]."""
+    return x_m + cg_to_front_m * math.cos(heading_rad), y_m + cg_to_front_m * math.sin(heading_rad)
+
+
+def front_bumper_to_cg(x_m: float, y_m: float, heading_rad: float, cg_to_front_m: float) -> tuple[float, float]:
+    """Front-bumper centre -> CG position [m]."""
+    return x_m - cg_to_front_m * math.cos(heading_rad), y_m - cg_to_front_m * math.sin(heading_rad)
+
+
+class SumoError(RuntimeError):
+    """SUMO refused something (the message is one line)."""
+
+
+def _libsumo():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import libsumo
+    return libsumo
+
+
+class SumoAdapter:
+    """Start/close a libsumo simulation and move the ego in it.
+
+    Parameters
+    ----------
+    config_file : path
+        The ``.sumocfg``.
+    sublane_resolution_m : float, optional
+        Turns on the sublane model (``--lateral-resolution``), so other vehicles
+        see the ego's lateral offset.
+    extra_args : sequence of str, optional
+        More SUMO options.
+    """
+
+    EGO = "ego"
+
+    def __init__(self, config_file, sublane_resolution_m: float | None = None, extra_args=()) -> None:
+        self.config_file = os.fspath(config_file)
+        self.sublane_resolution_m = sublane_resolution_m
+        self.extra_args = tuple(extra_args)
+        self._sumo = None
+        self._ego_vars = ()
+
+    # -- life cycle -----------------------------------------------------------
+    def start(self) -> "SumoAdapter":
+        """Start the simulation (one per process)."""
+        if _ACTIVE["adapter"] is not None:
+            raise SumoError("sumo: a simulation is already running in this process (libsumo allows one); close it first")
+        sumo = _libsumo()
+        args = ["sumo", "-c", self.config_file, "--seed", "1"]
+        if self.sublane_resolution_m:
+            args += ["--lateral-resolution", f"{self.sublane_resolution_m:g}"]
+        args += list(self.extra_args)
+        try:
+            sumo.simulation.start(args)
+        except Exception as exc:  # libsumo raises its own TraCIException / FatalError
+            raise SumoError(f"sumo: cannot start with {self.config_file}: {str(exc).strip().splitlines()[-1] if str(exc).strip() else exc}") from None
+        self._sumo = sumo
+        _ACTIVE["adapter"] = self
+        return self
+
+    def close(self) -> None:
+        """Close the simulation (safe to call twice)."""
+        if self._sumo is not None:
+            try:
+                self._sumo.simulation.close()
+            finally:
+                self._sumo = None
+                if _ACTIVE["adapter"] is self:
+                    _ACTIVE["adapter"] = None
+
+    def __enter__(self) -> "SumoAdapter":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def running(self) -> bool:
+        """True between start and close."""
+        return self._sumo is not None
+
+    # -- network queries ------------------------------------------------------
+    def lane_shape(self, lane_id: str) -> list[tuple[float, float]]:
+        """Shape of a lane [m]."""
+        try:
+            return list(self._sumo.lane.getShape(lane_id))
+        except Exception:
+            raise SumoError(f"lane: no lane {lane_id!r} in the network") from None
+
+    def polygons(self, polygon_type: str) -> list[dict]:
+        """Polygons of a type: id, shape, and their parameters."""
+        sumo = self._sumo
+        out = []
+        for pid in sumo.polygon.getIDList():
+            if sumo.polygon.getType(pid) != polygon_type:
+                continue
+            params = {key: sumo.polygon.getParameter(pid, key) for key in ("force_n", "start_m", "end_m")}
+            out.append({"id": pid, "shape": list(sumo.polygon.getShape(pid)), "params": params})
+        return out
+
+    # -- the ego ----------------------------------------------------------------
+    def add_ego(self, route_id: str, lane_index: int, front_position_m: float, speed_mps: float,
+                type_id: str = "ego") -> None:
+        """Insert the ego on ``route_id`` and hand its motion to us (no SUMO speed or lane-change control)."""
+        sumo = self._sumo
+        try:
+            sumo.vehicle.add(vehID=self.EGO, routeID=route_id, typeID=type_id, depart="now",
+                             departLane=str(lane_index), departPos=f"{front_position_m:.4f}",
+                             departSpeed=f"{speed_mps:.4f}")
+        except Exception as exc:
+            raise SumoError(f"route: cannot insert the ego on route {route_id!r}: {exc}") from None
+        sumo.vehicle.setSpeedMode(self.EGO, 0)
+        sumo.vehicle.setLaneChangeMode(self.EGO, 0)
+        self._ego_vars = (sumo.VAR_POSITION, sumo.VAR_ANGLE, sumo.VAR_LANE_ID, sumo.VAR_SPEED)
+        sumo.simulation.step()
+        if self.EGO not in sumo.vehicle.getIDList():
+            raise SumoError("route: the ego could not be inserted (lane occupied?)")
+        sumo.vehicle.subscribe(self.EGO, self._ego_vars)
+        sumo.vehicle.subscribeLeader(self.EGO, 200.0)
+
+    def subscribe_traffic(self, radius_m: float = 150.0) -> None:
+        """Context subscription: position, speed and angle of every vehicle within ``radius_m`` of the ego."""
+        sumo = self._sumo
+        sumo.vehicle.subscribeContext(self.EGO, sumo.CMD_GET_VEHICLE_VARIABLE, radius_m,
+                                      [sumo.VAR_POSITION, sumo.VAR_SPEED, sumo.VAR_ANGLE])
+
+    def traffic(self) -> dict:
+        """Vehicle id -> {var: value} around the ego (from the context subscription)."""
+        return self._sumo.vehicle.getContextSubscriptionResults(self.EGO)
+
+    def ego(self) -> tuple[float, float, float, str, tuple]:
+        """(front x [m], front y [m], SUMO angle [deg], lane id, (leader id, gap [m])) from the subscriptions."""
+        sumo = self._sumo
+        result = sumo.vehicle.getSubscriptionResults(self.EGO)
+        if not result:
+            raise SumoError("ego: it is no longer in the simulation")
+        position = result[sumo.VAR_POSITION]
+        return position[0], position[1], result[sumo.VAR_ANGLE], result[sumo.VAR_LANE_ID], result.get(sumo.VAR_LEADER, ("", -1.0))
+
+    def speed_of(self, vehicle_id: str) -> float:
+        """Speed of another vehicle [m/s]."""
+        return self._sumo.vehicle.getSpeed(vehicle_id)
+
+    def move_ego(self, front_x_m: float, front_y_m: float, sumo_angle_deg: float) -> None:
+        """Place the ego exactly (front bumper, SUMO angle); takes effect at the next step."""
+        self._sumo.vehicle.moveToXY(vehID=self.EGO, edgeID="", laneIndex=-1, x=front_x_m, y=front_y_m,
+                                    angle=sumo_angle_deg, keepRoute=2)
+
+    def set_ego_speed(self, speed_mps: float) -> None:
+        """Tell SUMO the ego's true speed (others' car-following reads it)."""
+        self._sumo.vehicle.setPreviousSpeed(self.EGO, speed_mps)
+
+    def step(self) -> None:
+        """One simulation step."""
+        self._sumo.simulation.step()
+
+    def time_s(self) -> float:
+        """Simulation time [s]."""
+        return self._sumo.simulation.getTime()
+
+    def ego_incidents(self) -> tuple[bool, bool]:
+        """(collision involving the ego, teleport of the ego) in the last step."""
+        sim = self._sumo.simulation
+        ego = self.EGO
+        return ego in sim.getCollidingVehiclesIDList(), ego in sim.getStartingTeleportIDList()
+
+    def vehicle_count(self) -> int:
+        """Vehicles in the simulation."""
+        return self._sumo.vehicle.getIDCount()
+
+    def all_vehicles(self) -> dict:
+        """id -> (x, y, SUMO angle) of every vehicle (for recordings; not per step in the hot loop)."""
+        sumo = self._sumo
+        return {vid: (*sumo.vehicle.getPosition(vid), sumo.vehicle.getAngle(vid)) for vid in sumo.vehicle.getIDList()}
