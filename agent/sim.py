@@ -159,25 +159,29 @@ def run_closed_loop(
     isfinite = math.isfinite
     k = 0
     t0 = time.perf_counter()
-    for k in range(steps):
-        y = x[out]
-        if not (abs(y) <= limit and isfinite(y)):
-            unstable_at = k * dt
-            break
-        y_measured, s_measured = sen_step((y, arc[k]))
-        command = ctrl_step(y_measured, reference[k], s_measured)
-        steering = act_step(command)
-        y_log[k] = y
-        cmd_log[k] = command
-        u_log[k] = steering
-        est_log[k] = controller.estimate
-        delay_log[k] = controller.delay_estimate_s
-        for i in range(n):
-            x_log[i][k] = x[i]
-        xw = x + [steering, curvature[k], wind[k]]
-        x = [sum([c * v for c, v in zip(row, xw)]) for row in rows]
-    else:
-        k = steps
+    interrupted = False
+    try:
+        for k in range(steps):
+            y = x[out]
+            if not (abs(y) <= limit and isfinite(y)):
+                unstable_at = k * dt
+                break
+            y_measured, s_measured = sen_step((y, arc[k]))
+            command = ctrl_step(y_measured, reference[k], s_measured)
+            steering = act_step(command)
+            y_log[k] = y
+            cmd_log[k] = command
+            u_log[k] = steering
+            est_log[k] = controller.estimate
+            delay_log[k] = controller.delay_estimate_s
+            for i in range(n):
+                x_log[i][k] = x[i]
+            xw = x + [steering, curvature[k], wind[k]]
+            x = [sum([c * v for c, v in zip(row, xw)]) for row in rows]
+        else:
+            k = steps
+    except KeyboardInterrupt:  # Ctrl-C: keep what was simulated
+        interrupted = True
     wall = time.perf_counter() - t0
     done = k
     return LoopTrace(
@@ -195,4 +199,5 @@ def run_closed_loop(
         wall_s=wall,
         steps_planned=steps,
         final_state=tuple(x),
+        extra={"event": "interrupted" if interrupted else None},
     )

@@ -163,6 +163,12 @@ class SumoAdapter:
         """Vehicle id -> {var: value} around the ego (from the context subscription)."""
         return self._sumo.vehicle.getContextSubscriptionResults(self.EGO)
 
+    def traffic_poses(self) -> list[tuple[str, float, float, float]]:
+        """(id, front x [m], front y [m], SUMO angle [deg]) of every other vehicle in the context subscription."""
+        sumo = self._sumo
+        return [(vid, v[sumo.VAR_POSITION][0], v[sumo.VAR_POSITION][1], v[sumo.VAR_ANGLE])
+                for vid, v in self.traffic().items() if vid != self.EGO]
+
     def ego(self) -> tuple[float, float, float, str, tuple]:
         """(front x [m], front y [m], SUMO angle [deg], lane id, (leader id, gap [m])) from the subscriptions."""
         sumo = self._sumo

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -214,7 +215,8 @@ def _steady_start(setup: CaseSetup, actuator, sensor: DelayLine):
     return warm.final_state, "steady state (settled)" if settled else f"after a {WARMUP_S:g} s warm-up (still settling)"
 
 
-def run_case(scenario: Scenario, controller: str | None = None, reference_m=None, net_dir=None) -> CaseResult:
+def run_case(scenario: Scenario, controller: str | None = None, reference_m=None, net_dir=None,
+             traffic_every: int = 0) -> CaseResult:
     """Run one case and summarise it.
 
     Parameters
@@ -229,13 +231,15 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         Lateral reference r_k [m] per sample (default 0: follow the path; host none only).
     net_dir : path, optional
         A prebuilt SUMO network folder (default: the cache, built when needed).
+    traffic_every : int
+        SUMO host: record the other vehicles every this many samples (0: not at all).
     """
     if scenario.host == "sumo":
         if reference_m is not None:
             raise ScenarioError("reference_m: a lateral reference is supported without SUMO only (host = none)")
         from scenarios.sumo_host import run_case_sumo
 
-        return run_case_sumo(scenario, controller, net_files=net_dir)
+        return run_case_sumo(scenario, controller, net_files=net_dir, traffic_every=traffic_every)
     if scenario.plant == "nonlinear":
         raise ScenarioError("plant: the nonlinear global plant needs a world (host = sumo); use plant = linear")
     wall0 = time.perf_counter()
@@ -278,6 +282,7 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         "wall_s": wall,
         "host": "none",
         "plant": "linear",
+        "event": trace.extra.get("event"),
     }
     return CaseResult(scenario, setup.controller_name, trace, setup.arc_length_m[: trace.steps], summary)
 
@@ -287,13 +292,21 @@ def run_cases(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None) ->
     return [run_case(case, name, net_dir=net_dir) for case in scenario.case_scenarios() for name in controllers]
 
 
-def table2_rows(scenario: Scenario, net_dir=None) -> list[dict]:
-    """Table II: PD and PD+DOB RMS at each case, beside the paper's values."""
+def table2_rows(scenario: Scenario, net_dir=None, record_dir=None) -> list[dict]:
+    """Table II: PD and PD+DOB RMS at each case, beside the paper's values.
+
+    With ``record_dir`` each case is also written to ``record_dir/table2_<case>.rrd``.
+    """
     rows = []
     names = [c.name for c in scenario.cases] or [scenario.name]
     for name, case in zip(names, scenario.case_scenarios()):
-        pd = run_case(case, "pd", net_dir=net_dir)
-        dob = run_case(case, "pd+dob", net_dir=net_dir)
+        every = 5 if record_dir else 0
+        pd = run_case(case, "pd", net_dir=net_dir, traffic_every=every)
+        dob = run_case(case, "pd+dob", net_dir=net_dir, traffic_every=every)
+        if record_dir:
+            from scenarios.recording import write_recording
+
+            write_recording([pd, dob], Path(record_dir) / f"table2_{name}.rrd")
         paper = PAPER_TABLE2_RMS_M.get((case.speed_kmh, case.mass_kg), (None, None))
         ratio = (
             dob.rms_lateral_m / pd.rms_lateral_m if pd.stable and dob.stable and pd.rms_lateral_m else None

@@ -10,6 +10,8 @@ import argparse
 import json
 import math
 import os
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -70,7 +72,11 @@ def _build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run one case")
     _add_case_options(run)
-    run.add_argument("--controller", choices=CONTROLLERS, help="controller (default: the scenario's)")
+    run.add_argument("--controller", choices=CONTROLLERS, nargs="+",
+                     help="controller(s) (default: the scenario's); several run side by side")
+    run.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording of the run(s)")
+    run.add_argument("--spatial-hz", type=_positive_float("spatial_hz"), default=20.0,
+                     help="rate of the spatial data in a recording (default: %(default)s Hz)")
     run.add_argument("--speed-kmh", type=_positive_float("speed_kmh"), help="speed V [km/h]")
     run.add_argument("--mass-kg", type=_positive_float("mass_kg"), help="virtual mass m~ [kg]")
     run.add_argument("--delay-s", type=_positive_float("actuator_delay_s"), help="actuator (CAN) delay [s]")
@@ -80,6 +86,10 @@ def _build_parser() -> argparse.ArgumentParser:
     table2 = sub.add_parser("table2", help="reproduce the paper's Table II")
     _add_case_options(table2)
     table2.set_defaults(default_host="sumo")
+    table2.add_argument("--rerun", metavar="DIR", help="write one recording per corner (PD and PD+DOB side by side)")
+
+    view = sub.add_parser("view", help="open a recording in the rerun viewer")
+    view.add_argument("file", help="a .rrd recording")
 
     net = sub.add_parser("net", help="the SUMO network")
     net_sub = net.add_subparsers(dest="net_command", required=True, parser_class=_Parser)
@@ -150,28 +160,59 @@ def _fmt(value, digits: int = 4) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
+def _record_path(args):
+    return check_writable(args.rerun, "rerun") if getattr(args, "rerun", None) else None
+
+
 def cmd_run(args) -> int:
     from scenarios.api import run_case
 
+    record = _record_path(args)
+    if args.spatial_hz <= 0 or args.spatial_hz > 100:
+        raise ScenarioError(f"spatial_hz: must be in (0, 100] Hz (got {args.spatial_hz:g})")
     scenario = _scenario_from_args(args)
-    result = run_case(scenario, args.controller, net_dir=args.net_dir)
+    controllers = args.controller or [scenario.controller]
+    every = max(1, int(round(1.0 / (args.spatial_hz * scenario.sample_time_s)))) if record else 0
+    results = []
+    interrupted = False
+    for name in controllers:
+        result = run_case(scenario, name, net_dir=args.net_dir, traffic_every=every)
+        results.append(result)
+        if (result.summary.get("event") or "").startswith("interrupted"):
+            interrupted = True
+            break
+    if record:
+        from scenarios.recording import write_recording
+
+        write_recording(results, record, spatial_hz=args.spatial_hz)
     if args.json:
-        print(json.dumps(result.summary))
+        print(json.dumps(results[0].summary if len(results) == 1 else [r.summary for r in results]))
     else:
-        print(result.describe())
-        if result.summary["start"] != "rest":
-            print(f"  start: {result.summary['start']}")
-        print(f"  {result.summary['steps']} steps in {result.summary['wall_s']:.3f} s (host {result.summary['host']}, "
-              f"plant {result.summary['plant']})")
-        if result.summary.get("event"):
-            print(f"  event: {result.summary['event']}")
-        if result.summary["host"] == "sumo":
-            s = result.summary
-            print(f"  SUMO: {s['background_vehicles']} background vehicles; ego slowed by traffic "
-                  f"{100 * s['slowed_fraction']:.1f}% of the time (min {s['min_speed_kmh']:.1f} km/h); "
-                  f"collisions {s['collisions']}, teleports {s['teleports']}, samples outside its lane {s['lane_violations']}; "
-                  f"lane centre vs ellipse {1000 * s['lane_error_m']:.2f} mm")
+        for result in results:
+            _print_run(result)
+        if record:
+            print(f"recording: {record} (open it: dobdrive view {record})")
+    if interrupted:
+        print("dobdrive: interrupted (the recording holds what was simulated)", file=sys.stderr)
+        return 130
     return 0
+
+
+def _print_run(result) -> None:
+    """Human-readable lines for one run."""
+    print(result.describe())
+    if result.summary["start"] != "rest":
+        print(f"  start: {result.summary['start']}")
+    print(f"  {result.summary['steps']} steps in {result.summary['wall_s']:.3f} s (host {result.summary['host']}, "
+          f"plant {result.summary['plant']})")
+    if result.summary.get("event"):
+        print(f"  event: {result.summary['event']}")
+    if result.summary["host"] == "sumo":
+        s = result.summary
+        print(f"  SUMO: {s['background_vehicles']} background vehicles; ego slowed by traffic "
+              f"{100 * s['slowed_fraction']:.1f}% of the time (min {s['min_speed_kmh']:.1f} km/h); "
+              f"collisions {s['collisions']}, teleports {s['teleports']}, samples outside its lane {s['lane_violations']}; "
+              f"lane centre vs ellipse {1000 * s['lane_error_m']:.2f} mm")
 
 
 def _cell(rms, stable, unstable_at) -> str:
@@ -183,9 +224,15 @@ def _cell(rms, stable, unstable_at) -> str:
 def cmd_table2(args) -> int:
     from scenarios.api import table2_rows
 
+    record_dir = None
+    if args.rerun:
+        record_dir = Path(args.rerun)
+        if not record_dir.is_dir():
+            raise ScenarioError(f"rerun: folder {args.rerun!r} does not exist")
+        check_writable(str(record_dir / "table2.rrd"), "rerun")
     scenario = _scenario_from_args(args)
     t0 = time.perf_counter()
-    rows = table2_rows(scenario, net_dir=args.net_dir)
+    rows = table2_rows(scenario, net_dir=args.net_dir, record_dir=record_dir)
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps(rows))
@@ -291,13 +338,28 @@ def _bench_sumo(args) -> dict:
             bare = min(bare, time.perf_counter() - t0)
         finally:
             adapter.close()
+    t0 = time.perf_counter()
+    import rerun  # noqa: F401  - one-time cost, reported separately
+    from scenarios.recording import write_recording
+
+    import_s = time.perf_counter() - t0
     full = math.inf
-    for _ in range(args.repeat):
-        result = run_case(scenario, "pd+dob", net_dir=files.folder)
-        full = min(full, result.summary["loop_wall_s"])
+    plain_wall = math.inf
+    recorded_wall = math.inf
+    with tempfile.TemporaryDirectory() as folder:
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            result = run_case(scenario, "pd+dob", net_dir=files.folder)
+            plain_wall = min(plain_wall, time.perf_counter() - t0)
+            full = min(full, result.summary["loop_wall_s"])
+            t0 = time.perf_counter()
+            recorded = run_case(scenario, "pd+dob", net_dir=files.folder, traffic_every=5)
+            write_recording([recorded], Path(folder) / "bench.rrd")
+            recorded_wall = min(recorded_wall, time.perf_counter() - t0)
     return {"host": "sumo", "controller": "pd+dob", "plant": "nonlinear", "background_vehicles": args.vehicles,
             "steps": steps, "steps_per_s": steps / full, "bare_sumo_steps_per_s": steps / bare,
-            "cost_ratio": full / bare}
+            "cost_ratio": full / bare, "run_wall_s": plain_wall, "recorded_run_wall_s": recorded_wall,
+            "recording_overhead": recorded_wall / plain_wall - 1.0, "rerun_import_s": import_s}
 
 
 def cmd_bench(args) -> int:
@@ -317,6 +379,9 @@ def cmd_bench(args) -> int:
             print(f"SUMO-hosted PD+DOB loop (nonlinear plant, {args.vehicles} vehicles): {out['steps_per_s']:,.0f} steps/s")
             print(f"bare SUMO stepping + one moveToXY per step:  {out['bare_sumo_steps_per_s']:,.0f} steps/s")
             print(f"cost ratio full / bare: {out['cost_ratio']:.3f} (target <= 1.25)")
+            print(f"run {out['run_wall_s']:.2f} s, recorded (20 Hz spatial, all vehicles) {out['recorded_run_wall_s']:.2f} s: "
+                  f"overhead {100 * out['recording_overhead']:.0f}% (target <= 20%), plus {out['rerun_import_s']:.2f} s "
+                  "once per process to import rerun-sdk")
         return 0
     scenario = load_scenario("paper-ellipse").with_overrides(duration_s=args.steps * 0.01, cases=())
     best = math.inf
@@ -359,6 +424,9 @@ def write_atomically(path: Path, write) -> None:
     os.close(handle)
     try:
         write(temporary)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):
@@ -392,7 +460,17 @@ def cmd_delay_study(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench,
+def cmd_view(args) -> int:
+    path = Path(args.file)
+    if not path.is_file():
+        raise ScenarioError(f"file: no recording at {args.file!r}")
+    viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    if not os.path.exists(viewer):
+        raise ScenarioError("view: the rerun viewer is not installed (pip install rerun-sdk)")
+    return subprocess.call([viewer, str(path)])
+
+
+COMMANDS = {"run": cmd_run, "view": cmd_view, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench,
             "delay-study": cmd_delay_study, "net": cmd_net}
 
 

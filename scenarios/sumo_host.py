@@ -86,8 +86,13 @@ def idm_acceleration(speed: float, set_speed: float, gap_m: float | None, leader
 
 
 def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_kind: str | None = None,
-                  net_files=None):
-    """Run one case with SUMO hosting the ego; returns a :class:`scenarios.api.CaseResult`."""
+                  net_files=None, traffic_every: int = 0):
+    """Run one case with SUMO hosting the ego; returns a :class:`scenarios.api.CaseResult`.
+
+    ``traffic_every`` > 0 records every other vehicle's pose every that many
+    samples (for recordings), in ``trace.extra["traffic"]``.  Ctrl-C ends the
+    run cleanly: the samples so far are returned with the event "interrupted".
+    """
     from scenarios.api import CaseResult, _steady_start, build_case, make_actuator_delay, schedule_controller
 
     wall0 = time.perf_counter()
@@ -157,7 +162,10 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         adapter.set_ego_speed(set_speed)
 
         y_log, u_log, cmd_log, est_log, dly_log = [], [], [], [], []
-        s_log, v_log, rho_log, wind_log, xs_log, ys_log, hd_log = [], [], [], [], [], [], []
+        s_log, v_log, rho_log, wind_log, xs_log, ys_log, hd_log, r_log = [], [], [], [], [], [], [], []
+        traffic_log = []
+        if traffic_every:
+            adapter.subscribe_traffic(radius_m=10_000.0)
         unstable_at = None
         event = None
         lane_violations = 0
@@ -167,70 +175,76 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         speed = set_speed
         s_linear = 0.0  # arc length of the CG for the linear plant
         t_loop = time.perf_counter()
-        for k in range(steps):
-            # 1. measure
-            front_x, front_y, angle_deg, lane_id, (leader_id, leader_gap) = adapter.ego()
-            heading = sumo_deg_to_heading(angle_deg)
-            cg_x, cg_y = front_bumper_to_cg(front_x, front_y, heading, cg_to_front)
-            s_track, lateral, tangent = track.project(cg_x, cg_y)
-            dpsi = wrap_angle(heading - tangent)
-            y_meas = lateral + ls * math.sin(dpsi)
-            s_meas = (s_track - origin_s) % lap
-            if not (abs(y_meas) <= limit and math.isfinite(y_meas)):
-                unstable_at = k * dt
-                break
-            if lane_id == "":
-                event = f"left the road at t = {k * dt:.2f} s, (x, y) = ({cg_x:.1f}, {cg_y:.1f}) m"
-                break
-            if not lane_id.endswith(f"_{ego_lane}"):
-                lane_violations += 1
-            wind = zones.force_at(cg_x, cg_y) if len(zones) else 0.0
-            # 2. control
-            y_sensed, s_sensed = sensor.step((y_meas, s_meas))
-            controller.schedule_speed(speed)
-            command = controller.step(y_sensed, 0.0, s_sensed)
-            steering = actuator.step(command)
-            # longitudinal: ACC on the leader in our lane
-            if leader_id and 0.0 <= leader_gap < 150.0:
-                accel = idm_acceleration(speed, set_speed, leader_gap + EGO_MIN_GAP_M, adapter.speed_of(leader_id))
-            else:
-                accel = idm_acceleration(speed, set_speed, None, 0.0)
-            next_speed = max(0.0, speed + accel * dt)
-            if speed < SLOWED_FRACTION_OF_SET_SPEED * set_speed:
-                slowed += 1
-            # 3. integrate
-            if plant_kind == "nonlinear":
-                plant.step(steering, wind, max(speed, 0.1), next_speed)
-                new_x, new_y, new_heading = plant.x, plant.y, plant.heading
-            else:
-                rho = road.at(s_linear)
-                plant.step(steering, rho, wind, max(speed, 0.1))
-                s_linear += 0.5 * (speed + next_speed) * dt
-                beta, r, dp, yy = plant.state
-                e = yy - ls * math.sin(dp)
-                px, py, tan = track.pose_at(origin_s + s_linear, e)
-                new_x, new_y, new_heading = px, py, tan + dp
-            # 4. move, 5. step
-            fx, fy = cg_to_front_bumper(new_x, new_y, new_heading, cg_to_front)
-            adapter.move_ego(fx, fy, heading_to_sumo_deg(new_heading))
-            adapter.step()
-            adapter.set_ego_speed(next_speed)
-            collided, teleported = adapter.ego_incidents()
-            collisions += collided
-            teleports += teleported
-            # 6. record
-            y_log.append(y_meas)
-            u_log.append(steering)
-            cmd_log.append(command)
-            est_log.append(controller.estimate)
-            dly_log.append(controller.delay_estimate_s)
-            s_log.append(s_meas)
-            v_log.append(speed)
-            wind_log.append(wind)
-            xs_log.append(cg_x)
-            ys_log.append(cg_y)
-            hd_log.append(heading)
-            speed = next_speed
+        try:
+            for k in range(steps):
+                # 1. measure
+                front_x, front_y, angle_deg, lane_id, (leader_id, leader_gap) = adapter.ego()
+                heading = sumo_deg_to_heading(angle_deg)
+                cg_x, cg_y = front_bumper_to_cg(front_x, front_y, heading, cg_to_front)
+                s_track, lateral, tangent = track.project(cg_x, cg_y)
+                dpsi = wrap_angle(heading - tangent)
+                y_meas = lateral + ls * math.sin(dpsi)
+                s_meas = (s_track - origin_s) % lap
+                if not (abs(y_meas) <= limit and math.isfinite(y_meas)):
+                    unstable_at = k * dt
+                    break
+                if lane_id == "":
+                    event = f"left the road at t = {k * dt:.2f} s, (x, y) = ({cg_x:.1f}, {cg_y:.1f}) m"
+                    break
+                if not lane_id.endswith(f"_{ego_lane}"):
+                    lane_violations += 1
+                wind = zones.force_at(cg_x, cg_y) if len(zones) else 0.0
+                # 2. control
+                y_sensed, s_sensed = sensor.step((y_meas, s_meas))
+                controller.schedule_speed(speed)
+                command = controller.step(y_sensed, 0.0, s_sensed)
+                steering = actuator.step(command)
+                # longitudinal: ACC on the leader in our lane
+                if leader_id and 0.0 <= leader_gap < 150.0:
+                    accel = idm_acceleration(speed, set_speed, leader_gap + EGO_MIN_GAP_M, adapter.speed_of(leader_id))
+                else:
+                    accel = idm_acceleration(speed, set_speed, None, 0.0)
+                next_speed = max(0.0, speed + accel * dt)
+                if speed < SLOWED_FRACTION_OF_SET_SPEED * set_speed:
+                    slowed += 1
+                # 3. integrate
+                if plant_kind == "nonlinear":
+                    plant.step(steering, wind, max(speed, 0.1), next_speed)
+                    new_x, new_y, new_heading = plant.x, plant.y, plant.heading
+                else:
+                    rho = road.at(s_linear)
+                    plant.step(steering, rho, wind, max(speed, 0.1))
+                    s_linear += 0.5 * (speed + next_speed) * dt
+                    beta, r, dp, yy = plant.state
+                    e = yy - ls * math.sin(dp)
+                    px, py, tan = track.pose_at(origin_s + s_linear, e)
+                    new_x, new_y, new_heading = px, py, tan + dp
+                # 4. move, 5. step
+                fx, fy = cg_to_front_bumper(new_x, new_y, new_heading, cg_to_front)
+                adapter.move_ego(fx, fy, heading_to_sumo_deg(new_heading))
+                adapter.step()
+                adapter.set_ego_speed(next_speed)
+                collided, teleported = adapter.ego_incidents()
+                collisions += collided
+                teleports += teleported
+                # 6. record
+                y_log.append(y_meas)
+                u_log.append(steering)
+                cmd_log.append(command)
+                est_log.append(controller.estimate)
+                dly_log.append(controller.delay_estimate_s)
+                s_log.append(s_meas)
+                v_log.append(speed)
+                wind_log.append(wind)
+                xs_log.append(cg_x)
+                ys_log.append(cg_y)
+                hd_log.append(heading)
+                r_log.append(plant.yaw_rate if plant_kind == "nonlinear" else plant.state[1])
+                if traffic_every and k % traffic_every == 0:
+                    traffic_log.append((k, adapter.traffic_poses()))
+                speed = next_speed
+        except KeyboardInterrupt:
+            event = f"interrupted at t = {len(y_log) * dt:.2f} s"
         loop_wall = time.perf_counter() - t_loop
     finally:
         adapter.close()
@@ -250,7 +264,8 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         unstable_at_s=unstable_at,
         wall_s=loop_wall,
         steps_planned=steps,
-        extra={"speed_mps": np.asarray(v_log)},
+        extra={"speed_mps": np.asarray(v_log), "yaw_rate_rps": np.asarray(r_log), "traffic": traffic_log,
+               "world_pose": np.asarray([xs_log, ys_log, hd_log]).reshape(3, n), "net_folder": str(files.folder)},
     )
     y = trace.lateral_deviation_m
     stable = unstable_at is None and event is None

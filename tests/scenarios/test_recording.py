@@ -1,0 +1,102 @@
+"""Recordings are real .rrd files, read back and checked (rerun's chunk reader and `rerun rrd verify`)."""
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import run_dobdrive
+from scenarios import load_scenario, run_case
+from scenarios.recording import entity_paths, read_signal, write_recording
+
+
+def verify(path) -> None:
+    rerun = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    done = subprocess.run([rerun, "rrd", "verify", str(path)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_cli_run_records_both_controllers_side_by_side(tmp_path):
+    path = tmp_path / "crosswind.rrd"
+    out = run_dobdrive("run", "--scenario", "paper-crosswind", "--controller", "pd", "pd+dob", "--json",
+                       "--rerun", str(path), check=True)
+    summaries = json.loads(out.stdout)
+    verify(path)
+    entities = entity_paths(path)
+    for expected in ("/world/road/lane_edges", "/world/road/reference", "/world/zones/paper-zone",
+                     "/world/pd/ego", "/world/pd/trail", "/world/pd_dob/ego", "/signals/lateral_deviation_m/pd",
+                     "/signals/lateral_deviation_m/pd_dob", "/signals/steering_rad/pd_dob", "/signals/yaw_rate_rps/pd",
+                     "/signals/speed_kmh/pd", "/signals/wind_force_n/pd_dob", "/signals/observer_estimate/pd_dob"):
+        assert expected in entities
+    reference = run_case(load_scenario("paper-crosswind"), "pd+dob")
+    t, y = read_signal(path, "lateral_deviation_m", "pd_dob")
+    assert len(t) == summaries[1]["steps"] == 6000
+    np.testing.assert_allclose(t, reference.time_s, atol=1e-9)
+    np.testing.assert_array_equal(y, reference.lateral_deviation_m)
+    assert np.sqrt(np.mean(y**2)) == pytest.approx(summaries[1]["rms_lateral_m"])
+    _, wind = read_signal(path, "wind_force_n", "pd")
+    assert wind.max() == 500.0 and wind.min() == 0.0
+
+
+@pytest.mark.sumo
+def test_sumo_recording_has_traffic_and_the_ego_at_20_hz(tmp_path):
+    scenario = load_scenario("traffic-loop").with_overrides(duration_s=20.0)
+    result = run_case(scenario, "pd+dob", traffic_every=5)
+    path = write_recording([result], tmp_path / "traffic.rrd")
+    verify(path)
+    entities = entity_paths(path)
+    assert "/world/traffic/pd_dob" in entities and "/world/pd_dob/ego" in entities
+    t, y = read_signal(path, "lateral_deviation_m", "pd_dob")
+    np.testing.assert_array_equal(y, result.lateral_deviation_m)
+    import rerun.chunk as rrc
+
+    ego_rows = sum(c.num_rows for c in rrc.RrdReader(str(path)).stream() if c.entity_path == "/world/pd_dob/ego")
+    assert ego_rows == 2000 // 5
+    assert len(result.trace.extra["traffic"]) == 400 and all(len(v) == 40 for _, v in result.trace.extra["traffic"])
+
+
+def test_a_run_that_ends_early_still_gives_a_valid_recording(tmp_path):
+    path = tmp_path / "unstable.rrd"
+    out = run_dobdrive("run", "--params", "table1", "--speed-kmh", "90", "--controller", "pd", "--json",
+                       "--rerun", str(path), check=True)
+    summary = json.loads(out.stdout)
+    assert summary["stable"] is False
+    verify(path)
+    t, _ = read_signal(path, "lateral_deviation_m", "pd")
+    assert len(t) == summary["steps"] < 6000
+
+
+@pytest.mark.sumo
+def test_ctrl_c_flushes_the_recording(tmp_path):
+    path = tmp_path / "interrupted.rrd"
+    exe = shutil.which("dobdrive")
+    cmd = [exe] if exe else [sys.executable, "-m", "scenarios.cli"]
+    proc = subprocess.Popen(cmd + ["run", "--scenario", "traffic-loop", "--rerun", str(path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    verify(path)
+    t, _ = read_signal(path, "lateral_deviation_m", "pd_dob")
+    assert 0 < len(t) < 30_000
+
+
+def test_bad_output_paths_and_failed_runs_never_truncate(tmp_path):
+    missing = run_dobdrive("run", "--rerun", str(tmp_path / "no" / "x.rrd"))
+    assert missing.returncode == 2 and "rerun" in missing.stderr
+    existing = tmp_path / "keep.rrd"
+    existing.write_bytes(b"precious")
+    failed = run_dobdrive("run", "--host", "sumo", "--net-dir", str(tmp_path / "nowhere"), "--rerun", str(existing))
+    assert failed.returncode == 2
+    assert existing.read_bytes() == b"precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.rrd"]  # no temporary file left behind
+    view = run_dobdrive("view", str(tmp_path / "absent.rrd"))
+    assert view.returncode == 2 and "no recording" in view.stderr
