@@ -88,6 +88,10 @@ def _build_parser() -> argparse.ArgumentParser:
     table2.set_defaults(default_host="sumo")
     table2.add_argument("--rerun", metavar="DIR", help="write one recording per corner (PD and PD+DOB side by side)")
 
+    figures = sub.add_parser("figures", help="write the paper's Figures 11-19 and Table II as PNG files")
+    figures.add_argument("--out", default="figures", help="folder (created; default: %(default)s)")
+    figures.add_argument("--host", choices=("none", "sumo"), default="none", help="simulation host (default: none)")
+
     view = sub.add_parser("view", help="open a recording in the rerun viewer")
     view.add_argument("file", help="a .rrd recording")
 
@@ -460,6 +464,21 @@ def cmd_delay_study(args) -> int:
     return 0
 
 
+def cmd_figures(args) -> int:
+    from scenarios.figures import write_figures
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"out: {args.out!r} exists and is not a folder")
+    if not out.exists():
+        check_writable(str(out), "out")
+        out.mkdir()
+    check_writable(str(out / "fig11_path.png"), "out")
+    for path in write_figures(out, host=args.host):
+        print(path)
+    return 0
+
+
 def cmd_view(args) -> int:
     path = Path(args.file)
     if not path.is_file():
@@ -470,7 +489,7 @@ def cmd_view(args) -> int:
     return subprocess.call([viewer, str(path)])
 
 
-COMMANDS = {"run": cmd_run, "view": cmd_view, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench,
+COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench,
             "delay-study": cmd_delay_study, "net": cmd_net}
 
 

@@ -100,3 +100,16 @@ def test_bad_output_paths_and_failed_runs_never_truncate(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.rrd"]  # no temporary file left behind
     view = run_dobdrive("view", str(tmp_path / "absent.rrd"))
     assert view.returncode == 2 and "no recording" in view.stderr
+
+
+def test_figures_are_written(tmp_path):
+    out = tmp_path / "figs"
+    done = run_dobdrive("figures", "--out", str(out), check=True)
+    from scenarios.figures import FIGURE_NAMES
+
+    for name in FIGURE_NAMES:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
+    assert str(out / "table2.png") in done.stdout
+    bad = run_dobdrive("figures", "--out", str(tmp_path / "a" / "b"))
+    assert bad.returncode == 2 and "out" in bad.stderr
