@@ -94,6 +94,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
     view = sub.add_parser("view", help="open a recording in the rerun viewer")
     view.add_argument("file", help="a .rrd recording")
+    view.add_argument("--png", metavar="FILE.png",
+                      help="no viewer: draw what the recording holds into a PNG (for machines without a screen)")
 
     net = sub.add_parser("net", help="the SUMO network")
     net_sub = net.add_subparsers(dest="net_command", required=True, parser_class=_Parser)
@@ -483,6 +485,11 @@ def cmd_view(args) -> int:
     path = Path(args.file)
     if not path.is_file():
         raise ScenarioError(f"file: no recording at {args.file!r}")
+    if args.png:
+        from scenarios.recording import render_preview
+
+        print(render_preview(path, check_writable(args.png, "png")))
+        return 0
     viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     if not os.path.exists(viewer):
         raise ScenarioError("view: the rerun viewer is not installed (pip install rerun-sdk)")

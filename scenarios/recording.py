@@ -232,3 +232,83 @@ def entity_paths(path) -> set[str]:
     import rerun.chunk as rrc
 
     return {chunk.entity_path for chunk in rrc.RrdReader(str(path)).stream()}
+
+
+def render_preview(path, png_path, window_s: float = 60.0) -> Path:
+    """A PNG of what a recording holds, read back from the .rrd (for machines without a screen).
+
+    Left: the top-down world (lane edges, zones, every run's trail, the other
+    vehicles at the last sample); right: the lateral deviation and steering of
+    every run.  This is matplotlib drawing the recording's data, not the viewer.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import rerun.chunk as rrc
+
+    strips: dict[str, list] = {}
+    points: dict[str, list] = {}
+    labels: dict[str, str] = {}
+    for chunk in rrc.RrdReader(str(path)).stream():
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if "LineStrips2D:strips" in names:
+            for row in batch.column(names.index("LineStrips2D:strips")).to_pylist():
+                strips.setdefault(chunk.entity_path, []).extend(row or [])
+            if "LineStrips2D:labels" in names:
+                value = batch.column(names.index("LineStrips2D:labels")).to_pylist()[0]
+                if value:
+                    labels[chunk.entity_path] = value[0]
+        if "Points2D:positions" in names:
+            rows = batch.column(names.index("Points2D:positions")).to_pylist()
+            if rows:
+                points[chunk.entity_path] = rows[-1]
+    runs = sorted({e.split("/")[3] for e in entity_paths(path) if e.startswith("/signals/lateral_deviation_m/")})
+    fig = plt.figure(figsize=(14, 6.5))
+    world = fig.add_axes([0.04, 0.08, 0.5, 0.84])
+    for entity, lines in strips.items():
+        if entity.startswith("/world/road/lane_edges"):
+            for line in lines:
+                a = np.asarray(line)
+                world.plot(a[:, 0], a[:, 1], color="0.6", linewidth=0.6)
+        elif entity.startswith("/world/zones/"):
+            for line in lines:
+                a = np.asarray(line)
+                world.plot(a[:, 0], a[:, 1], color="tab:blue", alpha=0.3, linewidth=8,
+                           label=labels.get(entity, "crosswind zone"))
+    for run in runs:
+        trail = strips.get(f"/world/{run}/trail")
+        if trail:
+            a = np.asarray(trail[-1])
+            world.plot(a[:, 0], a[:, 1], linewidth=2, label=f"{run} (last 10 s)")
+        box = strips.get(f"/world/{run}/ego")
+        if box:
+            a = np.asarray(box[-1])
+            world.fill(a[:, 0], a[:, 1], alpha=0.8)
+        others = points.get(f"/world/traffic/{run}")
+        if others:
+            a = np.asarray(others)
+            world.plot(a[:, 0], a[:, 1], "s", color="0.2", markersize=3, label="other vehicles")
+    world.set_aspect("equal")
+    world.set_xlabel("x [m]")
+    world.set_ylabel("y [m]")
+    world.set_title(f"{Path(path).name}: top-down view at the last sample")
+    world.legend(fontsize=7, loc="center")
+    for i, (signal, title) in enumerate((("lateral_deviation_m", "lateral deviation [m]"),
+                                         ("steering_rad", "steering angle [rad]"))):
+        ax = fig.add_axes([0.6, 0.56 - 0.47 * i, 0.38, 0.36])
+        for run in runs:
+            t, v = read_signal(path, signal, run)
+            keep = t >= (t.max() - window_s if len(t) else 0)
+            ax.plot(t[keep], v[keep], linewidth=1, label=run)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("sim_time [s]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    from scenarios.cli import write_atomically
+
+    png_path = Path(png_path)
+    write_atomically(png_path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
+    plt.close(fig)
+    return png_path

@@ -30,6 +30,20 @@ def simulate_siso_loop(plant_tf, controller, reference, output_disturbance, dela
     return y_out
 
 
+@pytest.fixture(scope="session", autouse=True)
+def fresh_network_cache(tmp_path_factory):
+    """Every test session builds its SUMO networks from scratch, as on a new machine."""
+    import os
+
+    previous = os.environ.get("DOBDRIVE_CACHE")
+    os.environ["DOBDRIVE_CACHE"] = str(tmp_path_factory.mktemp("dobdrive-cache"))
+    yield
+    if previous is None:
+        os.environ.pop("DOBDRIVE_CACHE", None)
+    else:
+        os.environ["DOBDRIVE_CACHE"] = previous
+
+
 @pytest.fixture
 def siso_loop():
     """The SISO loop harness as a fixture."""

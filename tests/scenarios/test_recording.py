@@ -102,6 +102,14 @@ def test_bad_output_paths_and_failed_runs_never_truncate(tmp_path):
     assert view.returncode == 2 and "no recording" in view.stderr
 
 
+def test_view_png_draws_a_recording(tmp_path):
+    path = tmp_path / "r.rrd"
+    run_dobdrive("run", "--scenario", "paper-crosswind", "--controller", "pd", "pd+dob", "--rerun", str(path), check=True)
+    png = tmp_path / "r.png"
+    run_dobdrive("view", str(path), "--png", str(png), check=True)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
 def test_figures_are_written(tmp_path):
     out = tmp_path / "figs"
     done = run_dobdrive("figures", "--out", str(out), check=True)
