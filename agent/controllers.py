@@ -38,10 +38,30 @@ class PDGains:
         return DiscreteTF.from_coefficients((self.kp + kd_eff, -kd_eff), (1.0, 0.0), dt)
 
 
+class FilterSchedule:
+    """Precomputed coefficient sets of one filter, one per speed cell (gain scheduling without expm in the loop)."""
+
+    def __init__(self, grid, digital_filter: DigitalFilter, transfer_functions) -> None:
+        self.grid = grid
+        self.filter = digital_filter
+        self.transfer_functions = list(transfer_functions)
+        self.cell = -1
+
+    def apply(self, speed_mps: float) -> bool:
+        """Switch to the speed cell of ``speed_mps``; True if the cell changed."""
+        cell = self.grid.index(speed_mps)
+        if cell == self.cell:
+            return False
+        self.filter.retune(self.transfer_functions[cell])
+        self.cell = cell
+        return True
+
+
 class Controller:
     """What the loop needs of a controller: ``reset``, ``step`` and the warm-start hooks."""
 
     name = "controller"
+    _schedules: tuple = ()
     estimate = 0.0  # the observer's estimate (0 without an observer)
     delay_estimate_s = 0.0  # the controller's estimate of the round-trip delay [s] (0: it does not estimate)
 
@@ -58,7 +78,9 @@ class Controller:
         """Undo what :meth:`warm_start` changed for the warm-up (nothing by default)."""
 
     def schedule_speed(self, speed_mps: float) -> None:
-        """Adapt to the measured speed (no-op for controllers with a fixed design)."""
+        """Adapt to the measured speed: apply the filter schedules (none for a fixed design)."""
+        for schedule in self._schedules:
+            schedule.apply(speed_mps)
 
     def step(self, lateral_deviation_m: float, reference_m: float = 0.0, arc_length_m: float = 0.0) -> float:
         """Steering command [rad]."""
@@ -115,21 +137,10 @@ class DOBController(Controller):
         self._q_over_gn = DigitalFilter(q_filter / nominal)
         self._q_u = DigitalFilter(q_filter)
         self.estimate = 0.0
-        self._schedule = None
 
     def set_schedule(self, grid, nominals) -> None:
         """Schedule the nominal model on speed: ``nominals[i]`` is G_n(z) at ``grid.speeds[i]`` (precomputed)."""
-        self._schedule = (grid, [self.q_filter / gn for gn in nominals], -1)
-
-    def schedule_speed(self, speed_mps: float) -> None:
-        """Use the precomputed nominal model of the current speed cell."""
-        if self._schedule is None:
-            return
-        grid, filters, current = self._schedule
-        cell = grid.index(speed_mps)
-        if cell != current:
-            self._q_over_gn.retune(filters[cell])
-            self._schedule = (grid, filters, cell)
+        self._schedules = (FilterSchedule(grid, self._q_over_gn, [self.q_filter / gn for gn in nominals]),)
 
     def reset(self) -> None:
         """Back to rest."""
@@ -171,21 +182,10 @@ class CDOBController(Controller):
         self._q_y = DigitalFilter(q_filter)
         self._q_gn_u = DigitalFilter(q_gn)
         self.estimate = 0.0
-        self._schedule = None
 
     def set_schedule(self, grid, nominals) -> None:
         """Schedule the nominal model on speed: ``nominals[i]`` is G_n(z) at ``grid.speeds[i]`` (precomputed)."""
-        self._schedule = (grid, [self.q_filter * gn for gn in nominals], -1)
-
-    def schedule_speed(self, speed_mps: float) -> None:
-        """Use the precomputed nominal model of the current speed cell."""
-        if self._schedule is None:
-            return
-        grid, filters, current = self._schedule
-        cell = grid.index(speed_mps)
-        if cell != current:
-            self._q_gn_u.retune(filters[cell])
-            self._schedule = (grid, filters, cell)
+        self._schedules = (FilterSchedule(grid, self._q_gn_u, [self.q_filter * gn for gn in nominals]),)
 
     def reset(self) -> None:
         """Back to rest."""

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.controllers import Controller
+from agent.controllers import Controller, FilterSchedule
 from agent.discretize import DiscreteTF, q_cdob_z, zoh_state_space, zoh_tf
 from agent.filters import DigitalFilter
 from agent.model import path_frame_matrices
@@ -52,6 +52,7 @@ from agent.params import VehicleParams
 
 DELAY_PROFILES = ("constant", "random", "triangle")
 ROAD_POWER_SMOOTHING = 1e-3  # per-sample smoothing of the road regressor's power
+STEADY_SPEED_SAMPLES = 500  # theta is learned only after this many samples in one speed cell
 
 
 def q_lowpass_z(bandwidth_rps: float, dt: float) -> DiscreteTF:
@@ -227,6 +228,7 @@ class DelayIdentifier:
         self.initial_steps = int(initial_steps)
         self._inverse = q_cdob_z(dt) / nominal
         self.lag_steps = self._model_lag()
+        self._recover = DigitalFilter(self._inverse)
         self.reset()
 
     def _model_lag(self) -> int:
@@ -252,13 +254,14 @@ class DelayIdentifier:
         self._chunk = [float(v) for v in self._rng.choice((-1.0, 1.0), size=4096)]
         self._chunk_index = 0
         self._signs = [0.0] * len(self.SHAPE)
-        self._recover = DigitalFilter(self._inverse)
+        self._recover.reset()
         span = self.max_delay_steps + self.BLOCK
         self._dither_history = [0.0] * span
         self._v_block: list[float] = []
         self._correlation = np.zeros(self.max_delay_steps + 1)
         self._energy = 0.0
         self.estimate_steps = self.initial_steps
+        self.converged = False  # True once there was enough dither energy for a first estimate
 
     def next_dither(self) -> float:
         """The dither sample to add to this step's command [rad]."""
@@ -297,8 +300,9 @@ class DelayIdentifier:
             peak = int(np.argmax(correlation))
             current = min(self.estimate_steps + self.lag_steps, n_max)
             # hysteresis: move only to a clearly better lag (noise must not make the estimate jump)
-            if correlation[current] <= 0.0 or correlation[peak] > self.HYSTERESIS * correlation[current]:
+            if not self.converged or correlation[current] <= 0.0 or correlation[peak] > self.HYSTERESIS * correlation[current]:
                 self.estimate_steps = min(max(peak - self.lag_steps, 0), n_max)
+            self.converged = True
 
 
 class PreviewDOBController(Controller):
@@ -346,19 +350,27 @@ class PreviewDOBController(Controller):
         self.identifier = DelayIdentifier(self.nominal, dt, **(identifier_kwargs or {}))
         if self.identifier.max_delay_steps >= self.HISTORY:
             raise ValueError("pd+pdob: identification range exceeds the command history")
+        self._q_over_gn = DigitalFilter(self._q_over_gn_tf)
+        self._q_u = DigitalFilter(self._q_tf)
+        self._ff_preview = DigitalFilter(self.road_inverse)
+        self._ff_now = DigitalFilter(self.road_inverse)
+        self._q_road = DigitalFilter(self._q_tf)
         self.reset()
 
     def reset(self) -> None:
         """Back to rest (the command history is zero)."""
         self._last_error = 0.0
-        self._q_over_gn = DigitalFilter(self._q_over_gn_tf)
-        self._q_u = DigitalFilter(self._q_tf)
-        self._ff_preview = DigitalFilter(self.road_inverse)
-        self._ff_now = DigitalFilter(self.road_inverse)
+        for filt in (self._q_over_gn, self._q_u, self._q_road):
+            filt.reset()
+        # the road inversion starts settled on the curvature at the start (arc length 0): a curvature
+        # step through the exact inversion F would be an impulse-like steering command
+        rho_start = self.road.at(0.0)
+        self._ff_preview.reset(rho_start)
+        self._ff_now.reset(rho_start)
         self.identifier.reset()
-        self._q_road = DigitalFilter(self._q_tf)
         self._road_power = 1e-12
         self.road_gain_correction = 0.0
+        self._steady_samples = STEADY_SPEED_SAMPLES
         self._history = [0.0] * self.HISTORY
         self._index = 0
         self.estimate = 0.0
@@ -366,32 +378,27 @@ class PreviewDOBController(Controller):
 
     def set_schedule(self, grid) -> None:
         """Precompute the speed-dependent models for every cell of ``grid`` (set-up only)."""
-        cells = []
-        for v in grid.speeds:
-            gn, road = road_models(self.params, v, self.params.nominal_mass_kg, self.dt)
-            cells.append((v, self._q_tf / gn, road, q_cdob_z(self.dt) / gn))
-        self._schedule = (grid, cells, -1)
-
-    _schedule = None
+        models = [road_models(self.params, v, self.params.nominal_mass_kg, self.dt) for v in grid.speeds]
+        self._grid_speeds = list(grid.speeds)
+        self._schedules = (
+            FilterSchedule(grid, self._q_over_gn, [self._q_tf / gn for gn, _ in models]),
+            FilterSchedule(grid, self._ff_preview, [road for _, road in models]),
+            FilterSchedule(grid, self._ff_now, [road for _, road in models]),
+            FilterSchedule(grid, self.identifier._recover, [q_cdob_z(self.dt) / gn for gn, _ in models]),
+        )
 
     def schedule_speed(self, speed_mps: float) -> None:
-        """Measured speed: preview distance and PD gains follow it; the models switch per speed cell."""
-        if self._schedule is None:
+        """Measured speed: the models switch per speed cell; preview distance and PD gains follow."""
+        if not self._schedules:
             return
-        grid, cells, current = self._schedule
-        cell = grid.index(speed_mps)
-        if cell == current:
-            return
-        v, q_over_gn, road, recover = cells[cell]
-        scale = (self.speed_mps / v) ** 2
-        self._kp *= scale
-        self._kd *= scale
-        self.speed_mps = v
-        self._q_over_gn.retune(q_over_gn)
-        self._ff_preview.retune(road)
-        self._ff_now.retune(road)
-        self.identifier._recover.retune(recover)
-        self._schedule = (grid, cells, cell)
+        changed = [schedule.apply(speed_mps) for schedule in self._schedules]
+        self._steady_samples = 0 if any(changed) else self._steady_samples + 1
+        if any(changed):
+            v = self._grid_speeds[self._schedules[0].cell]
+            scale = (self.speed_mps / v) ** 2
+            self._kp *= scale
+            self._kd *= scale
+            self.speed_mps = v
 
     def warm_start(self, steering_rad: float, curvature_1pm: float, start_m: float = 0.0) -> None:
         """Prepare a steady-state start on an arc of constant curvature ending at ``start_m``.
@@ -402,6 +409,9 @@ class PreviewDOBController(Controller):
         before the recording begins).
         """
         self.reset()
+        # on the warm-up arc the DOB acts from the first sample: the warm-up is long enough to
+        # settle it (from rest it waits for the first delay estimate)
+        self.identifier.converged = True
         self._history = [float(steering_rad)] * self.HISTORY
         self._ff_preview.reset(curvature_1pm)
         self._ff_now.reset(curvature_1pm)
@@ -430,11 +440,12 @@ class PreviewDOBController(Controller):
         road_now = self._ff_now.step(rho_now) + theta * rho_now
         # DOB on the delayed model G_n z^-n_hat, the known road effect removed
         q_y = self._q_over_gn.step(lateral_deviation_m)
-        d_hat = q_y - self._q_u.output()
+        # the DOB acts once the delay is known: with a wrong delay model it would fight the car
+        d_hat = q_y - self._q_u.output() if self.identifier.converged else 0.0
         # learn the static error of the road model (mass, friction): d^ ~ theta_err Q rho
         q_rho = self._q_road.step(rho_now)
         self._road_power += ROAD_POWER_SMOOTHING * (q_rho * q_rho - self._road_power)
-        if self.learn_rate:
+        if self.learn_rate and self._steady_samples >= STEADY_SPEED_SAMPLES:
             self.road_gain_correction = theta + self.learn_rate * self.dt * d_hat * q_rho / self._road_power
         u = u_fb + u_ff - d_hat + dither
         history = self._history

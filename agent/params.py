@@ -13,7 +13,7 @@ Two parameter sets are shipped (see ``NOTES.md`` section 2 and the README):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 KMH_PER_MPS = 3.6
@@ -57,17 +57,11 @@ TABLE1 = VehicleParams(
     nominal_friction=1.0,
 )
 
-EQ21 = VehicleParams(
+EQ21 = replace(
+    TABLE1,
     name="eq21",
-    yaw_inertia_kgm2=3728.0,
-    cornering_stiffness_front_npr=190_000.0,
+    cornering_stiffness_front_npr=190_000.0,  # the set behind eq. 21 (NOTES.md s. 2)
     cornering_stiffness_rear_npr=500_000.0,
-    cg_to_front_axle_m=1.3008,
-    cg_to_rear_axle_m=1.5453,
-    preview_distance_m=2.0,
-    nominal_mass_kg=2000.0,
-    nominal_speed_kmh=60.0,
-    nominal_friction=1.0,
 )
 
 PARAM_SETS: dict[str, VehicleParams] = {"eq21": EQ21, "table1": TABLE1}
