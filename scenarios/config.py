@@ -152,7 +152,7 @@ class Scenario:
     delay_seed: float = 0  # seed of the random delay profile
     pdob_kp: float = 0.004  # pd+pdob: slow PD proportional gain at 60 km/h [rad/m]
     pdob_kd: float = 0.012  # pd+pdob: slow PD derivative gain at 60 km/h [rad s/m]
-    dither_rad: float = 1e-3  # pd+pdob: identification dither amplitude [rad]
+    dither_rad: float = 3e-3  # pd+pdob: identification dither amplitude [rad]
     pdob_q_bandwidth_rps: float = 4.0  # pd+pdob: DOB Q-filter bandwidth [rad/s]
     pdob_learn_rate: float = 0.05  # pd+pdob: road-gain learning rate [1/s]
     identification_max_s: float = 1.5  # pd+pdob: longest round-trip delay it looks for [s]

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -54,6 +55,7 @@ from sumo_net.builder import (
 IDM = {"time_gap_s": 1.5, "min_gap_m": 4.0, "accel_mps2": 1.5, "decel_mps2": 2.0}
 EGO_MIN_GAP_M = 2.0  # the ego vType's minGap (SUMO's leader gap excludes it)
 SLOWED_FRACTION_OF_SET_SPEED = 0.98
+LEAD_IN_S = 20.0  # steady-state start: seconds driven in the world before the recording begins
 
 
 def network_config(scenario: Scenario) -> NetworkConfig:
@@ -113,15 +115,22 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
     actuator = make_actuator_delay(scenario)
     sensor = DelayLine(scenario.sensor_delay_steps)
 
-    # start state (path frame), as without SUMO
+    path = EllipsePath(scenario.semi_axis_x_m, scenario.semi_axis_y_m)
+    # start state (path frame), as without SUMO; a steady-state start also drives the
+    # last LEAD_IN_S before the start point in the world (not recorded), so that the
+    # hand-over from the warm-up model to the world has settled at t = 0
+    lead = int(round(LEAD_IN_S / dt)) if scenario.start == "steady-state" else 0
+    s_start = -lead * dt * scenario.speed_mps
     if scenario.start == "steady-state":
-        path_state, start_note = _steady_start(setup, actuator, sensor)
+        lead_setup = replace(setup, arc_length_m=np.array([s_start]),
+                             curvature_1pm=np.asarray(path.curvature_at(np.array([s_start]))))
+        path_state, start_note = _steady_start(lead_setup, actuator, sensor)
+        start_note += f", then {LEAD_IN_S:g} s in the world before t = 0"
     else:
         controller.reset()
         path_state, start_note = (0.0, 0.0, 0.0, 0.0), "rest"
     beta0, r0, dpsi0, y0 = (float(v) for v in path_state)
 
-    path = EllipsePath(scenario.semi_axis_x_m, scenario.semi_axis_y_m)
     road = CurvatureTable(path, spacing_m=0.01)
     ego_lane = int(scenario.ego_lane)
     track = PolylineTrack(ego_lane_polyline(files.net, ego_lane))
@@ -137,7 +146,7 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
 
     # initial CG pose from the path-frame state: e = y - l_s sin(dpsi)
     e0 = y0 - ls * math.sin(dpsi0)
-    x0, yy0, tangent0 = track.pose_at(origin_s, e0)
+    x0, yy0, tangent0 = track.pose_at(origin_s + s_start, e0)
     heading0 = tangent0 + dpsi0
     if plant_kind == "nonlinear":
         plant = GlobalSingleTrack(params, scenario.mass_kg, grid, dt, scenario.wind_arm_m, scenario.friction)
@@ -151,7 +160,11 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
     adapter = SumoAdapter(files.config, sublane_resolution_m=scenario.sublane_resolution_m or None)
     adapter.start()
     try:
-        adapter.add_ego(EGO_ROUTE_ID, ego_lane, 0.0 + cg_to_front + 0.5, set_speed)
+        start_on_track = (origin_s + s_start) % lap
+        edge_length = lap / config.edges
+        edge = min(int(start_on_track // edge_length), config.edges - 1)
+        depart = min(max(start_on_track - edge * edge_length + cg_to_front, 1.0), edge_length - 1.0)
+        adapter.add_ego(EGO_ROUTE_ID if edge == 0 else f"{EGO_ROUTE_ID}{edge}", ego_lane, depart, set_speed)
         zones = ZoneSet([{"id": p["id"], "shape": p["shape"], "force_n": float(p["params"]["force_n"] or 0.0)}
                          for p in adapter.polygons("crosswind")])
         if len(zones) != len(scenario.crosswind):
@@ -173,10 +186,11 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         teleports = 0
         slowed = 0
         speed = set_speed
-        s_linear = 0.0  # arc length of the CG for the linear plant
+        s_linear = s_start  # arc length of the CG for the linear plant
         t_loop = time.perf_counter()
         try:
-            for k in range(steps):
+            for step in range(lead + steps):
+                k = step - lead  # sample index of the recording (negative during the lead-in)
                 # 1. measure
                 front_x, front_y, angle_deg, lane_id, (leader_id, leader_gap) = adapter.ego()
                 heading = sumo_deg_to_heading(angle_deg)
@@ -186,7 +200,7 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
                 y_meas = lateral + ls * math.sin(dpsi)
                 s_meas = (s_track - origin_s) % lap
                 if not (abs(y_meas) <= limit and math.isfinite(y_meas)):
-                    unstable_at = k * dt
+                    unstable_at = max(k, 0) * dt
                     break
                 if lane_id == "":
                     event = f"left the road at t = {k * dt:.2f} s, (x, y) = ({cg_x:.1f}, {cg_y:.1f}) m"
@@ -205,7 +219,7 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
                 else:
                     accel = idm_acceleration(speed, set_speed, None, 0.0)
                 next_speed = max(0.0, speed + accel * dt)
-                if speed < SLOWED_FRACTION_OF_SET_SPEED * set_speed:
+                if k >= 0 and speed < SLOWED_FRACTION_OF_SET_SPEED * set_speed:
                     slowed += 1
                 # 3. integrate
                 if plant_kind == "nonlinear":
@@ -228,6 +242,9 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
                 collisions += collided
                 teleports += teleported
                 # 6. record
+                if k < 0:
+                    speed = next_speed
+                    continue
                 y_log.append(y_meas)
                 u_log.append(steering)
                 cmd_log.append(command)
