@@ -34,7 +34,6 @@ from agent.path import EllipsePath
 from agent.sim import LoopTrace
 from agent.sumo_adapter import (
     SumoAdapter,
-    SumoError,
     cg_to_front_bumper,
     front_bumper_to_cg,
     heading_to_sumo_deg,
@@ -175,7 +174,7 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         adapter.set_ego_speed(set_speed)
 
         y_log, u_log, cmd_log, est_log, dly_log = [], [], [], [], []
-        s_log, v_log, rho_log, wind_log, xs_log, ys_log, hd_log, r_log = [], [], [], [], [], [], [], []
+        s_log, v_log, wind_log, xs_log, ys_log, hd_log, r_log = [], [], [], [], [], [], []
         traffic_log = []
         if traffic_every:
             adapter.subscribe_traffic(radius_m=10_000.0)

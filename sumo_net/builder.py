@@ -382,7 +382,7 @@ def read_network(folder: str | os.PathLike, expect: NetworkConfig | None = None)
     folder = Path(folder)
     files = {name: folder / name for name in ("ellipse.net.xml", "ellipse.rou.xml", "crosswind.add.xml",
                                                "ellipse.sumocfg", "build.json")}
-    for name, path in files.items():
+    for path in files.values():
         if not path.is_file():
             raise NetworkError(f"network: {path} is missing (rebuild with: dobdrive net build --out {folder})")
     try:

@@ -81,3 +81,21 @@ def test_stale_and_broken_networks_are_refused(built, tmp_path):
         read_network(tmp_path)
     with pytest.raises(NetworkError, match="ego_lane"):
         NetworkConfig(lanes=2, ego_lane=2)
+
+
+def test_missing_netconvert_is_a_clear_error(monkeypatch, tmp_path):
+    import sumolib
+
+    monkeypatch.setattr(sumolib, "checkBinary", lambda name: str(tmp_path / "no-such-netconvert"))
+    with pytest.raises(NetworkError, match="netconvert: not found"):
+        build_network(tmp_path / "net", NetworkConfig())
+
+
+def test_cli_lane_that_does_not_exist(tmp_path):
+    from conftest import run_dobdrive
+
+    scenario = tmp_path / "bad-lane.toml"
+    scenario.write_text('name = "bad-lane"\n[simulation]\nhost = "sumo"\n[traffic]\nlanes = 2\nego_lane = 3\n')
+    out = run_dobdrive("run", "--scenario", str(scenario))
+    assert out.returncode == 2 and "ego_lane" in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
