@@ -417,10 +417,16 @@ def check_writable(path_text: str, field: str) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise ScenarioError(f"{field}: folder {str(folder)!r} does not exist")
-    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ScenarioError(f"{field}: cannot write {path_text!r} (permission denied)")
     if path.is_dir():
         raise ScenarioError(f"{field}: {path_text!r} is a folder, not a file")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ScenarioError(f"{field}: cannot write {path_text!r} (permission denied)")
+    try:  # the temporary file the result will be written to, then renamed
+        handle, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=folder)
+        os.close(handle)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ScenarioError(f"{field}: cannot write in {str(folder)!r} ({exc.strerror})") from None
     return path
 
 
@@ -485,6 +491,10 @@ def cmd_view(args) -> int:
     path = Path(args.file)
     if not path.is_file():
         raise ScenarioError(f"file: no recording at {args.file!r}")
+    with open(path, "rb") as handle:
+        magic = handle.read(4)
+    if magic[:3] != b"RRF":
+        raise ScenarioError(f"file: {args.file!r} is not a rerun recording (.rrd)")
     if args.png:
         from scenarios.recording import render_preview
 
@@ -513,6 +523,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("dobdrive: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # an output that cannot be written, a file that cannot be read
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"dobdrive: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except BrokenPipeError:
         return 0
 

@@ -192,6 +192,9 @@ class Scenario:
         if self.path_kind == "ellipse" and self.semi_axis_x_m < self.semi_axis_y_m:
             raise ScenarioError("semi_axis_x_m: must be >= semi_axis_y_m (the x axis is the major axis)")
         object.__setattr__(self, "crosswind", tuple(self.crosswind))
+        for index, zone in enumerate(self.crosswind):
+            _check_float(f"crosswind[{index}].force_n", zone.force_n, -1e5, 1e5, False, "N")
+            _check_float(f"crosswind[{index}].start_m", zone.start_m, 0.0, 1e6, False, "m")
         object.__setattr__(self, "cases", tuple(self.cases))
 
     # -- derived quantities -------------------------------------------------

@@ -89,3 +89,20 @@ def test_examples_run_as_they_are(script, tmp_path):
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip()
+
+
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (("run", "--rerun", "/proc/dobdrive-test.rrd"), "rerun"),
+        (("net", "build", "--out", "/proc/dobdrive-net"), "out"),
+        (("figures", "--out", "/proc/dobdrive-figures"), "out"),
+        (("delay-study", "--plot", "/proc/dobdrive.png"), "plot"),
+        (("view", "/etc/hostname"), "not a rerun recording"),
+        (("run", "--scenario", "paper-crosswind", "--wind-n", "1e9"), "force_n"),
+    ],
+)
+def test_unwritable_outputs_and_bad_files_fail_before_running(args, field):
+    out = dobdrive(*args)
+    assert out.returncode == 2 and out.stdout == ""
+    assert len(out.stderr.strip().splitlines()) == 1 and field in out.stderr and "Traceback" not in out.stderr
