@@ -173,7 +173,7 @@ class CaseResult:
         return f"{head}: RMS {s['rms_lateral_m']:.4f} m, max {s['max_lateral_m']:.4f} m"
 
 
-def _steady_start(setup: CaseSetup, actuator, sensor: DelayLine):
+def steady_start(setup: CaseSetup, actuator, sensor: DelayLine):
     """Warm the loop up on a constant-curvature arc; return the plant state to start from.
 
     The vehicle starts in steady cornering for the start curvature (on the path),
@@ -249,7 +249,7 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
     initial_state = None
     start_note = "rest"
     if scenario.start == "steady-state":
-        initial_state, start_note = _steady_start(setup, actuator, sensor)
+        initial_state, start_note = steady_start(setup, actuator, sensor)
     else:
         setup.controller.reset()
     trace = run_closed_loop(

@@ -94,7 +94,7 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
     samples (for recordings), in ``trace.extra["traffic"]``.  Ctrl-C ends the
     run cleanly: the samples so far are returned with the event "interrupted".
     """
-    from scenarios.api import CaseResult, _steady_start, build_case, make_actuator_delay, schedule_controller
+    from scenarios.api import CaseResult, steady_start, build_case, make_actuator_delay, schedule_controller
 
     wall0 = time.perf_counter()
     plant_kind = plant_kind or scenario.plant
@@ -123,7 +123,7 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
     if scenario.start == "steady-state":
         lead_setup = replace(setup, arc_length_m=np.array([s_start]),
                              curvature_1pm=np.asarray(path.curvature_at(np.array([s_start]))))
-        path_state, start_note = _steady_start(lead_setup, actuator, sensor)
+        path_state, start_note = steady_start(lead_setup, actuator, sensor)
         start_note += f", then {LEAD_IN_S:g} s in the world before t = 0"
     else:
         controller.reset()
