@@ -47,7 +47,7 @@ import numpy as np
 from agent.controllers import Controller, FilterSchedule
 from agent.discretize import DiscreteTF, q_cdob_z, zoh_state_space, zoh_tf
 from agent.filters import DigitalFilter
-from agent.model import path_frame_matrices
+from agent.model import DEVIATION_OUTPUT, path_frame_matrices, siso_numerator
 from agent.params import VehicleParams
 
 DELAY_PROFILES = ("constant", "random", "triangle")
@@ -178,15 +178,10 @@ def road_models(params: VehicleParams, speed_mps: float, mass_kg: float, dt: flo
     """
     a_matrix, b_matrix = path_frame_matrices(params, speed_mps, mass_kg)
     ad, bd = zoh_state_space(a_matrix, b_matrix, dt)
-    c_row = np.array([0.0, 0.0, 0.0, 1.0])
     den = np.real(np.poly(ad))
-    nums = []
-    for col in (0, 1):
-        b = bd[:, col]
-        num = np.real(np.poly(ad - np.outer(b, c_row))) - den  # c adj(zI - A) b
-        nums.append(num)
-    gn = DiscreteTF.from_coefficients(nums[0], den, dt)
-    road = DiscreteTF.from_coefficients(nums[1], nums[0], dt)
+    steering_num, road_num = (siso_numerator(ad, bd[:, col], DEVIATION_OUTPUT) for col in (0, 1))
+    gn = DiscreteTF.from_coefficients(steering_num, den, dt)
+    road = DiscreteTF.from_coefficients(road_num, steering_num, dt)
     return gn, road
 
 

@@ -101,6 +101,18 @@ def path_frame_matrices(
     return a_matrix, b_matrix
 
 
+DEVIATION_OUTPUT = np.array([0.0, 0.0, 0.0, 1.0])  # y = x[3]
+
+
+def siso_numerator(a_matrix: np.ndarray, b_col: np.ndarray, c_row: np.ndarray) -> np.ndarray:
+    """Numerator of c (sI - A)^-1 b over det(sI - A), by the adjugate identity
+    c adj(sI - A) b = det(sI - A + b c) - det(sI - A); descending powers, same length as np.poly(A).
+
+    Works for a continuous A (in s) and a discrete Ad (in z) alike.
+    """
+    return np.real(np.poly(a_matrix - np.outer(b_col, c_row))) - np.real(np.poly(a_matrix))
+
+
 def steering_to_deviation_tf(
     params: VehicleParams, speed_mps: float, virtual_mass_kg: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -110,11 +122,8 @@ def steering_to_deviation_tf(
     the paper's eq. (21) with the s^4 coefficient corrected (NOTES.md section 2).
     """
     a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg)
-    b_col = b_matrix[:, 0]
     den = np.poly(a_matrix)
-    # Numerator via the adjugate identity num(s) = det(sI - A + b c) - det(sI - A).
-    c_row = np.array([0.0, 0.0, 0.0, 1.0])
-    num = np.poly(a_matrix - np.outer(b_col, c_row)) - den
+    num = siso_numerator(a_matrix, b_matrix[:, 0], DEVIATION_OUTPUT)
     num = np.trim_zeros(np.where(np.abs(num) < 1e-9 * np.max(np.abs(num)), 0.0, num), "f")
     den = np.where(np.abs(den) < 1e-12 * np.max(np.abs(den)), 0.0, den)
     return num, den

@@ -204,15 +204,16 @@ def steady_start(setup: CaseSetup, actuator, sensor: DelayLine):
     )
     second = int(round(1.0 / dt))
     y = warm.lateral_deviation_m
-    settled = abs(np.mean(y[-second:]) - np.mean(y[-2 * second:-second])) < WARMUP_SETTLED_M
-    if not warm.stable:
+    if warm.stable:
+        settled = abs(np.mean(y[-second:]) - np.mean(y[-2 * second:-second])) < WARMUP_SETTLED_M
+        start = warm.final_state, "steady state (settled)" if settled else f"after a {WARMUP_S:g} s warm-up (still settling)"
+    else:
         fresh()
+        start = tuple(state), f"open-loop steady state (the warm-up diverged at t = {warm.unstable_at_s:.2f} s)"
     setup.controller.end_warm_start()
     if hasattr(actuator, "rewind"):
         actuator.rewind()
-    if not warm.stable:
-        return tuple(state), f"open-loop steady state (the warm-up diverged at t = {warm.unstable_at_s:.2f} s)"
-    return warm.final_state, "steady state (settled)" if settled else f"after a {WARMUP_S:g} s warm-up (still settling)"
+    return start
 
 
 def run_case(scenario: Scenario, controller: str | None = None, reference_m=None, net_dir=None,
@@ -258,12 +259,26 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         divergence_limit_m=scenario.divergence_limit_m, initial_state=initial_state,
         arc_length_m=setup.arc_length_m,
     )
-    wall = time.perf_counter() - wall0
+    summary = summarise(
+        scenario, setup.controller_name, trace, start_note=start_note, wall_s=time.perf_counter() - wall0,
+        host="none", plant="linear", wind_force_n=setup.wind_force_n, unstable_at_s=trace.unstable_at_s,
+        event=trace.extra.get("event"),
+    )
+    return CaseResult(scenario, setup.controller_name, trace, setup.arc_length_m[: trace.steps], summary)
+
+
+def summarise(scenario: Scenario, controller_name: str, trace: LoopTrace, *, start_note: str, wall_s: float,
+              host: str, plant: str, wind_force_n, unstable_at_s, event, **extra) -> dict:
+    """The summary of a run, the same keys for every runner (``extra`` adds host-specific ones).
+
+    RMS and maximum are None when the run was not stable: a table never shows a NaN.
+    """
     y = trace.lateral_deviation_m
     stable = trace.stable
-    summary = {
+    wind = np.asarray(wind_force_n)
+    return {
         "scenario": scenario.name,
-        "controller": setup.controller_name,
+        "controller": controller_name,
         "params": scenario.params,
         "pd_form": scenario.pd_form,
         "speed_kmh": scenario.speed_kmh,
@@ -271,20 +286,20 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         "actuator_delay_s": scenario.actuator_delay_s,
         "delay_profile": scenario.delay_profile,
         "sensor_delay_s": scenario.sensor_delay_s,
-        "wind_n": float(np.max(np.abs(setup.wind_force_n))) if setup.wind_force_n.size else 0.0,
+        "wind_n": float(np.max(np.abs(wind))) if wind.size else 0.0,
         "start": start_note,
+        "host": host,
+        "plant": plant,
         "stable": stable,
-        "unstable_at_s": trace.unstable_at_s,
-        "rms_lateral_m": float(np.sqrt(np.mean(y * y))) if stable else None,
-        "max_lateral_m": float(np.max(np.abs(y))) if stable else None,
+        "unstable_at_s": unstable_at_s,
+        "event": event,
+        "rms_lateral_m": float(np.sqrt(np.mean(y * y))) if stable and y.size else None,
+        "max_lateral_m": float(np.max(np.abs(y))) if stable and y.size else None,
         "steps": trace.steps,
         "loop_wall_s": trace.wall_s,
-        "wall_s": wall,
-        "host": "none",
-        "plant": "linear",
-        "event": trace.extra.get("event"),
+        "wall_s": wall_s,
+        **extra,
     }
-    return CaseResult(scenario, setup.controller_name, trace, setup.arc_length_m[: trace.steps], summary)
 
 
 def run_cases(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None) -> list[CaseResult]:

@@ -35,7 +35,20 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _positive_float(name: str):
+def _non_negative_int(name: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: must be a whole number (got {text!r})") from None
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{name}: must be >= 0 (got {value})")
+        return value
+
+    return parse
+
+
+def _finite_float(name: str):
     def parse(text: str) -> float:
         try:
             value = float(text)
@@ -52,15 +65,15 @@ def _add_case_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="paper-ellipse", help="scenario name or .toml path (default: %(default)s)")
     parser.add_argument("--params", choices=("eq21", "table1"), help="vehicle parameter set (default: the scenario's, eq21)")
     parser.add_argument("--pd-form", choices=("backward", "backward-ts"), help="PD form (default: backward)")
-    parser.add_argument("--kp", type=_positive_float("kp"), help="PD proportional gain [rad/m]")
-    parser.add_argument("--kd", type=_positive_float("kd"), help="PD derivative gain")
+    parser.add_argument("--kp", type=_finite_float("kp"), help="PD proportional gain [rad/m]")
+    parser.add_argument("--kd", type=_finite_float("kd"), help="PD derivative gain")
     parser.add_argument("--nominal-model", choices=("published", "params", "scheduled"), help="observer nominal model")
-    parser.add_argument("--duration-s", type=_positive_float("duration_s"), help="simulated time [s]")
+    parser.add_argument("--duration-s", type=_finite_float("duration_s"), help="simulated time [s]")
     parser.add_argument("--host", choices=("none", "sumo"), help="simulation host (run: the scenario's; table2: sumo)")
     parser.add_argument("--plant", choices=("linear", "nonlinear"),
                         help="lateral plant (default: linear without SUMO, nonlinear with SUMO)")
-    parser.add_argument("--vehicles", type=int, help="background vehicles on the SUMO loop")
-    parser.add_argument("--sublane", type=_positive_float("sublane_resolution_m"), metavar="RES_M",
+    parser.add_argument("--vehicles", type=_non_negative_int("vehicles"), help="background vehicles on the SUMO loop")
+    parser.add_argument("--sublane", type=_finite_float("sublane_resolution_m"), metavar="RES_M",
                         help="turn on SUMO's sublane model with this lateral resolution [m]")
     parser.add_argument("--net-dir", help="a prebuilt network folder (default: built into the cache when needed)")
     parser.add_argument("--json", action="store_true", help="print JSON")
@@ -75,13 +88,13 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", choices=CONTROLLERS, nargs="+",
                      help="controller(s) (default: the scenario's); several run side by side")
     run.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording of the run(s)")
-    run.add_argument("--spatial-hz", type=_positive_float("spatial_hz"), default=20.0,
+    run.add_argument("--spatial-hz", type=_finite_float("spatial_hz"), default=20.0,
                      help="rate of the spatial data in a recording (default: %(default)s Hz)")
-    run.add_argument("--speed-kmh", type=_positive_float("speed_kmh"), help="speed V [km/h]")
-    run.add_argument("--mass-kg", type=_positive_float("mass_kg"), help="virtual mass m~ [kg]")
-    run.add_argument("--delay-s", type=_positive_float("actuator_delay_s"), help="actuator (CAN) delay [s]")
-    run.add_argument("--sensor-delay-s", type=_positive_float("sensor_delay_s"), help="sensor (CAN) delay [s]")
-    run.add_argument("--wind-n", type=_positive_float("wind_n"), help="crosswind force in every zone of the scenario [N]")
+    run.add_argument("--speed-kmh", type=_finite_float("speed_kmh"), help="speed V [km/h]")
+    run.add_argument("--mass-kg", type=_finite_float("mass_kg"), help="virtual mass m~ [kg]")
+    run.add_argument("--delay-s", type=_finite_float("actuator_delay_s"), help="actuator (CAN) delay [s]")
+    run.add_argument("--sensor-delay-s", type=_finite_float("sensor_delay_s"), help="sensor (CAN) delay [s]")
+    run.add_argument("--wind-n", type=_finite_float("wind_n"), help="crosswind force in every zone of the scenario [N]")
 
     table2 = sub.add_parser("table2", help="reproduce the paper's Table II")
     _add_case_options(table2)
@@ -102,15 +115,15 @@ def _build_parser() -> argparse.ArgumentParser:
     net_build = net_sub.add_parser("build", help="write the network, routes, zones and .sumocfg")
     net_build.add_argument("--out", default="dobdrive-net", help="folder (default: %(default)s)")
     net_build.add_argument("--scenario", default="paper-crosswind", help="scenario whose zones and traffic to build (default: %(default)s)")
-    net_build.add_argument("--vehicles", type=int, help="background vehicles")
+    net_build.add_argument("--vehicles", type=_non_negative_int("vehicles"), help="background vehicles")
     net_build.add_argument("--json", action="store_true")
 
     disc = sub.add_parser("discretize", help="print the ZOH-discretised nominal plant and Q filters")
-    disc.add_argument("--sample-time-s", type=_positive_float("sample_time_s"), default=0.01)
+    disc.add_argument("--sample-time-s", type=_finite_float("sample_time_s"), default=0.01)
     disc.add_argument("--json", action="store_true")
 
     study = sub.add_parser("delay-study", help="PD, published CDOB and pd+pdob against CAN delay (Figs. 18-19)")
-    study.add_argument("--delays", type=_positive_float("delays"), nargs="+", default=None,
+    study.add_argument("--delays", type=_finite_float("delays"), nargs="+", default=None,
                        help="actuator delays [s] (default: 0 0.1 0.2 0.3 0.5 0.7 1.0)")
     study.add_argument("--corners", choices=("all", "nominal"), default="all",
                        help="nominal corner and the four box corners, or the nominal only")
@@ -124,7 +137,7 @@ def _build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=int, default=60_000, help="samples per timed run (default: %(default)s)")
     bench.add_argument("--repeat", type=int, default=3, help="timed runs, best kept (default: %(default)s)")
     bench.add_argument("--host", choices=("none", "sumo"), default="none")
-    bench.add_argument("--vehicles", type=int, default=20, help="background vehicles for --host sumo (default: %(default)s)")
+    bench.add_argument("--vehicles", type=_non_negative_int("vehicles"), default=20, help="background vehicles for --host sumo (default: %(default)s)")
     bench.add_argument("--json", action="store_true")
     return parser
 
@@ -145,8 +158,6 @@ def _scenario_from_args(args):
         "traffic_vehicles": args.vehicles,
         "sublane_resolution_m": args.sublane,
     }
-    if args.vehicles is not None and args.vehicles < 0:
-        raise ScenarioError(f"vehicles: must be >= 0 (got {args.vehicles})")
     for attr, field_name in (("speed_kmh", "speed_kmh"), ("mass_kg", "mass_kg"),
                              ("delay_s", "actuator_delay_s"), ("sensor_delay_s", "sensor_delay_s")):
         if hasattr(args, attr):
@@ -293,8 +304,6 @@ def cmd_net(args) -> int:
 
     scenario = load_scenario(args.scenario)
     if args.vehicles is not None:
-        if args.vehicles < 0:
-            raise ScenarioError(f"vehicles: must be >= 0 (got {args.vehicles})")
         scenario = scenario.with_overrides(traffic_vehicles=args.vehicles)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -376,8 +385,6 @@ def cmd_bench(args) -> int:
     if args.steps < 1 or args.repeat < 1:
         raise ScenarioError("steps: --steps and --repeat must be >= 1")
     if args.host == "sumo":
-        if args.vehicles < 0:
-            raise ScenarioError(f"vehicles: must be >= 0 (got {args.vehicles})")
         out = _bench_sumo(args)
         if args.json:
             print(json.dumps(out))
@@ -523,12 +530,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("dobdrive: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (| head): not an error
+        return 0
     except OSError as exc:  # an output that cannot be written, a file that cannot be read
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"dobdrive: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except BrokenPipeError:
-        return 0
 
 
 if __name__ == "__main__":

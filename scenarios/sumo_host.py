@@ -94,7 +94,7 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
     samples (for recordings), in ``trace.extra["traffic"]``.  Ctrl-C ends the
     run cleanly: the samples so far are returned with the event "interrupted".
     """
-    from scenarios.api import CaseResult, steady_start, build_case, make_actuator_delay, schedule_controller
+    from scenarios.api import CaseResult, build_case, make_actuator_delay, schedule_controller, steady_start, summarise
 
     wall0 = time.perf_counter()
     plant_kind = plant_kind or scenario.plant
@@ -283,23 +283,13 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         extra={"speed_mps": np.asarray(v_log), "yaw_rate_rps": np.asarray(r_log), "traffic": traffic_log,
                "world_pose": np.asarray([xs_log, ys_log, hd_log]).reshape(3, n), "net_folder": str(files.folder)},
     )
-    y = trace.lateral_deviation_m
-    stable = unstable_at is None and event is None
-    summary = {
-        "scenario": scenario.name, "controller": setup.controller_name, "params": scenario.params,
-        "pd_form": scenario.pd_form, "speed_kmh": scenario.speed_kmh, "mass_kg": scenario.mass_kg,
-        "actuator_delay_s": scenario.actuator_delay_s, "sensor_delay_s": scenario.sensor_delay_s,
-        "delay_profile": scenario.delay_profile,
-        "wind_n": float(np.max(np.abs(trace.wind_force_n))) if n else 0.0, "start": start_note,
-        "host": "sumo", "plant": plant_kind, "background_vehicles": int(scenario.traffic_vehicles),
-        "stable": stable, "unstable_at_s": unstable_at if unstable_at is not None else (n * dt if event else None),
-        "event": event,
-        "rms_lateral_m": float(np.sqrt(np.mean(y * y))) if stable and n else None,
-        "max_lateral_m": float(np.max(np.abs(y))) if stable and n else None,
-        "steps": n, "loop_wall_s": loop_wall, "wall_s": time.perf_counter() - wall0,
-        "collisions": collisions, "teleports": teleports, "lane_violations": lane_violations,
-        "slowed_fraction": slowed / n if n else 0.0,
-        "min_speed_kmh": float(np.min(trace.extra["speed_mps"]) * 3.6) if n else None,
-        "lane_error_m": files.max_lane_error_m,
-    }
+    summary = summarise(
+        scenario, setup.controller_name, trace, start_note=start_note, wall_s=time.perf_counter() - wall0,
+        host="sumo", plant=plant_kind, wind_force_n=trace.wind_force_n,
+        unstable_at_s=unstable_at if unstable_at is not None else (n * dt if event else None), event=event,
+        background_vehicles=int(scenario.traffic_vehicles), collisions=collisions, teleports=teleports,
+        lane_violations=lane_violations, slowed_fraction=slowed / n if n else 0.0,
+        min_speed_kmh=float(np.min(trace.extra["speed_mps"]) * 3.6) if n else None,
+        lane_error_m=files.max_lane_error_m,
+    )
     return CaseResult(scenario, setup.controller_name, trace, np.asarray(s_log), summary)
