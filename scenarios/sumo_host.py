@@ -130,7 +130,6 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         path_state, start_note = (0.0, 0.0, 0.0, 0.0), "rest"
     beta0, r0, dpsi0, y0 = (float(v) for v in path_state)
 
-    road = CurvatureTable(path, spacing_m=0.01)
     ego_lane = int(scenario.ego_lane)
     track = PolylineTrack(ego_lane_polyline(files.net, ego_lane))
     origin_s = track.project(scenario.semi_axis_x_m, 0.0)[0]
@@ -151,6 +150,7 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         plant = GlobalSingleTrack(params, scenario.mass_kg, grid, dt, scenario.wind_arm_m, scenario.friction)
         plant.reset(x0, yy0, heading0, beta0, r0)
     elif plant_kind == "linear":
+        road = CurvatureTable(path, spacing_m=0.01)  # the linear plant's curvature input (only it needs one)
         plant = ScheduledPathFramePlant(params, scenario.mass_kg, grid, dt, scenario.wind_arm_m, scenario.friction)
         plant.state = [beta0, r0, dpsi0, y0]
     else:
