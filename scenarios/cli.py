@@ -101,7 +101,7 @@ def _build_parser() -> argparse.ArgumentParser:
     table2.set_defaults(default_host="sumo")
     table2.add_argument("--rerun", metavar="DIR", help="write one recording per corner (PD and PD+DOB side by side)")
 
-    figures = sub.add_parser("figures", help="write the paper's Figures 11-19 and Table II as PNG files")
+    figures = sub.add_parser("figures", help="write the paper's Figures 8-19 and Table II as PNG files")
     figures.add_argument("--out", default="figures", help="folder (created; default: %(default)s)")
     figures.add_argument("--host", choices=("none", "sumo"), default="none", help="simulation host (default: none)")
 
@@ -132,6 +132,37 @@ def _build_parser() -> argparse.ArgumentParser:
     study.add_argument("--plant", choices=("linear", "nonlinear"), help="lateral plant with --host sumo (default: nonlinear)")
     study.add_argument("--plot", help="write a PNG of RMS against delay")
     study.add_argument("--json", action="store_true")
+
+    des = sub.add_parser("design", help="robust PD design in the (kd, kp) parameter space (Section V, Figs. 8-10)")
+    des.add_argument("--params", choices=("eq21", "table1"),
+                     help="derive the plant(s) from this parameter set (default: the published G_n of eq. 21/23)")
+    des.add_argument("--pd-form", choices=("backward", "backward-ts"), default="backward", help="PD form (default: %(default)s)")
+    des.add_argument("--pm", type=_finite_float("pm"), nargs=2, metavar=("MIN", "MAX"), default=[20.0, 80.0],
+                     help="phase-margin range [deg] (default: 20 80)")
+    des.add_argument("--ws", type=_finite_float("ws"), nargs=3, metavar=("L", "H", "W"), default=[0.5, 4.0, 5.0],
+                     help="sensitivity weight (l_s, h_s, w_s [rad/s]) (default: 0.5 4 5)")
+    des.add_argument("--wt", type=_finite_float("wt"), nargs=3, metavar=("L", "H", "W"), default=[0.2, 1.8, 120.0],
+                     help="complementary-sensitivity weight (l_T, h_T, w_T [rad/s]) (default: 0.2 1.8 120)")
+    des.add_argument("--weights", choices=("analog", "tustin", "zoh"), default="analog",
+                     help="how the weights meet the digital loop (default: %(default)s, |W(jw)|)")
+    des.add_argument("--vertices", action="store_true", help="robust design: intersect the regions of the box's corners a-d")
+    des.add_argument("--box-grid", type=_non_negative_int("box_grid"), default=0, metavar="N",
+                     help="with --vertices: an N x N grid of the box instead of its corners")
+    des.add_argument("--plant-num", type=_finite_float("plant_num"), nargs="+", metavar="B",
+                     help="your own plant G(z): numerator coefficients in descending powers of z (with --plant-den)")
+    des.add_argument("--plant-den", type=_finite_float("plant_den"), nargs="+", metavar="A",
+                     help="denominator coefficients in descending powers of z")
+    des.add_argument("--point", type=_finite_float("point"), nargs=2, metavar=("KD", "KP"), default=[0.07, 0.2],
+                     help="the point to check (default: the paper's 0.07 0.2)")
+    des.add_argument("--frequencies", type=_non_negative_int("frequencies"), default=2000,
+                     help="frequency points of the sweep (default: %(default)s)")
+    des.add_argument("--kd-range", type=_finite_float("kd_range"), nargs=2, metavar=("MIN", "MAX"),
+                     help="window of the (kd, kp) plane (default: the stability region)")
+    des.add_argument("--kp-range", type=_finite_float("kp_range"), nargs=2, metavar=("MIN", "MAX"))
+    des.add_argument("--sample-time-s", type=_finite_float("sample_time_s"), default=0.01)
+    des.add_argument("--plot", metavar="FILE.png", help="draw the region (Fig. 8), the loop's Bode plot (Fig. 9) and the robust-performance plot (Fig. 10)")
+    des.add_argument("--table2", action="store_true", help="also run Table II (host none) with the suggested gains")
+    des.add_argument("--json", action="store_true")
 
     bench = sub.add_parser("bench", help="measure closed-loop steps per second")
     bench.add_argument("--steps", type=int, default=60_000, help="samples per timed run (default: %(default)s)")
@@ -297,6 +328,127 @@ def cmd_discretize(args) -> int:
     return 0
 
 
+def cmd_design(args) -> int:
+    from agent import design
+    from agent.discretize import derived_gn_z, published_gn_z
+    from agent.params import NOMINAL_POINT, PAPER_BOX, get_param_set
+
+    plot_path = check_writable(args.plot, "plot") if args.plot else None
+    dt = args.sample_time_s
+    if not dt > 0:
+        raise ScenarioError(f"sample_time_s: must be > 0 s (got {dt:g})")
+    if args.frequencies < 50:
+        raise ScenarioError(f"frequencies: need at least 50 (got {args.frequencies})")
+    if args.box_grid and not args.vertices:
+        raise ScenarioError("box_grid: only with --vertices")
+    spec = design.DesignSpec(
+        pd_form=args.pd_form, pm_range_deg=tuple(args.pm),
+        ws=design.Weight(*args.ws, kind="sensitivity"), wt=design.Weight(*args.wt, kind="complementary"),
+        n_frequencies=args.frequencies, weight_method=args.weights)
+    params_name = args.params or "eq21"
+    if args.plant_num or args.plant_den:
+        if not (args.plant_num and args.plant_den):
+            raise ScenarioError("plant_num: give --plant-num and --plant-den together")
+        if args.vertices or args.params:
+            raise ScenarioError("plant_num: a given plant excludes --params and --vertices")
+        from agent.discretize import DiscreteTF
+
+        try:
+            plant = DiscreteTF.from_coefficients(args.plant_num, args.plant_den, dt)
+        except ValueError as exc:
+            raise ScenarioError(f"plant: {exc}") from None
+        design.check_plant(plant, "plant")
+        plants = [("plant", plant)]
+        plant_label = f"given G(z) = [{' '.join(f'{c:g}' for c in args.plant_num)}] / [{' '.join(f'{c:g}' for c in args.plant_den)}]"
+    elif args.vertices:
+        plants = design.box_plants(get_param_set(params_name), PAPER_BOX, dt, args.box_grid)
+        plant_label = f"params {params_name}, " + (f"{args.box_grid} x {args.box_grid} grid of the box" if args.box_grid
+                                                  else "box vertices a-d")
+    elif args.params:
+        plants = [("nominal", derived_gn_z(get_param_set(args.params), NOMINAL_POINT.speed_kmh / 3.6,
+                                           NOMINAL_POINT.mass_kg, dt))]
+        plant_label = f"params {args.params} at 60 km/h, 2000 kg (eq. 5)"
+    else:
+        plants = [("nominal", published_gn_z(dt))]
+        plant_label = "published G_n (eq. 21, ZOH = eq. 23)"
+    window = None
+    if args.kd_range or args.kp_range:
+        if not (args.kd_range and args.kp_range):
+            raise ScenarioError("kd_range: give --kd-range and --kp-range together")
+        window = (args.kd_range[0], args.kd_range[1], args.kp_range[0], args.kp_range[1])
+    result = design.design_region(plants, spec, window)
+    kd, kp = args.point
+    point_reports = {name: design.evaluate_point(plant, kd, kp, spec).as_dict() for name, plant in plants}
+    inside = {c: result.region(c).contains(design.shapely_point(kd, kp))
+              for c in ("stable", "phase_margin", "mixed_sensitivity", "admissible")}
+    suggested, meets = design.suggestion(result)
+    suggested_reports = ({name: design.evaluate_point(plant, *suggested, spec).as_dict() for name, plant in plants}
+                         if suggested else {})
+    out = {
+        "plants": plant_label, "pd_form": spec.pd_form, "pm_range_deg": list(spec.pm_range_deg),
+        "ws": list(spec.ws.as_tuple()), "wt": list(spec.wt.as_tuple()), "weight_method": spec.weight_method,
+        "frequencies": spec.n_frequencies, "window": [float(v) for v in result.window],
+        "kd_unit": "rad s/m" if spec.pd_form == "backward-ts" else "rad/m",
+        "areas": {c: float(result.region(c).area) for c in ("stable", "phase_margin", "mixed_sensitivity", "admissible")},
+        "admissible_boundary": design.polylines(result.admissible),
+        "point": {"kd": kd, "kp": kp, "inside": inside, "per_plant": point_reports},
+        "suggested": ({"kd": suggested[0], "kp": suggested[1], "meets": meets, "per_plant": suggested_reports}
+                      if suggested else None),
+        "elapsed_s": result.elapsed_s,
+    }
+    if args.table2 and suggested:
+        from scenarios.api import table2_rows
+        from scenarios.config import load_scenario
+
+        scenario = load_scenario("paper-ellipse").with_overrides(
+            params=params_name, pd_form=spec.pd_form, kd=suggested[0], kp=suggested[1], host="none")
+        out["table2"] = table2_rows(scenario)
+    if plot_path:
+        from scenarios.figures import design_figure
+
+        design_figure(result, (kd, kp), suggested, plot_path)
+        out["plot"] = str(plot_path)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"Parameter-space PD design: {plant_label}; PD form {spec.pd_form} (kd in {out['kd_unit']})")
+    print(f"  PM in [{spec.pm_range_deg[0]:g}, {spec.pm_range_deg[1]:g}] deg; W_S (l, h, w) = {spec.ws.as_tuple()}, "
+          f"W_T = {spec.wt.as_tuple()}, {spec.weight_method} weights; {spec.n_frequencies} frequencies")
+    w = result.window
+    print(f"  window kd [{w[0]:.4g}, {w[1]:.4g}], kp [{w[2]:.4g}, {w[3]:.4g}]; region areas: "
+          + ", ".join(f"{c.replace('_', ' ')} {a:.4g}" for c, a in out["areas"].items()))
+    for ring in out["admissible_boundary"][:4]:
+        xs = [p[0] for p in ring]
+        ys = [p[1] for p in ring]
+        print(f"  admissible boundary: {len(ring)} vertices, kd [{min(xs):.4g}, {max(xs):.4g}], kp [{min(ys):.4g}, {max(ys):.4g}]")
+    if not out["admissible_boundary"]:
+        print("  admissible region: EMPTY")
+
+    def describe(reports):
+        for name, rep in reports.items():
+            pm = "none" if rep["phase_margin_deg"] is None else f"{rep['phase_margin_deg']:.1f} deg at {rep['crossover_rps']:.2f} rad/s"
+            print(f"    {name:<12} {'stable' if rep['stable'] else 'UNSTABLE':<9} PM {pm:<26} "
+                  f"max |W_S S| + |W_T T| = {rep['mixed_sensitivity_peak']:.3f} at {rep['mixed_sensitivity_peak_rps']:.2f} rad/s")
+
+    verdict = ", ".join(f"{c.replace('_', ' ')}: {'inside' if v else 'OUTSIDE'}" for c, v in inside.items())
+    print(f"  point (kd, kp) = ({kd:g}, {kp:g}): {verdict}")
+    describe(point_reports)
+    if suggested:
+        print(f"  suggested (kd, kp) = ({suggested[0]:.4g}, {suggested[1]:.4g}), farthest from the boundary; meets {meets}")
+        describe(suggested_reports)
+    else:
+        print(f"  suggested: {meets}")
+    if "table2" in out:
+        print("  Table II (paper-ellipse, host none) with the suggested gains, RMS [m]:")
+        for row in out["table2"]:
+            print(f"    {row['corner']}  PD {_cell(row['pd_rms_m'], row['pd_stable'], row['pd_unstable_at_s']):>22}"
+                  f"  PD+DOB {_cell(row['pd_dob_rms_m'], row['pd_dob_stable'], row['pd_dob_unstable_at_s']):>22}")
+    if plot_path:
+        print(f"  plot: {plot_path}")
+    print(f"  computed in {result.elapsed_s:.2f} s ({len(plants)} plant(s) x {spec.n_frequencies} frequencies)")
+    return 0
+
+
 def cmd_net(args) -> int:
     from scenarios.config import load_scenario
     from scenarios.sumo_host import network_config
@@ -408,13 +560,22 @@ def cmd_bench(args) -> int:
 
     run_table2()
     table2_wall = time.perf_counter() - t0
+    from agent import design
+    from agent.params import EQ21, PAPER_BOX
+
+    design.design_region(design.box_plants(EQ21, PAPER_BOX, 0.01), design.DesignSpec())  # imports, caches
+    design_wall = math.inf
+    for _ in range(args.repeat):
+        design_wall = min(design_wall, design.design_region(design.box_plants(EQ21, PAPER_BOX, 0.01),
+                                                            design.DesignSpec()).elapsed_s)
     out = {"controller": "pd+dob", "host": "none", "steps": args.steps, "steps_per_s": args.steps / best,
-           "table2_wall_s": table2_wall}
+           "table2_wall_s": table2_wall, "design_4_vertices_2000_frequencies_s": design_wall}
     if args.json:
         print(json.dumps(out))
     else:
         print(f"PD+DOB closed loop without SUMO: {out['steps_per_s']:,.0f} steps/s (best of {args.repeat} x {args.steps} steps)")
         print(f"dobdrive table2 (8 runs of 60 s): {table2_wall:.2f} s")
+        print(f"parameter-space design, 4 vertices x 2000 frequencies: {design_wall:.2f} s (target < 2 s)")
     return 0
 
 
@@ -514,7 +675,7 @@ def cmd_view(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench,
-            "delay-study": cmd_delay_study, "net": cmd_net}
+            "delay-study": cmd_delay_study, "net": cmd_net, "design": cmd_design}
 
 
 def main(argv=None) -> int:

@@ -1,4 +1,4 @@
-"""The paper's Figures 11-19 and Table II as PNG files (matplotlib, Agg backend).
+"""The paper's Figures 8-19 and Table II as PNG files (matplotlib, Agg backend).
 
 Plotting lives here, never in the model modules.  Each figure is written to a
 temporary file and renamed.
@@ -17,7 +17,7 @@ from scenarios.config import load_scenario
 FIGURE_NAMES = (
     "fig11_path.png", "fig12_crosswind_profile.png", "fig13_corner_a.png", "fig14_corner_b.png",
     "fig15_corner_c.png", "fig16_corner_d.png", "fig17_crosswind.png", "fig18_delay_1s.png",
-    "fig19_delays.png", "table2.png",
+    "fig19_delays.png", "table2.png", "fig08_10_design.png", "fig08_10_design_table1_box.png",
 )
 
 
@@ -153,4 +153,115 @@ def write_figures(out_dir, host: str = "none") -> list[Path]:
     fig.tight_layout()
     _save(fig, out / FIGURE_NAMES[9])
     written.append(out / FIGURE_NAMES[9])
+
+    # Figures 8-10: the parameter-space design on the published G_n, and the robust table1 design
+    from agent import design
+    from agent.discretize import published_gn_z
+    from agent.params import TABLE1
+
+    nominal = design.design_region([("nominal", published_gn_z(0.01))], design.DesignSpec())
+    design_figure(nominal, (0.07, 0.2), design.suggestion(nominal)[0], out / FIGURE_NAMES[10])
+    written.append(out / FIGURE_NAMES[10])
+    box = design.design_region(design.box_plants(TABLE1, PAPER_BOX, 0.01), design.DesignSpec())
+    suggested = design.suggestion(box)[0]
+    design_figure(box, suggested, suggested, out / FIGURE_NAMES[11])
+    written.append(out / FIGURE_NAMES[11])
     return written
+
+
+def design_figure(result, point, suggested, path: Path) -> Path:
+    """Figures 8-10 equivalents of a parameter-space design, one PNG with three panels.
+
+    Left (Fig. 8): the (kd, kp) plane with every plant's stability, phase-margin
+    and mixed-sensitivity boundaries, the admissible region filled, the checked
+    point and the suggested one.  Middle (Fig. 9): the loop's Bode plot at the
+    checked point for every plant with the phase-margin range.  Right (Fig. 10):
+    |W_S S| + |W_T T| in dB with the 0 dB line.
+    """
+    import shapely
+
+    from agent import design
+
+    plt = _plt()
+    fig = plt.figure(figsize=(16, 5.6))
+    grid = fig.add_gridspec(2, 3, width_ratios=(1.25, 1, 1))
+    ax_region = fig.add_subplot(grid[:, 0])
+    ax_mag = fig.add_subplot(grid[0, 1])
+    ax_phase = fig.add_subplot(grid[1, 1], sharex=ax_mag)
+    ax_ms = fig.add_subplot(grid[:, 2])
+    spec = result.spec
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+
+    def fill(geometry, **style):
+        for part in shapely.get_parts(geometry):
+            if part.geom_type == "Polygon" and not part.is_empty:
+                xs, ys = part.exterior.xy
+                ax_region.fill(xs, ys, **style)
+                style.pop("label", None)
+
+    fill(result.stable, color="0.9", label="stable (all plants)")
+    fill(result.phase_margin, color="#cfe3f7", label=f"PM in [{spec.pm_range_deg[0]:g}, {spec.pm_range_deg[1]:g}] deg")
+    fill(result.admissible, color="#8fd19e", label="admissible (PM and mixed sensitivity)")
+    for k, region in enumerate(result.plants):
+        colour = colours[k % len(colours)]
+        for part in shapely.get_parts(region.stable.boundary):
+            ax_region.plot(*part.xy, color=colour, lw=1.0)
+        for part in shapely.get_parts(region.phase_margin.boundary):
+            ax_region.plot(*part.xy, color=colour, lw=1.0, ls="--")
+        for part in shapely.get_parts(region.mixed_sensitivity.boundary):
+            ax_region.plot(*part.xy, color=colour, lw=1.0, ls=":")
+        ax_region.plot([], [], color=colour, label=f"{region.name}: stability -, PM --, mixed sens. :")
+    ax_region.plot(*point, "o", color="red", ms=7, label=f"point ({point[0]:g}, {point[1]:g})")
+    if suggested:
+        ax_region.plot(*suggested, "*", color="black", ms=12, label=f"suggested ({suggested[0]:.3g}, {suggested[1]:.3g})")
+    focus = result.admissible if not result.admissible.is_empty else (
+        result.phase_margin if not result.phase_margin.is_empty else result.stable)
+    if not focus.is_empty:
+        kd0, kp0, kd1, kp1 = focus.bounds
+        kd0, kd1 = min(kd0, point[0]), max(kd1, point[0])
+        kp0, kp1 = min(kp0, point[1]), max(kp1, point[1])
+        pad_kd, pad_kp = 0.12 * (kd1 - kd0 or 1.0), 0.12 * (kp1 - kp0 or 1.0)
+        ax_region.set_xlim(max(result.window[0], kd0 - pad_kd), kd1 + pad_kd)
+        ax_region.set_ylim(max(result.window[2], kp0 - pad_kp), kp1 + pad_kp)
+    unit = "rad s/m" if spec.pd_form == "backward-ts" else "rad/m"
+    ax_region.set_xlabel(f"kd [{unit}]")
+    ax_region.set_ylabel("kp [rad/m]")
+    ax_region.set_title(f"(kd, kp) solution region, {spec.pd_form} PD (Fig. 8)")
+    ax_region.legend(fontsize=7, loc="upper right")
+    ax_region.grid(alpha=0.3)
+
+    dt = result.plants[0].plant.dt
+    omega = design.frequency_grid(dt, 1500, 0.05)
+    for k, region in enumerate(result.plants):
+        colour = colours[k % len(colours)]
+        loop = design.loop_response(region.plant, point[0], point[1], spec.pd_form, omega)
+        pm, wc = design.phase_margin(loop, omega)
+        ax_mag.semilogx(omega, 20 * np.log10(np.abs(loop)), color=colour, label=region.name)
+        phase = np.degrees(np.unwrap(np.angle(loop)))
+        phase -= 360.0 * np.ceil(phase[0] / 360.0)  # start in (-360, 0] deg
+        ax_phase.semilogx(omega, phase, color=colour,
+                          label=f"{region.name}: PM {pm:.1f} deg" if np.isfinite(pm) else f"{region.name}: no crossover")
+        if np.isfinite(wc):
+            ax_phase.plot(wc, np.interp(np.log(wc), np.log(omega), phase), "o", color=colour, ms=4)
+        ms = design.mixed_sensitivity(loop, omega, spec, dt)
+        ax_ms.semilogx(omega, 20 * np.log10(ms), color=colour, label=f"{region.name}: peak {np.max(ms):.2f}")
+    ax_mag.axhline(0.0, color="black", lw=0.8)
+    ax_mag.set_ylabel("|L| [dB]")
+    ax_mag.set_title(f"loop at ({point[0]:g}, {point[1]:g}) (Fig. 9)")
+    ax_mag.grid(alpha=0.3)
+    for pm_deg in spec.pm_range_deg:
+        ax_phase.axhline(pm_deg - 180.0, color="0.5", lw=0.8, ls="--")
+    ax_phase.axhline(-180.0, color="black", lw=0.8)
+    ax_phase.set_xlabel("frequency [rad/s]")
+    ax_phase.set_ylabel("phase [deg]")
+    ax_phase.legend(fontsize=7)
+    ax_phase.grid(alpha=0.3)
+    ax_ms.axhline(0.0, color="red", lw=1.0, label="|W_S S| + |W_T T| = 1")
+    ax_ms.set_xlabel("frequency [rad/s]")
+    ax_ms.set_ylabel("|W_S S| + |W_T T| [dB]")
+    ax_ms.set_title(f"robust performance at ({point[0]:g}, {point[1]:g}) (Fig. 10)")
+    ax_ms.legend(fontsize=7)
+    ax_ms.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, Path(path))
+    return Path(path)
