@@ -24,7 +24,8 @@ ref. [21]):
 The stability and phase-margin curves cut the plane into cells; each cell is
 classified once at one interior point (closed-loop roots and the loop's
 frequency response), which is the parameter space method's region test, not a
-grid search.  Nothing here simulates, and python-control is not needed.
+grid search.  Nothing here simulates, and the regions need no python-control
+(it derives the plants; the tests use it as the independent check).
 """
 
 from __future__ import annotations

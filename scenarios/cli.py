@@ -164,11 +164,37 @@ def _build_parser() -> argparse.ArgumentParser:
     des.add_argument("--table2", action="store_true", help="also run Table II (host none) with the suggested gains")
     des.add_argument("--json", action="store_true")
 
+    sw = sub.add_parser("sweep", help="grid or Monte Carlo sweep over scenario parameters, on all cores or a Dask cluster")
+    sw.add_argument("--scenario", default="paper-ellipse", help="scenario name or .toml path (default: %(default)s)")
+    sw.add_argument("--controller", choices=CONTROLLERS, nargs="+", default=["pd", "pd+dob"],
+                    help="controllers, each run on every case (default: pd pd+dob)")
+    sw.add_argument("--grid", nargs="+", metavar="NAME=MIN:MAX:N", help="grid axes, e.g. speed_kmh=50:90:9 mass_kg=1600:3200:9")
+    sw.add_argument("--samples", type=_non_negative_int("samples"), default=0, help="Monte Carlo: number of cases")
+    sw.add_argument("--seed", type=_non_negative_int("seed"), default=0, help="Monte Carlo seed (default: %(default)s)")
+    sw.add_argument("--ranges", nargs="+", metavar="NAME=MIN:MAX", help="Monte Carlo: uniform ranges")
+    sw.add_argument("--params", choices=("eq21", "table1"), help="vehicle parameter set (default: the scenario's)")
+    sw.add_argument("--pd-form", choices=("backward", "backward-ts"), help="PD form")
+    sw.add_argument("--kp", type=_finite_float("kp"), help="PD proportional gain [rad/m]")
+    sw.add_argument("--kd", type=_finite_float("kd"), help="PD derivative gain")
+    sw.add_argument("--duration-s", type=_finite_float("duration_s"), help="simulated time per case [s]")
+    sw.add_argument("--host", choices=("none", "sumo"), help="simulation host (default: the scenario's)")
+    sw.add_argument("--plant", choices=("linear", "nonlinear"), help="lateral plant")
+    sw.add_argument("--workers", type=_non_negative_int("workers"), help="local worker processes (default: the number of cores)")
+    sw.add_argument("--cluster", metavar="ADDRESS", help="run on the Dask scheduler at ADDRESS (e.g. tcp://10.0.0.5:8786)")
+    sw.add_argument("--out", metavar="FILE", help="results file, .parquet or .csv (written in chunks as runs finish)")
+    sw.add_argument("--resume", action="store_true", help="finish an interrupted sweep: run only the missing rows")
+    sw.add_argument("--force", action="store_true", help="replace an existing results file")
+    sw.add_argument("--plot", metavar="FILE.png", help="heat map of RMS over the two leading parameters")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.add_argument("--json", action="store_true", help="print the summary (and the rows without --out) as JSON")
+
     bench = sub.add_parser("bench", help="measure closed-loop steps per second")
     bench.add_argument("--steps", type=int, default=60_000, help="samples per timed run (default: %(default)s)")
     bench.add_argument("--repeat", type=int, default=3, help="timed runs, best kept (default: %(default)s)")
     bench.add_argument("--host", choices=("none", "sumo"), default="none")
     bench.add_argument("--vehicles", type=_non_negative_int("vehicles"), default=20, help="background vehicles for --host sumo (default: %(default)s)")
+    bench.add_argument("--sweep", action="store_true",
+                       help="sweep throughput: the 9 x 9 speed x mass grid (PD, PD+DOB) on 1 and 2 workers")
     bench.add_argument("--json", action="store_true")
     return parser
 
@@ -449,6 +475,121 @@ def cmd_design(args) -> int:
     return 0
 
 
+def _sweep_spec(args):
+    from scenarios.config import load_scenario
+    from scenarios.sweep import Axis, Range, SweepSpec, scenario_digest
+
+    if args.resume and args.force:
+        raise ScenarioError("resume: --resume and --force exclude each other")
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError(f"workers: must be >= 1 (got {args.workers})")
+    if (args.resume or args.force) and not args.out:
+        raise ScenarioError("out: --resume and --force need --out FILE")
+    grid = tuple(Axis.parse(text) for text in (args.grid or ()))
+    ranges = tuple(Range.parse(text) for text in (args.ranges or ()))
+    overrides = {"params": args.params, "pd_form": args.pd_form, "kp": args.kp, "kd": args.kd,
+                 "duration_s": args.duration_s, "host": args.host, "plant": args.plant}
+    overrides = tuple(sorted((k, v) for k, v in overrides.items() if v is not None))
+    spec = SweepSpec(args.scenario, tuple(dict.fromkeys(args.controller)), grid, ranges, args.samples, args.seed, overrides)
+    base = load_scenario(args.scenario).with_overrides(**dict(overrides))
+    from dataclasses import replace
+
+    return replace(spec, base_digest=scenario_digest(base))
+
+
+def cmd_sweep(args) -> int:
+    from scenarios import sweep
+
+    spec = _sweep_spec(args)
+    plot_path = check_writable(args.plot, "plot") if args.plot else None
+    cases = spec.cases()
+    base = spec.base()
+    sweep.validate_cases(spec, base, cases)
+    store = None
+    if args.out:
+        check_writable(args.out, "out")
+    if args.cluster:
+        sweep.connect_cluster(args.cluster).close()  # fail early, before anything is written, if it is unreachable
+    if args.out:
+        store = sweep.ResultStore(args.out, spec, spec.parameters, resume=args.resume, force=args.force)
+    outcome = sweep.run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress)
+    rows = outcome.rows
+    worst = sweep.worst_cases(rows, spec.controllers)
+    ratio = sweep.dob_ratio_check(rows)
+    if plot_path and rows:
+        from scenarios.figures import sweep_figure
+
+        sweep_figure(rows, spec, plot_path)
+    summary = {
+        "cases": len(cases), "controllers": list(spec.controllers), "runs_total": len(cases) * len(spec.controllers),
+        "ran": outcome.ran, "resumed_rows": outcome.skipped, "rows": len(rows), "interrupted": outcome.interrupted,
+        "backend": outcome.backend, "workers": outcome.workers, "wall_s": outcome.wall_s,
+        "runs_per_s": outcome.runs_per_s, "steady_runs_per_s": outcome.steady_runs_per_s,
+        "worst": {name: w["worst"] for name, w in worst.items()},
+        "unstable": {name: len(w["unstable"]) for name, w in worst.items()},
+        "errors": {name: len(w["errors"]) for name, w in worst.items()},
+        "dob_ratio": ratio, "out": str(store.out) if store else None,
+        "plot": str(plot_path) if plot_path else None,
+    }
+    if args.json:
+        if not store:
+            summary["results"] = rows
+        print(json.dumps(summary))
+    else:
+        where = f"the Dask cluster at {args.cluster} ({outcome.workers} workers)" if args.cluster else f"{outcome.workers} local worker(s)"
+        steady = f" ({outcome.steady_runs_per_s:.1f} runs/s once the workers were up)" if outcome.steady_runs_per_s else ""
+        print(f"sweep {spec.scenario}: {len(cases)} cases x {len(spec.controllers)} controllers; ran {outcome.ran}"
+              + (f", {outcome.skipped} already done" if outcome.skipped else "")
+              + f" in {outcome.wall_s:.1f} s on {where}: {outcome.runs_per_s:.1f} runs/s{steady}")
+        for name, w in worst.items():
+            row = w["worst"]
+            if row:
+                at = ", ".join(f"{p}={row[p]:g}" for p in spec.parameters)
+                print(f"  {name:<8} worst RMS {row['rms_lateral_m']:.4f} m (max {row['max_lateral_m']:.4f} m) at {at}; "
+                      f"{len(w['unstable'])} unstable, {len(w['errors'])} failed of {w['runs']}")
+            else:
+                print(f"  {name:<8} no stable run; {len(w['unstable'])} unstable, {len(w['errors'])} failed of {w['runs']}")
+            for bad in (w["unstable"] + w["errors"])[:3]:
+                at = ", ".join(f"{p}={bad[p]:g}" for p in spec.parameters)
+                what = bad.get("error") or (f"unstable at t = {bad['unstable_at_s']:.2f} s" if bad.get("unstable_at_s") else "unstable")
+                print(f"           {what} at {at}")
+        if ratio:
+            if ratio["max_ratio"] is None:
+                print("  PD+DOB / PD: PD is stable at no case; the paper's claim cannot be checked")
+            else:
+                verdict = "holds" if not ratio["exceptions"] else f"does NOT hold at {len(ratio['exceptions'])} case(s)"
+                print(f"  PD+DOB / PD: {ratio['min_ratio']:.2f}-{ratio['max_ratio']:.2f} over the {ratio['cases']} cases where "
+                      f"PD is stable (paper's claim <= {ratio['limit']:g} {verdict})")
+        if store:
+            print(f"  results: {store.out} ({len(rows)} rows)")
+        if plot_path:
+            print(f"  plot: {plot_path}")
+    if outcome.interrupted:
+        print(f"dobdrive: interrupted: {len(rows)} finished rows kept"
+              + (f" in {store.out}; run again with --resume to finish" if store else ""), file=sys.stderr)
+        return 130
+    return 0
+
+
+def _bench_sweep(args) -> dict:
+    from scenarios.sweep import Axis, SweepSpec, run_sweep
+
+    spec = SweepSpec("paper-ellipse", ("pd", "pd+dob"),
+                     (Axis("speed_kmh", 50.0, 90.0, 9), Axis("mass_kg", 1600.0, 3200.0, 9)),
+                     overrides=(("host", "none"),))
+    out = {"runs": 162}
+    for workers in (1, 2):
+        outcome = run_sweep(spec, None, workers=workers, progress=False)
+        out[f"workers_{workers}"] = {"wall_s": outcome.wall_s, "runs_per_s": outcome.runs_per_s,
+                                     "steady_runs_per_s": outcome.steady_runs_per_s}
+        case_walls = [r["wall_s"] for r in outcome.rows]
+    out["scaling_steady"] = out["workers_2"]["steady_runs_per_s"] / out["workers_1"]["steady_runs_per_s"]
+    out["scaling_wall"] = out["workers_2"]["runs_per_s"] / out["workers_1"]["runs_per_s"]
+    out["case_60s_wall_s_max"] = max(case_walls)
+    out["case_60s_wall_s_median"] = float(sorted(case_walls)[len(case_walls) // 2])
+    return out
+
+
 def cmd_net(args) -> int:
     from scenarios.config import load_scenario
     from scenarios.sumo_host import network_config
@@ -536,6 +677,18 @@ def cmd_bench(args) -> int:
 
     if args.steps < 1 or args.repeat < 1:
         raise ScenarioError("steps: --steps and --repeat must be >= 1")
+    if args.sweep:
+        out = _bench_sweep(args)
+        if args.json:
+            print(json.dumps(out))
+        else:
+            for workers in (1, 2):
+                rec = out[f"workers_{workers}"]
+                print(f"sweep, 9 x 9 grid x (PD, PD+DOB) = 162 runs, {workers} worker(s): {rec['runs_per_s']:.1f} runs/s "
+                      f"({rec['wall_s']:.1f} s incl. worker start-up), {rec['steady_runs_per_s']:.1f} runs/s once up")
+            print(f"scaling 2 vs 1 worker: {out['scaling_steady']:.2f}x once up, {out['scaling_wall']:.2f}x overall (target 1.7x)")
+            print(f"one 60 s case without SUMO: median {out['case_60s_wall_s_median']:.3f} s, max {out['case_60s_wall_s_max']:.3f} s")
+        return 0
     if args.host == "sumo":
         out = _bench_sumo(args)
         if args.json:
@@ -675,7 +828,7 @@ def cmd_view(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2, "discretize": cmd_discretize, "bench": cmd_bench,
-            "delay-study": cmd_delay_study, "net": cmd_net, "design": cmd_design}
+            "delay-study": cmd_delay_study, "net": cmd_net, "design": cmd_design, "sweep": cmd_sweep}
 
 
 def main(argv=None) -> int:

@@ -177,7 +177,13 @@ def build_network(out_dir: str | os.PathLike, config: NetworkConfig | None = Non
     try:
         _build_into(staging, config, netconvert)
         if out.exists():
-            shutil.rmtree(out)
+            try:  # another process (a sweep worker) may have built the same network meanwhile
+                existing = read_network(out, expect=config)
+            except NetworkError:
+                shutil.rmtree(out, ignore_errors=True)
+            else:
+                shutil.rmtree(staging, ignore_errors=True)
+                return existing
         os.replace(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)

@@ -43,7 +43,8 @@ def truth(plant: DiscreteTF, kd: float, kp: float, spec: DesignSpec) -> dict:
     if wgc.size:
         # python-control 0.10 reports spurious discrete-time crossovers for these plants (poles at and
         # just outside z = 1): frequencies where |L| is 5-13, not 1.  Keep only the crossovers that
-        # the loop's own frequency response confirms.
+        # the loop's own frequency response confirms (DT margins there have a record of such problems:
+        # python-control issues #465 and #523).
         at_wgc = np.abs(np.asarray(control.frequency_response(loop, wgc).complex).ravel())
         pms = pms[np.abs(at_wgc - 1.0) < 1e-3]
     pm_control = float(np.min(pms)) if pms.size else math.inf

@@ -1,0 +1,761 @@
+"""Sweeps over scenario parameters: grid or Monte Carlo, on local processes or a Dask cluster.
+
+A sweep is a list of *cases* (one dict of parameter values each, numbered
+``case_id``) times a list of controllers; every (case, controller) pair is one
+*run* and one result row.  Cases depend only on the sweep's definition (and the
+seed), rows only on their case, so results are the same whatever the number of
+workers or the backend.
+
+Local backend: one process per worker (libsumo holds one simulation per
+process), started with ``spawn`` so that no worker inherits a libsumo state,
+each fed one run at a time over a pipe.  A worker that dies is replaced; its run
+is retried once and then written as an error row.  Dask backend: the same runs
+are submitted to a ``distributed`` scheduler whose workers have dobdrive
+installed.
+
+Results are loss-free: finished rows are written in chunks into
+``OUT.parts/`` (each chunk written to a temporary file and renamed), and
+consolidated into ``OUT`` (Parquet or CSV, by extension) at the end or on
+Ctrl-C.  ``--resume`` reads ``OUT`` and the chunks and runs only the missing
+rows; ``OUT.sweep.json`` holds the definition a resume must match.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from scenarios.config import _SCHEMA, CONTROLLERS, Scenario, ScenarioError, load_scenario
+
+# Parameters a sweep can vary: every numeric scenario field, plus the crosswind force of every zone.
+EXTRA_PARAMETERS = {"wind_n": "crosswind force in every zone of the scenario [N]"}
+ALIASES = {"delay_s": "actuator_delay_s", "mu": "friction", "speed": "speed_kmh", "mass": "mass_kg"}
+DELAY_FIELDS = ("actuator_delay_s", "sensor_delay_s", "actuator_delay_max_s")
+RESULT_COLUMNS = ("stable", "rms_lateral_m", "max_lateral_m", "unstable_at_s", "event", "error", "wall_s",
+                  "host", "plant")
+
+
+def sweepable_parameters() -> list[str]:
+    """Names a sweep axis may use."""
+    numeric = [name for name, spec in _SCHEMA.items() if spec[1] == "float"]
+    return sorted(numeric + list(EXTRA_PARAMETERS))
+
+
+def _parameter_name(text: str, field_name: str) -> str:
+    name = ALIASES.get(text.strip(), text.strip())
+    if name not in sweepable_parameters():
+        raise ScenarioError(f"{field_name}: unknown parameter {text!r} (allowed: {', '.join(sweepable_parameters())})")
+    return name
+
+
+def _number(text: str, field_name: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ScenarioError(f"{field_name}: {what} must be a number (got {text!r})") from None
+    if not math.isfinite(value):
+        raise ScenarioError(f"{field_name}: {what} must be finite (got {text!r})")
+    return value
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One grid axis: ``points`` values from ``low`` to ``high`` (inclusive, evenly spaced)."""
+
+    name: str
+    low: float
+    high: float
+    points: int
+
+    @staticmethod
+    def parse(text: str) -> "Axis":
+        """``NAME=MIN:MAX:N`` (N points) or ``NAME=VALUE`` (one point)."""
+        if "=" not in text:
+            raise ScenarioError(f"grid: expected NAME=MIN:MAX:N (got {text!r})")
+        name_text, spec = text.split("=", 1)
+        name = _parameter_name(name_text, "grid")
+        parts = spec.split(":")
+        if len(parts) == 1:
+            value = _number(parts[0], "grid", f"{name} value")
+            return Axis(name, value, value, 1)
+        if len(parts) != 3:
+            raise ScenarioError(f"grid: expected {name}=MIN:MAX:N (got {text!r})")
+        low = _number(parts[0], "grid", f"{name} min")
+        high = _number(parts[1], "grid", f"{name} max")
+        try:
+            points = int(parts[2])
+        except ValueError:
+            raise ScenarioError(f"grid: {name} point count must be a whole number (got {parts[2]!r})") from None
+        if points < 1:
+            raise ScenarioError(f"grid: {name} needs at least 1 point (got {points})")
+        if low > high:
+            raise ScenarioError(f"grid: {name} min must be <= max (got {low:g} > {high:g})")
+        if points == 1 and low != high:
+            raise ScenarioError(f"grid: {name} with 1 point needs min == max (got {low:g}:{high:g})")
+        return Axis(name, low, high, points)
+
+    def values(self) -> list[float]:
+        if self.points == 1:
+            return [self.low]
+        return [float(v) for v in np.linspace(self.low, self.high, self.points)]
+
+
+@dataclass(frozen=True)
+class Range:
+    """One Monte Carlo parameter, uniform on [low, high]."""
+
+    name: str
+    low: float
+    high: float
+
+    @staticmethod
+    def parse(text: str) -> "Range":
+        """``NAME=MIN:MAX``."""
+        if "=" not in text:
+            raise ScenarioError(f"ranges: expected NAME=MIN:MAX (got {text!r})")
+        name_text, spec = text.split("=", 1)
+        name = _parameter_name(name_text, "ranges")
+        parts = spec.split(":")
+        if len(parts) != 2:
+            raise ScenarioError(f"ranges: expected {name}=MIN:MAX (got {text!r})")
+        low = _number(parts[0], "ranges", f"{name} min")
+        high = _number(parts[1], "ranges", f"{name} max")
+        if low > high:
+            raise ScenarioError(f"ranges: {name} min must be <= max (got {low:g} > {high:g})")
+        return Range(name, low, high)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What a sweep runs: a base scenario, controllers, and a grid or a Monte Carlo design."""
+
+    scenario: str = "paper-ellipse"
+    controllers: tuple[str, ...] = ("pd", "pd+dob")
+    grid: tuple[Axis, ...] = ()
+    ranges: tuple[Range, ...] = ()
+    samples: int = 0
+    seed: int = 0
+    overrides: tuple[tuple[str, object], ...] = ()  # fixed scenario fields (host, plant, ...)
+    base_digest: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.controllers:
+            raise ScenarioError("controller: at least one controller")
+        for name in self.controllers:
+            if name not in CONTROLLERS:
+                raise ScenarioError(f"controller: unknown {name!r} (allowed: {', '.join(CONTROLLERS)})")
+        if self.grid and (self.ranges or self.samples):
+            raise ScenarioError("grid: use either --grid or --samples with --ranges, not both")
+        if not self.grid:
+            if self.samples < 1:
+                raise ScenarioError("samples: give --grid NAME=MIN:MAX:N ... or --samples N (>= 1) with --ranges")
+            if not self.ranges:
+                raise ScenarioError("ranges: --samples needs --ranges NAME=MIN:MAX ...")
+        names = [a.name for a in self.grid] + [r.name for r in self.ranges]
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise ScenarioError(f"grid: parameter {duplicates[0]!r} given twice")
+        if not 0 <= self.seed < 2**63:
+            raise ScenarioError(f"seed: must be in [0, 2^63) (got {self.seed})")
+
+    @property
+    def parameters(self) -> list[str]:
+        """The varied parameters, leading ones first."""
+        return [a.name for a in self.grid] or [r.name for r in self.ranges]
+
+    def base(self) -> Scenario:
+        return load_scenario(self.scenario).with_overrides(**dict(self.overrides))
+
+    def cases(self) -> list[dict]:
+        """Every case, as {parameter: value}, in ``case_id`` order (reproducible from the seed)."""
+        if self.grid:
+            return [dict(zip(self.parameters, values)) for values in itertools.product(*(a.values() for a in self.grid))]
+        rng = np.random.default_rng(self.seed)
+        draws = rng.random((self.samples, len(self.ranges)))
+        base = self.base()
+        cases = []
+        for row in draws:
+            case = {}
+            for r, u in zip(self.ranges, row):
+                value = r.low + (r.high - r.low) * float(u)
+                if r.name in DELAY_FIELDS:  # a delay is a whole number of samples
+                    value = round(value / base.sample_time_s) * base.sample_time_s
+                case[r.name] = value
+            cases.append(case)
+        return cases
+
+    def as_dict(self) -> dict:
+        return {
+            "scenario": self.scenario, "controllers": list(self.controllers),
+            "grid": [asdict(a) for a in self.grid], "ranges": [asdict(r) for r in self.ranges],
+            "samples": self.samples, "seed": self.seed, "overrides": [list(o) for o in self.overrides],
+            "base_digest": self.base_digest,
+        }
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """A hash of every field of a resolved scenario (a resume must run the same scenario)."""
+    values = {f.name: repr(getattr(scenario, f.name)) for f in fields(scenario)}
+    return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def case_scenario(base: Scenario, params: dict) -> Scenario:
+    """The base scenario with one case's values (validated field by field)."""
+    plain = {k: v for k, v in params.items() if k not in EXTRA_PARAMETERS}
+    for name in ("traffic_vehicles", "lanes", "ego_lane", "traffic_seed", "delay_seed"):
+        if name in plain:
+            plain[name] = float(round(plain[name]))
+    scenario = base.with_overrides(**plain)
+    if "wind_n" in params:
+        from dataclasses import replace
+
+        if not scenario.crosswind:
+            raise ScenarioError(f"wind_n: scenario {base.name!r} has no crosswind zone to set")
+        zones = tuple(replace(z, force_n=float(params["wind_n"])) for z in scenario.crosswind)
+        scenario = scenario.with_overrides(crosswind=zones)
+    return scenario
+
+
+def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> None:
+    """Build every case's scenario once, so a bad value fails before anything runs."""
+    for case in cases:
+        try:
+            case_scenario(base, case)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc} [in case {json.dumps(case)}]") from None
+
+
+_SUMO_LOCK = threading.Lock()  # libsumo holds one simulation per process: threads of one worker take turns
+
+
+def execute(base: Scenario, case_id: int, controller: str, params: dict) -> dict:
+    """Run one (case, controller) and return its row; a crash is a row with its error."""
+    from scenarios.api import run_case
+
+    started = time.perf_counter()
+    row = {"case_id": case_id, "controller": controller, **params}
+    try:
+        scenario = case_scenario(base, params)
+        if scenario.host == "sumo":
+            with _SUMO_LOCK:
+                summary = run_case(scenario, controller).summary
+        else:
+            summary = run_case(scenario, controller).summary
+        row.update(stable=bool(summary["stable"]), rms_lateral_m=summary["rms_lateral_m"],
+                   max_lateral_m=summary["max_lateral_m"], unstable_at_s=summary["unstable_at_s"],
+                   event=summary["event"], error=None, host=summary["host"], plant=summary["plant"])
+    except Exception as exc:  # noqa: BLE001 - a crashing case is a result row, never a lost sweep
+        message = str(exc).splitlines()[0] if str(exc) else ""
+        row.update(stable=False, rms_lateral_m=None, max_lateral_m=None, unstable_at_s=None, event=None,
+                   error=f"{type(exc).__name__}: {message}", host=base.host, plant=base.plant)
+    row["wall_s"] = time.perf_counter() - started
+    return row
+
+
+# ---------------------------------------------------------------------------
+# Storage
+
+
+def _schema(parameters):
+    import pyarrow as pa
+
+    columns = [("case_id", pa.int64()), ("controller", pa.string())]
+    columns += [(name, pa.float64()) for name in parameters]
+    columns += [("stable", pa.bool_()), ("rms_lateral_m", pa.float64()), ("max_lateral_m", pa.float64()),
+                ("unstable_at_s", pa.float64()), ("event", pa.string()), ("error", pa.string()),
+                ("wall_s", pa.float64()), ("host", pa.string()), ("plant", pa.string())]
+    return pa.schema(columns)
+
+
+def _table(rows, parameters):
+    import pyarrow as pa
+
+    schema = _schema(parameters)
+    return pa.Table.from_pylist([{name: row.get(name) for name in schema.names} for row in rows], schema=schema)
+
+
+def read_results(path) -> list[dict]:
+    """Rows of a results file (Parquet or CSV by extension)."""
+    path = Path(path)
+    if path.suffix == ".csv":
+        import pyarrow.csv as pacsv
+
+        table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(strings_can_be_null=True))
+    else:
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(path)
+    return table.to_pylist()
+
+
+class ResultStore:
+    """Chunked, rename-safe result storage with resume.
+
+    Parameters
+    ----------
+    out : path
+        ``.parquet`` or ``.csv``.
+    spec : SweepSpec
+    resume, force : bool
+        An existing ``out`` (or unconsolidated chunks) needs one of them.
+    """
+
+    def __init__(self, out, spec: SweepSpec, parameters, resume: bool = False, force: bool = False) -> None:
+        self.out = Path(out)
+        if self.out.suffix not in (".parquet", ".csv"):
+            raise ScenarioError(f"out: must end in .parquet or .csv (got {str(out)!r})")
+        folder = self.out.parent
+        if not folder.is_dir():
+            raise ScenarioError(f"out: folder {str(folder)!r} does not exist")
+        if self.out.is_dir():
+            raise ScenarioError(f"out: {str(out)!r} is a folder, not a file")
+        self.parts = self.out.with_name(self.out.name + ".parts")
+        self.meta = self.out.with_name(self.out.name + ".sweep.json")
+        self.parameters = list(parameters)
+        self.spec = spec
+        self.digest = spec.digest()
+        self.rows: list[dict] = []
+        self._pending: list[dict] = []
+        self._chunk = 0
+        self._last_flush = time.monotonic()
+        exists = self.out.exists() or self.parts.exists()
+        if exists and not (resume or force):
+            raise ScenarioError(f"out: {str(out)!r} exists (use --resume to finish it or --force to replace it)")
+        if resume and exists:
+            self._load_existing()
+        elif force:
+            for path in (self.out, self.meta):
+                if path.exists():
+                    path.unlink()
+            shutil.rmtree(self.parts, ignore_errors=True)
+        try:
+            self.parts.mkdir(exist_ok=True)
+            self._write_meta()
+        except OSError as exc:
+            raise ScenarioError(f"out: cannot write in {str(folder)!r} ({exc.strerror})") from None
+        self._chunk = 1 + max([int(p.stem.split("-")[1]) for p in self.parts.glob("chunk-*.parquet")] or [0])
+
+    def _write_meta(self) -> None:
+        text = json.dumps({"digest": self.digest, "sweep": self.spec.as_dict(), "parameters": self.parameters}, indent=1)
+        handle, tmp = tempfile.mkstemp(prefix=".sweep.", dir=self.out.parent)
+        with os.fdopen(handle, "w") as stream:
+            stream.write(text)
+        os.replace(tmp, self.meta)
+
+    def _load_existing(self) -> None:
+        try:
+            meta = json.loads(self.meta.read_text())
+        except (OSError, ValueError):
+            raise ScenarioError(f"resume: {str(self.out)!r} has no readable {self.meta.name}; cannot check it "
+                                "belongs to this sweep (use --force to replace it)") from None
+        if meta.get("digest") != self.digest:
+            raise ScenarioError(f"resume: {str(self.out)!r} was written by a different sweep "
+                                "(other scenario, controllers, grid, ranges or seed); use --force to replace it")
+        rows = []
+        if self.out.exists():
+            rows.extend(read_results(self.out))
+        for part in sorted(self.parts.glob("chunk-*.parquet")):
+            rows.extend(read_results(part))
+        unique = {}
+        for row in rows:
+            unique[(int(row["case_id"]), row["controller"])] = row
+        self.rows = list(unique.values())
+
+    def done(self) -> set[tuple[int, str]]:
+        return {(int(r["case_id"]), r["controller"]) for r in self.rows}
+
+    def add(self, row: dict, flush_rows: int = 64, flush_s: float = 2.0) -> None:
+        self.rows.append(row)
+        self._pending.append(row)
+        if len(self._pending) >= flush_rows or time.monotonic() - self._last_flush > flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the pending rows as one chunk (temporary file, then rename)."""
+        import pyarrow.parquet as pq
+
+        self._last_flush = time.monotonic()
+        if not self._pending:
+            return
+        table = _table(self._pending, self.parameters)
+        target = self.parts / f"chunk-{self._chunk:06d}.parquet"
+        handle, tmp = tempfile.mkstemp(prefix=".chunk.", suffix=".tmp", dir=self.parts)
+        os.close(handle)
+        pq.write_table(table, tmp)
+        os.replace(tmp, target)
+        self._chunk += 1
+        self._pending = []
+
+    def consolidate(self) -> None:
+        """All rows, sorted by (case_id, controller), into ``out``; the chunks are removed after."""
+        from scenarios.cli import write_atomically
+
+        self.flush()
+        rows = sorted(self.rows, key=lambda r: (int(r["case_id"]), r["controller"]))
+        table = _table(rows, self.parameters)
+        if self.out.suffix == ".csv":
+            import pyarrow.csv as pacsv
+
+            write_atomically(self.out, lambda tmp: pacsv.write_csv(table, tmp))
+        else:
+            import pyarrow.parquet as pq
+
+            write_atomically(self.out, lambda tmp: pq.write_table(table, tmp))
+        shutil.rmtree(self.parts, ignore_errors=True)
+
+
+# ---------------------------------------------------------------------------
+# Local process pool
+
+
+def _worker_main(connection, base: Scenario) -> None:  # pragma: no cover - runs in the worker process
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    import control  # noqa: F401 - the set-up path's lazy imports, paid once before reporting ready
+    import scipy.linalg  # noqa: F401
+    import scipy.special  # noqa: F401
+
+    import scenarios.api  # noqa: F401
+
+    connection.send(("ready", os.getpid()))
+    while True:
+        try:
+            task = connection.recv()
+        except EOFError:
+            return
+        if task is None:
+            return
+        case_id, controller, params = task
+        connection.send(("row", execute(base, case_id, controller, params)))
+
+
+class LocalPool:
+    """K worker processes (spawned), one run at a time each; dead workers are replaced."""
+
+    def __init__(self, base: Scenario, workers: int) -> None:
+        import multiprocessing as mp
+
+        self.ctx = mp.get_context("spawn")
+        self.base = base
+        self.workers: list[dict] = []
+        for _ in range(workers):
+            self._start()
+
+    # One BLAS thread per worker: the workers already fill the cores, and threaded BLAS in every
+    # worker made two workers barely faster than one (measured: 1.1x instead of 1.8x on 2 cores).
+    SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+    def _start(self) -> dict:
+        parent, child = self.ctx.Pipe()
+        process = self.ctx.Process(target=_worker_main, args=(child, self.base), daemon=True)
+        saved = {key: os.environ.get(key) for key in self.SINGLE_THREAD_ENV}
+        for key, value in self.SINGLE_THREAD_ENV.items():
+            os.environ.setdefault(key, value)
+        # Ctrl-C reaches the whole process group; the parent stops the workers itself.  An ignored
+        # SIGINT survives the exec of a spawned child, so a worker never prints a KeyboardInterrupt
+        # traceback, not even while it is still importing.
+        in_main_thread = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main_thread else None
+        try:
+            process.start()  # spawn: the child starts with this environment
+        finally:
+            if in_main_thread:
+                signal.signal(signal.SIGINT, previous)
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+        child.close()
+        worker = {"process": process, "conn": parent, "task": None, "ready": False}
+        self.workers.append(worker)
+        return worker
+
+    def run(self, tasks, on_row, on_ready=None) -> None:
+        """Run ``tasks`` [(case_id, controller, params)], calling ``on_row(row)`` as each finishes."""
+        from multiprocessing.connection import wait
+
+        queue = list(tasks)[::-1]
+        tries: dict[tuple[int, str], int] = {}
+        running = 0
+        ready_reported = False
+
+        def feed(worker):
+            nonlocal running
+            if queue and worker["ready"] and worker["task"] is None:
+                task = queue.pop()
+                worker["task"] = task
+                worker["conn"].send(task)
+                running += 1
+
+        while queue or running:
+            handles = {}
+            for worker in self.workers:
+                handles[worker["conn"]] = worker
+                handles[worker["process"].sentinel] = worker
+            for handle in wait(list(handles)):
+                worker = handles[handle]
+                if worker not in self.workers:
+                    continue
+                message = None
+                if handle is worker["conn"] or worker["conn"].poll():
+                    try:
+                        message = worker["conn"].recv()
+                    except (EOFError, OSError):
+                        message = None
+                if message is None:
+                    # the worker died: retry its run once in a new worker, then write it as an error row
+                    task = worker["task"]
+                    self.workers.remove(worker)
+                    worker["process"].join(timeout=1)
+                    code = worker["process"].exitcode
+                    if task is not None:
+                        running -= 1
+                        key = (task[0], task[1])
+                        tries[key] = tries.get(key, 0) + 1
+                        if tries[key] >= 2:
+                            on_row({"case_id": task[0], "controller": task[1], **task[2], "stable": False,
+                                    "error": f"WorkerDied: worker process exited with code {code} twice",
+                                    "host": self.base.host, "plant": self.base.plant, "wall_s": None})
+                        else:
+                            queue.append(task)
+                    self._start()
+                    continue
+                kind, payload = message
+                if kind == "ready":
+                    worker["ready"] = True
+                    if on_ready and not ready_reported and all(w["ready"] for w in self.workers):
+                        ready_reported = True
+                        on_ready()
+                elif kind == "row":
+                    worker["task"] = None
+                    running -= 1
+                    on_row(payload)
+                feed(worker)
+
+    def close(self) -> None:
+        for worker in self.workers:
+            try:
+                worker["conn"].send(None)
+            except (OSError, BrokenPipeError):
+                pass
+        for worker in self.workers:
+            worker["process"].join(timeout=2)
+            if worker["process"].is_alive():
+                worker["process"].terminate()
+                worker["process"].join(timeout=2)
+        self.workers = []
+
+    def terminate(self) -> None:
+        for worker in self.workers:
+            if worker["process"].is_alive():
+                worker["process"].terminate()
+        for worker in self.workers:
+            worker["process"].join(timeout=2)
+        self.workers = []
+
+
+# ---------------------------------------------------------------------------
+# Dask backend
+
+
+def _dask_execute(base: Scenario, case_id: int, controller: str, params: dict) -> dict:  # runs on a worker
+    return execute(base, case_id, controller, params)
+
+
+def connect_cluster(address: str, timeout_s: float = 5.0):
+    """A ``distributed.Client`` for ``address``; an unreachable scheduler is a one-line ScenarioError."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ScenarioError("cluster: Dask is not installed (pip install 'dobdrive[cluster]')") from None
+    try:
+        return Client(address, timeout=f"{timeout_s}s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ScenarioError(f"cluster: cannot reach a Dask scheduler at {address!r} ({reason})") from None
+
+
+def run_on_cluster(client, base: Scenario, tasks, on_row, digest: str) -> None:
+    from distributed import as_completed
+
+    futures = {}
+    for case_id, controller, params in tasks:
+        future = client.submit(_dask_execute, base, case_id, controller, params, pure=False,
+                               key=f"dobdrive-{digest}-{case_id}-{controller}-{time.time_ns()}")
+        futures[future] = (case_id, controller, params)
+    try:
+        for future in as_completed(futures):
+            case_id, controller, params = futures[future]
+            try:
+                on_row(future.result())
+            except Exception as exc:  # noqa: BLE001 - a killed worker or a lost task is a row with its error
+                message = str(exc).splitlines()[0] if str(exc) else ""
+                on_row({"case_id": case_id, "controller": controller, **params, "stable": False,
+                        "error": f"{type(exc).__name__}: {message}", "host": base.host, "plant": base.plant,
+                        "wall_s": None})
+    finally:
+        client.cancel([f for f in futures if not f.done()])
+
+
+# ---------------------------------------------------------------------------
+# Orchestration
+
+
+@dataclass
+class SweepOutcome:
+    rows: list[dict]
+    ran: int
+    skipped: int
+    wall_s: float
+    steady_s: float | None  # from all workers ready to the end
+    interrupted: bool
+    workers: int
+    backend: str
+
+    @property
+    def runs_per_s(self) -> float:
+        return self.ran / self.wall_s if self.wall_s > 0 else math.inf
+
+    @property
+    def steady_runs_per_s(self) -> float | None:
+        if self.steady_s is None or self.steady_s <= 0:
+            return None
+        return self.ran / self.steady_s
+
+
+def prepare_networks(base: Scenario, cases: list[dict]) -> int:
+    """With the SUMO host: build every distinct network once, before the workers start (no build races)."""
+    if base.host != "sumo":
+        return 0
+    from scenarios.sumo_host import network_config
+    from sumo_net.builder import cached_network
+
+    digests = {}
+    for case in cases:
+        config = network_config(case_scenario(base, case))
+        digests.setdefault(config.digest(), config)
+    for config in digests.values():
+        cached_network(config)
+    return len(digests)
+
+
+def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | None = None,
+              cluster: str | None = None, progress: bool = True) -> SweepOutcome:
+    """Run every missing (case, controller) of ``spec``; rows go to ``store`` as they finish."""
+    base = spec.base()
+    cases = spec.cases()
+    validate_cases(spec, base, cases)
+    done = store.done() if store else set()
+    tasks = [(cid, ctl, case) for cid, case in enumerate(cases) for ctl in spec.controllers if (cid, ctl) not in done]
+    rows: list[dict] = list(store.rows) if store else []
+    skipped = len(rows)
+    workers = workers or os.cpu_count() or 1
+    bar = None
+    if progress and tasks:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), unit="run", file=sys.stderr, dynamic_ncols=True, smoothing=0.1,
+                   desc=f"sweep {spec.scenario}")
+    started = time.perf_counter()
+    ready_at = [None]
+    ran = [0]
+
+    def on_row(row):
+        ran[0] += 1
+        if store:
+            store.add(row)
+        else:
+            rows.append(row)
+        if bar:
+            bar.update(1)
+
+    interrupted = False
+    backend = "local"
+    pool = None
+    try:
+        if tasks:
+            prepare_networks(base, cases)
+        if cluster:
+            backend = "dask"
+            client = connect_cluster(cluster)
+            try:
+                workers = len(client.scheduler_info().get("workers", {})) or workers
+                ready_at[0] = time.perf_counter()
+                run_on_cluster(client, base, tasks, on_row, spec.digest())
+            finally:
+                client.close()
+        elif tasks:
+            pool = LocalPool(base, min(workers, len(tasks)))
+            pool.run(tasks, on_row, on_ready=lambda: ready_at.__setitem__(0, time.perf_counter()))
+            pool.close()
+    except KeyboardInterrupt:
+        interrupted = True
+        if pool:
+            pool.terminate()
+    finally:
+        if bar:
+            bar.close()
+        if store:
+            store.consolidate()
+    end = time.perf_counter()
+    final_rows = store.rows if store else rows
+    return SweepOutcome(sorted(final_rows, key=lambda r: (int(r["case_id"]), r["controller"])), ran[0], skipped,
+                        end - started, (end - ready_at[0]) if ready_at[0] else None, interrupted, workers, backend)
+
+
+# ---------------------------------------------------------------------------
+# Summaries
+
+
+def worst_cases(rows, controllers) -> dict:
+    """Per controller: the stable row with the largest RMS, and the unstable and failed rows."""
+    out = {}
+    for name in controllers:
+        mine = [r for r in rows if r["controller"] == name]
+        stable = [r for r in mine if r["stable"] and r.get("rms_lateral_m") is not None]
+        out[name] = {
+            "runs": len(mine),
+            "worst": max(stable, key=lambda r: r["rms_lateral_m"]) if stable else None,
+            "unstable": [r for r in mine if not r["stable"] and not r.get("error")],
+            "errors": [r for r in mine if r.get("error")],
+        }
+    return out
+
+
+def dob_ratio_check(rows, limit: float = 0.55) -> dict | None:
+    """PD+DOB / PD RMS at every case where PD is stable (the paper's claim: <= ``limit``)."""
+    pd = {r["case_id"]: r for r in rows if r["controller"] == "pd"}
+    dob = {r["case_id"]: r for r in rows if r["controller"] == "pd+dob"}
+    if not pd or not dob:
+        return None
+    ratios, exceptions = [], []
+    for cid, pd_row in pd.items():
+        if not (pd_row["stable"] and pd_row.get("rms_lateral_m")) or cid not in dob:
+            continue
+        dob_row = dob[cid]
+        if not dob_row["stable"] or dob_row.get("rms_lateral_m") is None:
+            exceptions.append({"case_id": cid, "ratio": None, "reason": "PD+DOB unstable where PD is stable"})
+            continue
+        ratio = dob_row["rms_lateral_m"] / pd_row["rms_lateral_m"]
+        ratios.append((ratio, cid))
+        if ratio > limit:
+            exceptions.append({"case_id": cid, "ratio": ratio, "reason": f"ratio above {limit:g}"})
+    if not ratios:
+        return {"cases": 0, "max_ratio": None, "exceptions": exceptions, "limit": limit}
+    worst_ratio, worst_id = max(ratios)
+    return {"cases": len(ratios), "max_ratio": worst_ratio, "max_ratio_case": worst_id,
+            "min_ratio": min(ratios)[0], "exceptions": exceptions, "limit": limit}

@@ -1,0 +1,212 @@
+"""``dobdrive sweep``: grid and Monte Carlo, worker-count and backend independence, resume, crashes, bad input."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import run_dobdrive as dobdrive
+from scenarios.sweep import Axis, Range, SweepSpec, read_results
+from scenarios.config import ScenarioError
+
+GRID_9X9 = ["--grid", "speed_kmh=50:90:9", "mass_kg=1600:3200:9"]
+
+
+def comparable(rows):
+    """Rows without their timing (everything else must be identical)."""
+    return sorted(({k: v for k, v in r.items() if k != "wall_s"} for r in rows),
+                  key=lambda r: (r["case_id"], r["controller"]))
+
+
+def test_axes_ranges_and_monte_carlo_cases_are_reproducible():
+    axis = Axis.parse("speed_kmh=50:90:9")
+    assert axis.values()[0] == 50 and axis.values()[-1] == 90 and len(axis.values()) == 9
+    assert Axis.parse("mass=2000").values() == [2000.0]
+    spec = SweepSpec(ranges=(Range.parse("speed_kmh=50:90"), Range.parse("delay_s=0:0.3")), samples=20, seed=7)
+    cases = spec.cases()
+    assert cases == SweepSpec(ranges=spec.ranges, samples=20, seed=7).cases()
+    assert cases != SweepSpec(ranges=spec.ranges, samples=20, seed=8).cases()
+    assert all(50 <= c["speed_kmh"] <= 90 for c in cases)
+    # delays are whole samples
+    assert all(abs(c["actuator_delay_s"] / 0.01 - round(c["actuator_delay_s"] / 0.01)) < 1e-9 for c in cases)
+    for text, message in [("speed_kmh=90:50:3", "min must be <= max"), ("speed_kmh=50:90:0", "at least 1 point"),
+                          ("speed_kmh=50:90", "expected speed_kmh=MIN:MAX:N"), ("warp=1:2:3", "unknown parameter"),
+                          ("speed_kmh=a:90:3", "must be a number"), ("speed_kmh", "expected NAME=MIN:MAX:N")]:
+        with pytest.raises(ScenarioError, match=message):
+            Axis.parse(text)
+
+
+def test_grid_9x9_dob_against_pd_and_the_heat_map(tmp_path):
+    """The issue's check: PD+DOB <= 0.55 PD at every grid point where PD is stable."""
+    out, plot = tmp_path / "grid.parquet", tmp_path / "grid.png"
+    done = dobdrive("sweep", *GRID_9X9, "--controller", "pd", "pd+dob", "--out", str(out), "--plot", str(plot),
+                    "--workers", "2", "--json", "--no-progress", check=True)
+    summary = json.loads(done.stdout)
+    rows = read_results(out)
+    assert len(rows) == 162 == summary["rows"]
+    pd = {r["case_id"]: r for r in rows if r["controller"] == "pd"}
+    dob = {r["case_id"]: r for r in rows if r["controller"] == "pd+dob"}
+    checked = 0
+    for cid, row in pd.items():
+        assert {"speed_kmh", "mass_kg", "rms_lateral_m", "max_lateral_m", "stable", "wall_s"} <= set(row)
+        if row["stable"]:
+            checked += 1
+            assert dob[cid]["stable"] and dob[cid]["rms_lateral_m"] <= 0.55 * row["rms_lateral_m"]
+    assert checked == 81
+    assert summary["dob_ratio"]["exceptions"] == [] and summary["dob_ratio"]["max_ratio"] <= 0.55
+    worst = summary["worst"]["pd"]
+    assert (worst["speed_kmh"], worst["mass_kg"]) == (90, 3200)  # the paper's worst corner d
+    assert max(r["wall_s"] for r in rows) < 1.0  # a 60 s case without SUMO
+    assert plot.read_bytes()[:4] == b"\x89PNG"
+    text = dobdrive("sweep", "--grid", "speed_kmh=50:90:3", "--workers", "1", "--no-progress", check=True).stdout
+    assert "worst RMS" in text and "PD+DOB / PD" in text
+
+
+def test_same_results_whatever_the_workers_and_monte_carlo_seed(tmp_path):
+    args = ["--samples", "12", "--seed", "3", "--ranges", "speed_kmh=50:90", "mass_kg=1600:3200", "wind_n=0:800",
+            "--scenario", "paper-crosswind", "--no-progress", "--json"]
+    one = json.loads(dobdrive("sweep", *args, "--workers", "1", check=True).stdout)["results"]
+    two = json.loads(dobdrive("sweep", *args, "--workers", "2", check=True).stdout)["results"]
+    assert len(one) == 24 and comparable(one) == comparable(two)
+    other = json.loads(dobdrive("sweep", *args[:3], "4", *args[4:], "--workers", "2", check=True).stdout)["results"]
+    assert comparable(other) != comparable(one)
+
+
+def _wait_for(predicate, timeout_s=60.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _command(*args):
+    import shutil
+    import sys
+
+    exe = shutil.which("dobdrive")
+    return [exe, *args] if exe else [sys.executable, "-m", "scenarios.cli", *args]
+
+
+def _children(pid):
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def test_ctrl_c_keeps_finished_rows_and_resume_finishes(tmp_path):
+    out = tmp_path / "mc.csv"
+    args = ["sweep", "--samples", "60", "--seed", "11", "--ranges", "speed_kmh=50:90", "mass_kg=1600:3200",
+            "--out", str(out), "--workers", "2", "--no-progress"]
+    proc = subprocess.Popen(_command(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    parts = Path(str(out) + ".parts")
+    assert _wait_for(lambda: parts.exists() and any(parts.glob("chunk-*.parquet")))
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    kept = read_results(out)
+    assert 0 < len(kept) < 120
+    # without --resume or --force the file is refused and left as it is
+    digest = hashlib.sha256(out.read_bytes()).hexdigest()
+    refused = dobdrive(*args)
+    assert refused.returncode == 2 and "exists (use --resume" in refused.stderr
+    assert hashlib.sha256(out.read_bytes()).hexdigest() == digest
+    resumed = dobdrive(*args, "--resume", check=True)
+    assert f"{len(kept)} already done" in resumed.stdout
+    rows = read_results(out)
+    assert len(rows) == 120 and not Path(str(out) + ".parts").exists()
+    clean = json.loads(dobdrive(*args[:-5], "--workers", "2", "--no-progress", "--json", check=True).stdout)["results"]
+    assert comparable(rows) == comparable(clean)
+    # a resume of a different sweep is refused
+    other = dobdrive(*[a if a != "11" else "12" for a in args], "--resume")
+    assert other.returncode == 2 and "different sweep" in other.stderr
+
+
+def test_a_killed_worker_loses_nothing(tmp_path):
+    out = tmp_path / "grid.parquet"
+    args = ["sweep", "--grid", "speed_kmh=50:90:10", "mass_kg=1600:3200:5", "--controller", "pd+dob",
+            "--out", str(out), "--workers", "2", "--no-progress", "--json"]
+    proc = subprocess.Popen(_command(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert _wait_for(lambda: len(_children(proc.pid)) >= 2)
+    time.sleep(1.5)  # let the workers start running cases
+    victims = _children(proc.pid)
+    os.kill(victims[-1], signal.SIGKILL)
+    stdout, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    rows = read_results(out)
+    assert len(rows) == 50 and not any(r["error"] for r in rows)
+    clean = json.loads(dobdrive(*args[:-6], "--workers", "1", "--no-progress", "--json", check=True).stdout)["results"]
+    assert comparable(rows) == comparable(clean)
+
+
+def test_diverging_and_crashing_cases_are_rows(tmp_path):
+    out = tmp_path / "bad.parquet"
+    dobdrive("sweep", "--params", "table1", "--grid", "speed_kmh=50:90:2", "--controller", "pd", "--out", str(out),
+             "--no-progress", check=True)
+    rows = read_results(out)
+    assert [r["stable"] for r in rows] == [False, False]
+    assert all(r["unstable_at_s"] > 0 and r["rms_lateral_m"] is None and r["error"] is None for r in rows)
+
+
+@pytest.mark.sumo
+def test_sumo_host_sweep_same_on_one_and_two_workers_and_a_crash_is_a_row(tmp_path):
+    args = ["sweep", "--host", "sumo", "--duration-s", "8", "--grid", "speed_kmh=60:80:2",
+            "--controller", "pd+dob", "--no-progress", "--json"]
+    one = json.loads(dobdrive(*args, "--workers", "1", check=True).stdout)["results"]
+    two = json.loads(dobdrive(*args, "--workers", "2", check=True).stdout)["results"]
+    assert all(r["host"] == "sumo" and r["stable"] and r["error"] is None for r in one)
+    assert comparable(one) == comparable(two)
+    # a case the SUMO host refuses at run time (it steps at the network's 0.01 s) is a row with its error
+    crash = json.loads(dobdrive("sweep", "--host", "sumo", "--duration-s", "4", "--grid", "sample_time_s=0.01:0.02:2",
+                                "--controller", "pd", "--no-progress", "--json", check=True).stdout)["results"]
+    assert crash[0]["error"] is None and crash[0]["stable"]
+    assert crash[1]["error"].startswith("ScenarioError: sample_time_s") and crash[1]["stable"] is False
+
+
+def test_dask_local_cluster_gives_the_local_results(tmp_path):
+    from distributed import LocalCluster
+
+    args = ["sweep", "--grid", "speed_kmh=50:90:4", "mass_kg=1600:3200:3", "--no-progress", "--json"]
+    local = json.loads(dobdrive(*args, "--workers", "2", check=True).stdout)["results"]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        out = tmp_path / "dask.parquet"
+        done = json.loads(dobdrive(*args, "--cluster", cluster.scheduler_address, "--out", str(out), check=True).stdout)
+    assert done["backend"] == "dask" and done["workers"] == 2
+    assert comparable(read_results(out)) == comparable(local)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--grid", "speed_kmh=90:50:9"], "grid: speed_kmh min must be <= max"),
+    (["--grid", "speed_kmh=50:90:0"], "grid: speed_kmh needs at least 1 point"),
+    (["--grid", "warp=1:2:3"], "grid: unknown parameter 'warp'"),
+    (["--grid", "speed_kmh=50:90:x"], "grid: speed_kmh point count must be a whole number"),
+    (["--grid", "speed_kmh=0:90:3"], "speed_kmh"),
+    (["--samples", "5", "--ranges", "mass_kg=3200:1600"], "ranges: mass_kg min must be <= max"),
+    (["--samples", "5"], "ranges: --samples needs --ranges"),
+    ([], "samples: give --grid"),
+    (["--grid", "speed_kmh=50:90:3", "--workers", "0"], "workers: must be >= 1"),
+    (["--grid", "speed_kmh=50:90:3", "--cluster", "tcp://127.0.0.1:9"], "cluster: cannot reach a Dask scheduler"),
+    (["--grid", "speed_kmh=50:90:3", "--out", "/no/such/dir/x.parquet"], "out: folder"),
+    (["--grid", "speed_kmh=50:90:3", "--out", "results.txt"], "out: must end in .parquet or .csv"),
+])
+def test_sweep_bad_input(args, message, tmp_path):
+    done = subprocess.run(_command("sweep", "--no-progress", *args), capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and message in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr
+    assert not list(tmp_path.iterdir())  # nothing written
