@@ -54,6 +54,7 @@ from sumo_net.builder import (
 IDM = {"time_gap_s": 1.5, "min_gap_m": 4.0, "accel_mps2": 1.5, "decel_mps2": 2.0}
 EGO_MIN_GAP_M = 2.0  # the ego vType's minGap (SUMO's leader gap excludes it)
 SLOWED_FRACTION_OF_SET_SPEED = 0.98
+OFF_ROAD_CONFIRM_STEPS = 10  # samples without a lane (0.1 s) that count as leaving the road
 LEAD_IN_S = 20.0  # steady-state start: seconds driven in the world before the recording begins
 
 
@@ -181,6 +182,9 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         unstable_at = None
         event = None
         lane_violations = 0
+        lane_dropouts = 0  # single-step "no lane" readings at junctions (not leaving the road)
+        off_road_steps = 0
+        off_road_since = None
         collisions = 0
         teleports = 0
         slowed = 0
@@ -202,10 +206,23 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
                     unstable_at = max(k, 0) * dt
                     break
                 if lane_id == "":
-                    event = f"left the road at t = {k * dt:.2f} s, (x, y) = ({cg_x:.1f}, {cg_y:.1f}) m"
-                    break
-                if not lane_id.endswith(f"_{ego_lane}"):
-                    lane_violations += 1
+                    # SUMO maps a vehicle placed by moveToXY onto no lane for a single step when it passes
+                    # from a continuation junction's (near zero-length) internal lane to the next edge
+                    # (found by a sweep: 55 km/h, 2400 kg, PD, at the end of edge e0; cf. SUMO issue #7459).
+                    # Only a lane-less stretch of OFF_ROAD_CONFIRM_STEPS samples is leaving the road.
+                    if off_road_steps == 0:
+                        off_road_since = (k, cg_x, cg_y)
+                    off_road_steps += 1
+                    if off_road_steps >= OFF_ROAD_CONFIRM_STEPS:
+                        k0, x0_off, y0_off = off_road_since
+                        event = f"left the road at t = {k0 * dt:.2f} s, (x, y) = ({x0_off:.1f}, {y0_off:.1f}) m"
+                        break
+                else:
+                    if off_road_steps:
+                        lane_dropouts += 1
+                    off_road_steps = 0
+                    if not lane_id.endswith(f"_{ego_lane}"):
+                        lane_violations += 1
                 wind = zones.force_at(cg_x, cg_y) if len(zones) else 0.0
                 # 2. control
                 y_sensed, s_sensed = sensor.step((y_meas, s_meas))
@@ -288,7 +305,7 @@ def run_case_sumo(scenario: Scenario, controller_name: str | None = None, plant_
         host="sumo", plant=plant_kind, wind_force_n=trace.wind_force_n,
         unstable_at_s=unstable_at if unstable_at is not None else (n * dt if event else None), event=event,
         background_vehicles=int(scenario.traffic_vehicles), collisions=collisions, teleports=teleports,
-        lane_violations=lane_violations, slowed_fraction=slowed / n if n else 0.0,
+        lane_violations=lane_violations, lane_dropouts=lane_dropouts, slowed_fraction=slowed / n if n else 0.0,
         min_speed_kmh=float(np.min(trace.extra["speed_mps"]) * 3.6) if n else None,
         lane_error_m=files.max_lane_error_m,
     )

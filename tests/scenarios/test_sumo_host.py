@@ -94,3 +94,14 @@ def test_cli_net_build_bench_and_bad_networks(tmp_path):
     bench = json.loads(run_dobdrive("bench", "--host", "sumo", "--steps", "1000", "--repeat", "1", "--json",
                                     check=True).stdout)
     assert bench["steps_per_s"] > 0 and bench["bare_sumo_steps_per_s"] > 0 and bench["background_vehicles"] == 20
+
+
+def test_a_lane_dropout_at_a_junction_is_not_leaving_the_road():
+    """Found by the 9 x 9 SUMO sweep: at 55 km/h, 2400 kg SUMO reports no lane for one step as the ego
+    passes from the junction's internal lane to edge e1; that was once ended as "left the road"."""
+    scenario = load_scenario("paper-ellipse").with_overrides(cases=(), host="sumo", speed_kmh=55.0, mass_kg=2400.0)
+    result = run_case(scenario, "pd")
+    assert result.stable and result.summary["event"] is None, result.summary["event"]
+    assert result.summary["lane_violations"] == 0 and result.summary["lane_dropouts"] >= 0
+    without = run_case(scenario.with_overrides(host="none"), "pd")
+    assert result.rms_lateral_m == pytest.approx(without.rms_lateral_m, rel=0.05)
