@@ -363,8 +363,6 @@ def cmd_design(args) -> int:
     dt = args.sample_time_s
     if not dt > 0:
         raise ScenarioError(f"sample_time_s: must be > 0 s (got {dt:g})")
-    if args.frequencies < 50:
-        raise ScenarioError(f"frequencies: need at least 50 (got {args.frequencies})")
     if args.box_grid and not args.vertices:
         raise ScenarioError("box_grid: only with --vertices")
     spec = design.DesignSpec(
@@ -476,7 +474,8 @@ def cmd_design(args) -> int:
 
 
 def _sweep_spec(args):
-    from scenarios.config import load_scenario
+    from dataclasses import replace
+
     from scenarios.sweep import Axis, Range, SweepSpec, scenario_digest
 
     if args.resume and args.force:
@@ -491,10 +490,7 @@ def _sweep_spec(args):
                  "duration_s": args.duration_s, "host": args.host, "plant": args.plant}
     overrides = tuple(sorted((k, v) for k, v in overrides.items() if v is not None))
     spec = SweepSpec(args.scenario, tuple(dict.fromkeys(args.controller)), grid, ranges, args.samples, args.seed, overrides)
-    base = load_scenario(args.scenario).with_overrides(**dict(overrides))
-    from dataclasses import replace
-
-    return replace(spec, base_digest=scenario_digest(base))
+    return replace(spec, base_digest=scenario_digest(spec.base()))
 
 
 def cmd_sweep(args) -> int:
@@ -512,7 +508,8 @@ def cmd_sweep(args) -> int:
         sweep.connect_cluster(args.cluster).close()  # fail early, before anything is written, if it is unreachable
     if args.out:
         store = sweep.ResultStore(args.out, spec, spec.parameters, resume=args.resume, force=args.force)
-    outcome = sweep.run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress)
+    outcome = sweep.run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress,
+                              validated_cases=cases)
     rows = outcome.rows
     worst = sweep.worst_cases(rows, spec.controllers)
     ratio = sweep.dob_ratio_check(rows)

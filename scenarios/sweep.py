@@ -241,6 +241,18 @@ def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> None:
             raise ScenarioError(f"{exc} [in case {json.dumps(case)}]") from None
 
 
+def error_row(base: Scenario, case_id: int, controller: str, params: dict, error: str, wall_s=None) -> dict:
+    """The row of a run that did not finish: a crash, a dead worker, a lost task."""
+    return {"case_id": case_id, "controller": controller, **params, "stable": False, "rms_lateral_m": None,
+            "max_lateral_m": None, "unstable_at_s": None, "event": None, "error": error, "host": base.host,
+            "plant": base.plant, "wall_s": wall_s}
+
+
+def _first_line(exc: BaseException) -> str:
+    message = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {message}"
+
+
 _SUMO_LOCK = threading.Lock()  # libsumo holds one simulation per process: threads of one worker take turns
 
 
@@ -249,7 +261,6 @@ def execute(base: Scenario, case_id: int, controller: str, params: dict) -> dict
     from scenarios.api import run_case
 
     started = time.perf_counter()
-    row = {"case_id": case_id, "controller": controller, **params}
     try:
         scenario = case_scenario(base, params)
         if scenario.host == "sumo":
@@ -257,15 +268,12 @@ def execute(base: Scenario, case_id: int, controller: str, params: dict) -> dict
                 summary = run_case(scenario, controller).summary
         else:
             summary = run_case(scenario, controller).summary
-        row.update(stable=bool(summary["stable"]), rms_lateral_m=summary["rms_lateral_m"],
-                   max_lateral_m=summary["max_lateral_m"], unstable_at_s=summary["unstable_at_s"],
-                   event=summary["event"], error=None, host=summary["host"], plant=summary["plant"])
     except Exception as exc:  # noqa: BLE001 - a crashing case is a result row, never a lost sweep
-        message = str(exc).splitlines()[0] if str(exc) else ""
-        row.update(stable=False, rms_lateral_m=None, max_lateral_m=None, unstable_at_s=None, event=None,
-                   error=f"{type(exc).__name__}: {message}", host=base.host, plant=base.plant)
-    row["wall_s"] = time.perf_counter() - started
-    return row
+        return error_row(base, case_id, controller, params, _first_line(exc), time.perf_counter() - started)
+    return {"case_id": case_id, "controller": controller, **params, "stable": bool(summary["stable"]),
+            "rms_lateral_m": summary["rms_lateral_m"], "max_lateral_m": summary["max_lateral_m"],
+            "unstable_at_s": summary["unstable_at_s"], "event": summary["event"], "error": None,
+            "host": summary["host"], "plant": summary["plant"], "wall_s": time.perf_counter() - started}
 
 
 # ---------------------------------------------------------------------------
@@ -527,9 +535,7 @@ class LocalPool:
                         key = (task[0], task[1])
                         tries[key] = tries.get(key, 0) + 1
                         if tries[key] >= 2:
-                            on_row({"case_id": task[0], "controller": task[1], **task[2], "stable": False,
-                                    "error": f"WorkerDied: worker process exited with code {code} twice",
-                                    "host": self.base.host, "plant": self.base.plant, "wall_s": None})
+                            on_row(error_row(self.base, *task, f"WorkerDied: worker process exited with code {code} twice"))
                         else:
                             queue.append(task)
                     self._start()
@@ -603,10 +609,7 @@ def run_on_cluster(client, base: Scenario, tasks, on_row, digest: str) -> None:
             try:
                 on_row(future.result())
             except Exception as exc:  # noqa: BLE001 - a killed worker or a lost task is a row with its error
-                message = str(exc).splitlines()[0] if str(exc) else ""
-                on_row({"case_id": case_id, "controller": controller, **params, "stable": False,
-                        "error": f"{type(exc).__name__}: {message}", "host": base.host, "plant": base.plant,
-                        "wall_s": None})
+                on_row(error_row(base, case_id, controller, params, _first_line(exc)))
     finally:
         client.cancel([f for f in futures if not f.done()])
 
@@ -654,11 +657,18 @@ def prepare_networks(base: Scenario, cases: list[dict]) -> int:
 
 
 def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | None = None,
-              cluster: str | None = None, progress: bool = True) -> SweepOutcome:
-    """Run every missing (case, controller) of ``spec``; rows go to ``store`` as they finish."""
+              cluster: str | None = None, progress: bool = True, validated_cases: list[dict] | None = None
+              ) -> SweepOutcome:
+    """Run every missing (case, controller) of ``spec``; rows go to ``store`` as they finish.
+
+    ``validated_cases``: ``spec.cases()`` already checked with :func:`validate_cases` (the command
+    line checks them before it creates the store).
+    """
     base = spec.base()
-    cases = spec.cases()
-    validate_cases(spec, base, cases)
+    cases = validated_cases
+    if cases is None:
+        cases = spec.cases()
+        validate_cases(spec, base, cases)
     done = store.done() if store else set()
     tasks = [(cid, ctl, case) for cid, case in enumerate(cases) for ctl in spec.controllers if (cid, ctl) not in done]
     rows: list[dict] = list(store.rows) if store else []
