@@ -71,6 +71,22 @@ def _number(text: str, field_name: str, what: str) -> float:
     return value
 
 
+def _split_spec(text: str, field_name: str, form: str) -> tuple[str, list[str]]:
+    """``NAME=A:B:...`` -> (checked parameter name, ["A", "B", ...])."""
+    if "=" not in text:
+        raise ScenarioError(f"{field_name}: expected NAME={form} (got {text!r})")
+    name_text, spec = text.split("=", 1)
+    return _parameter_name(name_text, field_name), spec.split(":")
+
+
+def _bounds(parts: list[str], field_name: str, name: str) -> tuple[float, float]:
+    low = _number(parts[0], field_name, f"{name} min")
+    high = _number(parts[1], field_name, f"{name} max")
+    if low > high:
+        raise ScenarioError(f"{field_name}: {name} min must be <= max (got {low:g} > {high:g})")
+    return low, high
+
+
 @dataclass(frozen=True)
 class Axis:
     """One grid axis: ``points`` values from ``low`` to ``high`` (inclusive, evenly spaced)."""
@@ -83,26 +99,19 @@ class Axis:
     @staticmethod
     def parse(text: str) -> "Axis":
         """``NAME=MIN:MAX:N`` (N points) or ``NAME=VALUE`` (one point)."""
-        if "=" not in text:
-            raise ScenarioError(f"grid: expected NAME=MIN:MAX:N (got {text!r})")
-        name_text, spec = text.split("=", 1)
-        name = _parameter_name(name_text, "grid")
-        parts = spec.split(":")
+        name, parts = _split_spec(text, "grid", "MIN:MAX:N")
         if len(parts) == 1:
             value = _number(parts[0], "grid", f"{name} value")
             return Axis(name, value, value, 1)
         if len(parts) != 3:
             raise ScenarioError(f"grid: expected {name}=MIN:MAX:N (got {text!r})")
-        low = _number(parts[0], "grid", f"{name} min")
-        high = _number(parts[1], "grid", f"{name} max")
+        low, high = _bounds(parts, "grid", name)
         try:
             points = int(parts[2])
         except ValueError:
             raise ScenarioError(f"grid: {name} point count must be a whole number (got {parts[2]!r})") from None
         if points < 1:
             raise ScenarioError(f"grid: {name} needs at least 1 point (got {points})")
-        if low > high:
-            raise ScenarioError(f"grid: {name} min must be <= max (got {low:g} > {high:g})")
         if points == 1 and low != high:
             raise ScenarioError(f"grid: {name} with 1 point needs min == max (got {low:g}:{high:g})")
         return Axis(name, low, high, points)
@@ -124,18 +133,10 @@ class Range:
     @staticmethod
     def parse(text: str) -> "Range":
         """``NAME=MIN:MAX``."""
-        if "=" not in text:
-            raise ScenarioError(f"ranges: expected NAME=MIN:MAX (got {text!r})")
-        name_text, spec = text.split("=", 1)
-        name = _parameter_name(name_text, "ranges")
-        parts = spec.split(":")
+        name, parts = _split_spec(text, "ranges", "MIN:MAX")
         if len(parts) != 2:
             raise ScenarioError(f"ranges: expected {name}=MIN:MAX (got {text!r})")
-        low = _number(parts[0], "ranges", f"{name} min")
-        high = _number(parts[1], "ranges", f"{name} max")
-        if low > high:
-            raise ScenarioError(f"ranges: {name} min must be <= max (got {low:g} > {high:g})")
-        return Range(name, low, high)
+        return Range(name, *_bounds(parts, "ranges", name))
 
 
 @dataclass(frozen=True)
