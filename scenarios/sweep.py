@@ -588,7 +588,7 @@ def connect_cluster(address: str, timeout_s: float = 5.0):
     try:
         from distributed import Client
     except ImportError:
-        raise ScenarioError("cluster: Dask is not installed (pip install 'dobdrive[cluster]')") from None
+        raise ScenarioError("cluster: Dask is not installed (pip install distributed, or install dobdrive with its [cluster] extra)") from None
     try:
         return Client(address, timeout=f"{timeout_s}s")
     except (OSError, TimeoutError, ValueError) as exc:
