@@ -30,7 +30,6 @@ import os
 import shutil
 import signal
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -361,11 +360,10 @@ class ResultStore:
         self._chunk = 1 + max([int(p.stem.split("-")[1]) for p in self.parts.glob("chunk-*.parquet")] or [0])
 
     def _write_meta(self) -> None:
+        from scenarios.cli import write_atomically
+
         text = json.dumps({"digest": self.digest, "sweep": self.spec.as_dict(), "parameters": self.parameters}, indent=1)
-        handle, tmp = tempfile.mkstemp(prefix=".sweep.", dir=self.out.parent)
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
-        os.replace(tmp, self.meta)
+        write_atomically(self.meta, lambda tmp: Path(tmp).write_text(text))
 
     def _load_existing(self) -> None:
         try:
@@ -399,15 +397,13 @@ class ResultStore:
         """Write the pending rows as one chunk (temporary file, then rename)."""
         import pyarrow.parquet as pq
 
+        from scenarios.cli import write_atomically
+
         self._last_flush = time.monotonic()
         if not self._pending:
             return
         table = _table(self._pending, self.parameters)
-        target = self.parts / f"chunk-{self._chunk:06d}.parquet"
-        handle, tmp = tempfile.mkstemp(prefix=".chunk.", suffix=".tmp", dir=self.parts)
-        os.close(handle)
-        pq.write_table(table, tmp)
-        os.replace(tmp, target)
+        write_atomically(self.parts / f"chunk-{self._chunk:06d}.parquet", lambda tmp: pq.write_table(table, tmp))
         self._chunk += 1
         self._pending = []
 
