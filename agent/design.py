@@ -36,7 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.discretize import DiscreteTF
+from agent.discretize import DiscreteTF, derived_gn_z
+from agent.errors import DesignError
 
 DEFAULT_PM_RANGE_DEG = (20.0, 80.0)
 DEFAULT_WS = (0.5, 4.0, 5.0)  # (l_s, h_s, w_s): low-frequency bound, high-frequency bound, bandwidth [rad/s]
@@ -45,13 +46,11 @@ DEFAULT_FREQUENCIES = 2000
 WEIGHT_METHODS = ("analog", "tustin", "zoh")
 
 
-class DesignError(ValueError):
-    """Bad design input; the message is one line naming the field."""
 
 
 @dataclass(frozen=True)
 class Weight:
-    """A first-order weight from an (l, h, w) triple (NOTES.md s. 3).
+    """A first-order weight from an (l, h, w) triple (docs/paper-notes.md s. 3).
 
     ``kind="sensitivity"``: ``W_S(s) = (s/h + w) / (s + w l)`` (|W_S| = 1/l at low
     and 1/h at high frequency: |S| below l at low and below h at high frequency).
@@ -638,8 +637,6 @@ def box_plants(params, box, dt: float, grid: int = 0) -> list[tuple[str, Discret
     ``grid`` 0 (or 2) gives the four vertices; ``grid`` >= 3 adds the interior and
     edge points (the vertices are always included).
     """
-    from agent.discretize import derived_gn_z
-
     if grid in (0, 2):
         points = [(c.name, c.speed_kmh, c.mass_kg) for c in box.corners()]
     elif grid >= 3:

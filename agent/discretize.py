@@ -1,24 +1,61 @@
-"""Zero-order-hold discretisation (paper Section VI), computed once per case.
+"""Discretisation (paper Section VI), computed once per case, never in the step loop.
 
-Everything here runs at set-up time; the step loop only sees the resulting
-coefficient tuples.  python-control and scipy are imported here, never in the
-per-step code.
+- :func:`zoh_state_space`: exact ZOH of ``x' = A x + B w`` (the augmented matrix exponential).
+- :func:`zoh_tf`: ZOH of a continuous transfer function, with the denominator taken
+  from the exact pole map ``z = exp(p Ts)`` (integrators land exactly on z = 1)
+  and the numerator from the first Markov parameters of the exact ZOH system.
+- :func:`discretize_tf`: ZOH, or one of the substitutions ``s = k (z - 1) / (z - a)``
+  (Tustin, backward difference, Al-Alaoui) for the observers' filters.
+
+python-control is not imported here: it is the independent reference the tests
+compare against (``control.c2d``), and leaving it out keeps a run's start-up
+short.  scipy is imported inside the functions that need it.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
-from agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S
+from agent.errors import InputError
+from agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S, steering_to_deviation_tf
+
+__all__ = [
+    "PAPER_SAMPLE_TIME_S",
+    "SAMPLE_TIME_RANGE_S",
+    "DISCRETIZATIONS",
+    "Q_DOB_DEN_S",
+    "Q_CDOB_DEN_S",
+    "DiscreteTF",
+    "check_sample_time",
+    "zoh_state_space",
+    "zoh_tf",
+    "discretize_tf",
+    "published_gn_z",
+    "q_dob_z",
+    "q_cdob_z",
+    "derived_gn_s",
+    "derived_gn_z",
+]
 
 PAPER_SAMPLE_TIME_S = 0.01
+SAMPLE_TIME_RANGE_S = (1e-4, 0.1)  # the documented range of every sample time [s]
+DISCRETIZATIONS = ("zoh", "tustin", "backward", "al-alaoui")
 
 # Continuous Q filters, paper eq. (22) and (25).
 Q_DOB_DEN_S = (0.25, 1.0, 1.0)
 Q_CDOB_DEN_S = (0.0004, 0.04, 1.0)
+
+
+def check_sample_time(dt, field: str = "sample_time_s") -> float:
+    """``dt`` if it is a number in :data:`SAMPLE_TIME_RANGE_S`, else :class:`InputError` naming ``field``."""
+    low, high = SAMPLE_TIME_RANGE_S
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and low <= dt <= high):
+        raise InputError(f"{field}: must be in [{low:g}, {high:g}] s (got {dt!r})")
+    return float(dt)
 
 
 @dataclass(frozen=True)
@@ -39,11 +76,13 @@ class DiscreteTF:
         num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
         den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
         if den.size == 0:
-            raise ValueError("transfer function: denominator is zero")
+            raise InputError("transfer function: denominator is zero")
         if num.size == 0:
             num = np.zeros(1)
         if num.size > den.size:
-            raise ValueError("transfer function: improper (numerator degree exceeds denominator)")
+            raise InputError("transfer function: improper (numerator degree exceeds denominator)")
+        if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+            raise InputError("transfer function: coefficients must be finite")
         lead = den[0]
         num = np.concatenate([np.zeros(den.size - num.size), num]) / lead
         den = den / lead
@@ -58,6 +97,15 @@ class DiscreteTF:
     def strictly_proper(self) -> bool:
         """True if there is no direct feed-through."""
         return self.num[0] == 0.0
+
+    def poles(self) -> np.ndarray:
+        """Roots of the denominator."""
+        return np.roots(self.den) if self.order else np.zeros(0)
+
+    def is_stable(self) -> bool:
+        """All poles strictly inside the unit circle."""
+        poles = self.poles()
+        return bool(poles.size == 0 or np.max(np.abs(poles)) < 1.0)
 
     def trimmed_num(self) -> list[float]:
         """Numerator without leading zeros (the printed form)."""
@@ -99,26 +147,6 @@ class DiscreteTF:
         return {"num": self.trimmed_num(), "den": list(self.den)}
 
 
-def zoh_tf(num_s, den_s, dt: float) -> DiscreteTF:
-    """ZOH discretisation of a continuous transfer function.
-
-    The numerator comes from ``control.c2d(..., 'zoh')``; the denominator is
-    rebuilt from the exact pole map ``z = exp(p dt)`` so that integrators land at
-    exactly z = 1 (the state-space round trip would put a double integrator at
-    1 +/- 1e-7).
-    """
-    import control  # set-up only; imported lazily to keep the command line fast
-
-    sys_c = control.tf(list(num_s), list(den_s))
-    sys_d = control.c2d(sys_c, dt, "zoh")
-    num_z = np.array(sys_d.num[0][0], dtype=float)
-    den_z_approx = np.array(sys_d.den[0][0], dtype=float)
-    poles_s = np.roots(np.trim_zeros(np.asarray(den_s, dtype=float), "f"))
-    den_z = np.real(np.poly(np.exp(poles_s * dt)))
-    num_z = num_z / den_z_approx[0]
-    return DiscreteTF.from_coefficients(num_z, den_z, dt)
-
-
 def zoh_state_space(a_matrix: np.ndarray, b_matrix: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH of ``x' = A x + B w``: returns (Ad, Bd) with ``Ad = e^{A dt}``.
 
@@ -135,34 +163,127 @@ def zoh_state_space(a_matrix: np.ndarray, b_matrix: np.ndarray, dt: float) -> tu
     return phi[:n_states, :n_states].copy(), phi[:n_states, n_states:].copy()
 
 
+def _monic(num_s, den_s) -> tuple[np.ndarray, np.ndarray]:
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num_s, dtype=float)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den_s, dtype=float)), "f")
+    if den.size == 0:
+        raise InputError("transfer function: denominator is zero")
+    if num.size > den.size:
+        raise InputError("transfer function: improper (numerator degree exceeds denominator)")
+    num = np.concatenate([np.zeros(den.size - max(num.size, 1)), num if num.size else np.zeros(1)]) / den[0]
+    return num, den / den[0]
+
+
+def zoh_tf(num_s, den_s, dt: float) -> DiscreteTF:
+    """ZOH discretisation of a continuous transfer function ``num_s / den_s`` (descending powers of s).
+
+    The denominator comes from the exact pole map ``z = exp(p dt)`` (a double
+    integrator lands on exactly z = 1, where a state-space round trip would put
+    it at 1 +/- 1e-7); the numerator is the unique one that, over that
+    denominator, reproduces the first n Markov parameters C Ad^(k-1) Bd of the
+    exact ZOH system (controllable canonical realisation, augmented ``expm``).
+    """
+    num, den = _monic(num_s, den_s)
+    n = den.size - 1
+    direct = num[0]
+    if n == 0:
+        return DiscreteTF.from_coefficients([direct], [1.0], dt)
+    strict = num[1:] - direct * den[1:]  # numerator of the strictly proper part, length n
+    a_matrix = np.zeros((n, n))
+    a_matrix[0, :] = -den[1:]
+    a_matrix[1:, :-1] = np.eye(n - 1)
+    b_col = np.zeros((n, 1))
+    b_col[0, 0] = 1.0
+    c_row = strict  # controllable canonical form: y = strict . x
+    ad, bd = zoh_state_space(a_matrix, b_col, dt)
+    markov = np.empty(n)
+    x = bd[:, 0]
+    for k in range(n):
+        markov[k] = c_row @ x
+        x = ad @ x
+    poles = np.roots(den)
+    den_z = np.real(np.poly(np.exp(poles * dt)))
+    # N(z) = D(z) * sum_k h_k z^-k, truncated: b_j = sum_{i<j} a_i h_{j-i}
+    num_z = np.zeros(n + 1)
+    for j in range(1, n + 1):
+        num_z[j] = sum(den_z[i] * markov[j - i - 1] for i in range(j))
+    num_z = num_z + direct * den_z
+    return DiscreteTF.from_coefficients(num_z, den_z, dt)
+
+
+_SUBSTITUTIONS = {
+    # method -> (k * dt, a) in s = k (z - 1) / (z - a)
+    "tustin": (2.0, -1.0),
+    "backward": (1.0, 0.0),
+    "al-alaoui": (8.0 / 7.0, -1.0 / 7.0),
+}
+
+
+def discretize_tf(num_s, den_s, dt: float, method: str = "zoh") -> DiscreteTF:
+    """Discretise ``num_s / den_s`` by ``method``: ``zoh`` (:func:`zoh_tf`), ``tustin``
+    (s = 2/Ts (z-1)/(z+1)), ``backward`` (s = (z-1)/(Ts z)) or ``al-alaoui``
+    (s = 8/(7 Ts) (z-1)/(z+1/7)).
+
+    The three substitutions are one mapping s = k (z - 1)/(z - a): with n the
+    degree of the denominator, num and den are multiplied by (z - a)^n, so that
+    ``c_i s^i`` becomes ``c_i k^i (z - 1)^i (z - a)^(n - i)``.
+    """
+    if method == "zoh":
+        return zoh_tf(num_s, den_s, dt)
+    if method not in _SUBSTITUTIONS:
+        raise InputError(f"discretization: unknown method {method!r} (allowed: {', '.join(DISCRETIZATIONS)})")
+    num, den = _monic(num_s, den_s)
+    k_dt, a = _SUBSTITUTIONS[method]
+    k = k_dt / dt
+    n = den.size - 1
+
+    def substitute(coeffs: np.ndarray) -> np.ndarray:
+        out = np.zeros(n + 1)
+        for power, c in enumerate(coeffs[::-1]):  # c multiplies s^power
+            if c == 0.0:
+                continue
+            term = np.array([c * k**power])
+            for _ in range(power):
+                term = np.polymul(term, [1.0, -1.0])
+            for _ in range(n - power):
+                term = np.polymul(term, [1.0, -a])
+            out = np.polyadd(out, term)
+        return out
+
+    return DiscreteTF.from_coefficients(substitute(num), substitute(den), dt)
+
+
 @lru_cache(maxsize=16)
-def published_gn_z(dt: float = PAPER_SAMPLE_TIME_S) -> DiscreteTF:
+def published_gn_z(dt: float = PAPER_SAMPLE_TIME_S, method: str = "zoh") -> DiscreteTF:
     """The paper's nominal plant G_n(z): full-precision ZOH of the printed eq. (21).
 
-    Its printed, rounded form is eq. (23); simulations use this one (NOTES.md s. 1).
+    Its printed, rounded form is eq. (23); simulations use this one (docs/paper-notes.md s. 1).
     """
-    return zoh_tf(PUBLISHED_GN_NUM_S, PUBLISHED_GN_DEN_S, dt)
+    return discretize_tf(PUBLISHED_GN_NUM_S, PUBLISHED_GN_DEN_S, dt, method)
 
 
 @lru_cache(maxsize=16)
-def q_dob_z(dt: float = PAPER_SAMPLE_TIME_S) -> DiscreteTF:
+def q_dob_z(dt: float = PAPER_SAMPLE_TIME_S, method: str = "zoh") -> DiscreteTF:
     """Q_DOB(z): ZOH of eq. (22), 1 / (0.25 s^2 + s + 1).
 
     The paper's eq. (24) misprints the constant numerator term (0.0001974 for
     0.0001947); this is the computed, unit-DC-gain filter.
     """
-    return zoh_tf((1.0,), Q_DOB_DEN_S, dt)
+    return discretize_tf((1.0,), Q_DOB_DEN_S, dt, method)
 
 
 @lru_cache(maxsize=16)
-def q_cdob_z(dt: float = PAPER_SAMPLE_TIME_S) -> DiscreteTF:
+def q_cdob_z(dt: float = PAPER_SAMPLE_TIME_S, method: str = "zoh") -> DiscreteTF:
     """Q_CDOB(z): ZOH of eq. (25), 1 / (0.0004 s^2 + 0.04 s + 1) (50 rad/s)."""
-    return zoh_tf((1.0,), Q_CDOB_DEN_S, dt)
+    return discretize_tf((1.0,), Q_CDOB_DEN_S, dt, method)
 
 
-def derived_gn_z(params, speed_mps: float, virtual_mass_kg: float, dt: float) -> DiscreteTF:
-    """ZOH of G(s) = y / delta_f derived from a parameter set (eq. 5)."""
-    from agent.model import steering_to_deviation_tf
+def derived_gn_s(params, speed_mps: float, virtual_mass_kg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous G(s) = y / delta_f of eq. (5) derived from a parameter set."""
+    return steering_to_deviation_tf(params, speed_mps, virtual_mass_kg)
 
-    num_s, den_s = steering_to_deviation_tf(params, speed_mps, virtual_mass_kg)
-    return zoh_tf(num_s, den_s, dt)
+
+def derived_gn_z(params, speed_mps: float, virtual_mass_kg: float, dt: float, method: str = "zoh") -> DiscreteTF:
+    """G(z) = y / delta_f derived from a parameter set (eq. 5), discretised by ``method``."""
+    num_s, den_s = derived_gn_s(params, speed_mps, virtual_mass_kg)
+    return discretize_tf(num_s, den_s, dt, method)

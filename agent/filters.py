@@ -8,6 +8,9 @@ few multiply-adds on Python floats.
 from __future__ import annotations
 
 from agent.discretize import DiscreteTF
+from agent.errors import InputError
+
+__all__ = ["DigitalFilter", "DelayLine"]
 
 
 class DigitalFilter:
@@ -32,7 +35,7 @@ class DigitalFilter:
     def retune(self, tf: DiscreteTF) -> None:
         """Swap the coefficients for another filter of the same order, keeping the state (gain scheduling)."""
         if tf.order != self._n:
-            raise ValueError(f"filter: retune needs order {self._n} (got {tf.order})")
+            raise InputError(f"filter: retune needs order {self._n} (got {tf.order})")
         self.tf = tf
         self._b0 = tf.num[0]
         self._taps = tuple(zip(tf.num[1:], tf.den[1:]))
@@ -87,7 +90,7 @@ class DelayLine:
 
     def __init__(self, steps: int) -> None:
         if steps < 0:
-            raise ValueError(f"delay: must be >= 0 samples (got {steps})")
+            raise InputError(f"delay: must be >= 0 samples (got {steps})")
         self.steps = int(steps)
         self._buffer = [0.0] * self.steps
         self._index = 0
@@ -101,7 +104,7 @@ class DelayLine:
         """Set the contents from a sequence, oldest first (len == steps)."""
         history = list(history)
         if len(history) != self.steps:
-            raise ValueError(f"delay: history needs {self.steps} values (got {len(history)})")
+            raise InputError(f"delay: history needs {self.steps} values (got {len(history)})")
         self._buffer = history
         self._index = 0
 

@@ -20,10 +20,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from agent.errors import InputError
 from agent.params import VehicleParams
 
-STATE_NAMES = ("side_slip_rad", "yaw_rate_rps", "heading_error_rad", "lateral_deviation_m")
-INPUT_NAMES = ("steering_rad", "curvature_1pm", "wind_force_n")
+__all__ = [
+    "PUBLISHED_GN_NUM_S",
+    "PUBLISHED_GN_DEN_S",
+    "DEVIATION_OUTPUT",
+    "path_frame_matrices",
+    "siso_numerator",
+    "steering_to_deviation_tf",
+    "steady_cornering",
+    "single_track_derivative",
+]
 
 # Paper eq. (21), as printed: G_n(s) = num / (s^2 * den_quadratic).
 PUBLISHED_GN_NUM_S = (4713.0, 1.598e5, 7.51e5)
@@ -57,14 +66,14 @@ def path_frame_matrices(
     -------
     A : ndarray, shape (4, 4)
         System matrix of eq. (2).  a_22 uses the dimensionally correct
-        -(c_r l_r^2 + c_f l_f^2) / (J V) (NOTES.md section 2).
+        -(c_r l_r^2 + c_f l_f^2) / (J V) (docs/paper-notes.md section 2).
     B : ndarray, shape (4, 3)
         Input matrix for ``[delta_f, rho_ref, F_wind]``.
     """
-    if speed_mps <= 0.0:
-        raise ValueError(f"speed: must be > 0 m/s (got {speed_mps})")
-    if virtual_mass_kg <= 0.0:
-        raise ValueError(f"mass: must be > 0 kg (got {virtual_mass_kg})")
+    if not speed_mps > 0.0:
+        raise InputError(f"speed: must be > 0 m/s (got {speed_mps})")
+    if not virtual_mass_kg > 0.0:
+        raise InputError(f"mass: must be > 0 kg (got {virtual_mass_kg})")
     v = float(speed_mps)
     m = float(virtual_mass_kg)
     cf = params.cornering_stiffness_front_npr
@@ -119,7 +128,7 @@ def steering_to_deviation_tf(
     """Continuous G(s) = y / delta_f of eq. (5), as (num, den) in descending powers of s.
 
     The denominator is monic.  For the ``eq21`` set at 60 km/h and 2000 kg this is
-    the paper's eq. (21) with the s^4 coefficient corrected (NOTES.md section 2).
+    the paper's eq. (21) with the s^4 coefficient corrected (docs/paper-notes.md section 2).
     """
     a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg)
     den = np.poly(a_matrix)
@@ -153,3 +162,23 @@ def steady_cornering(
         a_matrix[3, 0] * side_slip + a_matrix[3, 1] * yaw_rate + b_matrix[3, 1] * curvature_1pm
     ) / a_matrix[3, 2]
     return np.array([side_slip, yaw_rate, heading_error, 0.0]), float(steering)
+
+
+def single_track_derivative(state, steering_rad: float, wind_force_n: float, speed_mps: float,
+                            params: VehicleParams, virtual_mass_kg: float, wind_arm_m: float = 0.0,
+                            friction: float = 1.0) -> np.ndarray:
+    """Time derivative of the single-track car in global coordinates (pure function, no integrator).
+
+    State ``[x, y, psi, beta, r]``: CG position [m], heading [rad, mathematical],
+    side-slip [rad], yaw rate [rad/s].  Rows 1-2 of eq. (2) with linear tyres
+    give (beta', r'); the CG moves along the course angle psi + beta at speed V.
+    :class:`agent.plants.GlobalSingleTrack` integrates the same equations (exact
+    ZOH for the linear part); the tests integrate this function with RK4 as an
+    independent reference.
+    """
+    x, y, psi, beta, r = (float(v) for v in state)
+    a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg, wind_arm_m, friction)
+    beta_dot = a_matrix[0, 0] * beta + a_matrix[0, 1] * r + b_matrix[0, 0] * steering_rad + b_matrix[0, 2] * wind_force_n
+    r_dot = a_matrix[1, 0] * beta + a_matrix[1, 1] * r + b_matrix[1, 0] * steering_rad + b_matrix[1, 2] * wind_force_n
+    course = psi + beta
+    return np.array([speed_mps * np.cos(course), speed_mps * np.sin(course), r, beta_dot, r_dot])

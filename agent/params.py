@@ -1,6 +1,6 @@
 """Vehicle parameter sets and the parametric uncertainty box (paper Table I, Fig. 3).
 
-Two parameter sets are shipped (see ``NOTES.md`` section 2 and the README):
+Two parameter sets are shipped (see ``docs/paper-notes.md`` section 2):
 
 ``table1``
     Table I exactly as printed (c_f = 195,000 N/rad, c_r = 50,000 N/rad).  This
@@ -9,14 +9,40 @@ Two parameter sets are shipped (see ``NOTES.md`` section 2 and the README):
     The set behind the paper's published nominal plant eq. (21):
     c_f = 190,000 N/rad and c_r = 500,000 N/rad, everything else as Table I.
     This is the default for simulations.
+
+Your own car: :func:`load_params` takes a shipped name, a path to a TOML file
+whose keys are the fields of :class:`VehicleParams`, or a mapping with them;
+every field is checked (a missing, negative or unknown field raises
+:class:`agent.errors.ParamsError` naming it).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
 
+from agent.errors import ParamsError
 
-KMH_PER_MPS = 3.6
+__all__ = [
+    "MPS_PER_KMH",
+    "GRAVITY_MPS2",
+    "VehicleParams",
+    "TABLE1",
+    "EQ21",
+    "PARAM_SETS",
+    "load_params",
+    "params_from_mapping",
+    "OperatingPoint",
+    "UncertaintyBox",
+    "PAPER_BOX",
+    "NOMINAL_POINT",
+    "PAPER_TABLE2_RMS_M",
+]
+
+MPS_PER_KMH = 1.0 / 3.6
+GRAVITY_MPS2 = 9.81
 
 
 @dataclass(frozen=True)
@@ -29,19 +55,47 @@ class VehicleParams:
 
     name: str
     yaw_inertia_kgm2: float  # J [kg m^2], held constant over the uncertainty box
-    cornering_stiffness_front_npr: float  # c_f [N/rad]
-    cornering_stiffness_rear_npr: float  # c_r [N/rad]
+    cornering_stiffness_front_npr: float  # c_f [N/rad], front axle
+    cornering_stiffness_rear_npr: float  # c_r [N/rad], rear axle
     cg_to_front_axle_m: float  # l_f [m]
     cg_to_rear_axle_m: float  # l_r [m]
-    preview_distance_m: float  # l_s [m]
-    nominal_mass_kg: float  # m [kg]
-    nominal_speed_kmh: float  # V [km/h]
+    preview_distance_m: float  # l_s [m], where the lateral deviation y is measured (eq. 1)
+    nominal_mass_kg: float  # m [kg], the controllers' nominal mass
+    nominal_speed_kmh: float  # V [km/h], the controllers' nominal speed
     nominal_friction: float  # mu [-]
 
     @property
     def wheelbase_m(self) -> float:
         """Distance between the axles l_f + l_r [m]."""
         return self.cg_to_front_axle_m + self.cg_to_rear_axle_m
+
+    def understeer_gradient(self, virtual_mass_kg: float | None = None) -> float:
+        """Understeer gradient K [rad / (m/s^2)] of the linear single-track model.
+
+        ``delta_ss = L rho + K a_y`` with ``K = (m~ / L) (l_r / c_f - l_f / c_r)``;
+        K > 0 understeers, K < 0 oversteers.  ``virtual_mass_kg`` defaults to the
+        nominal m / mu.
+        """
+        mass = self.nominal_mass_kg / self.nominal_friction if virtual_mass_kg is None else virtual_mass_kg
+        return mass / self.wheelbase_m * (
+            self.cg_to_rear_axle_m / self.cornering_stiffness_front_npr
+            - self.cg_to_front_axle_m / self.cornering_stiffness_rear_npr
+        )
+
+    def limit_speed_mps(self, virtual_mass_kg: float | None = None) -> float:
+        """sqrt(L / |K|) [m/s]: the critical speed (oversteer; open-loop unstable above it)
+        or the characteristic speed (understeer; the yaw-rate gain peaks there); inf for K = 0."""
+        gradient = self.understeer_gradient(virtual_mass_kg)
+        return math.inf if gradient == 0.0 else math.sqrt(self.wheelbase_m / abs(gradient))
+
+    def yaw_rate_gain(self, speed_mps: float, virtual_mass_kg: float | None = None) -> float:
+        """Steady-state yaw-rate gain r / delta_f = V / (L + K V^2) [1/s]; inf at the critical speed."""
+        den = self.wheelbase_m + self.understeer_gradient(virtual_mass_kg) * speed_mps**2
+        return math.inf if den == 0.0 else speed_mps / den
+
+    def as_dict(self) -> dict:
+        """The fields, as a TOML parameter file holds them."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 TABLE1 = VehicleParams(
@@ -60,27 +114,91 @@ TABLE1 = VehicleParams(
 EQ21 = replace(
     TABLE1,
     name="eq21",
-    cornering_stiffness_front_npr=190_000.0,  # the set behind eq. 21 (NOTES.md s. 2)
+    cornering_stiffness_front_npr=190_000.0,  # the set behind eq. 21 (docs/paper-notes.md s. 2)
     cornering_stiffness_rear_npr=500_000.0,
 )
 
 PARAM_SETS: dict[str, VehicleParams] = {"eq21": EQ21, "table1": TABLE1}
-DEFAULT_PARAM_SET = "eq21"
+
+# field -> (low, high, low_open, unit)
+_FIELD_RANGES = {
+    "yaw_inertia_kgm2": (0.0, 1e6, True, "kg m^2"),
+    "cornering_stiffness_front_npr": (0.0, 1e7, True, "N/rad"),
+    "cornering_stiffness_rear_npr": (0.0, 1e7, True, "N/rad"),
+    "cg_to_front_axle_m": (0.0, 20.0, True, "m"),
+    "cg_to_rear_axle_m": (0.0, 20.0, True, "m"),
+    "preview_distance_m": (0.0, 100.0, False, "m"),
+    "nominal_mass_kg": (0.0, 1e5, True, "kg"),
+    "nominal_speed_kmh": (0.0, 300.0, True, "km/h"),
+    "nominal_friction": (0.0, 2.0, True, ""),
+}
 
 
-def get_param_set(name: str) -> VehicleParams:
-    """Return the parameter set called ``name`` (``eq21`` or ``table1``).
+def params_from_mapping(data, prefix: str = "params.", name: str | None = None) -> VehicleParams:
+    """A checked :class:`VehicleParams` from a mapping of its fields.
 
-    Raises
-    ------
-    ValueError
-        If the name is unknown; the message lists the allowed names.
+    ``name`` is used when the mapping has none.  Raises :class:`ParamsError`
+    (``<prefix><field>: ...``) for a missing, non-numeric, out-of-range or unknown field.
     """
+    if not isinstance(data, dict):
+        raise ParamsError(f"{prefix.rstrip('.: ')}: must be a table of the parameter set's fields")
+    allowed = [f.name for f in fields(VehicleParams)]
+    for key in data:
+        if key not in allowed:
+            raise ParamsError(f"{prefix}{key}: unknown key (allowed: {', '.join(allowed)})")
+    values = {}
+    label = data.get("name", name)
+    if not isinstance(label, str) or not label.strip():
+        raise ParamsError(f"{prefix}name: must be a non-empty string")
+    values["name"] = label.strip()
+    for key, (low, high, low_open, unit) in _FIELD_RANGES.items():
+        if key not in data:
+            raise ParamsError(f"{prefix}{key}: missing ({unit or 'dimensionless'})")
+        value = data[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamsError(f"{prefix}{key}: must be a number (got {value!r})")
+        value = float(value)
+        ok = (value > low if low_open else value >= low) and value <= high and math.isfinite(value)
+        if not ok:
+            bracket = "(" if low_open else "["
+            unit_text = f" {unit}" if unit else ""
+            raise ParamsError(f"{prefix}{key}: must be in {bracket}{low:g}, {high:g}]{unit_text} (got {value:g})")
+        values[key] = value
+    return VehicleParams(**values)
+
+
+def load_params(spec, base_dir: Path | None = None) -> VehicleParams:
+    """A parameter set from a shipped name, a TOML file path, a mapping, or a :class:`VehicleParams`.
+
+    A relative path is taken relative to ``base_dir`` (the scenario file's
+    folder) when given.  Raises :class:`ParamsError` naming the file or field.
+    """
+    if isinstance(spec, VehicleParams):
+        return spec
+    if isinstance(spec, dict):
+        return params_from_mapping(spec, "vehicle.params.", name="custom")
+    if not isinstance(spec, (str, Path)) or not str(spec).strip():
+        raise ParamsError(f"params: must be {', '.join(sorted(PARAM_SETS))}, a .toml path or a table (got {spec!r})")
+    text = str(spec)
+    if text in PARAM_SETS:
+        return PARAM_SETS[text]
+    path = Path(text)
+    if base_dir is not None and not path.is_absolute():
+        path = base_dir / path
+    if not (text.endswith(".toml") or path.is_file()):
+        raise ParamsError(f"params: unknown parameter set {text!r} (allowed: {', '.join(sorted(PARAM_SETS))}, "
+                          "or a .toml parameter file)")
     try:
-        return PARAM_SETS[name]
-    except KeyError:
-        allowed = ", ".join(sorted(PARAM_SETS))
-        raise ValueError(f"params: unknown parameter set {name!r} (allowed: {allowed})") from None
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ParamsError(f"params: cannot read {text}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ParamsError(f"params: {text} is not a text file (a TOML parameter file is UTF-8 text)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParamsError(f"params: malformed TOML in {text}: {exc}") from None
+    return params_from_mapping(data, prefix=f"params file {path.name}: ", name=path.stem)
 
 
 @dataclass(frozen=True)
@@ -118,13 +236,13 @@ class UncertaintyBox:
         for point in self.corners():
             if point.name == name:
                 return point
-        raise ValueError(f"corner: unknown corner {name!r} (allowed: a, b, c, d)")
+        raise ParamsError(f"corner: unknown corner {name!r} (allowed: a, b, c, d)")
 
 
 PAPER_BOX = UncertaintyBox()
 NOMINAL_POINT = OperatingPoint("nominal", 60.0, 2000.0)
 
-# The paper's Table II (RMS lateral deviation [m]) keyed by (speed_kmh, mass_kg).
+# The paper's Table II (RMS lateral deviation [m]) keyed by (speed_kmh, mass_kg): (PD, PD+DOB).
 PAPER_TABLE2_RMS_M: dict[tuple[float, float], tuple[float, float]] = {
     (50.0, 1600.0): (0.0384, 0.0196),
     (50.0, 3200.0): (0.0451, 0.0230),

@@ -1,4 +1,4 @@
-"""The one module that talks to libsumo.
+"""The one module that talks to SUMO: libsumo in-process, or TraCI to sumo-gui (the same interface).
 
 Conventions converted here (pure functions, round-trip tested):
 
@@ -8,14 +8,28 @@ Conventions converted here (pure functions, round-trip tested):
   clockwise); SUMO uses navigational degrees (0 = north, clockwise).
 
 libsumo allows one simulation per process: :class:`SumoAdapter` refuses a second
-concurrent start instead of silently replacing the first.
+concurrent start instead of silently replacing the first.  With ``gui=True`` the
+simulation runs in sumo-gui, driven over TraCI (the ``traci`` package); every
+call below is the same for both.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import shutil
 import warnings
+
+from agent.errors import SumoError
+
+__all__ = [
+    "heading_to_sumo_deg",
+    "sumo_deg_to_heading",
+    "cg_to_front_bumper",
+    "front_bumper_to_cg",
+    "SumoAdapter",
+    "sumo_binary",
+]
 
 _ACTIVE = {"adapter": None}
 
@@ -41,10 +55,6 @@ def front_bumper_to_cg(x_m: float, y_m: float, heading_rad: float, cg_to_front_m
     return x_m - cg_to_front_m * math.cos(heading_rad), y_m - cg_to_front_m * math.sin(heading_rad)
 
 
-class SumoError(RuntimeError):
-    """SUMO refused something (the message is one line)."""
-
-
 def _libsumo():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -52,8 +62,22 @@ def _libsumo():
     return libsumo
 
 
+def sumo_binary(gui: bool = False) -> str:
+    """The ``sumo`` (or ``sumo-gui``) binary of the eclipse-sumo wheel."""
+    name = "sumo-gui" if gui else "sumo"
+    try:
+        import sumolib
+
+        binary = sumolib.checkBinary(name)
+    except Exception:  # noqa: BLE001 - sumolib missing or confused: fall back to PATH
+        binary = shutil.which(name) or name
+    if not (os.path.isfile(binary) or shutil.which(binary)):
+        raise SumoError(f"{name}: not found (install the eclipse-sumo wheel: pip install eclipse-sumo)")
+    return binary
+
+
 class SumoAdapter:
-    """Start/close a libsumo simulation and move the ego in it.
+    """Start/close a SUMO simulation and move the ego in it.
 
     Parameters
     ----------
@@ -64,31 +88,44 @@ class SumoAdapter:
         see the ego's lateral offset.
     extra_args : sequence of str, optional
         More SUMO options.
+    gui : bool
+        Run in sumo-gui over TraCI instead of libsumo.
     """
 
     EGO = "ego"
 
-    def __init__(self, config_file, sublane_resolution_m: float | None = None, extra_args=()) -> None:
+    def __init__(self, config_file, sublane_resolution_m: float | None = None, extra_args=(), gui: bool = False) -> None:
         self.config_file = os.fspath(config_file)
         self.sublane_resolution_m = sublane_resolution_m
         self.extra_args = tuple(extra_args)
+        self.gui = bool(gui)
         self._sumo = None
         self._ego_vars = ()
+        self._decel: dict[str, float] = {}
 
     # -- life cycle -----------------------------------------------------------
     def start(self) -> "SumoAdapter":
         """Start the simulation (one per process)."""
         if _ACTIVE["adapter"] is not None:
             raise SumoError("sumo: a simulation is already running in this process (libsumo allows one); close it first")
-        sumo = _libsumo()
-        args = ["sumo", "-c", self.config_file, "--seed", "1"]
+        args = ["-c", self.config_file, "--seed", "1"]
         if self.sublane_resolution_m:
             args += ["--lateral-resolution", f"{self.sublane_resolution_m:g}"]
         args += list(self.extra_args)
-        try:
-            sumo.simulation.start(args)
-        except Exception as exc:  # libsumo raises its own TraCIException / FatalError
-            raise SumoError(f"sumo: cannot start with {self.config_file}: {str(exc).strip().splitlines()[-1] if str(exc).strip() else exc}") from None
+        if self.gui:
+            import traci
+
+            sumo = traci
+            try:
+                traci.start([sumo_binary(gui=True), *args, "--start", "--quit-on-end"], label="dobdrive")
+            except Exception as exc:  # noqa: BLE001 - traci raises FatalTraCIError / OSError
+                raise SumoError(f"sumo-gui: cannot start with {self.config_file}: {_last_line(exc)}") from None
+        else:
+            sumo = _libsumo()
+            try:
+                sumo.simulation.start(["sumo", *args])
+            except Exception as exc:  # noqa: BLE001 - libsumo raises its own TraCIException / FatalError
+                raise SumoError(f"sumo: cannot start with {self.config_file}: {_last_line(exc)}") from None
         self._sumo = sumo
         _ACTIVE["adapter"] = self
         return self
@@ -97,7 +134,9 @@ class SumoAdapter:
         """Close the simulation (safe to call twice)."""
         if self._sumo is not None:
             try:
-                self._sumo.simulation.close()
+                self._sumo.close() if self.gui else self._sumo.simulation.close()
+            except Exception:  # noqa: BLE001 - closing a dead connection
+                pass
             finally:
                 self._sumo = None
                 if _ACTIVE["adapter"] is self:
@@ -119,7 +158,7 @@ class SumoAdapter:
         """Shape of a lane [m]."""
         try:
             return list(self._sumo.lane.getShape(lane_id))
-        except Exception:
+        except Exception:  # noqa: BLE001
             raise SumoError(f"lane: no lane {lane_id!r} in the network") from None
 
     def polygons(self, polygon_type: str) -> list[dict]:
@@ -134,19 +173,20 @@ class SumoAdapter:
         return out
 
     # -- the ego ----------------------------------------------------------------
-    def add_ego(self, route_id: str, lane_index: int, front_position_m: float, speed_mps: float,
-                type_id: str = "ego") -> None:
-        """Insert the ego on ``route_id`` and hand its motion to us (no SUMO speed or lane-change control)."""
+    def add_ego(self, edges, lane_index: int, front_position_m: float, speed_mps: float, type_id: str = "ego") -> None:
+        """Insert the ego on a route through ``edges`` and hand its motion to us (no SUMO speed or lane-change control)."""
         sumo = self._sumo
+        route_id = "dobdrive_ego_route"
         try:
+            sumo.route.add(route_id, list(edges))
             sumo.vehicle.add(vehID=self.EGO, routeID=route_id, typeID=type_id, depart="now",
                              departLane=str(lane_index), departPos=f"{front_position_m:.4f}",
                              departSpeed=f"{speed_mps:.4f}")
-        except Exception as exc:
-            raise SumoError(f"route: cannot insert the ego on route {route_id!r}: {exc}") from None
+        except Exception as exc:  # noqa: BLE001
+            raise SumoError(f"route: cannot insert the ego on {edges[0]} lane {lane_index}: {_last_line(exc)}") from None
         sumo.vehicle.setSpeedMode(self.EGO, 0)
         sumo.vehicle.setLaneChangeMode(self.EGO, 0)
-        self._ego_vars = (sumo.VAR_POSITION, sumo.VAR_ANGLE, sumo.VAR_LANE_ID, sumo.VAR_SPEED)
+        self._ego_vars = (sumo.VAR_POSITION, sumo.VAR_ANGLE, sumo.VAR_LANE_ID)
         sumo.simulation.step()
         if self.EGO not in sumo.vehicle.getIDList():
             raise SumoError("route: the ego could not be inserted (lane occupied?)")
@@ -159,15 +199,12 @@ class SumoAdapter:
         sumo.vehicle.subscribeContext(self.EGO, sumo.CMD_GET_VEHICLE_VARIABLE, radius_m,
                                       [sumo.VAR_POSITION, sumo.VAR_SPEED, sumo.VAR_ANGLE])
 
-    def traffic(self) -> dict:
-        """Vehicle id -> {var: value} around the ego (from the context subscription)."""
-        return self._sumo.vehicle.getContextSubscriptionResults(self.EGO)
-
     def traffic_poses(self) -> list[tuple[str, float, float, float]]:
         """(id, front x [m], front y [m], SUMO angle [deg]) of every other vehicle in the context subscription."""
         sumo = self._sumo
+        results = sumo.vehicle.getContextSubscriptionResults(self.EGO)
         return [(vid, v[sumo.VAR_POSITION][0], v[sumo.VAR_POSITION][1], v[sumo.VAR_ANGLE])
-                for vid, v in self.traffic().items() if vid != self.EGO]
+                for vid, v in results.items() if vid != self.EGO]
 
     def ego(self) -> tuple[float, float, float, str, tuple]:
         """(front x [m], front y [m], SUMO angle [deg], lane id, (leader id, gap [m])) from the subscriptions."""
@@ -181,6 +218,22 @@ class SumoAdapter:
     def speed_of(self, vehicle_id: str) -> float:
         """Speed of another vehicle [m/s]."""
         return self._sumo.vehicle.getSpeed(vehicle_id)
+
+    def decel_of(self, vehicle_id: str) -> float:
+        """The vType deceleration of a vehicle [m/s^2] (cached per vehicle)."""
+        value = self._decel.get(vehicle_id)
+        if value is None:
+            value = self._decel[vehicle_id] = float(self._sumo.vehicle.getDecel(vehicle_id))
+        return value
+
+    def ego_accel_mps2(self) -> float:
+        """The ego vType's acceleration [m/s^2]."""
+        return float(self._sumo.vehicle.getAccel(self.EGO))
+
+    def follow_speed(self, speed_mps: float, gap_m: float, leader_speed_mps: float, leader_id: str) -> float:
+        """The speed SUMO's car-following model of the ego's vType chooses behind ``leader_id`` [m/s]."""
+        return self._sumo.vehicle.getFollowSpeed(self.EGO, speed_mps, gap_m, leader_speed_mps,
+                                                 self.decel_of(leader_id), leader_id)
 
     def move_ego(self, front_x_m: float, front_y_m: float, sumo_angle_deg: float) -> None:
         """Place the ego exactly (front bumper, SUMO angle); takes effect at the next step."""
@@ -199,6 +252,11 @@ class SumoAdapter:
         """Simulation time [s]."""
         return self._sumo.simulation.getTime()
 
+    def incident_counts(self) -> tuple[int, int]:
+        """(vehicles colliding, vehicles starting a teleport) in the last step (two cheap counters)."""
+        sim = self._sumo.simulation
+        return sim.getCollidingVehiclesNumber(), sim.getStartingTeleportNumber()
+
     def ego_incidents(self) -> tuple[bool, bool]:
         """(collision involving the ego, teleport of the ego) in the last step."""
         sim = self._sumo.simulation
@@ -209,7 +267,17 @@ class SumoAdapter:
         """Vehicles in the simulation."""
         return self._sumo.vehicle.getIDCount()
 
-    def all_vehicles(self) -> dict:
-        """id -> (x, y, SUMO angle) of every vehicle (for recordings; not per step in the hot loop)."""
-        sumo = self._sumo
-        return {vid: (*sumo.vehicle.getPosition(vid), sumo.vehicle.getAngle(vid)) for vid in sumo.vehicle.getIDList()}
+    # -- sumo-gui -----------------------------------------------------------------
+    def gui_follow_ego(self, zoom: float = 800.0) -> None:
+        """sumo-gui: the view tracks the ego."""
+        if not self.gui:
+            return
+        gui = self._sumo.gui
+        view = gui.DEFAULT_VIEW
+        gui.trackVehicle(view, self.EGO)
+        gui.setZoom(view, zoom)
+
+
+def _last_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[-1] if text else type(exc).__name__

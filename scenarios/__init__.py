@@ -1,8 +1,8 @@
-"""dobdrive scenarios: scenario files (TOML), the runners and the ``dobdrive`` command.
+"""dobdrive scenarios: scenario files (TOML), the runners, the studies and the ``dobdrive`` command.
 
 The Python API for headless scenario scripts::
 
-    from scenarios import load_scenario, run_case, run_table2
+    from scenarios import load_scenario, run_case
 
     scenario = load_scenario("paper-ellipse").with_overrides(speed_kmh=90.0, mass_kg=3200.0)
     result = run_case(scenario, controller="pd+dob")
@@ -16,11 +16,11 @@ _EXPORTS = {
     "run_case": "scenarios.api",
     "run_cases": "scenarios.api",
     "run_table2": "scenarios.api",
-    "table2_rows": "scenarios.api",
+    "table_rows": "scenarios.api",
     "Scenario": "scenarios.config",
-    "ScenarioError": "scenarios.config",
     "available_scenarios": "scenarios.config",
     "load_scenario": "scenarios.config",
+    "ScenarioError": "agent.errors",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,143 +1,197 @@
-"""The Python API behind the ``dobdrive`` command: build a case, run it, summarise.
+"""The Python API behind the ``dobdrive`` command: a scenario and a controller in, a run's result out.
 
-A case is a :class:`scenarios.config.Scenario` plus a controller name.  Set-up
-(ZOH, filters, curvature and wind along the path) happens in :func:`build_case`;
-:func:`run_case` then runs the deterministic loop of :mod:`agent.sim`.
+:func:`build_case` assembles the engine's parts from a :class:`scenarios.config.Scenario`
+(road, plant, host, controller, CAN delays, start), :func:`run_case` runs the
+one loop of :mod:`agent.engine` and summarises it, :func:`table_rows` runs
+every controller at every operating point (the paper's Table II and its
+extension to any controller).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from agent.controllers import CDOBController, DOBController, PDController, PDGains
-from agent.discretize import DiscreteTF, derived_gn_z, published_gn_z, q_cdob_z, q_dob_z
-from agent.delay import CurvatureTable, PreviewDOBController, VariableDelayLine, delay_schedule
+from agent.controllers.contract import ControllerContext
+from agent.controllers.registry import (
+    build_controller,
+    check_explicit_options,
+    load_controller_class,
+    resolve_controller,
+    select_options,
+)
+from agent.delay import VariableDelayLine, delay_schedule
+from agent.engine import Case, NoHost, Outcome, Trace, run
+from agent.errors import InputError, ScenarioError
 from agent.filters import DelayLine
-from agent.model import steady_cornering
-from agent.params import PAPER_TABLE2_RMS_M, get_param_set
-from agent.path import EllipsePath, StraightPath, wind_force_along
-from agent.sim import LinearPlant, LoopTrace, run_closed_loop
-from scenarios.config import Scenario, ScenarioError
+from agent.params import GRAVITY_MPS2, PAPER_TABLE2_RMS_M
+from agent.plants import GlobalSingleTrack, PathFramePlant
+from agent.road import (
+    EllipseRoad,
+    LeadInRoad,
+    StraightRoad,
+    check_zones_on_road,
+    clothoid_highway_road,
+    double_lane_change_road,
+)
+from scenarios.config import Scenario
 
-WARMUP_S = 60.0  # constant-curvature warm-up for the steady-state start [s]
-WARMUP_SETTLED_M = 1e-5  # change of the 1 s mean of y between the last two seconds that counts as settled [m]
+__all__ = [
+    "CaseResult",
+    "make_road",
+    "controller_class",
+    "build_case",
+    "run_case",
+    "run_cases",
+    "summarise",
+    "table_rows",
+    "run_table2",
+    "case_warnings",
+    "PAPER_CLAIM_RATIO",
+]
 
-
-def make_path(scenario: Scenario):
-    """The path object of a scenario."""
-    if scenario.path_kind == "ellipse":
-        return EllipsePath(scenario.semi_axis_x_m, scenario.semi_axis_y_m)
-    return StraightPath(scenario.straight_length_m)
-
-
-def nominal_model(scenario: Scenario) -> DiscreteTF:
-    """The observers' nominal model G_n(z): published eq. 23, or derived from the parameter set."""
-    if scenario.nominal_model == "published":
-        return published_gn_z(scenario.sample_time_s)
-    params = get_param_set(scenario.params)
-    speed = scenario.speed_mps if scenario.nominal_model == "scheduled" else params.nominal_speed_kmh / 3.6
-    return derived_gn_z(params, speed, params.nominal_mass_kg, scenario.sample_time_s)
-
-
-def schedule_controller(controller, scenario: Scenario, grid) -> None:
-    """Precompute the controller's speed-dependent models on ``grid`` (SUMO host, speed set by traffic)."""
-    if isinstance(controller, PreviewDOBController):
-        controller.set_schedule(grid)
-    elif isinstance(controller, (DOBController, CDOBController)) and scenario.nominal_model == "scheduled":
-        params = get_param_set(scenario.params)
-        controller.set_schedule(grid, [derived_gn_z(params, v, params.nominal_mass_kg, scenario.sample_time_s)
-                                       for v in grid.speeds])
+PAPER_CLAIM_RATIO = 0.55  # the paper's Table II: PD+DOB at about half of PD (0.51); checked as <= 0.55
+SLOWED_FRACTION_OF_SET_SPEED = 0.98
+OPEN_ROAD_END_MARGIN_M = 10.0  # an open SUMO route ends the run this far before its last edge ends
 
 
-def make_controller(scenario: Scenario, controller: str | None = None):
-    """Controller object for ``controller`` (default: the scenario's)."""
-    name = controller or scenario.controller
-    dt = scenario.sample_time_s
-    pd = PDController(PDGains(scenario.kp, scenario.kd, scenario.pd_form), dt)
-    if name == "pd":
-        return pd
-    if name == "pd+dob":
-        return DOBController(pd, nominal_model(scenario), q_dob_z(dt))
-    if name == "pd+cdob":
-        return CDOBController(pd, nominal_model(scenario), q_cdob_z(dt))
-    if name == "pd+pdob":
-        return PreviewDOBController(
-            get_param_set(scenario.params), scenario.speed_mps, CurvatureTable(make_path(scenario)), dt,
-            kp=scenario.pdob_kp, kd=scenario.pdob_kd,
-            q_bandwidth_rps=scenario.pdob_q_bandwidth_rps, learn_rate=scenario.pdob_learn_rate,
-            identifier_kwargs={
-                "amplitude_rad": scenario.dither_rad,
-                "max_delay_steps": int(round(scenario.identification_max_s / dt)),
-            },
-        )
-    raise ScenarioError(f"controller: unknown controller {name!r} (allowed: pd, pd+dob, pd+cdob, pd+pdob)")
+def make_road(scenario: Scenario):
+    """The road of a scenario (a SUMO route's is read from its network, once)."""
+    kind = scenario.path_kind
+    if kind == "ellipse":
+        return EllipseRoad(scenario.semi_axis_x_m, scenario.semi_axis_y_m)
+    if kind == "straight":
+        return StraightRoad(scenario.straight_length_m)
+    if kind == "double-lane-change":
+        return double_lane_change_road()
+    if kind == "clothoid-highway":
+        return clothoid_highway_road()
+    from sumo_net.imports import scenario_route
+
+    return scenario_route(scenario).road
 
 
-def make_actuator_delay(scenario: Scenario):
-    """The CAN delay line in the steering path: fixed, or varying per ``delay_profile``."""
+def controller_class(scenario: Scenario, controller: str | None = None):
+    """(spec, class) of a controller name (default: the scenario's); imports it."""
+    spec = resolve_controller(controller or scenario.controller)
+    return spec, load_controller_class(spec)
+
+
+def case_warnings(scenario: Scenario, road) -> list[str]:
+    """Warnings (not refusals): an oversteering car above its critical speed; a road that needs more grip."""
+    out = []
+    params = scenario.params
+    gradient = params.understeer_gradient(scenario.mass_kg)
+    if gradient < 0.0:
+        critical = params.limit_speed_mps(scenario.mass_kg)
+        if scenario.speed_mps > critical:
+            out.append(f"params {params.name} oversteers: {scenario.speed_kmh:g} km/h is above its critical speed "
+                       f"{critical * 3.6:.1f} km/h at {scenario.mass_kg:g} kg (the car is open-loop unstable)")
+    s = np.linspace(0.0, road.length_m, max(2, int(road.length_m / 0.5)))
+    kappa = float(np.max(np.abs(road.curvature_at(s))))
+    need = kappa * scenario.speed_mps**2
+    grip = scenario.friction * GRAVITY_MPS2
+    if need > grip:
+        out.append(f"road {road.name}: its tightest curve (R = {1 / kappa:.0f} m) needs {need:.1f} m/s^2 of lateral "
+                   f"acceleration at {scenario.speed_kmh:g} km/h, more than friction allows (mu g = {grip:.1f} m/s^2); "
+                   "the linear tyres do not saturate")
+    return out
+
+
+def _actuator_delay(scenario: Scenario):
     if scenario.delay_profile == "constant":
         return DelayLine(scenario.actuator_delay_steps)
     dt = scenario.sample_time_s
-    schedule = delay_schedule(
-        scenario.delay_profile,
-        scenario.actuator_delay_steps,
-        int(round(scenario.actuator_delay_max_s / dt)),
-        max(1, int(round(scenario.delay_period_s / dt))),
-        scenario.steps,
-        int(scenario.delay_seed),
-    )
+    schedule = delay_schedule(scenario.delay_profile, scenario.actuator_delay_steps,
+                              int(round(scenario.actuator_delay_max_s / dt)),
+                              max(1, int(round(scenario.delay_period_s / dt))), scenario.steps, scenario.delay_seed)
     return VariableDelayLine(schedule)
 
 
 @dataclass
-class CaseSetup:
-    """Everything a run needs, computed once before the loop."""
-
-    scenario: Scenario
-    controller_name: str
-    plant: LinearPlant
-    controller: object
-    arc_length_m: np.ndarray
-    curvature_1pm: np.ndarray
-    wind_force_n: np.ndarray
-    reference_m: np.ndarray | None = None
+class _Built:
+    case: Case
+    spec: object
+    plant_kind: str
+    warnings: list
+    world: dict = field(default_factory=dict)
 
 
-def build_case(scenario: Scenario, controller: str | None = None, reference_m=None) -> CaseSetup:
-    """Discretise the plant, build the controller and the per-step input sequences."""
-    params = get_param_set(scenario.params)
+def build_case(scenario: Scenario, controller: str | None = None, *, reference_m=None, net_dir=None,
+               traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
+               progress=None, road=None) -> _Built:
+    """Assemble the engine's parts for one run (nothing runs yet)."""
+    if scenario.host != "sumo" and net_dir:
+        raise ScenarioError("net_dir: a prebuilt network is used by the SUMO host only (host = sumo)")
+    if gui and scenario.host != "sumo":
+        raise ScenarioError("gui: sumo-gui needs the SUMO host (host = sumo)")
+    road = road if road is not None else make_road(scenario)
+    try:
+        check_zones_on_road(scenario.crosswind, road)
+    except InputError as exc:  # reported as scenario content
+        raise ScenarioError(str(exc)) from None
     dt = scenario.sample_time_s
-    plant = LinearPlant.path_frame(
-        params, scenario.speed_mps, scenario.mass_kg, dt, scenario.wind_arm_m, scenario.friction
-    )
-    path = make_path(scenario)
-    arc = np.arange(scenario.steps) * dt * scenario.speed_mps
-    lap = path.length_m if path.closed else None
-    curvature = path.curvature_at(arc)
-    wind = wind_force_along(scenario.crosswind, arc, lap)
-    return CaseSetup(
-        scenario, controller or scenario.controller, plant, make_controller(scenario, controller),
-        arc, curvature, wind, None if reference_m is None else np.asarray(reference_m, dtype=float),
-    )
+    speed = scenario.speed_mps
+    params = scenario.params
+    plant_kind = scenario.plant if scenario.plant != "auto" else ("nonlinear" if scenario.host == "sumo" else "linear")
+    lead = 0
+    if scenario.host == "sumo" and scenario.start == "steady-state":
+        from agent.sumo_host import LEAD_IN_S
+
+        lead = int(round(LEAD_IN_S / dt))
+    s_start = -lead * dt * speed
+    context_road = road
+    if scenario.start == "steady-state":
+        context_road = LeadInRoad(road, s_start, road.curvature_at(float(s_start)))
+    context = ControllerContext(dt, params, speed, context_road)
+    spec, cls = controller_class(scenario, controller)
+    options = dict(scenario.controller_options)
+    check_explicit_options([(spec, cls)], options)
+    scenario_values = {name: getattr(scenario, name) for name in (
+        "kp", "kd", "pd_form", "nominal_model", "discretization", "pdob_kp", "pdob_kd", "dither_rad",
+        "pdob_q_bandwidth_rps", "pdob_learn_rate", "identification_max_s")}
+    instance = build_controller(spec, cls, context, select_options(spec, cls, scenario_values, options))
+    if plant_kind == "linear":
+        plant = PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction)
+    else:
+        plant = GlobalSingleTrack(params, scenario.mass_kg, dt, speed, scenario.wind_arm_m, scenario.friction)
+    warmup = PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction)
+    world = {}
+    if scenario.host == "sumo":
+        from scenarios.worlds import sumo_host
+
+        host, world = sumo_host(scenario, road, net_dir=net_dir, traffic_every=traffic_every, gui=gui,
+                                progress=progress)
+    else:
+        host = NoHost(road, scenario.crosswind, params.preview_distance_m)
+    if reference_m is not None:
+        reference_m = [float(v) for v in np.asarray(reference_m, dtype=float)]
+        if len(reference_m) < scenario.steps:
+            raise ScenarioError(f"reference_m: needs {scenario.steps} samples (got {len(reference_m)})")
+    case = Case(instance, spec.label, context, road, plant, host, scenario.steps, _actuator_delay(scenario),
+                DelayLine(scenario.sensor_delay_steps), scenario.divergence_limit_m, scenario.start, lead, warmup,
+                reference_m, sink, realtime_factor, traffic_every)
+    return _Built(case, spec, plant_kind, case_warnings(scenario, road), world)
 
 
 @dataclass
 class CaseResult:
-    """One run: the time series (numpy arrays) and the summary.
+    """One run: the time series (numpy arrays), how it ended, and the summary.
 
-    ``summary`` holds ``stable``, ``rms_lateral_m``, ``max_lateral_m`` (None when
-    unstable), ``unstable_at_s``, ``steps``, ``wall_s`` and the case parameters.
+    ``summary`` holds ``status``, ``stable``, ``event``, ``rms_lateral_m``,
+    ``max_lateral_m`` (None when the run diverged or failed), ``unstable_at_s``,
+    ``steps``, ``wall_s`` and the case parameters.
     """
 
     scenario: Scenario
     controller: str
-    trace: LoopTrace
-    arc_length_m: np.ndarray
+    trace: Trace
+    outcome: Outcome
+    road: object
     summary: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
 
     @property
     def time_s(self) -> np.ndarray:
@@ -155,151 +209,138 @@ class CaseResult:
         return self.trace.steering_rad
 
     @property
-    def stable(self) -> bool:
-        """False if the run diverged."""
-        return self.trace.stable
+    def arc_length_m(self) -> np.ndarray:
+        """Arc length along the road [m]."""
+        return self.trace.arc_length_m
+
+    @property
+    def stable(self) -> bool | None:
+        """True: ran to its end; False: diverged or left the road; None: interrupted or failed."""
+        return self.outcome.stable
 
     @property
     def rms_lateral_m(self) -> float | None:
-        """RMS lateral deviation over every sample [m], None if unstable."""
+        """RMS lateral deviation over every sample [m], None if the run diverged or failed."""
         return self.summary["rms_lateral_m"]
 
     def describe(self) -> str:
-        """One line for humans."""
+        """One line for humans (significant digits, not fixed decimals)."""
         s = self.summary
         head = f"{self.scenario.name} {self.controller} V={s['speed_kmh']:g} km/h m={s['mass_kg']:g} kg"
-        if not s["stable"]:
-            return f"{head}: unstable at t = {s['unstable_at_s']:.2f} s"
-        return f"{head}: RMS {s['rms_lateral_m']:.4f} m, max {s['max_lateral_m']:.4f} m"
+        if s["status"] in ("unstable", "left the road", "controller error"):
+            return f"{head}: {s['event']}"
+        text = f"{head}: RMS {fmt_m(s['rms_lateral_m'])}, max {fmt_m(s['max_lateral_m'])}"
+        if s.get("zone_rms_lateral_m") is not None:
+            text += f"; in the wind zones RMS {fmt_m(s['zone_rms_lateral_m'])}, max {fmt_m(s['zone_max_lateral_m'])}"
+        if s["status"] == "interrupted":
+            text += f" ({s['event']}: over the {s['steps']} samples simulated)"
+        return text
 
 
-def steady_start(setup: CaseSetup, actuator, sensor: DelayLine):
-    """Warm the loop up on a constant-curvature arc; return the plant state to start from.
+def fmt_m(value: float | None, digits: int = 3) -> str:
+    """A length [m] with ``digits`` significant digits ("0.0482 m", "1.1e-05 m", "-")."""
+    if value is None:
+        return "-"
+    if value == 0.0:
+        return "0 m"
+    return f"{value:#.{digits}g} m"
 
-    The vehicle starts in steady cornering for the start curvature (on the path),
-    the actuator delay line full of the steady steering angle; the whole loop then
-    drives the arc for ``WARMUP_S`` so controller and observer states settle.  If
-    the warm-up diverges (an unstable loop, a drifting observer) it is discarded
-    and the run starts from the open-loop steady state instead.
+
+def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: Outcome, *, start_note: str,
+              wall_s: float, host: str, plant: str, extra: dict | None = None) -> dict:
+    """The summary of a run, the same keys for every host (``extra`` adds host-specific ones).
+
+    RMS and maximum are None when the run diverged or the controller failed: a
+    table never shows a NaN.  An interrupted run reports them over the samples
+    it simulated.
     """
-    scenario = setup.scenario
-    params = get_param_set(scenario.params)
-    dt = scenario.sample_time_s
-    rho0 = float(setup.curvature_1pm[0])
-    s0 = float(setup.arc_length_m[0])
-    state, steering = steady_cornering(params, scenario.speed_mps, scenario.mass_kg, rho0)
-    steps = int(round(WARMUP_S / dt))
-
-    def fresh():
-        setup.controller.warm_start(steering, rho0, s0)
-        actuator.reset(steering)
-        sensor.fill([(0.0, s0 - scenario.speed_mps * dt * (sensor.steps - i)) for i in range(sensor.steps)])
-
-    fresh()
-    warm = run_closed_loop(
-        setup.plant, setup.controller, np.full(steps, rho0), np.zeros(steps), dt,
-        actuator_delay=actuator, sensor_delay=sensor,
-        divergence_limit_m=scenario.divergence_limit_m, initial_state=tuple(state),
-        arc_length_m=s0 + scenario.speed_mps * dt * (np.arange(steps) - steps),
-    )
-    second = int(round(1.0 / dt))
-    y = warm.lateral_deviation_m
-    if warm.stable:
-        settled = abs(np.mean(y[-second:]) - np.mean(y[-2 * second:-second])) < WARMUP_SETTLED_M
-        start = warm.final_state, "steady state (settled)" if settled else f"after a {WARMUP_S:g} s warm-up (still settling)"
-    else:
-        fresh()
-        start = tuple(state), f"open-loop steady state (the warm-up diverged at t = {warm.unstable_at_s:.2f} s)"
-    setup.controller.end_warm_start()
-    if hasattr(actuator, "rewind"):
-        actuator.rewind()
-    return start
+    y = trace.lateral_deviation_m
+    wind = trace.wind_force_n
+    measured = outcome.status in ("ok", "interrupted") and y.size > 0
+    zones = wind != 0.0
+    in_zone = measured and bool(scenario.crosswind) and bool(np.any(zones))
+    speed = trace.speed_mps
+    summary = {
+        "scenario": scenario.name,
+        "controller": controller_label,
+        "params": scenario.params.name,
+        "pd_form": scenario.pd_form,
+        "speed_kmh": scenario.speed_kmh,
+        "mass_kg": scenario.mass_kg,
+        "friction": scenario.friction,
+        "actuator_delay_s": scenario.actuator_delay_s,
+        "delay_profile": scenario.delay_profile,
+        "sensor_delay_s": scenario.sensor_delay_s,
+        "wind_n": max((abs(z.force_n) for z in scenario.crosswind), default=0.0),
+        "start": start_note,
+        "host": host,
+        "plant": plant,
+        "status": outcome.status,
+        "stable": outcome.stable,
+        "interrupted": outcome.status == "interrupted",
+        "unstable_at_s": outcome.at_s if outcome.status in ("unstable", "left the road") else None,
+        "event": outcome.event,
+        "note": outcome.note,
+        "error": outcome.event if outcome.status == "controller error" else None,
+        "rms_lateral_m": float(np.sqrt(np.mean(y * y))) if measured else None,
+        "max_lateral_m": float(np.max(np.abs(y))) if measured else None,
+        "zone_rms_lateral_m": float(np.sqrt(np.mean(y[zones] ** 2))) if in_zone else None,
+        "zone_max_lateral_m": float(np.max(np.abs(y[zones]))) if in_zone else None,
+        "zone_samples": int(np.count_nonzero(zones)),
+        "steps": trace.steps,
+        "steps_planned": trace.planned,
+        "loop_wall_s": trace.extra.get("loop_wall_s"),
+        "wall_s": wall_s,
+    }
+    if host == "sumo" and speed.size:
+        summary["slowed_fraction"] = float(np.mean(speed < SLOWED_FRACTION_OF_SET_SPEED * scenario.speed_mps))
+        summary["min_speed_kmh"] = float(np.min(speed) * 3.6)
+    summary.update(extra or {})
+    return summary
 
 
 def run_case(scenario: Scenario, controller: str | None = None, reference_m=None, net_dir=None,
-             traffic_every: int = 0) -> CaseResult:
+             traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
+             progress=None) -> CaseResult:
     """Run one case and summarise it.
 
     Parameters
     ----------
     scenario : Scenario
-        The case (use :meth:`Scenario.with_overrides` to change parameters).
-        ``scenario.host`` chooses the runner: ``none`` (this module's loop) or
-        ``sumo`` (:func:`scenarios.sumo_host.run_case_sumo`).
+        The case (use :meth:`Scenario.with_overrides` to change parameters);
+        ``scenario.host`` chooses the host: ``none`` or ``sumo``.
     controller : str, optional
-        ``pd``, ``pd+dob``, ``pd+cdob`` or ``pd+pdob``; default the scenario's.
+        A built-in name, ``package.module:Class`` or ``path/file.py:Class``; default the scenario's.
     reference_m : array_like, optional
-        Lateral reference r_k [m] per sample (default 0: follow the path; host none only).
+        Lateral reference r_k [m] per sample (default 0: follow the road).
     net_dir : path, optional
         A prebuilt SUMO network folder (default: the cache, built when needed).
     traffic_every : int
         SUMO host: record the other vehicles every this many samples (0: not at all).
+    sink : object, optional
+        A live recorder (see :class:`agent.engine.Case`).
+    realtime_factor : float, optional
+        Pace the run to the wall clock (1.0: real time).
+    gui : bool
+        SUMO host: run in sumo-gui.
+    progress : callable, optional
+        Hears one-line progress notes (a first network build).
     """
-    if scenario.host == "sumo":
-        if reference_m is not None:
-            raise ScenarioError("reference_m: a lateral reference is supported without SUMO only (host = none)")
-        from scenarios.sumo_host import run_case_sumo
-
-        return run_case_sumo(scenario, controller, net_files=net_dir, traffic_every=traffic_every)
-    if scenario.plant == "nonlinear":
-        raise ScenarioError("plant: the nonlinear global plant needs a world (host = sumo); use plant = linear")
     wall0 = time.perf_counter()
-    setup = build_case(scenario, controller, reference_m)
-    actuator = make_actuator_delay(scenario)
-    sensor = DelayLine(scenario.sensor_delay_steps)
-    initial_state = None
-    start_note = "rest"
-    if scenario.start == "steady-state":
-        initial_state, start_note = steady_start(setup, actuator, sensor)
-    else:
-        setup.controller.reset()
-    trace = run_closed_loop(
-        setup.plant, setup.controller, setup.curvature_1pm, setup.wind_force_n, scenario.sample_time_s,
-        reference_m=setup.reference_m, actuator_delay=actuator, sensor_delay=sensor,
-        divergence_limit_m=scenario.divergence_limit_m, initial_state=initial_state,
-        arc_length_m=setup.arc_length_m,
-    )
-    summary = summarise(
-        scenario, setup.controller_name, trace, start_note=start_note, wall_s=time.perf_counter() - wall0,
-        host="none", plant="linear", wind_force_n=setup.wind_force_n, unstable_at_s=trace.unstable_at_s,
-        event=trace.extra.get("event"),
-    )
-    return CaseResult(scenario, setup.controller_name, trace, setup.arc_length_m[: trace.steps], summary)
-
-
-def summarise(scenario: Scenario, controller_name: str, trace: LoopTrace, *, start_note: str, wall_s: float,
-              host: str, plant: str, wind_force_n, unstable_at_s, event, **extra) -> dict:
-    """The summary of a run, the same keys for every runner (``extra`` adds host-specific ones).
-
-    RMS and maximum are None when the run was not stable: a table never shows a NaN.
-    """
-    y = trace.lateral_deviation_m
-    stable = trace.stable
-    wind = np.asarray(wind_force_n)
-    return {
-        "scenario": scenario.name,
-        "controller": controller_name,
-        "params": scenario.params,
-        "pd_form": scenario.pd_form,
-        "speed_kmh": scenario.speed_kmh,
-        "mass_kg": scenario.mass_kg,
-        "actuator_delay_s": scenario.actuator_delay_s,
-        "delay_profile": scenario.delay_profile,
-        "sensor_delay_s": scenario.sensor_delay_s,
-        "wind_n": float(np.max(np.abs(wind))) if wind.size else 0.0,
-        "start": start_note,
-        "host": host,
-        "plant": plant,
-        "stable": stable,
-        "unstable_at_s": unstable_at_s,
-        "event": event,
-        "rms_lateral_m": float(np.sqrt(np.mean(y * y))) if stable and y.size else None,
-        "max_lateral_m": float(np.max(np.abs(y))) if stable and y.size else None,
-        "steps": trace.steps,
-        "loop_wall_s": trace.wall_s,
-        "wall_s": wall_s,
-        **extra,
-    }
+    built = build_case(scenario, controller, reference_m=reference_m, net_dir=net_dir, traffic_every=traffic_every,
+                       sink=sink, realtime_factor=realtime_factor, gui=gui, progress=progress)
+    case = built.case
+    trace, outcome, start_note = run(case)
+    extra = dict(case.host.summary())
+    extra.update(built.world)
+    summary = summarise(scenario, built.spec.label, trace, outcome, start_note=start_note,
+                        wall_s=time.perf_counter() - wall0, host=case.host.name, plant=built.plant_kind, extra=extra)
+    if outcome.details:
+        summary["error_traceback"] = outcome.details
+    if scenario.traffic_vehicles or case.host.name == "sumo":
+        summary.setdefault("background_vehicles", int(scenario.traffic_vehicles))
+    result = CaseResult(scenario, built.spec.label, trace, outcome, case.road, summary, built.warnings)
+    return result
 
 
 def run_cases(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None) -> list[CaseResult]:
@@ -307,49 +348,71 @@ def run_cases(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None) ->
     return [run_case(case, name, net_dir=net_dir) for case in scenario.case_scenarios() for name in controllers]
 
 
-def table2_rows(scenario: Scenario, net_dir=None, record_dir=None) -> list[dict]:
-    """Table II: PD and PD+DOB RMS at each case, beside the paper's values.
+def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, record_dir=None, progress=None,
+               on_result=None) -> list[dict]:
+    """Every controller at every operating point of ``scenario`` (the paper's Table II, extended).
 
-    With ``record_dir`` each case is also written to ``record_dir/table2_<case>.rrd``.
+    One row per operating point: ``corner``, ``speed_kmh``, ``mass_kg``,
+    ``host``, ``plant``, and ``controllers`` = {label: {``rms_lateral_m``,
+    ``max_lateral_m``, ``status``, ``stable``, ``event``, ``unstable_at_s``,
+    ``zone_rms_lateral_m``, ``ratio_to_pd``}}; with both ``pd`` and ``pd+dob``
+    also ``ratio`` (PD+DOB / PD) and the paper's values (``paper_pd_rms_m``,
+    ``paper_pd_dob_rms_m``, ``paper_ratio``) where the point is one of Table II's.
+    With ``record_dir`` each point is also written to ``record_dir/table2_<corner>.rrd``.
     """
     rows = []
-    names = [c.name for c in scenario.cases] or [scenario.name]
+    names = scenario.case_names()
     for name, case in zip(names, scenario.case_scenarios()):
-        every = 5 if record_dir else 0
-        pd = run_case(case, "pd", net_dir=net_dir, traffic_every=every)
-        dob = run_case(case, "pd+dob", net_dir=net_dir, traffic_every=every)
+        results = []
+        for controller in controllers:
+            result = run_case(case, controller, net_dir=net_dir, traffic_every=5 if record_dir else 0, progress=progress)
+            results.append(result)
+            if on_result:
+                on_result(name, result)
         if record_dir:
+            from pathlib import Path
+
             from scenarios.recording import write_recording
 
-            write_recording([pd, dob], Path(record_dir) / f"table2_{name}.rrd")
-        paper = PAPER_TABLE2_RMS_M.get((case.speed_kmh, case.mass_kg), (None, None))
-        ratio = (
-            dob.rms_lateral_m / pd.rms_lateral_m if pd.stable and dob.stable and pd.rms_lateral_m else None
-        )
-        rows.append(
-            {
-                "corner": name,
-                "speed_kmh": case.speed_kmh,
-                "mass_kg": case.mass_kg,
-                "pd_rms_m": pd.rms_lateral_m,
-                "pd_dob_rms_m": dob.rms_lateral_m,
-                "ratio": ratio,
-                "pd_stable": pd.stable,
-                "pd_dob_stable": dob.stable,
-                "pd_unstable_at_s": pd.summary["unstable_at_s"],
-                "pd_dob_unstable_at_s": dob.summary["unstable_at_s"],
-                "paper_pd_rms_m": paper[0],
-                "paper_pd_dob_rms_m": paper[1],
-                "paper_ratio": paper[1] / paper[0] if paper[0] else None,
-                "host": pd.summary["host"],
-                "plant": pd.summary["plant"],
+            write_recording(results, Path(record_dir) / f"table2_{name}.rrd")
+        per = {}
+        pd = next((r for r in results if r.controller == "pd"), None)
+        pd_rms = pd.rms_lateral_m if pd is not None and pd.stable else None
+        for result in results:
+            s = result.summary
+            per[result.controller] = {
+                "rms_lateral_m": s["rms_lateral_m"], "max_lateral_m": s["max_lateral_m"], "status": s["status"],
+                "stable": s["stable"], "event": s["event"], "unstable_at_s": s["unstable_at_s"],
+                "zone_rms_lateral_m": s["zone_rms_lateral_m"], "zone_max_lateral_m": s["zone_max_lateral_m"],
+                "ratio_to_pd": (s["rms_lateral_m"] / pd_rms if pd_rms and s["rms_lateral_m"] is not None
+                                and result.stable else None),
             }
-        )
+        row = {"corner": name, "speed_kmh": case.speed_kmh, "mass_kg": case.mass_kg,
+               "host": results[0].summary["host"], "plant": results[0].summary["plant"], "controllers": per}
+        if "pd" in per and "pd+dob" in per:
+            paper = PAPER_TABLE2_RMS_M.get((case.speed_kmh, case.mass_kg)) if case.path_kind == "ellipse" else None
+            row["ratio"] = per["pd+dob"]["ratio_to_pd"]
+            row["paper_pd_rms_m"] = paper[0] if paper else None
+            row["paper_pd_dob_rms_m"] = paper[1] if paper else None
+            row["paper_ratio"] = paper[1] / paper[0] if paper else None
+        rows.append(row)
     return rows
 
 
-def run_table2(scenario: Scenario | None = None) -> list[dict]:
+def run_table2(scenario: Scenario | None = None, controllers=("pd", "pd+dob")) -> list[dict]:
     """Table II on ``paper-ellipse`` (or the given scenario)."""
     from scenarios.config import load_scenario
 
-    return table2_rows(scenario or load_scenario("paper-ellipse"))
+    return table_rows(scenario or load_scenario("paper-ellipse"), controllers)
+
+
+def ratio_text(rows) -> str | None:
+    """The sentence about the paper's claim PD+DOB <= 0.55 PD, when the rows hold both."""
+    ratios = [r.get("ratio") for r in rows if "ratio" in r]
+    if not ratios:
+        return None
+    if all(v is not None for v in ratios):
+        worst = max(ratios)
+        verdict = "holds" if worst <= PAPER_CLAIM_RATIO else "does NOT hold"
+        return f"PD+DOB / PD at most {worst:.2f} (paper: 0.51; claim 'PD+DOB <= {PAPER_CLAIM_RATIO} PD' {verdict})."
+    return "Some cases are unstable: the paper's claim cannot be checked there (see the cells)."

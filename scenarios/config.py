@@ -1,10 +1,13 @@
 """Scenario definitions: TOML files read with :mod:`tomllib`, validated field by field.
 
-A scenario file has the sections ``[path]``, ``[vehicle]``, ``[controller]``,
-``[simulation]``, optional ``[[crosswind]]`` zones and optional ``[[cases]]``
-(operating points, e.g. the four corners of Table II).  Unknown keys and values
-out of range raise :class:`ScenarioError` with a one-line message naming the
-field and the allowed range.
+A scenario file has the sections ``[path]``, ``[vehicle]`` (with an optional
+inline ``[vehicle.params]`` car), ``[controller]`` (with optional
+``[controller.options]``), ``[simulation]``, ``[traffic]``, optional
+``[[crosswind]]`` zones and optional ``[[cases]]`` (operating points, e.g. the
+four corners of Table II).  Unknown keys and values out of range raise
+:class:`agent.errors.ScenarioError` with a one-line message naming the field
+and the allowed range.  Relative paths in a file (``params``, ``net_file``,
+``route_file``, ``route_files``) are taken from the file's folder.
 """
 
 from __future__ import annotations
@@ -15,21 +18,40 @@ from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
 
-from agent.controllers import PD_FORMS
+from agent.controllers.registry import resolve_controller
 from agent.delay import DELAY_PROFILES
-from agent.params import PARAM_SETS
-from agent.path import CrosswindZone
+from agent.discretize import DISCRETIZATIONS, SAMPLE_TIME_RANGE_S
+from agent.errors import DobdriveError, ScenarioError
+from agent.params import MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
+from agent.road import CrosswindZone, EllipseRoad, check_zones_on_road
 
-CONTROLLERS = ("pd", "pd+dob", "pd+cdob", "pd+pdob")
+__all__ = [
+    "NOMINAL_MODELS",
+    "PD_FORMS",
+    "PATH_KINDS",
+    "BUILTIN_ROADS",
+    "START_MODES",
+    "HOSTS",
+    "PLANTS",
+    "LONGITUDINAL_MODELS",
+    "MAX_SAMPLES",
+    "Case",
+    "Scenario",
+    "scenario_from_dict",
+    "available_scenarios",
+    "load_scenario",
+    "numeric_fields",
+]
+
 NOMINAL_MODELS = ("published", "params", "scheduled")
-PATH_KINDS = ("ellipse", "straight")
+PD_FORMS = ("backward", "backward-ts")
+BUILTIN_ROADS = ("double-lane-change", "clothoid-highway")
+PATH_KINDS = ("ellipse", "straight", "sumo", *BUILTIN_ROADS)
 START_MODES = ("rest", "steady-state")
 HOSTS = ("none", "sumo")
 PLANTS = ("auto", "linear", "nonlinear")
-
-
-class ScenarioError(ValueError):
-    """Invalid scenario content or override; the message is one line naming the field."""
+LONGITUDINAL_MODELS = ("sumo", "idm")
+MAX_SAMPLES = 3_600_000  # longest run: 10 h at 10 ms (the trace holds a dozen channels per sample)
 
 
 @dataclass(frozen=True)
@@ -41,52 +63,66 @@ class Case:
     mass_kg: float
 
 
-# field -> (section, kind, low, high, low_open, unit/choices)
-# kind: "float", "str", "choice"
+# field -> (section, kind, ...): "float" (low, high, low_open, unit), "int" (low, high), "choice" (choices),
+# "str", "path" (a file), "edges" (a list of edge ids or one route id), "paths" (a list of files)
 _SCHEMA: dict[str, tuple] = {
     "path_kind": ("path", "choice", PATH_KINDS),
     "semi_axis_x_m": ("path", "float", 1.0, 1e5, False, "m"),
     "semi_axis_y_m": ("path", "float", 1.0, 1e5, False, "m"),
     "straight_length_m": ("path", "float", 1.0, 1e6, False, "m"),
-    "params": ("vehicle", "choice", tuple(sorted(PARAM_SETS))),
+    "net_file": ("path", "path"),
+    "route": ("path", "edges"),
+    "route_file": ("path", "path"),
+    "route_lane": ("path", "int", 0, 31),
+    "start_m": ("path", "float", 0.0, 1e7, False, "m"),
     "speed_kmh": ("vehicle", "float", 0.0, 300.0, True, "km/h"),
     "mass_kg": ("vehicle", "float", 0.0, 1e5, True, "kg"),
     "friction": ("vehicle", "float", 0.0, 2.0, True, ""),
     "wind_arm_m": ("vehicle", "float", -10.0, 10.0, False, "m"),
-    "controller": ("controller", "choice", CONTROLLERS),
     "pd_form": ("controller", "choice", PD_FORMS),
     "kp": ("controller", "float", -1e3, 1e3, False, "rad/m"),
     "kd": ("controller", "float", -1e3, 1e3, False, ""),
     "nominal_model": ("controller", "choice", NOMINAL_MODELS),
+    "discretization": ("controller", "choice", DISCRETIZATIONS),
     "actuator_delay_s": ("controller", "float", 0.0, 10.0, False, "s"),
     "sensor_delay_s": ("controller", "float", 0.0, 10.0, False, "s"),
     "delay_profile": ("controller", "choice", DELAY_PROFILES),
     "actuator_delay_max_s": ("controller", "float", 0.0, 10.0, False, "s"),
     "delay_period_s": ("controller", "float", 0.0, 3600.0, True, "s"),
-    "delay_seed": ("controller", "float", 0.0, 2.0**31, False, ""),
+    "delay_seed": ("controller", "int", 0, 2**31),
     "pdob_kp": ("controller", "float", 0.0, 10.0, False, "rad/m"),
     "pdob_kd": ("controller", "float", 0.0, 10.0, False, "rad s/m"),
     "dither_rad": ("controller", "float", 0.0, 0.01, False, "rad"),
     "pdob_q_bandwidth_rps": ("controller", "float", 0.0, 100.0, True, "rad/s"),
     "pdob_learn_rate": ("controller", "float", 0.0, 10.0, False, "1/s"),
     "identification_max_s": ("controller", "float", 0.0, 5.0, True, "s"),
-    "sample_time_s": ("simulation", "float", 0.0, 1.0, True, "s"),
+    "sample_time_s": ("simulation", "float", SAMPLE_TIME_RANGE_S[0], SAMPLE_TIME_RANGE_S[1], False, "s"),
     "duration_s": ("simulation", "float", 0.0, 36_000.0, True, "s"),
     "divergence_limit_m": ("simulation", "float", 0.0, 1e3, True, "m"),
     "start": ("simulation", "choice", START_MODES),
     "host": ("simulation", "choice", HOSTS),
     "plant": ("simulation", "choice", PLANTS),
-    "traffic_vehicles": ("traffic", "float", 0.0, 500.0, False, "vehicles"),
+    "longitudinal": ("simulation", "choice", LONGITUDINAL_MODELS),
+    "traffic_vehicles": ("traffic", "int", 0, 500),
     "traffic_speed_min_kmh": ("traffic", "float", 0.0, 200.0, True, "km/h"),
     "traffic_speed_max_kmh": ("traffic", "float", 0.0, 200.0, True, "km/h"),
-    "traffic_seed": ("traffic", "float", 0.0, 2.0**31, False, ""),
+    "traffic_seed": ("traffic", "int", 0, 2**31),
     "sublane_resolution_m": ("traffic", "float", 0.0, 10.0, False, "m"),
-    "lanes": ("traffic", "float", 1.0, 6.0, False, "lanes"),
-    "ego_lane": ("traffic", "float", 0.0, 5.0, False, ""),
+    "lanes": ("traffic", "int", 1, 6),
+    "ego_lane": ("traffic", "int", 0, 5),
+    "route_files": ("traffic", "paths"),
+    "random_trips_period_s": ("traffic", "float", 0.0, 3600.0, False, "s"),
 }
 # TOML key inside its section -> field name, where they differ
-_TOML_ALIASES = {("path", "kind"): "path_kind", ("path", "length_m"): "straight_length_m"}
+_TOML_ALIASES = {("path", "kind"): "path_kind", ("path", "length_m"): "straight_length_m",
+                 ("path", "lane"): "route_lane"}
 _FIELD_TO_TOML = {v: k[1] for k, v in _TOML_ALIASES.items()}
+_PATH_FIELDS = ("net_file", "route_file")
+
+
+def numeric_fields() -> list[str]:
+    """The scenario fields a sweep may vary (numbers)."""
+    return sorted(name for name, spec in _SCHEMA.items() if spec[1] in ("float", "int"))
 
 
 def _check_float(name: str, value, low: float, high: float, low_open: bool, unit: str) -> float:
@@ -101,13 +137,42 @@ def _check_float(name: str, value, low: float, high: float, low_open: bool, unit
     return value
 
 
-def _check_field(name: str, value):
+def _check_field(name: str, value, prefix: str = ""):
     spec = _SCHEMA[name]
-    if spec[1] == "choice":
+    label = prefix + name
+    kind = spec[1]
+    if kind == "choice":
         if value not in spec[2]:
-            raise ScenarioError(f"{name}: unknown value {value!r} (allowed: {', '.join(spec[2])})")
+            raise ScenarioError(f"{label}: unknown value {value!r} (allowed: {', '.join(spec[2])})")
         return value
-    return _check_float(name, value, *spec[2:])
+    if kind == "float":
+        return _check_float(label, value, *spec[2:])
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value != int(value):
+            raise ScenarioError(f"{label}: must be a whole number (got {value!r})")
+        if not spec[2] <= value <= spec[3]:
+            raise ScenarioError(f"{label}: must be in [{spec[2]}, {spec[3]}] (got {value:g})")
+        return int(value)
+    if kind == "path":
+        if value is None or value == "":
+            return ""
+        if not isinstance(value, (str, Path)):
+            raise ScenarioError(f"{label}: must be a file path (got {value!r})")
+        return str(value)
+    if kind == "paths":
+        if isinstance(value, (str, Path)):
+            value = [value]
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, (str, Path)) for v in value):
+            raise ScenarioError(f"{label}: must be a list of file paths")
+        return tuple(str(v) for v in value)
+    if kind == "edges":
+        if isinstance(value, str):
+            parts = [p for p in value.replace(",", " ").split() if p]
+            return tuple(parts)
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value):
+            raise ScenarioError(f"{label}: must be a route id or a list of edge ids")
+        return tuple(value)
+    return value
 
 
 def _whole_samples(name: str, delay_s: float, sample_time_s: float) -> int:
@@ -120,6 +185,23 @@ def _whole_samples(name: str, delay_s: float, sample_time_s: float) -> int:
     return int(rounded)
 
 
+def _check_options(value, label: str = "controller.options") -> tuple[tuple[str, object], ...]:
+    if isinstance(value, dict):
+        items = list(value.items())
+    elif isinstance(value, (list, tuple)):
+        items = [tuple(item) for item in value]
+    else:
+        raise ScenarioError(f"{label}: must be a table of KEY = VALUE")
+    out = []
+    for key, option in items:
+        if not isinstance(key, str) or not key.isidentifier():
+            raise ScenarioError(f"{label}: {key!r} is not a valid option name")
+        if isinstance(option, (dict, list)):
+            raise ScenarioError(f"{label}.{key}: must be a scalar (number, string or boolean)")
+        out.append((key, option))
+    return tuple(sorted(out))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A fully resolved scenario: one case plus optional extra operating points.
@@ -130,51 +212,74 @@ class Scenario:
 
     name: str = "custom"
     description: str = ""
+    source: str = ""  # where it was loaded from (a shipped name or a file path); empty when built in Python
     path_kind: str = "ellipse"
     semi_axis_x_m: float = 500.0  # ellipse semi-axis along x [m]
     semi_axis_y_m: float = 300.0  # ellipse semi-axis along y [m]
     straight_length_m: float = 10_000.0  # straight road length [m]
-    params: str = "eq21"  # parameter set name
+    net_file: str = ""  # kind = "sumo": the .net.xml
+    route: tuple[str, ...] = ()  # kind = "sumo": edge ids in driving order, or one route id
+    route_file: str = ""  # kind = "sumo": the .rou.xml that defines a route id (default: the route files)
+    route_lane: int = 0  # kind = "sumo": the ego's lane index on every edge of the route
+    start_m: float = 0.0  # kind = "sumo": where the run starts, along the route [m]
+    params: VehicleParams | str = "eq21"  # a shipped name, a TOML parameter file, or a VehicleParams
     speed_kmh: float = 60.0  # V [km/h]
     mass_kg: float = 2000.0  # virtual mass m~ [kg]
     friction: float = 1.0  # mu [-]
-    wind_arm_m: float = 0.3  # l_wind [m] (not printed in the paper; NOTES.md s. 6)
-    controller: str = "pd+dob"
+    wind_arm_m: float = 0.3  # l_wind [m] (not printed in the paper; docs/paper-notes.md s. 6)
+    controller: str = "pd+dob"  # a built-in name, package.module:Class or path/file.py:Class
+    controller_options: tuple[tuple[str, object], ...] = ()  # [controller.options]
     pd_form: str = "backward"
     kp: float = 0.2  # [rad/m]
     kd: float = 0.07  # [rad/m] (backward) or [rad s/m] (backward-ts)
     nominal_model: str = "published"  # observer nominal model: eq. 23; "params": derived at the set's nominal point; "scheduled": derived at the measured speed
+    discretization: str = "zoh"  # the observers' filters: zoh (the paper's), tustin, backward, al-alaoui
     actuator_delay_s: float = 0.0  # CAN delay command -> steering [s]
     sensor_delay_s: float = 0.0  # CAN delay measurement -> controller [s]
     delay_profile: str = "constant"  # actuator delay over time: constant, random, triangle
     actuator_delay_max_s: float = 0.0  # upper bound of a varying actuator delay [s]
     delay_period_s: float = 5.0  # hold time (random) or period (triangle) of a varying delay [s]
-    delay_seed: float = 0  # seed of the random delay profile
+    delay_seed: int = 0  # seed of the random delay profile
     pdob_kp: float = 0.004  # pd+pdob: slow PD proportional gain at 60 km/h [rad/m]
     pdob_kd: float = 0.012  # pd+pdob: slow PD derivative gain at 60 km/h [rad s/m]
     dither_rad: float = 3e-3  # pd+pdob: identification dither amplitude [rad]
     pdob_q_bandwidth_rps: float = 4.0  # pd+pdob: DOB Q-filter bandwidth [rad/s]
     pdob_learn_rate: float = 0.05  # pd+pdob: road-gain learning rate [1/s]
     identification_max_s: float = 1.5  # pd+pdob: longest round-trip delay it looks for [s]
-    sample_time_s: float = 0.01  # Ts [s]
+    sample_time_s: float = 0.01  # Ts [s], in [1e-4, 0.1]
     duration_s: float = 60.0  # [s]
     divergence_limit_m: float = 10.0  # |y| beyond this ends the run as unstable [m]
     start: str = "rest"  # "rest" (zero state) or "steady-state" cornering
     host: str = "none"  # "none": the loop without SUMO; "sumo": SUMO hosts the ego
     plant: str = "auto"  # "linear" path-frame, "nonlinear" global; auto: linear without SUMO, nonlinear with
-    traffic_vehicles: float = 0  # background vehicles on the loop (SUMO host)
+    longitudinal: str = "sumo"  # SUMO host in traffic: SUMO's car-following for the ego's vType, or "idm" (ours)
+    traffic_vehicles: int = 0  # background vehicles on the built-in roads (SUMO host)
     traffic_speed_min_kmh: float = 60.0  # slowest background vehicle [km/h]
     traffic_speed_max_kmh: float = 100.0  # fastest background vehicle [km/h]
-    traffic_seed: float = 7  # seed of the background traffic
+    traffic_seed: int = 7  # seed of the background traffic (and of randomTrips)
     sublane_resolution_m: float = 0.0  # > 0 turns SUMO's sublane model on [m]
-    lanes: float = 2  # lanes of the SUMO road
-    ego_lane: float = 0  # the ego's lane (0 = rightmost); its centre line is the ellipse
+    lanes: int = 2  # lanes of the built-in SUMO road
+    ego_lane: int = 0  # the ego's lane on the built-in road (0 = rightmost); its centre line is the path
+    route_files: tuple[str, ...] = ()  # kind = "sumo": your own traffic (.rou.xml)
+    random_trips_period_s: float = 0.0  # kind = "sumo": > 0 generates traffic with randomTrips.py, one trip every this [s]
     crosswind: tuple[CrosswindZone, ...] = ()
     cases: tuple[Case, ...] = ()
 
     def __post_init__(self) -> None:
         for name in _SCHEMA:
             object.__setattr__(self, name, _check_field(name, getattr(self, name)))
+        try:
+            object.__setattr__(self, "params", load_params(self.params))
+        except DobdriveError as exc:
+            raise ScenarioError(str(exc)) from None
+        resolve_controller(self.controller)
+        object.__setattr__(self, "controller_options", _check_options(self.controller_options))
+        if self.duration_s < self.sample_time_s:
+            raise ScenarioError(f"duration_s: must be at least one sample (>= sample_time_s = {self.sample_time_s:g} s; "
+                                f"got {self.duration_s:g} s)")
+        if self.steps > MAX_SAMPLES:
+            raise ScenarioError(f"duration_s: at most {MAX_SAMPLES:,} samples, i.e. {MAX_SAMPLES * self.sample_time_s:g} s "
+                                f"at sample_time_s = {self.sample_time_s:g} s (got {self.duration_s:g} s)")
         _whole_samples("actuator_delay_s", self.actuator_delay_s, self.sample_time_s)
         _whole_samples("sensor_delay_s", self.sensor_delay_s, self.sample_time_s)
         if self.delay_profile != "constant":
@@ -184,29 +289,44 @@ class Scenario:
                     f"actuator_delay_max_s: must be >= actuator_delay_s = {self.actuator_delay_s:g} s "
                     f"for a varying delay (got {self.actuator_delay_max_s:g})"
                 )
-        for name in ("delay_seed", "traffic_vehicles", "traffic_seed", "lanes", "ego_lane"):
-            if getattr(self, name) != int(getattr(self, name)):
-                raise ScenarioError(f"{name}: must be a whole number (got {getattr(self, name):g})")
         if self.traffic_speed_min_kmh > self.traffic_speed_max_kmh:
             raise ScenarioError(f"traffic_speed_min_kmh: must be <= traffic_speed_max_kmh = {self.traffic_speed_max_kmh:g}")
+        if not self.ego_lane < self.lanes:
+            raise ScenarioError(f"ego_lane: no lane {self.ego_lane} on a {self.lanes}-lane road "
+                                f"(allowed: 0..{self.lanes - 1})")
         if self.path_kind == "ellipse" and self.semi_axis_x_m < self.semi_axis_y_m:
             raise ScenarioError("semi_axis_x_m: must be >= semi_axis_y_m (the x axis is the major axis)")
+        if self.path_kind == "sumo":
+            if not self.net_file:
+                raise ScenarioError("net_file: path.kind = 'sumo' needs net_file (a .net.xml)")
+            if not self.route:
+                raise ScenarioError("route: path.kind = 'sumo' needs route (edge ids, or a route id)")
         object.__setattr__(self, "crosswind", tuple(self.crosswind))
         for index, zone in enumerate(self.crosswind):
             _check_float(f"crosswind[{index}].force_n", zone.force_n, -1e5, 1e5, False, "N")
-            _check_float(f"crosswind[{index}].start_m", zone.start_m, 0.0, 1e6, False, "m")
+            _check_float(f"crosswind[{index}].start_m", zone.start_m, 0.0, 1e7, False, "m")
+        if self.path_kind == "ellipse":  # the other roads are checked when they are built
+            try:
+                check_zones_on_road(self.crosswind, EllipseRoad(self.semi_axis_x_m, self.semi_axis_y_m))
+            except DobdriveError as exc:
+                raise ScenarioError(str(exc)) from None
         object.__setattr__(self, "cases", tuple(self.cases))
 
     # -- derived quantities -------------------------------------------------
     @property
     def speed_mps(self) -> float:
         """V [m/s]."""
-        return self.speed_kmh / 3.6
+        return self.speed_kmh * MPS_PER_KMH
 
     @property
     def steps(self) -> int:
         """Number of samples in a run."""
         return int(round(self.duration_s / self.sample_time_s))
+
+    @property
+    def params_name(self) -> str:
+        """The parameter set's name."""
+        return self.params.name
 
     @property
     def actuator_delay_steps(self) -> int:
@@ -235,12 +355,18 @@ class Scenario:
             return [self]
         return [self.with_overrides(speed_kmh=c.speed_kmh, mass_kg=c.mass_kg, cases=()) for c in self.cases]
 
+    def case_names(self) -> list[str]:
+        """The names of the operating points (the scenario's name when it has none)."""
+        return [c.name for c in self.cases] or [self.name]
+
 
 _SECTIONS = ("path", "vehicle", "controller", "simulation", "traffic")
 
 
-def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
+def scenario_from_dict(data: dict, source: str = "scenario", base_dir: Path | None = None) -> Scenario:
     """Build a :class:`Scenario` from the parsed TOML document.
+
+    ``base_dir`` resolves relative file paths (the scenario file's folder).
 
     Raises
     ------
@@ -257,11 +383,21 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
             if not isinstance(value, dict):
                 raise ScenarioError(f"{key}: must be a table [{key}]")
             for sub_key, sub_value in value.items():
+                if (key, sub_key) == ("vehicle", "params"):
+                    kwargs["params"] = _params_value(sub_value, base_dir)
+                    continue
+                if (key, sub_key) == ("controller", "controller"):
+                    kwargs["controller"] = _controller_value(sub_value, base_dir)
+                    continue
+                if (key, sub_key) == ("controller", "options"):
+                    kwargs["controller_options"] = _check_options(sub_value)
+                    continue
                 field_name = _TOML_ALIASES.get((key, sub_key), sub_key)
                 if field_name not in _SCHEMA or _SCHEMA[field_name][0] != key:
                     allowed = sorted(_FIELD_TO_TOML.get(f, f) for f, s in _SCHEMA.items() if s[0] == key)
-                    raise ScenarioError(f"{key}.{sub_key}: unknown key (allowed: {', '.join(allowed)})")
-                kwargs[field_name] = sub_value
+                    allowed += {"vehicle": ["params"], "controller": ["controller", "options"]}.get(key, [])
+                    raise ScenarioError(f"{key}.{sub_key}: unknown key (allowed: {', '.join(sorted(allowed))})")
+                kwargs[field_name] = _resolve_paths(field_name, sub_value, base_dir)
         elif key == "crosswind":
             kwargs["crosswind"] = tuple(_zone_from_dict(i, z) for i, z in enumerate(_array_of_tables(key, value)))
         elif key == "cases":
@@ -269,7 +405,38 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
         else:
             allowed = ", ".join(("name", "description", *_SECTIONS, "crosswind", "cases"))
             raise ScenarioError(f"{key}: unknown key in {source} (allowed: {allowed})")
+    if "path" not in data:
+        raise ScenarioError(f"scenario: {source} has no [path] section (every scenario names its road: "
+                            f"[path] kind = {' | '.join(repr(k) for k in PATH_KINDS)})")
     return Scenario(**kwargs)
+
+
+def _resolve_paths(field_name: str, value, base_dir: Path | None):
+    if base_dir is None:
+        return value
+    if field_name in _PATH_FIELDS and isinstance(value, str) and value and not Path(value).is_absolute():
+        return str(base_dir / value)
+    if field_name == "route_files":
+        values = [value] if isinstance(value, str) else value
+        if isinstance(values, list):
+            return [str(base_dir / v) if isinstance(v, str) and not Path(v).is_absolute() else v for v in values]
+    return value
+
+
+def _params_value(value, base_dir: Path | None):
+    if isinstance(value, dict):
+        return load_params(value)
+    if isinstance(value, str) and value not in PARAM_SETS and base_dir is not None and not Path(value).is_absolute():
+        return str(base_dir / value)
+    return value
+
+
+def _controller_value(value, base_dir: Path | None):
+    if isinstance(value, str) and base_dir is not None:
+        where, sep, cls = value.rpartition(":")
+        if sep and where.endswith(".py") and not Path(where).is_absolute():
+            return f"{base_dir / where}:{cls}"
+    return value
 
 
 def _array_of_tables(key: str, value) -> list[dict]:
@@ -286,8 +453,8 @@ def _zone_from_dict(index: int, zone: dict) -> CrosswindZone:
     for key in ("start_m", "end_m", "force_n"):
         if key not in zone:
             raise ScenarioError(f"crosswind[{index}].{key}: missing")
-    start = _check_float(f"crosswind[{index}].start_m", zone["start_m"], 0.0, 1e6, False, "m")
-    end = _check_float(f"crosswind[{index}].end_m", zone["end_m"], 0.0, 1e6, False, "m")
+    start = _check_float(f"crosswind[{index}].start_m", zone["start_m"], 0.0, 1e7, False, "m")
+    end = _check_float(f"crosswind[{index}].end_m", zone["end_m"], 0.0, 1e7, False, "m")
     force = _check_float(f"crosswind[{index}].force_n", zone["force_n"], -1e5, 1e5, False, "N")
     if not end > start:
         raise ScenarioError(f"crosswind[{index}].end_m: must be > start_m = {start:g} m (got {end:g})")
@@ -299,9 +466,13 @@ def _case_from_dict(index: int, case: dict) -> Case:
     for key in case:
         if key not in allowed:
             raise ScenarioError(f"cases[{index}].{key}: unknown key (allowed: {', '.join(sorted(allowed))})")
-    speed = _check_field("speed_kmh", case.get("speed_kmh", 60.0))
-    mass = _check_field("mass_kg", case.get("mass_kg", 2000.0))
-    return Case(str(case.get("name", f"case{index}")), speed, mass)
+    prefix = f"cases[{index}]."
+    speed = _check_field("speed_kmh", case.get("speed_kmh", 60.0), prefix)
+    mass = _check_field("mass_kg", case.get("mass_kg", 2000.0), prefix)
+    name = case.get("name", f"case{index}")
+    if not isinstance(name, str):
+        raise ScenarioError(f"{prefix}name: must be a string")
+    return Case(name, speed, mass)
 
 
 def _builtin_dir():
@@ -319,24 +490,37 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     Raises
     ------
     ScenarioError
-        Unknown name, unreadable or malformed file, invalid content.
+        Unknown name, unreadable, empty, binary or malformed file, invalid content.
     """
     text_source = str(name_or_path)
     path = Path(text_source)
+    base_dir = None
     if text_source.endswith(".toml") or path.exists():
+        if path.is_dir():
+            raise ScenarioError(f"scenario: {text_source} is a folder, not a scenario file")
         try:
-            text = path.read_text(encoding="utf-8")
+            raw = path.read_bytes()
         except OSError as exc:
             raise ScenarioError(f"scenario: cannot read {text_source}: {exc.strerror}") from None
+        base_dir = path.resolve().parent
     else:
         candidate = _builtin_dir() / f"{text_source}.toml"
         if not candidate.is_file():
             raise ScenarioError(
                 f"scenario: unknown scenario {text_source!r} (allowed: {', '.join(available_scenarios())}, or a .toml path)"
             )
-        text = candidate.read_text(encoding="utf-8")
+        raw = candidate.read_bytes()
+    if not raw.strip():
+        raise ScenarioError(f"scenario: {text_source} is empty (a scenario needs at least [path] kind = ...)")
+    try:
+        text = raw.decode("utf-8")
+        if "\x00" in text:
+            raise UnicodeDecodeError("utf-8", raw, 0, 1, "NUL byte")
+    except UnicodeDecodeError:
+        raise ScenarioError(f"scenario: {text_source} is not a text file (a scenario is UTF-8 TOML)") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario: malformed TOML in {text_source}: {exc}") from None
-    return scenario_from_dict(data, source=text_source)
+    scenario = scenario_from_dict(data, source=text_source, base_dir=base_dir)
+    return replace(scenario, source=text_source)

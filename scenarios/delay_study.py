@@ -1,14 +1,29 @@
-"""The delay study (paper Figures 18-19): PD, the published CDOB and pd+pdob against CAN delay.
+"""The delay study (paper Figures 18-19): controllers against CAN delay, from a steady or a rest start.
 
-Every case runs on ``paper-delay`` with the steady-state start; the reference is
-the undelayed PD at the same corner, started the same way.
+Every case runs on ``paper-delay``; the reference is the undelayed PD at the
+same corner, started the same way.  From the steady-state start every
+controller's states are settled at t = 0.  From the rest start (zero state at
+the ellipse's tightest point) no command reaches the wheels for the first T
+seconds, and the car drifts by about the *blind bound*
+
+    y_blind(T) = 1/2 V^2 kappa T^2 + l_s V kappa T
+
+(the deviation at the preview distance of a car that keeps its heading while
+the road turns away with curvature kappa); the study reports it beside every
+rest-start case.
 """
 
 from __future__ import annotations
 
+import json
+import time
+
 from agent.params import NOMINAL_POINT, PAPER_BOX
-from scenarios.api import run_case
+from scenarios.api import fmt_m, run_case
 from scenarios.config import Scenario, load_scenario
+
+__all__ = ["DEFAULT_DELAYS_S", "STUDY_CONTROLLERS", "study_points", "blind_bound_m", "delay_study", "findings",
+           "format_table", "plot", "run_delay_study_command"]
 
 DEFAULT_DELAYS_S = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
 STUDY_CONTROLLERS = ("pd", "pd+cdob", "pd+pdob")
@@ -26,9 +41,16 @@ def study_points():
     ]
 
 
+def blind_bound_m(speed_mps: float, curvature_1pm: float, delay_s: float, preview_m: float) -> float:
+    """y_blind = 1/2 V^2 kappa T^2 + l_s V kappa T [m]: how far a car that cannot steer for T seconds drifts."""
+    kappa = abs(curvature_1pm)
+    return 0.5 * speed_mps**2 * kappa * delay_s**2 + preview_m * speed_mps * kappa * delay_s
+
+
 def delay_study(delays_s=DEFAULT_DELAYS_S, scenario: Scenario | None = None, points=None,
-                controllers=STUDY_CONTROLLERS) -> list[dict]:
-    """Rows with delay_s, controller, corner, speed_kmh, mass_kg, stable, rms/max, reference_rms_m."""
+                controllers=STUDY_CONTROLLERS, on_result=None) -> list[dict]:
+    """Rows with delay_s, controller, corner, speed_kmh, mass_kg, status, stable, rms/max, reference_rms_m
+    (and, from a rest start, blind_bound_m and max_over_bound)."""
     base = scenario or load_scenario("paper-delay")
     rows = []
     for name, speed, mass in points or study_points():
@@ -36,22 +58,37 @@ def delay_study(delays_s=DEFAULT_DELAYS_S, scenario: Scenario | None = None, poi
         reference = run_case(corner.with_overrides(actuator_delay_s=0.0), "pd")
         for delay in delays_s:
             case = corner.with_overrides(actuator_delay_s=float(delay))
+            bound = None
+            if case.start == "rest":
+                from scenarios.api import make_road
+
+                bound = blind_bound_m(case.speed_mps, make_road(case).curvature_at(0.0), case.actuator_delay_s
+                                      + case.sensor_delay_s, case.params.preview_distance_m)
             for controller in controllers:
                 result = run_case(case, controller)
                 s = result.summary
                 rows.append({
                     "delay_s": float(delay),
-                    "controller": controller,
+                    "controller": result.controller,
                     "corner": name,
                     "speed_kmh": speed,
                     "mass_kg": mass,
+                    "start": case.start,
+                    "status": s["status"],
                     "stable": s["stable"],
+                    "event": s["event"],
                     "unstable_at_s": s["unstable_at_s"],
                     "rms_lateral_m": s["rms_lateral_m"],
                     "max_lateral_m": s["max_lateral_m"],
                     "reference_rms_m": reference.rms_lateral_m,
-                    "delay_estimate_s": float(result.trace.delay_estimate_s[-1]) if controller == "pd+pdob" else None,
+                    "blind_bound_m": bound,
+                    "max_over_bound": (s["max_lateral_m"] / bound if bound and s["max_lateral_m"] is not None else None),
+                    "delay_estimate_s": (float(result.trace.delay_estimate_s[-1])
+                                         if result.trace.steps and result.trace.extra.get("has_delay_estimate")
+                                         else None),
                 })
+                if on_result:
+                    on_result(rows[-1])
     return rows
 
 
@@ -62,57 +99,84 @@ def findings(rows: list[dict]) -> list[str]:
     corners = list(dict.fromkeys(r["corner"] for r in rows))
     delays = sorted({r["delay_s"] for r in rows})
     for corner in corners:
-        pd_unstable = [d for d in delays if not by[(corner, "pd", d)]["stable"]] if (corner, "pd", delays[0]) in by else []
+        if (corner, "pd", delays[0]) not in by:
+            continue
+        pd_unstable = [d for d in delays if by[(corner, "pd", d)]["stable"] is False]
         if pd_unstable:
             stable_below = [d for d in delays if d < pd_unstable[0]]
             out.append(f"{corner}: PD alone is stable up to {max(stable_below) if stable_below else 'no'} s and "
                        f"unstable from {pd_unstable[0]:g} s of delay.")
     cdob = [r for r in rows if r["controller"] == "pd+cdob"]
     if cdob:
-        drifted = [r for r in cdob if not r["stable"]]
+        drifted = [r for r in cdob if r["stable"] is False]
         out.append(f"Published CDOB: left the 10 m band in {len(drifted)} of {len(cdob)} cases "
                    f"(earliest at t = {min(r['unstable_at_s'] for r in drifted):.2f} s); {CDOB_REASON}."
                    if drifted else "Published CDOB: stayed within the 10 m band in every case.")
-    mine = [r for r in rows if r["controller"] == "pd+pdob"]
-    if mine:
-        unstable = [r for r in mine if not r["stable"]]
-        out.append("pd+pdob: stable in every case." if not unstable else
-                   f"pd+pdob: UNSTABLE in {len(unstable)} cases: "
-                   + ", ".join(f"{r['corner']}@{r['delay_s']:g}s" for r in unstable))
+    for controller in dict.fromkeys(r["controller"] for r in rows):
+        if controller in ("pd", "pd+cdob"):
+            continue
+        mine = [r for r in rows if r["controller"] == controller]
+        bad = [r for r in mine if r["stable"] is not True]
+        out.append(f"{controller}: stable in every case." if not bad else
+                   f"{controller}: NOT stable in {len(bad)} cases: " + ", ".join(f"{r['corner']}@{r['delay_s']:g}s" for r in bad))
         for corner in corners:
             ok = [r for r in mine if r["corner"] == corner and r["stable"]]
             if not ok:
                 continue
-            worst = max(r["rms_lateral_m"] / r["reference_rms_m"] for r in ok)
-            line = f"{corner}: pd+pdob RMS at most {worst:.3g} x the undelayed PD's"
-            lo, hi = by.get((corner, "pd+pdob", 0.1)), by.get((corner, "pd+pdob", 1.0))
+            if ok[0]["blind_bound_m"] is not None:
+                bounded = [r for r in ok if r["max_over_bound"] is not None and r["delay_s"] > 0]
+                if bounded:
+                    worst = max(bounded, key=lambda r: r["max_over_bound"])
+                    out.append(f"{corner}: {controller} max |y| at most {worst['max_over_bound']:.2f} x the blind bound "
+                               f"(at {worst['delay_s']:g} s: {fmt_m(worst['max_lateral_m'])} against "
+                               f"{fmt_m(worst['blind_bound_m'])}).")
+                continue
+            worst = max(r["rms_lateral_m"] / r["reference_rms_m"] for r in ok if r["reference_rms_m"])
+            line = f"{corner}: {controller} RMS at most {worst:.3g} x the undelayed PD's"
+            lo, hi = by.get((corner, controller, 0.1)), by.get((corner, controller, 1.0))
             if lo and hi and lo["stable"] and hi["stable"]:
-                line += f"; RMS(1.0 s) / RMS(0.1 s) = {hi['rms_lateral_m'] / lo['rms_lateral_m']:.2f}"
+                line += f"; RMS(1.0 s) / RMS(0.1 s) = {hi['rms_lateral_m'] / lo['rms_lateral_m']:.3g}"
+                lo0 = by.get((corner, controller, 0.0))
+                if lo0 and lo0["stable"]:
+                    line += f", RMS(1.0 s) / RMS(0 s) = {hi['rms_lateral_m'] / lo0['rms_lateral_m']:.3g}"
             out.append(line + ".")
     return out
 
 
 def _cell(row) -> str:
-    if not row["stable"]:
-        return f"unstable t={row['unstable_at_s']:.1f}s"
+    status = row["status"]
+    lead_in = "lead-in" in (row["event"] or "")
+    if status == "unstable":
+        return f"lead-in diverged t={row['unstable_at_s']:.1f}s" if lead_in else f"unstable t={row['unstable_at_s']:.1f}s"
+    if status == "left the road":
+        return f"lead-in off road t={row['unstable_at_s']:.1f}s" if lead_in else f"off road t={row['unstable_at_s']:.1f}s"
+    if status == "controller error":
+        return "controller error"
     return f"{row['rms_lateral_m']:.2e}/{row['max_lateral_m']:.2e}"
 
 
 def format_table(rows: list[dict]) -> str:
-    """Text table: one block per corner, RMS/max [m] per controller and delay."""
+    """Text table: one block per corner, RMS/max [m] per controller and delay (and the blind bound from rest)."""
     lines = []
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     for corner in dict.fromkeys(r["corner"] for r in rows):
         sub = [r for r in rows if r["corner"] == corner]
         first = sub[0]
-        lines.append(f"{corner}: {first['speed_kmh']:g} km/h, {first['mass_kg']:g} kg; "
-                     f"undelayed PD reference RMS {first['reference_rms_m']:.4f} m; cells: RMS/max [m]")
-        lines.append(f"  {'delay s':>8}" + "".join(f"{c:>22}" for c in controllers) + f"{'N^ s':>8}")
+        lines.append(f"{corner}: {first['speed_kmh']:g} km/h, {first['mass_kg']:g} kg, {first['start']} start; "
+                     f"undelayed PD reference RMS {fmt_m(first['reference_rms_m'])}; cells: RMS/max [m]")
+        rest = first["blind_bound_m"] is not None or first["start"] == "rest"
+        lines.append(f"  {'delay s':>8}" + "".join(f"{c:>22}" for c in controllers)
+                     + (f"{'blind bound':>13}" if rest else "") + f"{'N^ s':>8}")
         for delay in dict.fromkeys(r["delay_s"] for r in sub):
             cells = {r["controller"]: r for r in sub if r["delay_s"] == delay}
-            est = cells.get("pd+pdob", {}).get("delay_estimate_s")
+            est = next((r["delay_estimate_s"] for r in cells.values() if r["delay_estimate_s"] is not None), None)
+            bound = next(iter(cells.values()))["blind_bound_m"]
             lines.append(f"  {delay:>8g}" + "".join(f"{_cell(cells[c]):>22}" for c in controllers)
+                         + (f"{bound:>13.3g}" if rest and bound is not None else "")
                          + (f"{est:>8.2f}" if est is not None else ""))
+        for r in sub:
+            if r["event"] and "lead-in" in r["event"]:
+                lines.append(f"  {r['controller']} at {r['delay_s']:g} s: {r['event']}")
     return "\n".join(lines)
 
 
@@ -143,8 +207,39 @@ def plot(rows: list[dict], path) -> None:
         ax.grid(True, which="both", alpha=0.3)
     axes[0][0].set_ylabel("RMS lateral deviation [m] (x: unstable)")
     axes[0][-1].legend(fontsize=8)
-    fig.suptitle("paper-delay: lateral RMS against actuator delay")
+    fig.suptitle(f"{rows[0]['start']} start: lateral RMS against actuator delay")
     fig.tight_layout()
     fig.savefig(path, format="png", dpi=110)
     plt.close(fig)
 
+
+def run_delay_study_command(args, progress) -> int:
+    """``dobdrive delay-study``."""
+    from scenarios.files import check_writable, write_atomically
+
+    delays = tuple(args.delays) if args.delays else DEFAULT_DELAYS_S
+    plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
+    scenario = load_scenario(args.scenario).with_overrides(host=args.host, plant=args.plant, start=args.start)
+    for delay in delays:
+        scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
+    controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))
+    from scenarios.api import controller_class
+
+    for name in controllers:
+        controller_class(scenario, name)
+    points = study_points()[:1] if args.corners == "nominal" else study_points()
+    t0 = time.perf_counter()
+    with progress.bar(len(points) * len(delays) * len(controllers), "delay-study") as bar:
+        rows = delay_study(delays, scenario, points, controllers, on_result=lambda row: bar.update(1))
+    wall = time.perf_counter() - t0
+    if plot_path:
+        write_atomically(plot_path, lambda tmp: plot(rows, tmp))
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(format_table(rows))
+    print()
+    for line in findings(rows):
+        print(f"- {line}")
+    print(f"({len(rows)} runs in {wall:.3g} s{'; plot: ' + str(plot_path) if plot_path else ''})")
+    return 0

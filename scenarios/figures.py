@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from agent.params import PAPER_BOX, PAPER_TABLE2_RMS_M
-from scenarios.api import make_path, run_case, table2_rows
+from scenarios.api import make_road, run_case, table_rows
 from scenarios.config import load_scenario
+from scenarios.files import write_atomically
 
 FIGURE_NAMES = (
     "fig11_path.png", "fig12_crosswind_profile.png", "fig13_corner_a.png", "fig14_corner_b.png",
@@ -31,8 +32,6 @@ def _plt():
 
 
 def _save(fig, path: Path) -> None:
-    from scenarios.cli import write_atomically
-
     write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
     _plt().close(fig)
 
@@ -41,8 +40,7 @@ def _deviation_plot(results, title, path, ylim=None):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 3.6))
     for label, result in results:
-        line = f"{label}: " + (f"RMS {result.rms_lateral_m:.3g} m" if result.stable
-                               else f"unstable at t = {result.summary['unstable_at_s']:.2f} s")
+        line = f"{label}: " + (f"RMS {result.rms_lateral_m:.3g} m" if result.stable else result.summary["event"])
         ax.plot(result.time_s, result.lateral_deviation_m, label=line, linewidth=1.2)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("lateral deviation y [m]")
@@ -55,14 +53,15 @@ def _deviation_plot(results, title, path, ylim=None):
     _save(fig, path)
 
 
-def write_figures(out_dir, host: str = "none") -> list[Path]:
+def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     """Write every figure into ``out_dir``; returns the paths."""
     plt = _plt()
     out = Path(out_dir)
     written = []
     ellipse = load_scenario("paper-ellipse").with_overrides(host=host, cases=())
     wind = load_scenario("paper-crosswind").with_overrides(host=host)
-    path = make_path(ellipse)
+    path = make_road(ellipse)
+    bar = progress.bar(len(FIGURE_NAMES), "figures", unit="figure") if progress else None
 
     # Figure 11: the desired path
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
@@ -84,6 +83,7 @@ def write_figures(out_dir, host: str = "none") -> list[Path]:
     fig.tight_layout()
     _save(fig, out / FIGURE_NAMES[0])
     written.append(out / FIGURE_NAMES[0])
+    _tick(bar)
 
     # Figure 12: crosswind profile along the route
     result_wind_pd = run_case(wind, "pd")
@@ -100,6 +100,7 @@ def write_figures(out_dir, host: str = "none") -> list[Path]:
     fig.tight_layout()
     _save(fig, out / FIGURE_NAMES[1])
     written.append(out / FIGURE_NAMES[1])
+    _tick(bar)
 
     # Figures 13-16: the four corners
     for corner, name in zip(PAPER_BOX.corners(), FIGURE_NAMES[2:6]):
@@ -108,11 +109,13 @@ def write_figures(out_dir, host: str = "none") -> list[Path]:
         _deviation_plot(results, f"Fig. {13 + 'abcd'.index(corner.name)} equivalent: corner {corner.name} "
                         f"({corner.speed_kmh:g} km/h, {corner.mass_kg:g} kg)", out / name)
         written.append(out / name)
+        _tick(bar)
 
     # Figure 17: crosswind
     _deviation_plot([("PD", result_wind_pd), ("PD+DOB", run_case(wind, "pd+dob"))],
                     "Fig. 17 equivalent: 500 N crosswind on s in [400, 700) m, 60 km/h, 2000 kg", out / FIGURE_NAMES[6])
     written.append(out / FIGURE_NAMES[6])
+    _tick(bar)
 
     # Figure 18: 1 s delay
     delay = load_scenario("paper-delay").with_overrides(host=host)
@@ -125,6 +128,7 @@ def write_figures(out_dir, host: str = "none") -> list[Path]:
     _deviation_plot(results, "Fig. 18 equivalent: 1 s CAN delay, steady-state start (y clipped to +-0.5 m)",
                     out / FIGURE_NAMES[7], ylim=(-0.5, 0.5))
     written.append(out / FIGURE_NAMES[7])
+    _tick(bar)
 
     # Figure 19: several delays, dobdrive's design
     results = [(f"pd+pdob, {d:g} s", run_case(delay.with_overrides(actuator_delay_s=d), "pd+pdob"))
@@ -132,9 +136,10 @@ def write_figures(out_dir, host: str = "none") -> list[Path]:
     _deviation_plot(results, "Fig. 19 equivalent: pd+pdob for several delays (the published CDOB drifts off: see Fig. 18)",
                     out / FIGURE_NAMES[8])
     written.append(out / FIGURE_NAMES[8])
+    _tick(bar)
 
     # Table II
-    rows = table2_rows(load_scenario("paper-ellipse").with_overrides(host=host))
+    rows = table_rows(load_scenario("paper-ellipse").with_overrides(host=host))
     fig, ax = plt.subplots(figsize=(8.6, 2.4))
     ax.axis("off")
     header = ["corner", "V [km/h]", "m~ [kg]", "PD (ours)", "PD+DOB (ours)", "ratio", "PD (paper)", "PD+DOB (paper)", "ratio"]
@@ -142,8 +147,9 @@ def write_figures(out_dir, host: str = "none") -> list[Path]:
     for row in rows:
         paper = PAPER_TABLE2_RMS_M[(row["speed_kmh"], row["mass_kg"])]
         fmt = lambda v: "unstable" if v is None else f"{v:.4f}"  # noqa: E731
-        cells.append([row["corner"], f"{row['speed_kmh']:g}", f"{row['mass_kg']:g}", fmt(row["pd_rms_m"]),
-                      fmt(row["pd_dob_rms_m"]), "-" if row["ratio"] is None else f"{row['ratio']:.2f}",
+        cells.append([row["corner"], f"{row['speed_kmh']:g}", f"{row['mass_kg']:g}",
+                      fmt(row["controllers"]["pd"]["rms_lateral_m"]), fmt(row["controllers"]["pd+dob"]["rms_lateral_m"]),
+                      "-" if row["ratio"] is None else f"{row['ratio']:.2f}",
                       f"{paper[0]:.4f}", f"{paper[1]:.4f}", f"{paper[1] / paper[0]:.2f}"])
     table = ax.table(cellText=cells, colLabels=header, loc="center", cellLoc="center")
     table.auto_set_font_size(False)
@@ -153,6 +159,7 @@ def write_figures(out_dir, host: str = "none") -> list[Path]:
     fig.tight_layout()
     _save(fig, out / FIGURE_NAMES[9])
     written.append(out / FIGURE_NAMES[9])
+    _tick(bar)
 
     # Figures 8-10: the parameter-space design on the published G_n, and the robust table1 design
     from agent import design
@@ -162,11 +169,20 @@ def write_figures(out_dir, host: str = "none") -> list[Path]:
     nominal = design.design_region([("nominal", published_gn_z(0.01))], design.DesignSpec())
     design_figure(nominal, (0.07, 0.2), design.suggestion(nominal)[0], out / FIGURE_NAMES[10])
     written.append(out / FIGURE_NAMES[10])
+    _tick(bar)
     box = design.design_region(design.box_plants(TABLE1, PAPER_BOX, 0.01), design.DesignSpec())
     suggested = design.suggestion(box)[0]
     design_figure(box, suggested, suggested, out / FIGURE_NAMES[11])
     written.append(out / FIGURE_NAMES[11])
+    _tick(bar)
+    if bar:
+        bar.close()
     return written
+
+
+def _tick(bar) -> None:
+    if bar:
+        bar.update(1)
 
 
 def design_figure(result, point, suggested, path: Path) -> Path:

@@ -1,4 +1,4 @@
-"""Rerun recordings of finished runs (one-way: the loops hand plain arrays here).
+"""Rerun recordings, to a file or live to a viewer (one-way: the loop hands plain arrays here).
 
 Layout of a recording (timeline ``sim_time``, seconds):
 
@@ -6,22 +6,33 @@ Layout of a recording (timeline ``sim_time``, seconds):
   the reference path, logged once as static data; ``/world/zones/<name>`` the
   crosswind zones as translucent bands labelled with their force;
 - ``/world/<run>/ego`` the ego as a box oriented by its heading, ``/world/<run>/trail``
-  its last seconds of path, ``/world/traffic`` every other vehicle (SUMO host), at
-  ``spatial_hz`` (default 20 Hz);
+  its last seconds of path, ``/world/traffic/<run>`` every other vehicle (SUMO
+  host), at ``spatial_hz`` (default 20 Hz);
 - ``/signals/<signal>/<run>`` full-rate time series (lateral deviation, steering,
   yaw rate, speed, wind force, observer estimate), written with ``send_columns``.
 
-Runs of several controllers on the same case share one recording, one time axis.
+Runs of several controllers on the same case share one recording and one time
+axis.  A file recording (:func:`write_recording`) and a live one
+(:class:`LiveRecording`, streamed in blocks of simulated time while the run
+goes) are written by the same :class:`RunChannels`, so they hold the same data.
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
+import re
+import subprocess
+import time
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+
+from agent.errors import RecordingError
+from scenarios.files import atomic_temporary, publish, write_atomically
+
+__all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
+           "check_recording", "render_preview", "spawn_viewer", "blueprint"]
 
 SIGNALS = (
     ("lateral_deviation_m", "lateral deviation [m]"),
@@ -31,52 +42,32 @@ SIGNALS = (
     ("wind_force_n", "crosswind force [N]"),
     ("observer_estimate", "observer estimate"),
 )
-COLORS = {"pd": (230, 80, 60), "pd+dob": (40, 140, 230), "pd+cdob": (240, 170, 30), "pd+pdob": (60, 180, 90)}
+COLORS = {"pd": (230, 80, 60), "pd+dob": (40, 140, 230), "pd+cdob": (240, 170, 30), "pd+pdob": (60, 180, 90),
+          "stanley": (150, 90, 200), "lqr": (20, 170, 170), "pd+smith": (200, 120, 160)}
 EGO_LENGTH_M, EGO_WIDTH_M, CG_TO_REAR_M = 4.9, 1.9, 2.7
 TRAIL_S = 10.0
+LIVE_BLOCK_S = 0.5  # simulated time per streamed block
 
 
-def run_label(result) -> str:
-    """Entity-safe label of a run: its controller (plus delay when there is one)."""
-    s = result.summary
-    label = result.controller
-    if s.get("actuator_delay_s"):
-        label += f"@{s['actuator_delay_s']:g}s"
-    return label.replace("+", "_").replace("@", "_at_").replace(".", "p")
+def run_label(controller: str, delay_s: float = 0.0) -> str:
+    """Entity-safe label of a run: its controller (plus the delay when there is one)."""
+    label = controller + (f"@{delay_s:g}s" if delay_s else "")
+    label = label.replace("+", "_").replace("@", "_at_").replace(".", "p")
+    return re.sub(r"[^A-Za-z0-9_\-]", "_", label)
 
 
-def world_pose(result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """CG position and heading of the ego per sample (SUMO: measured; otherwise from the path-frame state)."""
-    trace = result.trace
-    if "world_pose" in trace.extra:
-        x, y, heading = trace.extra["world_pose"]
-        return x, y, heading
-    from scenarios.api import make_path
+def blueprint(labels=()):
+    """The default layout: the top-down road beside the time series."""
+    import rerun.blueprint as rrb
 
-    path = make_path(result.scenario)
-    from agent.params import get_param_set
-
-    params_ls = get_param_set(result.scenario.params).preview_distance_m
-    s = result.arc_length_m
-    dpsi = trace.states[2]
-    e = trace.lateral_deviation_m - params_ls * np.sin(dpsi)
-    px, py = path.point_at(s)
-    tangent = path.heading_at(s)
-    return px - np.sin(tangent) * e, py + np.cos(tangent) * e, tangent + dpsi
-
-
-def _signals(result) -> dict[str, np.ndarray]:
-    trace = result.trace
-    speed = trace.extra.get("speed_mps")
-    n = trace.steps
-    return {
-        "lateral_deviation_m": trace.lateral_deviation_m,
-        "steering_rad": trace.steering_rad,
-        "yaw_rate_rps": trace.extra.get("yaw_rate_rps", trace.states[1] if trace.states.shape[0] > 1 else np.zeros(n)),
-        "speed_kmh": (speed if speed is not None else np.full(n, result.scenario.speed_mps)) * 3.6,
-        "wind_force_n": trace.wind_force_n,
-        "observer_estimate": trace.observer_estimate,
-    }
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="/world", name="road (top-down)"),
+            rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{key}", name=title) for key, title in SIGNALS]),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
 
 
 def _box(x, y, heading):
@@ -87,29 +78,14 @@ def _box(x, y, heading):
     return np.column_stack([x + c * local[:, 0] - s * local[:, 1], y + s * local[:, 0] + c * local[:, 1]])
 
 
-def _road_lines(result):
-    """Lane edges: from the SUMO network when there is one, else from the analytic road."""
-    folder = result.trace.extra.get("net_folder")
-    if folder:
-        return _network_lane_edges(str(folder))
-    from scenarios.api import make_path
-
-    path = make_path(result.scenario)
-    s = np.linspace(0.0, getattr(path, "length_m", 1000.0), 3000)
-    x, y = path.point_at(s)
-    t = path.heading_at(s)
-    return [np.column_stack([x - np.sin(t) * off, y + np.cos(t) * off]) for off in (1.75, -1.75)]
-
-
 @lru_cache(maxsize=4)
-def _network_lane_edges(folder: str):
-    """Both borders of every lane of a built network (read once per folder)."""
+def _network_lane_edges(net_file: str):
+    """Both borders of every lane of a network (read once per file)."""
     from sumo_net.builder import lane_shapes
 
-    shapes = lane_shapes(Path(folder) / "ellipse.net.xml")
     width = 3.5
     edges = []
-    for lane_id, shape in shapes.items():
+    for lane_id, shape in lane_shapes(Path(net_file)).items():
         if lane_id.startswith(":") or len(shape) < 2:
             continue
         d = np.diff(shape, axis=0)
@@ -119,90 +95,288 @@ def _network_lane_edges(folder: str):
     return edges
 
 
+def _road_samples(road, n: int = 4000) -> np.ndarray:
+    return np.linspace(0.0, road.length_m, n, endpoint=not road.closed)
+
+
+def log_static(rec, road, scenario, net_file: str | None) -> None:
+    """Road, reference path and crosswind zones, once, as static data."""
+    import rerun as rr
+
+    s = _road_samples(road)
+    x, y = road.point_at(s)
+    if net_file:
+        lines = _network_lane_edges(str(net_file))
+    else:
+        t = road.heading_at(s)
+        lines = [np.column_stack([x - np.sin(t) * off, y + np.cos(t) * off]) for off in (1.75, -1.75)]
+    rec.log("world/road/lane_edges", rr.LineStrips2D(lines, colors=[(150, 150, 150)], radii=[0.15]), static=True)
+    rec.log("world/road/reference", rr.LineStrips2D([np.column_stack([x, y])], colors=[(90, 90, 90)], radii=[0.05]),
+            static=True)
+    for zone in scenario.crosswind:
+        s_zone = np.linspace(zone.start_m, zone.end_m, 200)
+        band = np.column_stack(road.point_at(s_zone))
+        rec.log(f"world/zones/{zone.name or 'zone'}",
+                rr.LineStrips2D([band], radii=[5.0], colors=[(0, 120, 255, 70)], labels=[f"crosswind {zone.force_n:g} N"]),
+                static=True)
+
+
+class RunChannels:
+    """One run's entities in a recording, written block by block (the file writer and the live stream share it)."""
+
+    def __init__(self, rec, label: str, controller: str, road, dt: float, spatial_every: int) -> None:
+        import rerun as rr
+
+        self.rr = rr
+        self.rec = rec
+        self.label = label
+        self.road = road
+        self.dt = dt
+        self.every = max(1, int(spatial_every))
+        self.color = COLORS.get(controller, (200, 200, 200))
+        self.trail_steps = int(round(TRAIL_S / dt))
+        self._x: list = []
+        self._y: list = []
+        self._traffic_index = 0
+        for key, _ in SIGNALS:
+            rec.log(f"signals/{key}/{label}", rr.SeriesLines(names=label, colors=[self.color]), static=True)
+
+    def _pose(self, trace, start: int, stop: int):
+        if trace.pose_x is not None:
+            return (np.asarray(trace.pose_x[start:stop], dtype=float), np.asarray(trace.pose_y[start:stop], dtype=float),
+                    np.asarray(trace.pose_heading[start:stop], dtype=float))
+        s = np.asarray(trace.arc_length_m[start:stop], dtype=float)
+        e = np.asarray(trace.lateral_offset_m[start:stop], dtype=float)
+        dpsi = np.asarray(trace.heading_error_rad[start:stop], dtype=float)
+        px, py = self.road.point_at(s)
+        tangent = self.road.heading_at(s)
+        return px - np.sin(tangent) * e, py + np.cos(tangent) * e, tangent + dpsi
+
+    def block(self, trace, start: int, stop: int) -> None:
+        """Send samples [start, stop) of ``trace``."""
+        if stop <= start:
+            return
+        rr, rec = self.rr, self.rec
+        time_s = np.arange(start, stop) * self.dt
+        index = [rr.TimeColumn("sim_time", duration=time_s)]
+        speed = np.asarray(trace.speed_mps[start:stop], dtype=float)
+        signals = {
+            "lateral_deviation_m": trace.lateral_deviation_m, "steering_rad": trace.steering_rad,
+            "yaw_rate_rps": trace.yaw_rate_rps, "speed_kmh": None, "wind_force_n": trace.wind_force_n,
+            "observer_estimate": trace.observer_estimate,
+        }
+        for key, values in signals.items():
+            data = speed * 3.6 if key == "speed_kmh" else np.asarray(values[start:stop], dtype=float)
+            rec.send_columns(f"signals/{key}/{self.label}", indexes=index, columns=rr.Scalars.columns(scalars=data))
+        x, y, heading = self._pose(trace, start, stop)
+        self._x.extend(x.tolist())
+        self._y.extend(y.tolist())
+        first = start + (-start) % self.every
+        frames = np.arange(first, stop, self.every)
+        if frames.size:
+            xs, ys = np.asarray(self._x), np.asarray(self._y)
+            local = frames - start
+            boxes = [_box(x[i], y[i], heading[i]) for i in local]
+            span = self.trail_steps
+            trails = [np.column_stack([xs[max(0, k - span):k + 1:self.every], ys[max(0, k - span):k + 1:self.every]])
+                      for k in frames]
+            trails = [t if len(t) > 1 else np.vstack([t, t]) for t in trails]
+            times = [rr.TimeColumn("sim_time", duration=frames * self.dt)]
+            colors = [self.color] * len(frames)
+            rec.send_columns(f"world/{self.label}/ego", indexes=times,
+                             columns=rr.LineStrips2D.columns(strips=boxes, colors=colors).partition([1] * len(frames)))
+            rec.send_columns(f"world/{self.label}/trail", indexes=times,
+                             columns=rr.LineStrips2D.columns(strips=trails, colors=colors).partition([1] * len(frames)))
+        traffic = trace.traffic[self._traffic_index:]
+        traffic = [(k, v) for k, v in traffic if k < stop]
+        if traffic:
+            self._traffic_index += len(traffic)
+            ks = np.asarray([k for k, _ in traffic])
+            counts = [len(v) for _, v in traffic]
+            flat = np.asarray([(px, py) for _, v in traffic for (_, px, py, _) in v], dtype=float).reshape(-1, 2)
+            rec.send_columns(f"world/traffic/{self.label}", indexes=[rr.TimeColumn("sim_time", duration=ks * self.dt)],
+                             columns=rr.Points2D.columns(positions=flat).partition(counts))
+
+
+def _spatial_every(spatial_hz: float, dt: float) -> int:
+    return max(1, int(round(1.0 / (spatial_hz * dt))))
+
+
 def write_recording(results, path, spatial_hz: float = 20.0, application_id: str = "dobdrive") -> Path:
     """Write one .rrd with every run in ``results`` (same case, different controllers).
 
-    Written to a temporary file and renamed: an existing recording is never truncated.
+    Written to a temporary file and renamed: an existing recording is never
+    truncated, and an interrupted write leaves nothing behind.
     """
     import rerun as rr
-    import rerun.blueprint as rrb
 
     results = list(results)
     if not results:
-        raise ValueError("rerun: nothing to record")
+        raise RecordingError("rerun: nothing to record")
     path = Path(path)
     first = results[0]
     dt = first.scenario.sample_time_s
-    labels = [run_label(r) for r in results]
-    blueprint = rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial2DView(origin="/world", name="road (top-down)"),
-            rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{key}", name=title) for key, title in SIGNALS]),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
-    )
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".rrd.tmp", dir=path.parent or ".")
-    os.close(handle)
+    labels = _unique_labels(results)
+    temporary = atomic_temporary(path, ".rrd.tmp")
     rec = rr.RecordingStream(application_id, recording_id=f"{first.scenario.name}-{'-'.join(labels)}")
     try:
-        rec.save(temporary, default_blueprint=blueprint)
-        rec.log("world/road/lane_edges", rr.LineStrips2D(_road_lines(first), colors=[(150, 150, 150)], radii=[0.15]),
-                static=True)
-        from scenarios.api import make_path
-
-        road = make_path(first.scenario)
-        s_ref = np.linspace(0.0, getattr(road, "length_m", 1000.0), 4000)
-        rec.log("world/road/reference", rr.LineStrips2D([np.column_stack(road.point_at(s_ref))], colors=[(90, 90, 90)],
-                                                          radii=[0.05]), static=True)
-        for zone in first.scenario.crosswind:
-            s_zone = np.linspace(zone.start_m, zone.end_m, 200)
-            band = np.column_stack(road.point_at(s_zone))
-            rec.log(f"world/zones/{zone.name or 'zone'}",
-                    rr.LineStrips2D([band], radii=[5.0], colors=[(0, 120, 255, 70)],
-                                    labels=[f"crosswind {zone.force_n:g} N"]), static=True)
-        every = max(1, int(round(1.0 / (spatial_hz * dt))))
+        rec.save(temporary, default_blueprint=blueprint(labels))
+        log_static(rec, first.road, first.scenario, _net_file(first.summary))
+        every = _spatial_every(spatial_hz, dt)
         for result, label in zip(results, labels):
-            n = result.trace.steps
-            if n == 0:
-                continue
-            time_s = result.trace.time_s
-            color = COLORS.get(result.controller, (200, 200, 200))
-            for key, values in _signals(result).items():
-                entity = f"signals/{key}/{label}"
-                rec.log(entity, rr.SeriesLines(names=label, colors=[color]), static=True)
-                rec.send_columns(entity, indexes=[rr.TimeColumn("sim_time", duration=time_s)],
-                                 columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
-            x, y, heading = world_pose(result)
-            frames = np.arange(0, n, every)
-            boxes = [_box(x[k], y[k], heading[k]) for k in frames]
-            times = rr.TimeColumn("sim_time", duration=time_s[frames])
-            rec.send_columns(f"world/{label}/ego", indexes=[times],
-                             columns=rr.LineStrips2D.columns(strips=boxes, colors=[color] * len(frames)).partition([1] * len(frames)))
-            span = int(round(TRAIL_S / dt))
-            trails = [np.column_stack([x[max(0, k - span):k + 1:every], y[max(0, k - span):k + 1:every]]) for k in frames]
-            trails = [t if len(t) > 1 else np.vstack([t, t]) for t in trails]
-            rec.send_columns(f"world/{label}/trail", indexes=[times],
-                             columns=rr.LineStrips2D.columns(strips=trails, colors=[color] * len(frames)).partition([1] * len(frames)))
-            traffic = result.trace.extra.get("traffic") or []
-            if traffic:
-                ks = [k for k, _ in traffic]
-                counts = [len(v) for _, v in traffic]
-                flat = np.asarray([(px, py) for _, v in traffic for (_, px, py, _) in v], dtype=float).reshape(-1, 2)
-                rec.send_columns(f"world/traffic/{label}", indexes=[rr.TimeColumn("sim_time", duration=time_s[ks])],
-                                 columns=rr.Points2D.columns(positions=flat).partition(counts))
+            if result.trace.steps:
+                RunChannels(rec, label, result.controller, result.road, dt, every).block(result.trace, 0, result.trace.steps)
         rec.flush()
+        rec.disconnect()
+        publish(temporary, path)
     except BaseException:
         rec.disconnect()
         if os.path.exists(temporary):
             os.unlink(temporary)
         raise
-    rec.disconnect()
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(temporary, 0o666 & ~umask)
-    os.replace(temporary, path)
     return path
+
+
+def _unique_labels(results) -> list[str]:
+    labels, seen = [], {}
+    for result in results:
+        label = run_label(result.controller, result.summary.get("actuator_delay_s") or 0.0)
+        seen[label] = seen.get(label, 0) + 1
+        labels.append(label if seen[label] == 1 else f"{label}_{seen[label]}")
+    return labels
+
+
+def _net_file(summary: dict) -> str | None:
+    folder = summary.get("net_folder")
+    if summary.get("net_file"):
+        return summary["net_file"]
+    if folder:
+        for candidate in sorted(Path(folder).glob("*.net.xml")):
+            return str(candidate)
+    return None
+
+
+class LiveRecording:
+    """A recording streamed while the runs go: into a viewer (``--view``, spawned) or a server (``--connect URL``).
+
+    Each run gets a sink (:meth:`sink`) that the engine feeds every
+    ``LIVE_BLOCK_S`` of simulated time; ``file_path`` also writes the same data to
+    a file (temporary name, renamed by :meth:`close`).
+    """
+
+    def __init__(self, url: str, scenario, file_path: Path | None = None, spatial_hz: float = 20.0,
+                 application_id: str = "dobdrive") -> None:
+        import rerun as rr
+
+        self.rr = rr
+        self.url = url
+        self.scenario = scenario
+        self.file_path = Path(file_path) if file_path else None
+        self.spatial_hz = spatial_hz
+        self._temporary = atomic_temporary(self.file_path, ".rrd.tmp") if self.file_path else None
+        self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-live-{time.time_ns()}")
+        sinks = [rr.GrpcSink(url)]
+        if self._temporary:
+            sinks.append(rr.FileSink(self._temporary))
+        try:
+            self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+        except Exception as exc:  # noqa: BLE001 - a malformed URL
+            self.abort()
+            raise RecordingError(f"connect: cannot stream to {url!r} ({exc})") from None
+        self._static_done = False
+        self._labels: dict[str, int] = {}
+
+    def sink(self, controller: str, delay_s: float = 0.0) -> "_LiveSink":
+        label = run_label(controller, delay_s)
+        self._labels[label] = self._labels.get(label, 0) + 1
+        if self._labels[label] > 1:
+            label = f"{label}_{self._labels[label]}"
+        return _LiveSink(self, label, controller)
+
+    def close(self) -> None:
+        """Flush the stream; publish the file copy."""
+        self.rec.flush()
+        self.rec.disconnect()
+        if self._temporary:
+            publish(self._temporary, self.file_path)
+            self._temporary = None
+
+    def abort(self) -> None:
+        """Drop the stream and the unfinished file copy."""
+        try:
+            self.rec.disconnect()
+        finally:
+            if self._temporary and os.path.exists(self._temporary):
+                os.unlink(self._temporary)
+            self._temporary = None
+
+
+class _LiveSink:
+    """The engine's sink for one run of a :class:`LiveRecording`."""
+
+    def __init__(self, live: LiveRecording, label: str, controller: str) -> None:
+        self.live = live
+        self.label = label
+        self.controller = controller
+        self.channels = None
+        self.block = 1
+
+    def start(self, case) -> None:
+        live = self.live
+        dt = case.dt
+        self.block = max(1, int(round(LIVE_BLOCK_S / dt)))
+        if not live._static_done:
+            net_file = None
+            folder = getattr(case.host, "net_folder", "")
+            if folder:
+                net_file = _net_file({"net_folder": folder})
+            log_static(live.rec, case.road, live.scenario, net_file)
+            live._static_done = True
+        self.channels = RunChannels(live.rec, self.label, self.controller, case.road, dt,
+                                    _spatial_every(live.spatial_hz, dt))
+
+    def samples(self, trace, start: int, stop: int) -> None:
+        self.channels.block(trace, start, stop)
+
+
+def spawn_viewer(port: int) -> subprocess.Popen:
+    """Start the native rerun viewer listening on 127.0.0.1:``port`` only (nothing on other addresses)."""
+    viewer = _viewer_binary()
+    return subprocess.Popen([viewer, "--port", str(port), "--bind", "127.0.0.1", "--hide-welcome-screen"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def _viewer_binary() -> str:
+    import shutil
+    import sys
+
+    viewer = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    if not os.path.exists(viewer):
+        raise RecordingError("view: the rerun viewer is not installed (pip install rerun-sdk)")
+    return viewer
+
+
+def check_recording(path) -> None:
+    """:class:`RecordingError` (one line) unless ``path`` is a complete, readable rerun recording."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"file: no recording at {str(path)!r}")
+    with open(path, "rb") as handle:
+        magic = handle.read(4)
+    if magic[:3] != b"RRF":
+        raise RecordingError(f"file: {str(path)!r} is not a rerun recording (.rrd)")
+    import warnings
+
+    import rerun.chunk as rrc
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "no footer": said below, in one line, if the file is damaged
+            for _ in rrc.RrdReader(str(path)).stream():
+                pass
+    except Exception as exc:  # noqa: BLE001 - the reader raises RuntimeError / ValueError on a damaged file
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RecordingError(f"file: {str(path)!r} is a damaged or truncated recording ({reason})") from None
 
 
 def read_signal(path, signal: str, label: str) -> tuple[np.ndarray, np.ndarray]:
@@ -235,12 +409,13 @@ def entity_paths(path) -> set[str]:
 
 
 def render_preview(path, png_path, window_s: float = 60.0) -> Path:
-    """A PNG of what a recording holds, read back from the .rrd (for machines without a screen).
+    """A PNG of what a recording holds, read back from the .rrd (the headless preview).
 
     Left: the top-down world (lane edges, zones, every run's trail, the other
     vehicles at the last sample); right: the lateral deviation and steering of
     every run.  This is matplotlib drawing the recording's data, not the viewer.
     """
+    check_recording(path)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -293,7 +468,7 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
     world.set_aspect("equal")
     world.set_xlabel("x [m]")
     world.set_ylabel("y [m]")
-    world.set_title(f"{Path(path).name}: top-down view at the last sample")
+    world.set_title(f"{Path(path).name}: top-down view at the last sample (headless preview, not the viewer)")
     world.legend(fontsize=7, loc="center")
     for i, (signal, title) in enumerate((("lateral_deviation_m", "lateral deviation [m]"),
                                          ("steering_rad", "steering angle [rad]"))):
@@ -306,8 +481,6 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
         ax.set_xlabel("sim_time [s]")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    from scenarios.cli import write_atomically
-
     png_path = Path(png_path)
     write_atomically(png_path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
     plt.close(fig)

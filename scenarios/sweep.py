@@ -37,20 +37,26 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios.config import _SCHEMA, CONTROLLERS, Scenario, ScenarioError, load_scenario
+from agent.controllers.registry import resolve_controller
+from agent.errors import ScenarioError
+from scenarios.config import Scenario, load_scenario, numeric_fields
+from scenarios.files import write_atomically
 
 # Parameters a sweep can vary: every numeric scenario field, plus the crosswind force of every zone.
 EXTRA_PARAMETERS = {"wind_n": "crosswind force in every zone of the scenario [N]"}
 ALIASES = {"delay_s": "actuator_delay_s", "mu": "friction", "speed": "speed_kmh", "mass": "mass_kg"}
 DELAY_FIELDS = ("actuator_delay_s", "sensor_delay_s", "actuator_delay_max_s")
-RESULT_COLUMNS = ("stable", "rms_lateral_m", "max_lateral_m", "unstable_at_s", "event", "error", "wall_s",
-                  "host", "plant")
+MAX_WORKERS_PER_CORE = 4  # --workers above 4 x the cores is refused
+
+
+def max_workers() -> int:
+    """The cap on local workers: 4 x the number of cores."""
+    return MAX_WORKERS_PER_CORE * (os.cpu_count() or 1)
 
 
 def sweepable_parameters() -> list[str]:
     """Names a sweep axis may use."""
-    numeric = [name for name, spec in _SCHEMA.items() if spec[1] == "float"]
-    return sorted(numeric + list(EXTRA_PARAMETERS))
+    return sorted(numeric_fields() + list(EXTRA_PARAMETERS))
 
 
 def _parameter_name(text: str, field_name: str) -> str:
@@ -150,13 +156,13 @@ class SweepSpec:
     seed: int = 0
     overrides: tuple[tuple[str, object], ...] = ()  # fixed scenario fields (host, plant, ...)
     base_digest: str = field(default="", compare=False)
+    controller_options: tuple[tuple[str, object], ...] = ()  # --controller-option KEY=VALUE
 
     def __post_init__(self) -> None:
         if not self.controllers:
             raise ScenarioError("controller: at least one controller")
         for name in self.controllers:
-            if name not in CONTROLLERS:
-                raise ScenarioError(f"controller: unknown {name!r} (allowed: {', '.join(CONTROLLERS)})")
+            resolve_controller(name)
         if self.grid and (self.ranges or self.samples):
             raise ScenarioError("grid: use either --grid or --samples with --ranges, not both")
         if not self.grid:
@@ -177,7 +183,11 @@ class SweepSpec:
         return [a.name for a in self.grid] or [r.name for r in self.ranges]
 
     def base(self) -> Scenario:
-        return load_scenario(self.scenario).with_overrides(**dict(self.overrides))
+        base = load_scenario(self.scenario).with_overrides(**dict(self.overrides))
+        if self.controller_options:
+            options = {**dict(base.controller_options), **dict(self.controller_options)}
+            base = base.with_overrides(controller_options=tuple(sorted(options.items())))
+        return base
 
     def cases(self) -> list[dict]:
         """Every case, as {parameter: value}, in ``case_id`` order (reproducible from the seed)."""
@@ -202,7 +212,7 @@ class SweepSpec:
             "scenario": self.scenario, "controllers": list(self.controllers),
             "grid": [asdict(a) for a in self.grid], "ranges": [asdict(r) for r in self.ranges],
             "samples": self.samples, "seed": self.seed, "overrides": [list(o) for o in self.overrides],
-            "base_digest": self.base_digest,
+            "base_digest": self.base_digest, "controller_options": [list(o) for o in self.controller_options],
         }
 
     def digest(self) -> str:
@@ -218,9 +228,9 @@ def scenario_digest(scenario: Scenario) -> str:
 def case_scenario(base: Scenario, params: dict) -> Scenario:
     """The base scenario with one case's values (validated field by field)."""
     plain = {k: v for k, v in params.items() if k not in EXTRA_PARAMETERS}
-    for name in ("traffic_vehicles", "lanes", "ego_lane", "traffic_seed", "delay_seed"):
+    for name in ("traffic_vehicles", "lanes", "ego_lane", "traffic_seed", "delay_seed", "route_lane"):
         if name in plain:
-            plain[name] = float(round(plain[name]))
+            plain[name] = int(round(plain[name]))
     scenario = base.with_overrides(**plain)
     if "wind_n" in params:
         from dataclasses import replace
@@ -243,9 +253,18 @@ def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> None:
 
 def error_row(base: Scenario, case_id: int, controller: str, params: dict, error: str, wall_s=None) -> dict:
     """The row of a run that did not finish: a crash, a dead worker, a lost task."""
-    return {"case_id": case_id, "controller": controller, **params, "stable": False, "rms_lateral_m": None,
-            "max_lateral_m": None, "unstable_at_s": None, "event": None, "error": error, "host": base.host,
-            "plant": base.plant, "wall_s": wall_s}
+    return {"case_id": case_id, "controller": controller, **params, "status": "error", "stable": None,
+            "rms_lateral_m": None, "max_lateral_m": None, "unstable_at_s": None, "event": None, "error": error,
+            "host": base.host, "plant": base.plant, "path": "engine", "wall_s": wall_s}
+
+
+def summary_row(case_id: int, controller: str, params: dict, summary: dict, path: str, wall_s: float) -> dict:
+    """The row of a finished run."""
+    return {"case_id": case_id, "controller": controller, **params, "status": summary["status"],
+            "stable": summary["stable"], "rms_lateral_m": summary["rms_lateral_m"],
+            "max_lateral_m": summary["max_lateral_m"], "unstable_at_s": summary["unstable_at_s"],
+            "event": summary["event"], "error": summary.get("error"), "host": summary["host"],
+            "plant": summary["plant"], "path": path, "wall_s": wall_s}
 
 
 def _first_line(exc: BaseException) -> str:
@@ -270,10 +289,7 @@ def execute(base: Scenario, case_id: int, controller: str, params: dict) -> dict
             summary = run_case(scenario, controller).summary
     except Exception as exc:  # noqa: BLE001 - a crashing case is a result row, never a lost sweep
         return error_row(base, case_id, controller, params, _first_line(exc), time.perf_counter() - started)
-    return {"case_id": case_id, "controller": controller, **params, "stable": bool(summary["stable"]),
-            "rms_lateral_m": summary["rms_lateral_m"], "max_lateral_m": summary["max_lateral_m"],
-            "unstable_at_s": summary["unstable_at_s"], "event": summary["event"], "error": None,
-            "host": summary["host"], "plant": summary["plant"], "wall_s": time.perf_counter() - started}
+    return summary_row(case_id, controller, params, summary, "engine", time.perf_counter() - started)
 
 
 # ---------------------------------------------------------------------------
@@ -285,9 +301,10 @@ def _schema(parameters):
 
     columns = [("case_id", pa.int64()), ("controller", pa.string())]
     columns += [(name, pa.float64()) for name in parameters]
-    columns += [("stable", pa.bool_()), ("rms_lateral_m", pa.float64()), ("max_lateral_m", pa.float64()),
-                ("unstable_at_s", pa.float64()), ("event", pa.string()), ("error", pa.string()),
-                ("wall_s", pa.float64()), ("host", pa.string()), ("plant", pa.string())]
+    columns += [("status", pa.string()), ("stable", pa.bool_()), ("rms_lateral_m", pa.float64()),
+                ("max_lateral_m", pa.float64()), ("unstable_at_s", pa.float64()), ("event", pa.string()),
+                ("error", pa.string()), ("wall_s", pa.float64()), ("host", pa.string()), ("plant", pa.string()),
+                ("path", pa.string())]
     return pa.schema(columns)
 
 
@@ -360,8 +377,6 @@ class ResultStore:
         self._chunk = 1 + max([int(p.stem.split("-")[1]) for p in self.parts.glob("chunk-*.parquet")] or [0])
 
     def _write_meta(self) -> None:
-        from scenarios.cli import write_atomically
-
         text = json.dumps({"digest": self.digest, "sweep": self.spec.as_dict(), "parameters": self.parameters}, indent=1)
         write_atomically(self.meta, lambda tmp: Path(tmp).write_text(text))
 
@@ -397,8 +412,6 @@ class ResultStore:
         """Write the pending rows as one chunk (temporary file, then rename)."""
         import pyarrow.parquet as pq
 
-        from scenarios.cli import write_atomically
-
         self._last_flush = time.monotonic()
         if not self._pending:
             return
@@ -409,8 +422,6 @@ class ResultStore:
 
     def consolidate(self) -> None:
         """All rows, sorted by (case_id, controller), into ``out``; the chunks are removed after."""
-        from scenarios.cli import write_atomically
-
         self.flush()
         rows = sorted(self.rows, key=lambda r: (int(r["case_id"]), r["controller"]))
         table = _table(rows, self.parameters)
@@ -431,22 +442,21 @@ class ResultStore:
 
 def _worker_main(connection, base: Scenario) -> None:  # pragma: no cover - runs in the worker process
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
-    import control  # noqa: F401 - the set-up path's lazy imports, paid once before reporting ready
-    import scipy.linalg  # noqa: F401
-    import scipy.special  # noqa: F401
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        import scipy.linalg  # noqa: F401 - the set-up path's lazy imports, paid once before reporting ready
 
-    import scenarios.api  # noqa: F401
+        import scenarios.api  # noqa: F401
 
-    connection.send(("ready", os.getpid()))
-    while True:
-        try:
+        connection.send(("ready", os.getpid()))
+        while True:
             task = connection.recv()
-        except EOFError:
-            return
-        if task is None:
-            return
-        case_id, controller, params = task
-        connection.send(("row", execute(base, case_id, controller, params)))
+            if task is None:
+                return
+            case_id, controller, params = task
+            connection.send(("row", execute(base, case_id, controller, params)))
+    except (EOFError, BrokenPipeError, ConnectionResetError, OSError):
+        return  # the parent went away (Ctrl-C, SIGTERM, a crash): exit quietly, without a traceback
 
 
 class LocalPool:
@@ -625,6 +635,7 @@ class SweepOutcome:
     interrupted: bool
     workers: int
     backend: str
+    batched: int = 0  # runs done by the vectorised batch
 
     @property
     def runs_per_s(self) -> float:
@@ -637,11 +648,21 @@ class SweepOutcome:
         return self.ran / self.steady_s
 
 
-def prepare_networks(base: Scenario, cases: list[dict]) -> int:
+def prepare_networks(base: Scenario, cases: list[dict], progress=None) -> int:
     """With the SUMO host: build every distinct network once, before the workers start (no build races)."""
     if base.host != "sumo":
         return 0
-    from scenarios.sumo_host import network_config
+    if base.path_kind == "sumo":
+        from sumo_net.imports import scenario_route, scenario_sumocfg
+
+        configs = {}
+        for case in cases:
+            scenario = case_scenario(base, case)
+            configs.setdefault(repr((scenario.traffic_seed, scenario.random_trips_period_s, scenario.crosswind)), scenario)
+        for scenario in configs.values():
+            scenario_sumocfg(scenario, scenario_route(scenario), progress=progress)
+        return len(configs)
+    from scenarios.worlds import network_config
     from sumo_net.builder import cached_network
 
     digests = {}
@@ -649,28 +670,43 @@ def prepare_networks(base: Scenario, cases: list[dict]) -> int:
         config = network_config(case_scenario(base, case))
         digests.setdefault(config.digest(), config)
     for config in digests.values():
-        cached_network(config)
+        cached_network(config, progress=progress)
     return len(digests)
 
 
+def check_controllers(spec: SweepSpec, base: Scenario) -> None:
+    """Import every controller once in this process: one that cannot be imported is one error before the sweep."""
+    from agent.controllers.registry import check_explicit_options
+    from scenarios.api import controller_class
+
+    loaded = [controller_class(base, name) for name in spec.controllers]
+    check_explicit_options(loaded, dict(base.controller_options))
+
+
 def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | None = None,
-              cluster: str | None = None, progress: bool = True, validated_cases: list[dict] | None = None
-              ) -> SweepOutcome:
+              cluster: str | None = None, progress: bool = True, validated_cases: list[dict] | None = None,
+              batch: str = "auto") -> SweepOutcome:
     """Run every missing (case, controller) of ``spec``; rows go to ``store`` as they finish.
 
     ``validated_cases``: ``spec.cases()`` already checked with :func:`validate_cases` (the command
-    line checks them before it creates the store).
+    line checks them before it creates the store).  ``batch``: ``auto`` runs the linear
+    time-invariant cases as one vectorised batch (:mod:`agent.batch`), ``off`` runs every case by
+    the engine.
     """
     base = spec.base()
     cases = validated_cases
     if cases is None:
         cases = spec.cases()
         validate_cases(spec, base, cases)
+        check_controllers(spec, base)
     done = store.done() if store else set()
     tasks = [(cid, ctl, case) for cid, case in enumerate(cases) for ctl in spec.controllers if (cid, ctl) not in done]
     rows: list[dict] = list(store.rows) if store else []
     skipped = len(rows)
+    if workers is not None and not 1 <= workers <= max_workers():
+        raise ScenarioError(f"workers: must be in [1, {max_workers()}] (4 x the {os.cpu_count() or 1} cores; got {workers})")
     workers = workers or os.cpu_count() or 1
+    note = (lambda line: print(f"dobdrive: {line}", file=sys.stderr, flush=True)) if progress else None
     bar = None
     if progress and tasks:
         from tqdm import tqdm
@@ -680,6 +716,7 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
     started = time.perf_counter()
     ready_at = [None]
     ran = [0]
+    batched = 0
 
     def on_row(row):
         ran[0] += 1
@@ -695,7 +732,7 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
     pool = None
     try:
         if tasks:
-            prepare_networks(base, cases)
+            prepare_networks(base, cases, progress=note)
         if cluster:
             backend = "dask"
             client = connect_cluster(cluster)
@@ -706,9 +743,18 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
             finally:
                 client.close()
         elif tasks:
-            pool = LocalPool(base, min(workers, len(tasks)))
-            pool.run(tasks, on_row, on_ready=lambda: ready_at.__setitem__(0, time.perf_counter()))
-            pool.close()
+            if batch == "auto":
+                from scenarios.batch_sweep import run_batchable
+
+                tasks = run_batchable(base, tasks, on_row)
+                batched = ran[0]
+            if tasks:
+                workers = min(workers, len(tasks))
+                pool = LocalPool(base, workers)
+                pool.run(tasks, on_row, on_ready=lambda: ready_at.__setitem__(0, time.perf_counter()))
+                pool.close()
+            else:
+                workers = 0  # everything ran in the batch, in this process
     except KeyboardInterrupt:
         interrupted = True
         if pool:
@@ -721,7 +767,8 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
     end = time.perf_counter()
     final_rows = store.rows if store else rows
     return SweepOutcome(sorted(final_rows, key=lambda r: (int(r["case_id"]), r["controller"])), ran[0], skipped,
-                        end - started, (end - ready_at[0]) if ready_at[0] else None, interrupted, workers, backend)
+                        end - started, (end - ready_at[0]) if ready_at[0] else None, interrupted, workers, backend,
+                        batched)
 
 
 # ---------------------------------------------------------------------------
@@ -737,8 +784,8 @@ def worst_cases(rows, controllers) -> dict:
         out[name] = {
             "runs": len(mine),
             "worst": max(stable, key=lambda r: r["rms_lateral_m"]) if stable else None,
-            "unstable": [r for r in mine if not r["stable"] and not r.get("error")],
-            "errors": [r for r in mine if r.get("error")],
+            "unstable": [r for r in mine if r.get("status") in ("unstable", "left the road")],
+            "errors": [r for r in mine if r.get("status") in ("error", "controller error")],
         }
     return out
 
@@ -766,3 +813,117 @@ def dob_ratio_check(rows, limit: float = 0.55) -> dict | None:
     worst_ratio, worst_id = max(ratios)
     return {"cases": len(ratios), "max_ratio": worst_ratio, "max_ratio_case": worst_id,
             "min_ratio": min(ratios)[0], "exceptions": exceptions, "limit": limit}
+
+
+# ---------------------------------------------------------------------------
+# The command
+
+
+def sweep_spec_from_args(args, options: dict) -> SweepSpec:
+    """The :class:`SweepSpec` of ``dobdrive sweep`` arguments."""
+    from dataclasses import replace
+
+    if args.resume and args.force:
+        raise ScenarioError("resume: --resume and --force exclude each other")
+    if (args.resume or args.force) and not args.out:
+        raise ScenarioError("out: --resume and --force need --out FILE")
+    if args.workers is not None and args.workers > max_workers():
+        raise ScenarioError(f"workers: must be in [1, {max_workers()}] (4 x the {os.cpu_count() or 1} cores; "
+                            f"got {args.workers})")
+    grid = tuple(Axis.parse(text) for text in (args.grid or ()))
+    ranges = tuple(Range.parse(text) for text in (args.ranges or ()))
+    overrides = {"params": args.params, "pd_form": args.pd_form, "kp": args.kp, "kd": args.kd,
+                 "discretization": args.discretization, "duration_s": args.duration_s, "host": args.host,
+                 "plant": args.plant}
+    overrides = tuple(sorted((k, v) for k, v in overrides.items() if v is not None))
+    controllers = tuple(dict.fromkeys(args.controller))
+    spec = SweepSpec(args.scenario, controllers, grid, ranges, args.samples, args.seed, overrides,
+                     controller_options=tuple(sorted(options.items())))
+    return replace(spec, base_digest=scenario_digest(spec.base()))
+
+
+def _fmt(value) -> str:
+    from scenarios.api import fmt_m
+
+    return fmt_m(value)
+
+
+def run_sweep_command(args, options: dict) -> int:
+    """``dobdrive sweep``: validate everything, run, write, summarise; 130 when interrupted."""
+    from scenarios.files import check_writable
+
+    spec = sweep_spec_from_args(args, options)
+    plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
+    cases = spec.cases()
+    base = spec.base()
+    validate_cases(spec, base, cases)
+    check_controllers(spec, base)
+    store = None
+    if args.out:
+        check_writable(args.out, "out", suffixes=(".parquet", ".csv"))
+    if args.cluster:
+        connect_cluster(args.cluster).close()  # fail early, before anything is written, if it is unreachable
+    if args.out:
+        store = ResultStore(args.out, spec, spec.parameters, resume=args.resume, force=args.force)
+    outcome = run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress,
+                        validated_cases=cases, batch=args.batch)
+    rows = outcome.rows
+    worst = worst_cases(rows, spec.controllers)
+    ratio = dob_ratio_check(rows)
+    if plot_path and rows:
+        from scenarios.figures import sweep_figure
+
+        sweep_figure(rows, spec, plot_path)
+    summary = {
+        "cases": len(cases), "controllers": list(spec.controllers), "runs_total": len(cases) * len(spec.controllers),
+        "ran": outcome.ran, "resumed_rows": outcome.skipped, "rows": len(rows), "interrupted": outcome.interrupted,
+        "backend": outcome.backend, "workers": outcome.workers, "batched_runs": outcome.batched,
+        "wall_s": outcome.wall_s, "runs_per_s": outcome.runs_per_s, "steady_runs_per_s": outcome.steady_runs_per_s,
+        "worst": {name: w["worst"] for name, w in worst.items()},
+        "unstable": {name: len(w["unstable"]) for name, w in worst.items()},
+        "errors": {name: len(w["errors"]) for name, w in worst.items()},
+        "dob_ratio": ratio, "out": str(store.out) if store else None,
+        "plot": str(plot_path) if plot_path else None,
+    }
+    if args.json:
+        if not store:
+            summary["results"] = rows
+        print(json.dumps(summary))
+    else:
+        if args.cluster:
+            where = f"the Dask cluster at {args.cluster} ({outcome.workers} workers)"
+        else:
+            where = f"{outcome.workers} local worker process(es)"
+            if outcome.batched:
+                where += f", {outcome.batched} runs as one vectorised batch in this process"
+        steady = f" ({outcome.steady_runs_per_s:.1f} runs/s once the workers were up)" if outcome.steady_runs_per_s else ""
+        print(f"sweep {spec.scenario}: {len(cases)} cases x {len(spec.controllers)} controllers; ran {outcome.ran}"
+              + (f", {outcome.skipped} already done" if outcome.skipped else "")
+              + f" in {outcome.wall_s:.3g} s on {where}: {outcome.runs_per_s:.4g} runs/s{steady}")
+        for name, w in worst.items():
+            row = w["worst"]
+            if row:
+                at = ", ".join(f"{p}={row[p]:g}" for p in spec.parameters)
+                print(f"  {name:<8} worst RMS {_fmt(row['rms_lateral_m'])} (max {_fmt(row['max_lateral_m'])}) at {at}; "
+                      f"{len(w['unstable'])} unstable, {len(w['errors'])} failed of {w['runs']}")
+            else:
+                print(f"  {name:<8} no stable run; {len(w['unstable'])} unstable, {len(w['errors'])} failed of {w['runs']}")
+            for bad in (w["unstable"] + w["errors"])[:3]:
+                at = ", ".join(f"{p}={bad[p]:g}" for p in spec.parameters)
+                print(f"           {bad.get('error') or bad.get('event') or bad.get('status')} at {at}")
+        if ratio:
+            if ratio["max_ratio"] is None:
+                print("  PD+DOB / PD: PD is stable at no case; the paper's claim cannot be checked")
+            else:
+                verdict = "holds" if not ratio["exceptions"] else f"does NOT hold at {len(ratio['exceptions'])} case(s)"
+                print(f"  PD+DOB / PD: {ratio['min_ratio']:.2f}-{ratio['max_ratio']:.2f} over the {ratio['cases']} cases where "
+                      f"PD is stable (paper's claim <= {ratio['limit']:g} {verdict})")
+        if store:
+            print(f"  results: {store.out} ({len(rows)} rows)")
+        if plot_path:
+            print(f"  plot: {plot_path}")
+    if outcome.interrupted:
+        print(f"dobdrive: interrupted: {len(rows)} finished rows kept"
+              + (f" in {store.out}; run again with --resume to finish" if store else ""), file=sys.stderr)
+        return 130
+    return 0

@@ -1,5 +1,2 @@
-"""SUMO network builder (the pinned ellipse, routes, crosswind polygons, .sumocfg).
-
-The builder is added with the SUMO host (issue 3); this package is installed now so
-the layout is fixed.
-"""
+"""SUMO networks: the built-in roads built from Python (:mod:`sumo_net.builder`), routes on any network
+(:mod:`sumo_net.routes`), OpenDRIVE import and traffic for your own networks (:mod:`sumo_net.imports`)."""

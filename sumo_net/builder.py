@@ -1,24 +1,39 @@
-"""Build the SUMO network of the pinned ellipse from Python (netconvert from the eclipse-sumo wheel).
+"""Build the SUMO networks of the built-in roads from Python (netconvert from the eclipse-sumo wheel).
 
-Generated files (all reproducible from :class:`NetworkConfig`):
+Roads (:class:`NetworkConfig` ``road``):
 
-``ellipse.nod.xml``, ``ellipse.edg.xml``
-    Plain XML input for netconvert: four nodes on the ellipse, four edges with
-    shape points about ``shape_spacing_m`` apart.  The edge shape is the ellipse
-    offset inwards by half a lane, so that the centre line of lane 0 (the right
-    lane when driving counter-clockwise, the ego's lane) *is* the ellipse.
-``ellipse.net.xml``
+``ellipse``
+    The paper's pinned 500 x 300 m ellipse, a closed loop (the ego lane's centre
+    line *is* the ellipse).
+``straight``
+    A straight road from the origin heading north, ``length_m`` long.
+``double-lane-change``
+    A two-lane straight road along +x (X from -100 m to 500 m); the ego's
+    reference is the double lane change drawn across its two lanes.
+``clothoid-highway``
+    straight - clothoid - arc (R = 500 m) - clothoid - straight and the reversed
+    curve, three lanes, 120 km/h (the ego lane's centre line is the designed curve).
+
+Generated files (all reproducible from the configuration, each declaring its
+XML schema so that ``sumo -X always`` accepts it):
+
+``<road>.nod.xml``, ``<road>.edg.xml``
+    Plain XML input for netconvert: nodes on the road, edges with shape points
+    about ``shape_spacing_m`` apart.  The edge shape is the ego lane's centre line
+    offset to the centre of the lane group.
+``<road>.net.xml``
     netconvert output (``--offset.disable-normalization``, ``--precision 4``).
-``ellipse.rou.xml``
-    The looping route (``repeat``) and the background vehicles.
+``<road>.rou.xml``
+    The routes and the background vehicles (loops repeat; an open road gets a flow too).
 ``crosswind.add.xml``
     Crosswind zones as filled polygons of type ``crosswind`` with a ``force_n``
-    parameter (visible in sumo-gui).
-``ellipse.sumocfg``
+    parameter, drawn above the road in sumo-gui.
+``<road>.sumocfg``
     Step length 0.01 s.
 ``build.json``
-    What was built from what (config hash, SUMO version) and the measured
-    distance between the ego lane's centre line and the analytic ellipse.
+    What was built from what (configuration hash, SUMO version), the measured
+    distance between the ego lane's centre line and the designed road, and the
+    SHA-256 of every file: a cached network whose files no longer match is rebuilt.
 """
 
 from __future__ import annotations
@@ -29,6 +44,7 @@ import math
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -36,20 +52,43 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from agent.path import CrosswindZone, EllipsePath
+from agent.errors import NetworkError
+from agent.road import (
+    CrosswindZone,
+    EllipseRoad,
+    PolylineRoad,
+    StraightRoad,
+    check_zones_on_road,
+    clothoid_highway_road,
+)
 
-BUILDER_VERSION = 5
-EGO_ROUTE_ID = "loop"
-EGO_LANE_INDEX = 0
+__all__ = [
+    "BUILDER_VERSION",
+    "ROADS",
+    "TrafficConfig",
+    "NetworkConfig",
+    "NetworkFiles",
+    "find_netconvert",
+    "sumo_version",
+    "build_network",
+    "read_network",
+    "cache_dir",
+    "cached_network",
+    "lane_shapes",
+    "distance_to_ellipse",
+    "xml_header",
+]
 
-
-class NetworkError(RuntimeError):
-    """The network cannot be built or read (missing netconvert, stale or broken files)."""
+BUILDER_VERSION = 6
+ROADS = ("ellipse", "straight", "double-lane-change", "clothoid-highway")
+FILE_SUFFIXES = (".net.xml", ".rou.xml", ".sumocfg")  # named after the road: ellipse.net.xml, ...
+DLC_X_RANGE_M = (-100.0, 500.0)
+POLYGON_LAYER = 4  # sumo-gui draws the road at layer 0-2; polygons from layer 3 up are visible above it
 
 
 @dataclass(frozen=True)
 class TrafficConfig:
-    """Background traffic on the loop (deterministic from ``seed``)."""
+    """Background traffic (deterministic from ``seed``)."""
 
     vehicles: int = 20  # number of background vehicles
     speed_min_kmh: float = 60.0  # slowest desired speed [km/h]
@@ -61,25 +100,37 @@ class TrafficConfig:
 class NetworkConfig:
     """Everything the generated files depend on."""
 
-    semi_axis_x_m: float = 500.0  # a [m]
-    semi_axis_y_m: float = 300.0  # b [m]
+    road: str = "ellipse"
+    semi_axis_x_m: float = 500.0  # ellipse: a [m]
+    semi_axis_y_m: float = 300.0  # ellipse: b [m]
+    length_m: float = 10_000.0  # straight: length [m]
     lanes: int = 2
-    ego_lane: int = 0  # the lane whose centre line is the ellipse (0 = rightmost)
+    ego_lane: int = 0  # the lane whose centre line is the road (0 = rightmost)
     lane_width_m: float = 3.5
     speed_limit_kmh: float = 110.0  # suitable for 90 km/h
     shape_spacing_m: float = 1.0  # distance between shape points [m]
-    edges: int = 32  # edges around the loop (short edges keep moveToXY's lane matching cheap)
+    edges: int = 32  # edges along the road (short edges keep moveToXY's lane matching cheap)
     crosswind: tuple[CrosswindZone, ...] = (CrosswindZone(400.0, 700.0, 500.0, "paper-zone"),)
     traffic: TrafficConfig = field(default_factory=TrafficConfig)
-    laps: int = 400  # route repetitions (enough for hours)
+    laps: int = 400  # loops: route repetitions (enough for hours)
 
     def __post_init__(self) -> None:
+        if self.road not in ROADS:
+            raise NetworkError(f"road: unknown road {self.road!r} (allowed: {', '.join(ROADS)})")
         if self.lanes < 1:
             raise NetworkError(f"lanes: must be >= 1 (got {self.lanes})")
         if not 0 <= self.ego_lane < self.lanes:
             raise NetworkError(f"ego_lane: no lane {self.ego_lane} on a {self.lanes}-lane road (allowed: 0..{self.lanes - 1})")
         if self.edges < 2:
-            raise NetworkError(f"edges: a closed loop needs >= 2 edges (got {self.edges})")
+            raise NetworkError(f"edges: a road needs >= 2 edges (got {self.edges})")
+        try:
+            check_zones_on_road(self.crosswind, self.lane_road())
+        except Exception as exc:  # noqa: BLE001 - InputError from the road check: a network error here
+            raise NetworkError(str(exc)) from None
+
+    @property
+    def closed(self) -> bool:
+        return self.road == "ellipse"
 
     def digest(self) -> str:
         """Hash of the configuration and the builder version."""
@@ -87,10 +138,21 @@ class NetworkConfig:
         data["builder_version"] = BUILDER_VERSION
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
+    def lane_road(self):
+        """The road whose centre line is the ego lane (for the double lane change: the straight lanes)."""
+        if self.road == "ellipse":
+            return EllipseRoad(self.semi_axis_x_m, self.semi_axis_y_m)
+        if self.road == "straight":
+            return StraightRoad(self.length_m)
+        if self.road == "double-lane-change":
+            x0, x1 = DLC_X_RANGE_M
+            return PolylineRoad([(x0, 0.0), (x1, 0.0)], closed=False, name="double-lane-change lanes")
+        return clothoid_highway_road()
+
     @property
-    def path(self) -> EllipsePath:
-        """The analytic ellipse (the ego lane's centre line)."""
-        return EllipsePath(self.semi_axis_x_m, self.semi_axis_y_m)
+    def path(self) -> EllipseRoad:
+        """The analytic ellipse (the ego lane's centre line); ellipse networks only."""
+        return EllipseRoad(self.semi_axis_x_m, self.semi_axis_y_m)
 
 
 @dataclass(frozen=True)
@@ -106,8 +168,12 @@ class NetworkFiles:
 
     @property
     def max_lane_error_m(self) -> float:
-        """Largest distance between the ego lane's centre line and the ellipse [m]."""
+        """Largest distance between the ego lane's centre line and the designed road [m]."""
         return float(self.report["ego_lane_max_error_m"])
+
+    @property
+    def edges(self) -> list[str]:
+        return list(self.report["edges"])
 
 
 def find_netconvert() -> str:
@@ -116,7 +182,7 @@ def find_netconvert() -> str:
         import sumolib
 
         binary = sumolib.checkBinary("netconvert")
-    except Exception as exc:  # pragma: no cover - sumolib missing
+    except Exception as exc:  # noqa: BLE001 - sumolib missing
         raise NetworkError(f"netconvert: cannot locate it ({exc}); install eclipse-sumo") from None
     if not (os.path.isfile(binary) and os.access(binary, os.X_OK)) and shutil.which(binary) is None:
         raise NetworkError("netconvert: not found (install the eclipse-sumo wheel: pip install eclipse-sumo)")
@@ -129,36 +195,52 @@ def sumo_version() -> str:
         from importlib.metadata import version
 
         return version("eclipse-sumo")
-    except Exception:  # pragma: no cover
+    except Exception:  # noqa: BLE001
         return "unknown"
 
 
-def _ellipse_points(path: EllipsePath, s_from: float, s_to: float, spacing: float, inward_m: float) -> np.ndarray:
+def xml_header(root: str, schema: str) -> str:
+    """An opening tag that declares the SUMO schema of the file (``sumo -X always`` validates it)."""
+    return (f'<{root} xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
+            f'xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/{schema}">')
+
+
+def _offset_points(road, s_from: float, s_to: float, spacing: float, left_m: float) -> np.ndarray:
     n = max(2, int(math.ceil((s_to - s_from) / spacing)) + 1)
     s = np.linspace(s_from, s_to, n)
-    x, y = path.point_at(s)
-    heading = path.heading_at(s)
-    # left normal (inwards for a counter-clockwise loop)
-    return np.column_stack([x - np.sin(heading) * inward_m, y + np.cos(heading) * inward_m])
+    x, y = road.point_at(s)
+    heading = road.heading_at(s)
+    return np.column_stack([x - np.sin(heading) * left_m, y + np.cos(heading) * left_m])
 
 
 def _fmt_shape(points: np.ndarray) -> str:
     return " ".join(f"{x:.4f},{y:.4f}" for x, y in points)
 
 
-def zone_polygon(path: EllipsePath, zone: CrosswindZone, half_width_m: float, inward_m: float) -> np.ndarray:
+def zone_polygon(road, zone: CrosswindZone, half_width_m: float, left_m: float) -> np.ndarray:
     """Road-covering polygon of a crosswind zone: between the road borders over [start, end)."""
-    centre = _ellipse_points(path, zone.start_m, zone.end_m, 2.0, inward_m)
+    centre = _offset_points(road, zone.start_m, zone.end_m, 2.0, left_m)
     s = np.linspace(zone.start_m, zone.end_m, len(centre))
-    heading = path.heading_at(s)
+    heading = road.heading_at(s)
     normal = np.column_stack([-np.sin(heading), np.cos(heading)])
-    left = centre + normal * half_width_m
-    right = centre - normal * half_width_m
-    return np.vstack([right, left[::-1]])
+    return np.vstack([centre - normal * half_width_m, (centre + normal * half_width_m)[::-1]])
+
+
+def file_names(road: str) -> tuple[str, str, str, str]:
+    """(network, routes, zones, configuration) file names of a built road."""
+    return f"{road}.net.xml", f"{road}.rou.xml", "crosswind.add.xml", f"{road}.sumocfg"
 
 
 def _write(path: Path, text: str) -> None:
     path.write_text(text, encoding="utf-8")
+
+
+def _file_digest(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def build_network(out_dir: str | os.PathLike, config: NetworkConfig | None = None) -> NetworkFiles:
@@ -167,13 +249,16 @@ def build_network(out_dir: str | os.PathLike, config: NetworkConfig | None = Non
     Raises
     ------
     NetworkError
-        netconvert missing or failing.
+        netconvert missing or failing, an output folder that cannot be written.
     """
     config = config or NetworkConfig()
     out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    except OSError as exc:
+        raise NetworkError(f"out: cannot write in {str(out.parent)!r} ({exc.strerror})") from None
     netconvert = find_netconvert()
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         _build_into(staging, config, netconvert)
         if out.exists():
@@ -192,29 +277,35 @@ def build_network(out_dir: str | os.PathLike, config: NetworkConfig | None = Non
 
 
 def _build_into(folder: Path, config: NetworkConfig, netconvert: str) -> None:
-    path = config.path
-    length = path.length_m
-    inward = (config.lanes - 1) * config.lane_width_m / 2.0 - config.ego_lane * config.lane_width_m
-    # the edge shape is the centre of the lane group; lane 0 (rightmost) lies half the group width outwards
+    net_name, routes_name, zones_name, config_name = names = file_names(config.road)
+    stem = config.road
+    road = config.lane_road()
+    length = road.length_m
+    # the edge shape is the centre of the lane group; lane 0 (rightmost) lies half the group width to the right
+    left = (config.lanes - 1) * config.lane_width_m / 2.0 - config.ego_lane * config.lane_width_m
     m = config.edges
     bounds = [length * k / m for k in range(m + 1)]
-    ids = edge_ids(config)
-    nodes = []
-    edges = []
+    ids = [f"e{k}" for k in range(m)]
+    node_count = m if config.closed else m + 1
+    nodes, edges = [], []
+    for k in range(node_count):
+        x, y = (float(v[0]) for v in road.point_at(np.array([bounds[k]])))
+        heading = float(road.heading_at(np.array([bounds[k]]))[0])
+        nx, ny = x - math.sin(heading) * left, y + math.cos(heading) * left
+        kind = "priority" if (config.closed or 0 < k < m) else "dead_end"
+        nodes.append(f'    <node id="n{k}" x="{nx:.4f}" y="{ny:.4f}" type="{kind}"/>')
     for k in range(m):
-        start, end = bounds[k], bounds[k + 1]
-        points = _ellipse_points(path, start, end, config.shape_spacing_m, inward)
-        nodes.append(f'    <node id="n{k}" x="{points[0][0]:.4f}" y="{points[0][1]:.4f}" type="priority"/>')
+        points = _offset_points(road, bounds[k], bounds[k + 1], config.shape_spacing_m, left)
         edges.append(
-            f'    <edge id="{ids[k]}" from="n{k}" to="n{(k + 1) % m}" numLanes="{config.lanes}" '
+            f'    <edge id="{ids[k]}" from="n{k}" to="n{(k + 1) % node_count}" numLanes="{config.lanes}" '
             f'speed="{config.speed_limit_kmh / 3.6:.4f}" width="{config.lane_width_m}" spreadType="center" '
             f'shape="{_fmt_shape(points)}"/>'
         )
-    _write(folder / "ellipse.nod.xml", "<nodes>\n" + "\n".join(nodes) + "\n</nodes>\n")
-    _write(folder / "ellipse.edg.xml", "<edges>\n" + "\n".join(edges) + "\n</edges>\n")
+    _write(folder / f"{stem}.nod.xml", xml_header("nodes", "nodes_file.xsd") + "\n" + "\n".join(nodes) + "\n</nodes>\n")
+    _write(folder / f"{stem}.edg.xml", xml_header("edges", "edges_file.xsd") + "\n" + "\n".join(edges) + "\n</edges>\n")
     command = [
-        netconvert, "--node-files", "ellipse.nod.xml", "--edge-files", "ellipse.edg.xml",
-        "--output-file", "ellipse.net.xml", "--offset.disable-normalization", "true", "--precision", "4",
+        netconvert, "--node-files", f"{stem}.nod.xml", "--edge-files", f"{stem}.edg.xml",
+        "--output-file", net_name, "--offset.disable-normalization", "true", "--precision", "4",
         "--no-turnarounds", "true", "--geometry.remove", "false", "--junctions.corner-detail", "0",
         "--no-warnings", "true",
     ]
@@ -222,70 +313,79 @@ def _build_into(folder: Path, config: NetworkConfig, netconvert: str) -> None:
     if done.returncode != 0:
         detail = (done.stderr or done.stdout).strip().splitlines()
         raise NetworkError(f"netconvert: failed ({detail[-1] if detail else done.returncode})")
-    _write(folder / "ellipse.rou.xml", _routes_xml(config, length))
-    _write(folder / "crosswind.add.xml", _zones_xml(config, inward))
-    _write(folder / "ellipse.sumocfg", _sumocfg_xml())
+    _write(folder / routes_name, _routes_xml(config, ids, length))
+    _write(folder / zones_name, _zones_xml(config, road, left))
+    _write(folder / config_name, _sumocfg_xml(names))
     report = {
         "builder_version": BUILDER_VERSION,
         "config_digest": config.digest(),
         "sumo_version": sumo_version(),
+        "road": config.road,
+        "closed": config.closed,
+        "road_length_m": length,
         "loop_length_m": length,
         "ego_lane": config.ego_lane,
-        "ego_lane_max_error_m": ego_lane_error_m(folder / "ellipse.net.xml", path, config.ego_lane),
+        "edges": ids,
+        "ego_lane_max_error_m": ego_lane_error_m(folder / net_name, config),
         "zones": [asdict(z) for z in config.crosswind],
         "traffic": asdict(config.traffic),
+        "files": {name: _file_digest(folder / name) for name in names},
     }
     _write(folder / "build.json", json.dumps(report, indent=2))
 
 
-def edge_ids(config: NetworkConfig) -> list[str]:
-    """Edge ids around the loop, in driving order."""
-    return [f"e{k}" for k in range(config.edges)]
-
-
-def _routes_xml(config: NetworkConfig, length: float) -> str:
+def _routes_xml(config: NetworkConfig, ids: list[str], length: float) -> str:
     traffic = config.traffic
     rng = np.random.default_rng(traffic.seed)
     lines = [
-        "<routes>",
+        xml_header("routes", "routes_file.xsd"),
         '    <vType id="ego" length="4.9" width="1.9" minGap="2.0" accel="2.6" decel="4.5" sigma="0" '
         'maxSpeed="50" color="1,0,0" guiShape="passenger/sedan"/>',
         '    <vType id="car" length="4.6" width="1.8" minGap="2.5" accel="2.0" decel="4.5" sigma="0" '
         'maxSpeed="50" speedDev="0" lcStrategic="-1"/>',
     ]
-    ids = edge_ids(config)
     m = len(ids)
-    for k in range(m):
-        # one route per starting edge, each looping forever
-        edges = " ".join(ids[(k + i) % m] for i in range(m))
-        lines.append(f'    <route id="{EGO_ROUTE_ID if k == 0 else f"loop{k}"}" edges="{edges}" repeat="{config.laps}"/>')
+    if config.closed:
+        for k in range(m):  # one route per starting edge, each looping forever
+            edges = " ".join(ids[(k + i) % m] for i in range(m))
+            lines.append(f'    <route id="{"loop" if k == 0 else f"loop{k}"}" edges="{edges}" repeat="{config.laps}"/>')
+    else:
+        for k in range(m):  # one route per starting edge, to the end of the road
+            lines.append(f'    <route id="{"main" if k == 0 else f"main{k}"}" edges="{" ".join(ids[k:])}"/>')
     n = traffic.vehicles
     speeds = rng.uniform(traffic.speed_min_kmh, traffic.speed_max_kmh, size=n) / 3.6
-    # spread over the loop, away from the ego's start (arc length 0 on e0)
     edge_len = length / m
+    prefix = "loop" if config.closed else "main"
+    # spread along the road, away from the ego's start (s = 0 on e0); on an open road well ahead of it
+    first, span = (60.0, length - 120.0) if config.closed else (0.45 * length, 0.5 * length)
     for i in range(n):
-        s = 60.0 + (length - 120.0) * (i + 0.5) / max(n, 1)
+        s = first + span * (i + 0.5) / max(n, 1)
         edge = min(int(s // edge_len), m - 1)
         pos = min(s - edge * edge_len, edge_len - 1.0)
         lane = i % config.lanes
+        route = prefix if edge == 0 else f"{prefix}{edge}"
         lines.append(
-            f'    <vehicle id="bg{i}" type="car" route="{EGO_ROUTE_ID if edge == 0 else f"loop{edge}"}" depart="0" '
-            f'departLane="{lane}" departPos="{pos:.2f}" departSpeed="{speeds[i]:.3f}" '
+            f'    <vehicle id="bg{i}" type="car" route="{route}" depart="0" departLane="{lane}" '
+            f'departPos="{pos:.2f}" departSpeed="{speeds[i]:.3f}" '
             f'speedFactor="{speeds[i] / (config.speed_limit_kmh / 3.6):.5f}"/>'
         )
+    if not config.closed and n:
+        mean = 0.5 * (traffic.speed_min_kmh + traffic.speed_max_kmh) / config.speed_limit_kmh
+        lines.append(f'    <flow id="inflow" type="car" route="main" begin="0" end="36000" period="{120.0 / max(n, 1):.3f}" '
+                     f'departLane="random" departSpeed="max" speedFactor="norm({mean:.3f},0.1)"/>')
     lines.append("</routes>")
     return "\n".join(lines) + "\n"
 
 
-def _zones_xml(config: NetworkConfig, inward: float) -> str:
+def _zones_xml(config: NetworkConfig, road, left: float) -> str:
     half = config.lanes * config.lane_width_m / 2.0
-    lines = ["<additional>"]
+    lines = [xml_header("additional", "additional_file.xsd")]
     for i, zone in enumerate(config.crosswind):
-        poly = zone_polygon(config.path, zone, half, inward)
+        poly = zone_polygon(road, zone, half, left)
         name = zone.name or f"zone{i}"
         lines.append(
-            f'    <poly id={quoteattr("wind_" + name)} type="crosswind" color="0,120,255,90" fill="1" layer="1" '
-            f'shape="{_fmt_shape(poly)}">'
+            f'    <poly id={quoteattr("wind_" + name)} type="crosswind" color="0,120,255,90" fill="1" '
+            f'layer="{POLYGON_LAYER}" shape="{_fmt_shape(poly)}">'
         )
         lines.append(f'        <param key="force_n" value="{zone.force_n:g}"/>')
         lines.append(f'        <param key="start_m" value="{zone.start_m:g}"/>')
@@ -295,12 +395,13 @@ def _zones_xml(config: NetworkConfig, inward: float) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _sumocfg_xml() -> str:
-    return """<configuration>
+def _sumocfg_xml(names) -> str:
+    net_name, routes_name, zones_name, _ = names
+    return xml_header("configuration", "sumoConfiguration.xsd") + f"""
     <input>
-        <net-file value="ellipse.net.xml"/>
-        <route-files value="ellipse.rou.xml"/>
-        <additional-files value="crosswind.add.xml"/>
+        <net-file value="{net_name}"/>
+        <route-files value="{routes_name}"/>
+        <additional-files value="{zones_name}"/>
     </input>
     <time>
         <step-length value="0.01"/>
@@ -321,12 +422,9 @@ def _sumocfg_xml() -> str:
 
 def lane_shapes(net_file: Path) -> dict[str, np.ndarray]:
     """Lane id -> shape (n, 2) from a .net.xml (sumolib, no simulation)."""
-    import sumolib
+    from sumo_net.routes import read_net
 
-    try:
-        net = sumolib.net.readNet(str(net_file), withInternal=True)
-    except Exception as exc:
-        raise NetworkError(f"network: cannot read {net_file}: {exc}") from None
+    net = read_net(net_file)
     shapes = {}
     for edge in net.getEdges(withInternal=True):
         for lane in edge.getLanes():
@@ -334,32 +432,21 @@ def lane_shapes(net_file: Path) -> dict[str, np.ndarray]:
     return shapes
 
 
-def ego_lane_polyline(net_file: Path, lane_index: int = EGO_LANE_INDEX) -> np.ndarray:
-    """The closed centre line of lane ``lane_index`` around the loop (edges and the internal lanes between them)."""
-    shapes = lane_shapes(net_file)
-    m = sum(1 for lid in shapes if not lid.startswith(":") and lid.endswith("_0"))
-    if m == 0 or f"e0_{lane_index}" not in shapes:
-        raise NetworkError(f"lane: the network {net_file} has no lane e0_{lane_index}")
-    pieces = []
-    for k in range(m):
-        pieces.append(shapes[f"e{k}_{lane_index}"])
-        internal = [lid for lid in shapes if lid.startswith(f":n{(k + 1) % m}_") and lid.endswith(f"_{lane_index}")]
-        for lid in sorted(internal):
-            pieces.append(shapes[lid])
-    points = np.vstack(pieces)
-    keep = np.r_[True, np.hypot(*np.diff(points, axis=0).T) > 1e-6]
-    return points[keep]
+def ego_lane_error_m(net_file: Path, config: NetworkConfig) -> float:
+    """Largest distance between the ego lane's centre line (vertices and segment midpoints) and the designed road."""
+    from sumo_net.routes import route_geometry
 
-
-def ego_lane_error_m(net_file: Path, path: EllipsePath, lane_index: int = EGO_LANE_INDEX) -> float:
-    """Largest distance between the ego lane's centre line (vertices and segment midpoints) and the ellipse."""
-    points = ego_lane_polyline(net_file, lane_index)
+    geometry = route_geometry(net_file, [f"e{k}" for k in range(config.edges)], config.ego_lane)
+    points = geometry.points
     mids = 0.5 * (points[1:] + points[:-1])
     probe = np.vstack([points, mids])
-    return float(np.max(np.abs(distance_to_ellipse(probe, path))))
+    if config.road == "ellipse":
+        return float(np.max(np.abs(distance_to_ellipse(probe, config.path))))
+    track = config.lane_road().track()
+    return float(max(abs(track.project(float(x), float(y))[1]) for x, y in probe))
 
 
-def distance_to_ellipse(points: np.ndarray, path: EllipsePath) -> np.ndarray:
+def distance_to_ellipse(points: np.ndarray, path: EllipseRoad) -> np.ndarray:
     """Signed distance of points to the ellipse (positive outside), by Newton on the foot point."""
     a, b = path.semi_axis_x_m, path.semi_axis_y_m
     x, y = points[:, 0], points[:, 1]
@@ -377,34 +464,44 @@ def distance_to_ellipse(points: np.ndarray, path: EllipsePath) -> np.ndarray:
     return np.where(outside, dist, -dist)
 
 
-def read_network(folder: str | os.PathLike, expect: NetworkConfig | None = None) -> NetworkFiles:
-    """Open a built network folder; check it is complete and (with ``expect``) not stale.
+def read_network(folder: str | os.PathLike, expect: NetworkConfig | None = None,
+                 rebuild_hint: str | None = None) -> NetworkFiles:
+    """Open a built network folder; check it is complete, intact and (with ``expect``) not stale.
 
     Raises
     ------
     NetworkError
-        Missing or unreadable files, or files built from another configuration.
+        Missing, unreadable or damaged files (their SHA-256 differs from the
+        build's), or files built from another configuration.  ``rebuild_hint``
+        (a ``dobdrive net build ...`` command) is named in the message.
     """
     folder = Path(folder)
-    files = {name: folder / name for name in ("ellipse.net.xml", "ellipse.rou.xml", "crosswind.add.xml",
-                                               "ellipse.sumocfg", "build.json")}
-    for path in files.values():
-        if not path.is_file():
-            raise NetworkError(f"network: {path} is missing (rebuild with: dobdrive net build --out {folder})")
+    hint = f"; rebuild it with: {rebuild_hint}" if rebuild_hint else f" (rebuild with: dobdrive net build --out {folder})"
+    build_json = folder / "build.json"
+    if not build_json.is_file():
+        raise NetworkError(f"network: {build_json} is missing{hint}")
     try:
-        report = json.loads(files["build.json"].read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise NetworkError(f"network: unreadable {files['build.json']}: {exc}") from None
+        report = json.loads(build_json.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise NetworkError(f"network: unreadable {build_json}: {exc}{hint}") from None
+    if not isinstance(report, dict) or report.get("builder_version") != BUILDER_VERSION or report.get("road") not in ROADS:
+        raise NetworkError(f"network: {folder} was built by another dobdrive version{hint}")
     if expect is not None and report.get("config_digest") != expect.digest():
-        raise NetworkError(f"network: {folder} is stale (built from another configuration); rebuild it")
-    try:
-        head = files["ellipse.net.xml"].read_text(encoding="utf-8", errors="strict")[:2000]
-    except (OSError, UnicodeDecodeError) as exc:
-        raise NetworkError(f"network: unreadable {files['ellipse.net.xml']}: {exc}") from None
-    if "<net" not in head:
-        raise NetworkError(f"network: {files['ellipse.net.xml']} is not a SUMO network")
-    return NetworkFiles(folder, files["ellipse.net.xml"], files["ellipse.rou.xml"], files["crosswind.add.xml"],
-                        files["ellipse.sumocfg"], report)
+        raise NetworkError(f"network: {folder} is stale (built from another configuration){hint}")
+    names = file_names(report["road"])
+    recorded = report.get("files") or {}
+    for name in names:
+        path = folder / name
+        if not path.is_file():
+            raise NetworkError(f"network: {path} is missing{hint}")
+        try:
+            actual = _file_digest(path)
+        except OSError as exc:
+            raise NetworkError(f"network: unreadable {path}: {exc.strerror}{hint}") from None
+        if recorded.get(name) != actual:
+            raise NetworkError(f"network: {path} is damaged (its content changed since the build){hint}")
+    net, routes, zones, sumocfg = (folder / name for name in names)
+    return NetworkFiles(folder, net, routes, zones, sumocfg, report)
 
 
 def cache_dir() -> Path:
@@ -416,11 +513,42 @@ def cache_dir() -> Path:
     return Path(base) / "dobdrive"
 
 
-def cached_network(config: NetworkConfig | None = None) -> NetworkFiles:
-    """The network for ``config`` from the cache, built first if missing or stale."""
+def _usable_cache() -> Path:
+    """The cache folder, created if needed; :class:`NetworkError` naming DOBDRIVE_CACHE when it cannot be used."""
+    folder = cache_dir()
+    name = "DOBDRIVE_CACHE" if os.environ.get("DOBDRIVE_CACHE") else "the network cache (set DOBDRIVE_CACHE to move it)"
+    if folder.exists() and not folder.is_dir():
+        raise NetworkError(f"DOBDRIVE_CACHE: {name} {str(folder)!r} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        handle, probe = tempfile.mkstemp(prefix=".probe.", dir=folder)
+        os.close(handle)
+        os.unlink(probe)
+    except OSError as exc:
+        raise NetworkError(f"DOBDRIVE_CACHE: cannot write in {name} {str(folder)!r} ({exc.strerror or exc})") from None
+    return folder
+
+
+def _stderr_line(line: str) -> None:
+    print(f"dobdrive: {line}", file=sys.stderr, flush=True)
+
+
+def cached_network(config: NetworkConfig | None = None, progress=None, note=_stderr_line) -> NetworkFiles:
+    """The network for ``config`` from the cache, built first if missing, rebuilt if stale or damaged.
+
+    ``progress`` (a callable taking one line, or None) hears about a first
+    build; ``note`` about a damaged network being rebuilt (a one-line note).
+    """
     config = config or NetworkConfig()
-    folder = cache_dir() / f"net-{config.digest()}"
+    folder = _usable_cache() / f"net-{config.digest()}"
+    if not folder.exists():
+        if progress:
+            progress(f"building the SUMO network ({config.road}, first use) into {folder} ...")
+        return build_network(folder, config)
     try:
         return read_network(folder, expect=config)
-    except NetworkError:
+    except NetworkError as exc:
+        if note:
+            note(f"note: the cached network was unusable ({str(exc).removeprefix('network: ')}); rebuilding it")
+        shutil.rmtree(folder, ignore_errors=True)
         return build_network(folder, config)

@@ -1,7 +1,9 @@
-"""Shared test helpers: a SISO loop harness built only from the project's own filters."""
+"""Shared test helpers: a SISO loop harness built only from the project's own filters, the CLI runner,
+and a session that leaves nothing outside its temporary folders."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -9,14 +11,24 @@ import sys
 import numpy as np
 import pytest
 
+from agent.controllers.contract import ControllerContext, Measurement
 from agent.filters import DelayLine, DigitalFilter
+from agent.params import EQ21
+from agent.road import StraightRoad
+
+DT = 0.01
+
+
+def context(dt: float = DT, vehicle=EQ21, speed_mps: float = 60 / 3.6, road=None) -> ControllerContext:
+    """A controller context for loops that have no road (the SISO harness)."""
+    return ControllerContext(dt, vehicle, speed_mps, road or StraightRoad())
 
 
 def simulate_siso_loop(plant_tf, controller, reference, output_disturbance, delay_steps=0):
     """Run ``controller`` against a strictly proper plant ``plant_tf`` (DiscreteTF).
 
-    y_k = G(z) u_delayed + d_k ; u_k = controller.step(y_k, r_k); u_delayed = z^-N u.
-    Returns y as an array.
+    y_k = G(z) u_delayed + d_k ; u_k = controller.step(m_k) with m_k.lateral_deviation_m = y_k and
+    m_k.lateral_reference_m = r_k; u_delayed = z^-N u.  Returns y as an array.
     """
     plant = DigitalFilter(plant_tf)
     delay = DelayLine(delay_steps)
@@ -24,24 +36,25 @@ def simulate_siso_loop(plant_tf, controller, reference, output_disturbance, dela
     y_out = np.zeros(len(reference))
     for k, (r_k, d_k) in enumerate(zip(reference, output_disturbance)):
         y = plant.output() + d_k
-        u = controller.step(y, r_k)
+        u = controller.step(Measurement(k * DT, y, y, 0.0, 0.0, 60 / 3.6, r_k))
         plant.step(delay.step(u))
         y_out[k] = y
     return y_out
 
 
 @pytest.fixture(scope="session", autouse=True)
-def fresh_network_cache(tmp_path_factory):
-    """Every test session builds its SUMO networks from scratch, as on a new machine."""
-    import os
-
-    previous = os.environ.get("DOBDRIVE_CACHE")
+def isolated_session(tmp_path_factory):
+    """Every test session builds its SUMO networks from scratch, as on a new machine, and every tool that
+    writes scratch files (Dask) writes them under the session's temporary folder."""
+    saved = {key: os.environ.get(key) for key in ("DOBDRIVE_CACHE", "DASK_TEMPORARY_DIRECTORY")}
     os.environ["DOBDRIVE_CACHE"] = str(tmp_path_factory.mktemp("dobdrive-cache"))
+    os.environ["DASK_TEMPORARY_DIRECTORY"] = str(tmp_path_factory.mktemp("dask-scratch"))
     yield
-    if previous is None:
-        os.environ.pop("DOBDRIVE_CACHE", None)
-    else:
-        os.environ["DOBDRIVE_CACHE"] = previous
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
 
 
 @pytest.fixture
@@ -57,8 +70,13 @@ def impulse(n: int) -> np.ndarray:
     return x
 
 
-def run_dobdrive(*args, check=False, timeout=600):
-    """Run the installed ``dobdrive`` command (or ``python -m scenarios.cli`` beside this interpreter)."""
+def dobdrive_command(*args) -> list[str]:
+    """The installed ``dobdrive`` command (or ``python -m scenarios.cli`` beside this interpreter)."""
     exe = shutil.which("dobdrive")
-    cmd = [exe, *args] if exe else [sys.executable, "-m", "scenarios.cli", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=check)
+    return [exe, *args] if exe else [sys.executable, "-m", "scenarios.cli", *args]
+
+
+def run_dobdrive(*args, check=False, timeout=600, cwd=None, env=None):
+    """Run ``dobdrive`` as a user runs it (a subprocess)."""
+    return subprocess.run(dobdrive_command(*args), capture_output=True, text=True, timeout=timeout, check=check,
+                          cwd=cwd, env=env)

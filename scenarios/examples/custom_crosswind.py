@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from agent.path import CrosswindZone
+from agent.road import CrosswindZone
 from scenarios import load_scenario, run_case
 
 scenario = load_scenario("paper-crosswind").with_overrides(

@@ -1,15 +1,15 @@
-"""Tier 1-2: CAN delay lines, the road inversion, the delay identifier of pd+pdob."""
+"""Tier 1-2: CAN delay lines, the road inversion and the delay identifier of pd+pdob."""
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
 
-from agent.delay import CurvatureTable, DelayIdentifier, VariableDelayLine, delay_schedule, road_models
+from agent.controllers.pdob import DelayIdentifier, road_models
+from agent.delay import VariableDelayLine, delay_schedule
 from agent.discretize import zoh_state_space
+from agent.errors import InputError
 from agent.filters import DelayLine, DigitalFilter
-from agent.model import path_frame_matrices
+from agent.model import path_frame_matrices, steady_cornering
 from agent.params import EQ21
-from agent.path import EllipsePath
 
 DT = 0.01
 
@@ -27,7 +27,7 @@ def test_delay_schedules_stay_in_bounds():
         assert len(schedule) == 6000 and min(schedule) >= 20 and max(schedule) <= 80
         assert len(set(schedule)) > 3  # it does vary
     assert delay_schedule("random", 20, 80, 500, 6000, 3) == delay_schedule("random", 20, 80, 500, 6000, 3)
-    with pytest.raises(ValueError, match="delay_profile"):
+    with pytest.raises(InputError, match="delay_profile"):
         delay_schedule("sine", 1, 2, 10, 10, 0)
 
 
@@ -52,8 +52,6 @@ def test_road_inversion_keeps_the_nominal_car_on_any_road():
     assert np.max(np.abs(ys_free)) > 10.0  # without the inversion the car leaves the road
     assert np.max(np.abs(ys)) < 1e-8  # with it, y is zero up to rounding through the double integrator
     # and F(1) is the steady-state cornering steer per unit curvature
-    from agent.model import steady_cornering
-
     assert -road.dc_gain() == pytest.approx(steady_cornering(EQ21, speed, mass, 1.0)[1], rel=1e-6)
     assert gn.order == 4
 
@@ -70,12 +68,3 @@ def test_identifier_finds_the_delay_of_the_nominal_car(delay_steps):
         ident.observe(y)
         plant.step(line.step(dither))
     assert ident.estimate_steps == delay_steps
-
-
-def test_curvature_table_matches_the_ellipse():
-    ellipse = EllipsePath()
-    table = CurvatureTable(ellipse)
-    s = np.linspace(0, 3 * ellipse.length_m, 777)
-    assert_allclose([table.at(v) for v in s], ellipse.curvature_at(s), rtol=1e-6)
-    lead = table.with_lead_in(100.0, 0.01)
-    assert lead.at(99.0) == 0.01 and lead.at(101.0) == pytest.approx(table.at(101.0))

@@ -17,7 +17,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from agent import design
-from agent.controllers import PDGains
+from agent.controllers.paper import PDGains
 from agent.design import DesignError, DesignSpec, Weight
 from agent.discretize import DiscreteTF, published_gn_z
 from agent.params import EQ21, PAPER_BOX, TABLE1

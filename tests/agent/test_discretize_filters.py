@@ -1,16 +1,37 @@
-"""Tier 1: ZOH discretisation against the paper's printed eq. 23, 24, 26, and the filters."""
+"""Tier 1: discretisation against the paper's printed eq. 23, 24, 26 and against python-control; the filters.
 
+Frequency responses near z = 1 are ill-conditioned in any representation (G_n
+holds a double integrator): evaluating a polynomial p at z loses about
+cond(z) = sum |p_i| / |p(z)| in relative accuracy.  Comparisons of responses
+therefore use ``err <= 1e-12 + K eps cond(z)`` with K = 1000 (observed: 0.5-170),
+which holds for any machine's rounding; coefficient comparisons against exact
+rational arithmetic use a plain 1e-13.
+"""
+
+from fractions import Fraction
+
+import control
 import numpy as np
 import pytest
 import scipy.signal
 from numpy.testing import assert_allclose
+from tests_helpers_printed import round_sig
 
-import control
-from agent.discretize import DiscreteTF, published_gn_z, q_cdob_z, q_dob_z, zoh_state_space
+from agent.discretize import (
+    DISCRETIZATIONS,
+    DiscreteTF,
+    check_sample_time,
+    discretize_tf,
+    published_gn_z,
+    q_cdob_z,
+    q_dob_z,
+    zoh_state_space,
+    zoh_tf,
+)
+from agent.errors import InputError
 from agent.filters import DelayLine, DigitalFilter
 from agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S, path_frame_matrices
 from agent.params import EQ21
-from tests_helpers_printed import round_sig
 
 # The paper's printed coefficients
 EQ23_NUM = [0.04867, -0.07432, 0.02046, 0.005954]
@@ -19,6 +40,28 @@ EQ24_NUM = [0.0001974, 0.0001974]  # misprinted constant term
 EQ24_DEN = [1.0, -1.96, 0.9608]
 EQ26_NUM = [0.0902, 0.06461]
 EQ26_DEN = [1.0, -1.213, 0.3679]
+EPS = np.finfo(float).eps
+OMEGA = np.logspace(-2, np.log10(300.0), 40)
+FILTERS_S = [(PUBLISHED_GN_NUM_S, PUBLISHED_GN_DEN_S), ((1.0,), (0.25, 1.0, 1.0)), ((1.0,), (0.0004, 0.04, 1.0)),
+             ((2.0, 1.0, 0.5), (1.0, 3.0, 2.0))]
+
+
+def condition(tf: DiscreteTF, omega) -> np.ndarray:
+    """How much evaluating num and den at z = exp(j w Ts) magnifies their rounding."""
+    z = np.exp(1j * np.asarray(omega) * tf.dt)
+    num = np.polyval(np.abs(tf.num), 1.0) / np.abs(np.polyval(tf.num, z))
+    den = np.polyval(np.abs(tf.den), 1.0) / np.abs(np.polyval(tf.den, z))
+    return num + den
+
+
+def state_space_response(sys_d, omega) -> np.ndarray:
+    """C (zI - A)^-1 B + D of a python-control state-space system."""
+    a, b, c, d = (np.asarray(m) for m in (sys_d.A, sys_d.B, sys_d.C, sys_d.D))
+    out = []
+    for w in omega:
+        z = np.exp(1j * w * sys_d.dt)
+        out.append((c @ np.linalg.solve(z * np.eye(a.shape[0]) - a, b) + d)[0, 0])
+    return np.array(out)
 
 
 def test_gn_z_reproduces_eq23_to_printed_digits():
@@ -39,16 +82,69 @@ def test_q_dob_z_is_the_corrected_eq24():
     assert round_sig(list(q.den), 4) == EQ24_DEN
     assert q.dc_gain() == pytest.approx(1.0, abs=1e-9)
     printed = DiscreteTF.from_coefficients(EQ24_NUM, EQ24_DEN, 0.01)
-    # the printed filter's DC gain is far from 1: the misprint (NOTES.md s. 1)
+    # the printed filter's DC gain is far from 1: the misprint (docs/paper-notes.md s. 1)
     assert printed.dc_gain() == pytest.approx(0.49, abs=0.03)
 
 
-def test_gn_z_has_an_exact_double_integrator_and_matches_control_c2d():
+def test_gn_z_has_an_exact_double_integrator():
     gn = published_gn_z(0.01)
     assert np.polyval(gn.den, 1.0) == pytest.approx(0.0, abs=1e-14)
-    reference = control.c2d(control.tf(PUBLISHED_GN_NUM_S, PUBLISHED_GN_DEN_S), 0.01, "zoh")
-    omega = np.logspace(-1, 2.4, 30)
-    assert_allclose(gn.freqresp(omega), reference(np.exp(1j * omega * 0.01)), rtol=1e-6)
+    assert np.polyval(np.polyder(gn.den), 1.0) == pytest.approx(0.0, abs=1e-13)
+
+
+@pytest.mark.parametrize("method, control_method", [("zoh", "zoh"), ("tustin", "tustin"), ("backward", "backward_diff")])
+@pytest.mark.parametrize("index", range(len(FILTERS_S)))
+def test_discretisations_match_python_control_c2d(method, control_method, index):
+    """Our own ZOH (no python-control at run time) and the substitutions, against control.c2d (state space)."""
+    num_s, den_s = FILTERS_S[index]
+    ours = discretize_tf(num_s, den_s, 0.01, method)
+    reference = control.c2d(control.ss(control.tf(list(num_s), list(den_s))), 0.01, control_method)
+    error = np.abs(ours.freqresp(OMEGA) - state_space_response(reference, OMEGA))
+    scale = np.abs(state_space_response(reference, OMEGA))
+    assert np.all(error <= scale * (1e-12 + 1e3 * EPS * condition(ours, OMEGA)))
+
+
+@pytest.mark.parametrize("method, k_dt, a", [("tustin", Fraction(2), Fraction(-1)), ("backward", Fraction(1), Fraction(0)),
+                                             ("al-alaoui", Fraction(8, 7), Fraction(-1, 7))])
+def test_substitutions_match_exact_rational_arithmetic(method, k_dt, a):
+    """s = k (z - 1)/(z - a) done with fractions: Q_DOB and Q_CDOB coefficients to 1e-13."""
+    dt = Fraction(0.01)
+    k = k_dt / dt
+    for den_s in ((Fraction(1, 4), Fraction(1), Fraction(1)), (Fraction(1, 2500), Fraction(1, 25), Fraction(1))):
+        n = len(den_s) - 1
+
+        def substitute(coeffs, n=n):  # coeffs descending in s, padded to degree n
+            out = [Fraction(0)] * (n + 1)
+            for power, c in enumerate(reversed(coeffs)):
+                term = [c * k**power]
+                for _ in range(power):
+                    term = np.polymul(term, [Fraction(1), Fraction(-1)]).tolist()
+                for _ in range(n - power):
+                    term = np.polymul(term, [Fraction(1), -a]).tolist()
+                out = [x + y for x, y in zip(out, [Fraction(0)] * (n + 1 - len(term)) + list(term))]
+            return out
+
+        num = substitute([Fraction(0)] * n + [Fraction(1)])
+        den = substitute(list(den_s))
+        exact_num = [float(c / den[0]) for c in num]
+        exact_den = [float(c / den[0]) for c in den]
+        ours = discretize_tf((1.0,), tuple(float(c) for c in den_s), 0.01, method)
+        assert_allclose(ours.num, exact_num, rtol=1e-13, atol=1e-16)
+        assert_allclose(ours.den, exact_den, rtol=1e-13, atol=1e-16)
+
+
+def test_al_alaoui_is_the_direct_substitution():
+    """Q_DOB(z) under Al-Alaoui equals Q(s) at s = 8/(7 Ts) (z - 1)/(z + 1/7), point by point on the unit circle."""
+    dt = 0.01
+    q = discretize_tf((1.0,), (0.25, 1.0, 1.0), dt, "al-alaoui")
+    z = np.exp(1j * OMEGA * dt)
+    s = 8.0 / (7.0 * dt) * (z - 1.0) / (z + 1.0 / 7.0)
+    direct = 1.0 / (0.25 * s**2 + s + 1.0)
+    assert_allclose(q.freqresp(OMEGA), direct, rtol=1e-12)
+    assert q.dc_gain() == pytest.approx(1.0, abs=1e-12)
+    with pytest.raises(InputError, match="discretization: unknown method 'euler' \\(allowed: zoh, tustin, backward, al-alaoui\\)"):
+        discretize_tf((1.0,), (1.0, 1.0), dt, "euler")
+    assert DISCRETIZATIONS == ("zoh", "tustin", "backward", "al-alaoui")
 
 
 def test_zoh_state_space_matches_scipy_cont2discrete():
@@ -57,6 +153,12 @@ def test_zoh_state_space_matches_scipy_cont2discrete():
     ref = scipy.signal.cont2discrete((a_matrix, b_matrix, np.eye(4), np.zeros((4, 3))), 0.01, "zoh")
     assert_allclose(ad, ref[0], rtol=1e-12, atol=1e-14)
     assert_allclose(bd, ref[1], rtol=1e-12, atol=1e-14)
+
+
+def test_zoh_of_a_proper_filter_keeps_its_feed_through():
+    tf = zoh_tf((2.0, 1.0), (1.0, 3.0), 0.01)  # 2 - 5/(s + 3)
+    assert tf.num[0] == pytest.approx(2.0)
+    assert tf.dc_gain() == pytest.approx(1.0 / 3.0, rel=1e-12)
 
 
 @pytest.mark.parametrize("tf_factory", [published_gn_z, q_dob_z, q_cdob_z])
@@ -87,5 +189,12 @@ def test_delay_line():
     line.reset(7.0)
     assert [line.step(v) for v in (1.0, 2.0, 3.0, 4.0, 5.0)] == [7.0, 7.0, 7.0, 1.0, 2.0]
     assert DelayLine(0).step(4.2) == 4.2
-    with pytest.raises(ValueError, match="delay"):
+    with pytest.raises(InputError, match="delay"):
         DelayLine(-1)
+
+
+@pytest.mark.parametrize("value", [1e-300, 1e308, 100.0, 0.5, 0.0, -0.01, float("nan"), True])
+def test_sample_time_outside_the_documented_range_is_refused(value):
+    with pytest.raises(InputError, match=r"sample_time_s: must be in \[0.0001, 0.1\] s"):
+        check_sample_time(value)
+    assert check_sample_time(0.01) == 0.01

@@ -36,10 +36,13 @@ def network():
     return cached_network(NetworkConfig(traffic=TrafficConfig(vehicles=3)))
 
 
+EDGES = [f"e{k}" for k in range(32)]
+
+
 @pytest.mark.sumo
 def test_move_to_xy_places_the_ego_exactly(network):
     with SumoAdapter(network.config) as adapter:
-        adapter.add_ego("loop", 0, 5.0, 16.0)
+        adapter.add_ego(EDGES, 0, 5.0, 16.0)
         adapter.move_ego(499.7, 30.0, 2.5)
         adapter.step()
         x, y, angle, lane, _ = adapter.ego()
@@ -66,4 +69,4 @@ def test_unknown_lane_and_route_are_clear_errors(network):
         with pytest.raises(SumoError, match="lane: no lane"):
             adapter.lane_shape("e0_7")
         with pytest.raises(SumoError, match="route"):
-            adapter.add_ego("no-such-route", 0, 5.0, 10.0)
+            adapter.add_ego(["no-such-edge"], 0, 5.0, 10.0)

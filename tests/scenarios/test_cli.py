@@ -1,24 +1,25 @@
 """The dobdrive command line, run as a user runs it (subprocess of the installed script)."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import run_dobdrive as dobdrive
 
 REPO = Path(__file__).resolve().parents[2]
+MY_PD = f"{REPO / 'scenarios' / 'examples' / 'my_pd.py'}:MyPD"
 
 
 def test_run_json_has_the_summary():
     out = dobdrive("run", "--scenario", "paper-ellipse", "--controller", "pd+dob", "--speed-kmh", "90",
                    "--mass-kg", "3200", "--json", check=True)
     summary = json.loads(out.stdout)
-    for key in ("stable", "rms_lateral_m", "max_lateral_m", "steps", "wall_s"):
+    for key in ("status", "stable", "rms_lateral_m", "max_lateral_m", "steps", "wall_s", "event", "note"):
         assert key in summary
-    assert summary["stable"] is True and summary["steps"] == 6000
+    assert summary["stable"] is True and summary["status"] == "ok" and summary["steps"] == 6000
     assert summary["speed_kmh"] == 90 and summary["mass_kg"] == 3200
 
 
@@ -26,30 +27,90 @@ def test_run_unstable_is_a_result():
     out = dobdrive("run", "--params", "table1", "--speed-kmh", "90", "--controller", "pd", "--json", check=True)
     summary = json.loads(out.stdout)
     assert summary["stable"] is False and summary["unstable_at_s"] > 0 and summary["rms_lateral_m"] is None
-    text = dobdrive("run", "--params", "table1", "--speed-kmh", "90", "--controller", "pd", check=True).stdout
-    assert "unstable at t = " in text and "nan" not in text.lower()
+    text = dobdrive("run", "--params", "table1", "--speed-kmh", "90", "--controller", "pd", check=True)
+    assert "unstable at t = " in text.stdout and "nan" not in text.stdout.lower()
+    assert "warning: params table1 oversteers: 90 km/h is above its critical speed 53.9 km/h" in text.stderr
 
 
-def test_table2_json_rows():
-    rows = json.loads(dobdrive("table2", "--json", check=True).stdout)
-    assert [(r["speed_kmh"], r["mass_kg"]) for r in rows] == [(50, 1600), (50, 3200), (90, 1600), (90, 3200)]
+def test_text_output_uses_significant_digits():
+    text = dobdrive("run", "--scenario", "paper-ellipse", "--controller", "pd+pdob", "--delay-s", "0.3",
+                    "--start", "steady-state", check=True).stdout
+    assert "RMS 1.1" in text and "e-05 m" in text and "0.0000" not in text
+    straight = dobdrive("run", "--scenario", "paper-ellipse", "--controller", "pd+dob", "--duration-s", "5",
+                        check=True).stdout
+    assert "RMS 0.0000" not in straight
+
+
+def test_table2_several_controllers_and_json_rows():
+    out = dobdrive("table2", "--host", "none", "--controller", "pd", "pd+dob", "stanley", "lqr", "--json",
+                   "--no-progress", check=True)
+    rows = json.loads(out.stdout)
+    assert [(r["corner"], r["speed_kmh"], r["mass_kg"]) for r in rows] == [
+        ("a", 50, 1600), ("b", 50, 3200), ("c", 90, 1600), ("d", 90, 3200)]
     for row in rows:
-        assert {"pd_rms_m", "pd_dob_rms_m", "paper_pd_rms_m", "paper_pd_dob_rms_m"} <= set(row)
-        assert row["pd_dob_rms_m"] <= 0.55 * row["pd_rms_m"]
-    text = dobdrive("table2", check=True).stdout
-    assert "0.0384" in text and "paper" in text
+        assert set(row["controllers"]) == {"pd", "pd+dob", "stanley", "lqr"}
+        for entry in row["controllers"].values():
+            assert entry["status"] == "ok" and entry["rms_lateral_m"] > 0
+        assert row["ratio"] <= 0.55 and row["paper_pd_rms_m"] > 0
+    text = dobdrive("table2", "--host", "none", "--controller", "pd", "pd+dob", "stanley", "lqr", check=True)
+    assert "stanley" in text.stdout and "lqr" in text.stdout and "paper PD" in text.stdout
+    assert "table2" in text.stderr  # the progress bar, on stderr
+    wind = json.loads(dobdrive("table2", "--host", "none", "--scenario", "paper-crosswind", "--controller", "pd",
+                               "pd+dob", "lqr", "--json", check=True).stdout)
+    assert len(wind) == 1 and wind[0]["controllers"]["lqr"]["zone_rms_lateral_m"] > 0
 
 
 def test_discretize_json():
     out = json.loads(dobdrive("discretize", "--json", check=True).stdout)
-    assert set(out) >= {"Gn_z", "Q_dob_z", "Q_cdob_z"}
+    assert set(out) >= {"Gn_z", "Q_dob_z", "Q_cdob_z", "sample_time_s"}
     assert round(out["Gn_z"]["num"][0], 5) == 0.04867 and out["Gn_z"]["den"][0] == 1.0
     assert round(out["Q_cdob_z"]["num"][1], 5) == 0.06461
+    tustin = json.loads(dobdrive("discretize", "--discretization", "tustin", "--json", check=True).stdout)
+    assert set(tustin) == set(out) and tustin["discretization"] == "tustin" and tustin["Q_dob_z"] != out["Q_dob_z"]
 
 
-def test_bench_json():
-    out = json.loads(dobdrive("bench", "--steps", "5000", "--repeat", "1", "--json", check=True).stdout)
-    assert out["steps_per_s"] > 0 and out["table2_wall_s"] > 0
+def test_your_own_controller_on_the_command_line(tmp_path):
+    mine = json.loads(dobdrive("run", "--controller", MY_PD, "--scenario", "paper-crosswind", "--json", check=True).stdout)
+    builtin = json.loads(dobdrive("run", "--controller", "pd", "--scenario", "paper-crosswind", "--json", check=True).stdout)
+    assert mine["controller"] == "MyPD" and mine["rms_lateral_m"] == pytest.approx(builtin["rms_lateral_m"], rel=1e-9)
+    opt = json.loads(dobdrive("run", "--controller", MY_PD, "--controller-option", "kp=0.3", "--json", check=True).stdout)
+    ref = json.loads(dobdrive("run", "--controller", "pd", "--kp", "0.3", "--json", check=True).stdout)
+    assert opt["rms_lateral_m"] == pytest.approx(ref["rms_lateral_m"], rel=1e-9)
+    boom = tmp_path / "boom.py"
+    boom.write_text("class Boom:\n    def __init__(self, context):\n        self.k = 0\n    def reset(self):\n        self.k = 0\n"
+                    "    def step(self, m):\n        self.k += 1\n        if self.k > 100:\n            raise RuntimeError('kaputt')\n"
+                    "        return 0.0\n")
+    record = tmp_path / "boom.rrd"
+    done = dobdrive("run", "--controller", f"{boom}:Boom", "--rerun", str(record))
+    assert done.returncode == 1
+    assert "controller Boom raised at t = 1.00 s: RuntimeError: kaputt" in done.stderr and "boom.py" in done.stderr
+    assert record.read_bytes()[:3] == b"RRF"  # the recording holds what was simulated
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["boom.py", "boom.rrd"]
+
+
+def test_the_same_controller_twice_runs_once():
+    done = dobdrive("run", "--controller", "pd", "pd", "--json", check=True)
+    assert isinstance(json.loads(done.stdout), dict)
+    assert "note: controller pd given twice; running it once" in done.stderr
+
+
+def test_version_and_help_for_every_option():
+    assert dobdrive("--version", check=True).stdout.startswith("dobdrive ")
+    from scenarios.cli import _build_parser
+
+    parser = _build_parser()
+    missing = []
+
+    def walk(p, where):
+        for action in p._actions:
+            if action.__class__.__name__ == "_SubParsersAction":
+                for name, sub in action.choices.items():
+                    walk(sub, f"{where} {name}")
+            elif action.help in (None, "") and action.dest != "help":
+                missing.append(f"{where} {action.option_strings or action.dest}")
+
+    walk(parser, "dobdrive")
+    assert not missing, missing
 
 
 @pytest.mark.parametrize(
@@ -60,35 +121,80 @@ def test_bench_json():
         (("run", "--mass-kg", "0"), "mass_kg"),
         (("run", "--delay-s", "-0.1"), "actuator_delay_s"),
         (("run", "--delay-s", "0.015"), "actuator_delay_s"),
-        (("run", "--controller", "lqr"), "--controller"),
+        (("run", "--controller", "lqg"), "controller: unknown controller 'lqg'"),
+        (("run", "--controller", "missing_file.py:X"), "controller: no file"),
         (("run", "--scenario", "nope"), "scenario"),
-        (("run", "--params", "table9"), "--params"),
+        (("run", "--params", "table9"), "params: unknown parameter set 'table9'"),
         (("run", "--speed-kmh", "fast"), "speed_kmh"),
         (("run", "--wind-n", "100"), "wind_n"),
-        (("frobnicate",), "command"),
+        (("run", "--duration-s", "0.004"), "duration_s: must be at least one sample"),
+        (("run", "--duration-s", "0.004", "--rerun", "z.rrd"), "duration_s: must be at least one sample"),
+        (("run", "--rerun", "z"), "rerun: 'z' must end in .rrd"),
+        (("run", "--net-dir", "somewhere"), "net_dir: --net-dir is for the SUMO host"),
+        (("run", "--controller-option", "kp"), "controller-option: expected KEY=VALUE"),
+        (("run", "--controller-option", "zap=1"), "controller-option: 'zap' is not an option of pd+dob"),
+        (("run", "--lane", "1"), "lane: only with --net and --route"),
+        (("run", "--json", "--realtime", "0"), "realtime: must be in [0.01, 100]"),
+        (("table2", "--duration-s", "0.004"), "duration_s: must be at least one sample"),
+        (("table2", "--rerun", "/etc/hostname"), "rerun: '/etc/hostname' is a file; give a folder"),
+        (("discretize", "--sample-time-s", "1e308"), "sample_time_s: must be in [0.0001, 0.1] s"),
+        (("discretize", "--sample-time-s", "1e-300"), "sample_time_s: must be in [0.0001, 0.1] s"),
+        (("discretize", "--sample-time-s", "100"), "sample_time_s: must be in [0.0001, 0.1] s"),
+        (("discretize", "--discretization", "euler"), "--discretization"),
+        (("design", "--sample-time-s", "10"), "sample_time_s: must be in [0.0001, 0.1] s"),
+        (("design", "--frequencies", "100000000000"), "frequencies: must be [50, 200000]"),
+        (("params", "show", "table9"), "params: unknown parameter set 'table9'"),
+        (("frobnicate",), "COMMAND: invalid choice"),
     ],
 )
-def test_bad_input_is_one_line_exit_2(args, field):
-    out = dobdrive(*args)
-    assert out.returncode == 2
+def test_bad_input_is_one_line_exit_2(args, field, tmp_path):
+    out = dobdrive(*args, cwd=tmp_path)
+    assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1, out.stderr
     assert lines[0].startswith("dobdrive: error:") and field in lines[0]
     assert "Traceback" not in out.stderr
+    assert not list(tmp_path.iterdir())  # nothing written
 
 
-def test_malformed_scenario_file(tmp_path):
+@pytest.mark.parametrize("content, message", [
+    (b"", "is empty"),
+    (b'name = "x"\n[vehicle]\nspeed_kmh = 60\n', "has no [path] section"),
+    (bytes(range(256)) * 4, "is not a text file"),
+    (b'name = "x"\n[path]\nkind = "ellipse"\n[vehicle]\ncolour = "red"\n', "vehicle.colour: unknown key"),
+    (b'[path]\nkind = "ellipse"\n[[cases]]\nspeed_kmh = -1\n', "cases[0].speed_kmh: must be in (0, 300] km/h"),
+    (b'[path]\nkind = "ellipse"\n[[crosswind]]\nstart_m = 900000\nend_m = 900100\nforce_n = 500\n',
+     "crosswind[0] (zone0).start_m: 900000 m lies beyond the loop length"),
+    (b'[path]\nkind = "ellipse"\n[simulation]\nsample_time_s = 1e-9\n', "sample_time_s: must be in [0.0001, 0.1] s"),
+])
+def test_bad_scenario_files(tmp_path, content, message):
     bad = tmp_path / "bad.toml"
-    bad.write_text('name = "x"\n[vehicle]\nspeed_kmh = 60\ncolour = "red"\n')
+    bad.write_bytes(content)
     out = dobdrive("run", "--scenario", str(bad))
-    assert out.returncode == 2 and "vehicle.colour: unknown key" in out.stderr
+    assert out.returncode == 2 and message in out.stderr, out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+
+
+def test_params_show_and_your_own_car(tmp_path):
+    text = dobdrive("params", "show", "table1", check=True).stdout
+    assert "oversteer" in text and "critical speed" in text and "53.9 km/h" in text
+    data = json.loads(dobdrive("params", "show", "eq21", "--json", check=True).stdout)
+    assert data["steer"] == "understeer" and data["characteristic_speed_kmh"] > 90
+    car = tmp_path / "mycar.toml"
+    from agent.params import EQ21
+
+    fields = {**EQ21.as_dict(), "name": "mycar", "cornering_stiffness_rear_npr": -3.0}
+    car.write_text("\n".join(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v}" for k, v in fields.items()))
+    bad = dobdrive("run", "--params", str(car))
+    assert bad.returncode == 2 and "params file mycar.toml: cornering_stiffness_rear_npr: must be in (0" in bad.stderr
 
 
 @pytest.mark.parametrize("script", sorted((REPO / "scenarios" / "examples").glob("*.py")), ids=lambda p: p.name)
 def test_examples_run_as_they_are(script, tmp_path):
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip()
+    if script.name != "my_pd.py":
+        assert out.stdout.strip()
 
 
 @pytest.mark.parametrize(
@@ -106,3 +212,14 @@ def test_unwritable_outputs_and_bad_files_fail_before_running(args, field):
     out = dobdrive(*args)
     assert out.returncode == 2 and out.stdout == ""
     assert len(out.stderr.strip().splitlines()) == 1 and field in out.stderr and "Traceback" not in out.stderr
+
+
+def test_view_without_a_display_says_so(tmp_path):
+    record = tmp_path / "r.rrd"
+    dobdrive("run", "--duration-s", "2", "--rerun", str(record), check=True)
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    out = dobdrive("view", str(record), env=env)
+    assert out.returncode == 2 and "no display" in out.stderr and "--png" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+    live = dobdrive("run", "--duration-s", "2", "--view", env=env)
+    assert live.returncode == 2 and "no display" in live.stderr and len(live.stderr.strip().splitlines()) == 1

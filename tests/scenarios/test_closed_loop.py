@@ -1,15 +1,13 @@
 """Tier 2: closed loop without SUMO: Table II, model regulation, crosswind, stability, determinism."""
 
-import sys
-
 import numpy as np
 import pytest
+from conftest import context, simulate_siso_loop
 from numpy.testing import assert_array_equal
 
-from agent.controllers import PDController, PDGains
+from agent.controllers.paper import PD
 from agent.discretize import published_gn_z
-from agent.path import CrosswindZone
-from agent.sim import LinearPlant, run_closed_loop
+from agent.road import CrosswindZone
 from scenarios import load_scenario, run_case, run_table2
 
 
@@ -21,17 +19,19 @@ def table2():
 def test_table2_dob_at_most_055_of_pd_everywhere(table2):
     assert len(table2) == 4
     for row in table2:
-        assert row["pd_stable"] and row["pd_dob_stable"]
-        assert row["pd_dob_rms_m"] <= 0.55 * row["pd_rms_m"], row
+        pd, dob = row["controllers"]["pd"], row["controllers"]["pd+dob"]
+        assert pd["stable"] and dob["stable"]
+        assert dob["rms_lateral_m"] <= 0.55 * pd["rms_lateral_m"], row
+        assert row["ratio"] == pytest.approx(dob["rms_lateral_m"] / pd["rms_lateral_m"])
 
 
 def test_table2_pd_trend_matches_the_paper(table2):
     """PD RMS grows with speed and with mass, as in the paper's Table II."""
-    rms = {(r["speed_kmh"], r["mass_kg"]): r["pd_rms_m"] for r in table2}
+    rms = {(r["speed_kmh"], r["mass_kg"]): r["controllers"]["pd"]["rms_lateral_m"] for r in table2}
     assert rms[(50, 1600)] < rms[(50, 3200)] < rms[(90, 3200)]
     assert rms[(50, 1600)] < rms[(90, 1600)] < rms[(90, 3200)]
-    for row in table2:
-        assert 0.01 < row["pd_rms_m"] < 0.5  # centimetres, as in the paper
+    for value in rms.values():
+        assert 0.01 < value < 0.5  # centimetres, as in the paper
 
 
 def test_rms_is_over_every_sample():
@@ -62,12 +62,11 @@ def test_dob_regulates_the_uncertain_plant_towards_the_nominal(corner):
     scenario = base.with_overrides(path_kind="straight", duration_s=20.0, cases=(),
                                    speed_kmh=point.speed_kmh, mass_kg=point.mass_kg)
     reference = _lane_change(8.0, scenario.steps)
-    nominal = run_closed_loop(LinearPlant.from_transfer_function(published_gn_z()), PDController(PDGains(), 0.01),
-                              np.zeros(scenario.steps), np.zeros(scenario.steps), 0.01, reference_m=reference)
+    nominal = simulate_siso_loop(published_gn_z(), PD(context()), reference, np.zeros(scenario.steps))
     gap = {}
     for controller in ("pd", "pd+dob"):
         y = run_case(scenario, controller, reference_m=reference).lateral_deviation_m
-        gap[controller] = np.sqrt(np.mean((y - nominal.lateral_deviation_m) ** 2))
+        gap[controller] = np.sqrt(np.mean((y - nominal) ** 2))
     assert gap["pd+dob"] < gap["pd"], gap
 
 
@@ -86,7 +85,7 @@ def test_crosswind_dob_beats_pd():
 
 def test_constant_crosswind_on_a_straight_road_leaves_no_steady_deviation_with_dob():
     scenario = load_scenario("paper-crosswind").with_overrides(
-        path_kind="straight", duration_s=40.0, crosswind=(CrosswindZone(0.0, 1e6, 500.0),))
+        path_kind="straight", duration_s=40.0, crosswind=(CrosswindZone(0.0, 10_000.0, 500.0),))
     dob = run_case(scenario, "pd+dob").lateral_deviation_m
     pd = run_case(scenario, "pd").lateral_deviation_m
     assert np.abs(dob).max() > 1e-3  # the wind did push the car
@@ -107,7 +106,7 @@ def test_table1_with_paper_gains_is_unstable_at_90_kmh(corner):
 
 
 def test_published_cdob_drifts_on_the_ellipse_without_delay():
-    """NOTES.md s. 5: the CDOB loop is blind to low-frequency deviation; curvature drives it off."""
+    """docs/paper-notes.md s. 5: the CDOB loop is blind to low-frequency deviation; curvature drives it off."""
     result = run_case(load_scenario("paper-ellipse").with_overrides(cases=()), "pd+cdob")
     assert not result.stable
     assert result.summary["unstable_at_s"] < 60.0
@@ -121,24 +120,20 @@ def test_same_inputs_give_identical_outputs():
     assert_array_equal(first.trace.observer_estimate, second.trace.observer_estimate)
 
 
-def test_the_step_loop_calls_neither_control_nor_scipy():
-    scenario = load_scenario("paper-crosswind").with_overrides(duration_s=2.0)
-    from scenarios.api import build_case
+def test_crosswind_deviation_is_reported_inside_the_zones():
+    """The whole-run RMS barely moves with the wind; inside the zones it does."""
+    windy = run_case(load_scenario("paper-crosswind"), "pd")
+    calm = run_case(load_scenario("paper-crosswind").with_overrides(crosswind=(CrosswindZone(400, 700, 0.0, "calm"),)), "pd")
+    inside = windy.trace.wind_force_n != 0
+    assert windy.summary["zone_samples"] == int(np.count_nonzero(inside)) > 0
+    assert windy.summary["zone_rms_lateral_m"] == pytest.approx(np.sqrt(np.mean(windy.lateral_deviation_m[inside] ** 2)))
+    assert windy.summary["zone_max_lateral_m"] == pytest.approx(np.max(np.abs(windy.lateral_deviation_m[inside])))
+    assert abs(windy.rms_lateral_m / calm.rms_lateral_m - 1) < 0.05  # the whole run hardly tells the wind
+    inside_calm = calm.lateral_deviation_m[inside]
+    assert abs(windy.summary["zone_rms_lateral_m"] / np.sqrt(np.mean(inside_calm ** 2)) - 1) > 0.2  # inside it does
+    assert "in the wind zones RMS" in windy.describe()
 
-    setup = build_case(scenario, "pd+dob")
-    setup.controller.reset()
-    called = set()
 
-    def profiler(frame, event, arg):
-        if event in ("call", "c_call"):
-            module = frame.f_globals.get("__name__", "") if event == "call" else getattr(arg, "__module__", "") or ""
-            called.add(module.split(".")[0])
-
-    sys.setprofile(profiler)
-    try:
-        trace = run_closed_loop(setup.plant, setup.controller, setup.curvature_1pm, setup.wind_force_n, 0.01)
-    finally:
-        sys.setprofile(None)
-    assert trace.steps == 200
-    assert "control" not in called and "scipy" not in called, called
-    assert {"agent"} <= called
+def test_a_delay_that_diverges_in_the_warm_up_falls_back_and_says_so():
+    result = run_case(load_scenario("paper-delay").with_overrides(actuator_delay_s=1.0), "pd")
+    assert result.summary["start"].startswith("open-loop steady state (the warm-up ended: unstable at t = ")

@@ -4,10 +4,10 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import run_dobdrive
+
 from scenarios import load_scenario, run_case
-from scenarios.api import make_actuator_delay
+from scenarios.api import _actuator_delay
 from scenarios.delay_study import delay_study, findings
 
 DELAYS = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
@@ -24,15 +24,15 @@ def _row(rows, controller, delay):
 
 def test_pd_alone_is_unstable_from_a_delay_below_half_a_second(nominal_rows):
     assert _row(nominal_rows, "pd", 0.0)["stable"] and _row(nominal_rows, "pd", 0.1)["stable"]
-    unstable = [d for d in DELAYS if not _row(nominal_rows, "pd", d)["stable"]]
+    unstable = [d for d in DELAYS if _row(nominal_rows, "pd", d)["stable"] is False]
     assert unstable and min(unstable) < 0.5
-    assert all(not _row(nominal_rows, "pd", d)["stable"] for d in DELAYS if d >= 0.3)
+    assert all(_row(nominal_rows, "pd", d)["stable"] is False for d in DELAYS if d >= 0.3)
 
 
 def test_published_cdob_drifts_off_and_the_study_says_why(nominal_rows):
     for delay in DELAYS:
         row = _row(nominal_rows, "pd+cdob", delay)
-        assert not row["stable"] and row["rms_lateral_m"] is None
+        assert row["stable"] is False and row["rms_lateral_m"] is None
     text = " ".join(findings(nominal_rows))
     assert "eq. 20 -> 1" in text and "curvature" in text
 
@@ -75,7 +75,7 @@ def test_pdob_survives_a_delay_that_changes_at_run_time(profile, corner):
     assert result.stable
     assert result.summary["max_lateral_m"] < 1.0
     if profile == "random":  # CAN delay that jumps every 5 s: the estimate moves with it, inside the bounds
-        true_delay = np.asarray(make_actuator_delay(scenario).schedule) * 0.01
+        true_delay = np.asarray(_actuator_delay(scenario).schedule) * 0.01
         estimate = result.trace.delay_estimate_s
         assert len(np.unique(estimate)) >= 2
         assert np.mean((estimate >= 0.15) & (estimate <= 0.85)) >= 0.9

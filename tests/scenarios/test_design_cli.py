@@ -35,14 +35,15 @@ def test_table1_design_is_stable_at_all_corners_in_simulation():
     rows = out["table2"]
     assert [r["corner"] for r in rows] == ["a", "b", "c", "d"]
     for row in rows:
-        assert row["pd_stable"] and row["pd_dob_stable"], row
-        assert row["pd_rms_m"] < 0.05 and row["pd_dob_rms_m"] < row["pd_rms_m"]
+        pd, dob = row["controllers"]["pd"], row["controllers"]["pd+dob"]
+        assert pd["stable"] and dob["stable"], row
+        assert pd["rms_lateral_m"] < 0.05 and dob["rms_lateral_m"] < pd["rms_lateral_m"]
     kd, kp = out["suggested"]["kd"], out["suggested"]["kp"]
     # and the same gains from the table2 command (linear plant, no SUMO) agree
     again = json.loads(dobdrive("table2", "--params", "table1", "--kd", f"{kd!r}", "--kp", f"{kp!r}",
                                 "--host", "none", "--json", check=True).stdout)
     for a, b in zip(rows, again):
-        assert a["pd_rms_m"] == pytest.approx(b["pd_rms_m"], rel=1e-9)
+        assert a["controllers"]["pd"]["rms_lateral_m"] == pytest.approx(b["controllers"]["pd"]["rms_lateral_m"], rel=1e-9)
 
 
 @pytest.mark.sumo
@@ -53,7 +54,7 @@ def test_table1_design_in_sumo():
                                "--json", check=True).stdout)
     for row in rows:
         assert row["host"] == "sumo"
-        assert row["pd_stable"] and row["pd_dob_stable"], row
+        assert row["controllers"]["pd"]["stable"] and row["controllers"]["pd+dob"]["stable"], row
 
 
 @pytest.mark.parametrize("args, message", [
@@ -64,7 +65,7 @@ def test_table1_design_in_sumo():
     (["--plant-num", "1", "0.5", "--plant-den", "1", "-0.5"], "plant: must be strictly proper"),
     (["--plant-num", "1", "0", "0", "--plant-den", "1", "-0.5"], "plant: transfer function: improper"),
     (["--plant-num", "1"], "plant_num: give --plant-num and --plant-den together"),
-    (["--vertices", "--box-grid", "2", "--frequencies", "10"], "frequencies: need at least 50"),
+    (["--vertices", "--box-grid", "2", "--frequencies", "10"], "frequencies: must be [50, 200000]"),
     (["--plot", "/no/such/folder/x.png"], "plot: folder"),
 ])
 def test_design_bad_input(args, message):

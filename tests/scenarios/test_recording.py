@@ -10,10 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import dobdrive_command, run_dobdrive
 
-from conftest import run_dobdrive
 from scenarios import load_scenario, run_case
-from scenarios.recording import entity_paths, read_signal, write_recording
+from scenarios.recording import (
+    check_recording,
+    entity_paths,
+    read_signal,
+    write_recording,
+)
 
 
 def verify(path) -> None:
@@ -58,7 +63,7 @@ def test_sumo_recording_has_traffic_and_the_ego_at_20_hz(tmp_path):
 
     ego_rows = sum(c.num_rows for c in rrc.RrdReader(str(path)).stream() if c.entity_path == "/world/pd_dob/ego")
     assert ego_rows == 2000 // 5
-    assert len(result.trace.extra["traffic"]) == 400 and all(len(v) == 40 for _, v in result.trace.extra["traffic"])
+    assert len(result.trace.traffic) == 400 and all(len(v) == 40 for _, v in result.trace.traffic)
 
 
 def test_a_run_that_ends_early_still_gives_a_valid_recording(tmp_path):
@@ -73,20 +78,42 @@ def test_a_run_that_ends_early_still_gives_a_valid_recording(tmp_path):
 
 
 @pytest.mark.sumo
-def test_ctrl_c_flushes_the_recording(tmp_path):
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_flushes_the_recording(tmp_path, sig, status):
     path = tmp_path / "interrupted.rrd"
-    exe = shutil.which("dobdrive")
-    cmd = [exe] if exe else [sys.executable, "-m", "scenarios.cli"]
-    proc = subprocess.Popen(cmd + ["run", "--scenario", "traffic-loop", "--rerun", str(path)],
+    proc = subprocess.Popen(dobdrive_command("run", "--scenario", "traffic-loop", "--rerun", str(path), "--no-progress"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(6.0)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err
-    verify(path)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == status, err
+    assert "Traceback" not in err and "interrupted (the recording holds what was simulated)" in err
+    assert "interrupted at t = " in out
+    check_recording(path)  # the whole stream reads back (`rerun rrd verify` checks the smaller recordings above)
     t, _ = read_signal(path, "lateral_deviation_m", "pd_dob")
     assert 0 < len(t) < 30_000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["interrupted.rrd"]
+
+
+@pytest.mark.sumo
+def test_sigterm_during_the_recording_write_leaves_no_temporary_file(tmp_path):
+    """SIGTERM, again and again, until the process ends: the old recording is intact or the new one complete."""
+    path = tmp_path / "target.rrd"
+    path.write_bytes(b"precious")
+    proc = subprocess.Popen(dobdrive_command("run", "--scenario", "traffic-loop", "--rerun", str(path), "--no-progress"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    while proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        time.sleep(0.05)
+    _, err = proc.communicate(timeout=60)
+    # 143 from dobdrive; a SIGTERM that lands while the interpreter is already shutting down (after every
+    # output is written) ends it by the signal itself, which a shell reports as the same 143 (Python: -15)
+    assert proc.returncode in (143, -signal.SIGTERM), err
+    assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["target.rrd"]
+    if path.read_bytes() != b"precious":
+        check_recording(path)
 
 
 def test_bad_output_paths_and_failed_runs_never_truncate(tmp_path):
@@ -100,14 +127,25 @@ def test_bad_output_paths_and_failed_runs_never_truncate(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.rrd"]  # no temporary file left behind
     view = run_dobdrive("view", str(tmp_path / "absent.rrd"))
     assert view.returncode == 2 and "no recording" in view.stderr
+    bad_suffix = run_dobdrive("run", "--rerun", str(tmp_path / "nosuffix"))
+    assert bad_suffix.returncode == 2 and "must end in .rrd" in bad_suffix.stderr
 
 
-def test_view_png_draws_a_recording(tmp_path):
+def test_view_png_draws_a_recording_and_refuses_a_damaged_one(tmp_path):
     path = tmp_path / "r.rrd"
     run_dobdrive("run", "--scenario", "paper-crosswind", "--controller", "pd", "pd+dob", "--rerun", str(path), check=True)
     png = tmp_path / "r.png"
     run_dobdrive("view", str(path), "--png", str(png), check=True)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    truncated = tmp_path / "truncated.rrd"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    garbage = tmp_path / "garbage.rrd"
+    garbage.write_bytes(b"RRF2" + bytes(range(256)) * 8)
+    for bad in (truncated, garbage):
+        out = run_dobdrive("view", str(bad), "--png", str(tmp_path / "x.png"))
+        assert out.returncode == 2 and "damaged or truncated recording" in out.stderr, out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+    assert not (tmp_path / "x.png").exists()
 
 
 def test_figures_are_written(tmp_path):
@@ -121,3 +159,4 @@ def test_figures_are_written(tmp_path):
     assert str(out / "table2.png") in done.stdout
     bad = run_dobdrive("figures", "--out", str(tmp_path / "a" / "b"))
     assert bad.returncode == 2 and "out" in bad.stderr
+    assert "figures" in done.stderr  # progress on stderr

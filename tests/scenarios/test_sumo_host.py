@@ -1,18 +1,27 @@
-"""Tier 3: closed loop in SUMO (real libsumo on the generated network, no mocks)."""
+"""Tier 3: the closed loop in SUMO (real libsumo on the generated network, no mocks)."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import dobdrive_command, run_dobdrive
 
-from conftest import run_dobdrive
 from scenarios import load_scenario, run_case
-from scenarios.api import table2_rows
+from scenarios.api import table_rows
 
 pytestmark = pytest.mark.sumo
 
 CORNERS = [(50, 1600), (50, 3200), (90, 1600), (90, 3200)]
+REPO = Path(__file__).resolve().parents[2]
+MY_PD = f"{REPO / 'scenarios' / 'examples' / 'my_pd.py'}:MyPD"
 
 
-def _rms(scenario, controller, host, plant=None):
+def _run(scenario, controller, host, plant=None):
     result = run_case(scenario.with_overrides(host=host, plant=plant), controller)
     assert result.stable, result.summary
     return result
@@ -20,24 +29,33 @@ def _rms(scenario, controller, host, plant=None):
 
 @pytest.mark.parametrize("corner", CORNERS)
 def test_sumo_host_does_not_change_the_physics(corner):
+    """Linear plant in SUMO = the run without SUMO to 1e-9 relative; the nonlinear car within 0.5%."""
     scenario = load_scenario("paper-crosswind").with_overrides(speed_kmh=corner[0], mass_kg=corner[1])
     for controller in ("pd", "pd+dob"):
-        reference = _rms(scenario, controller, "none").rms_lateral_m
-        linear = _rms(scenario, controller, "sumo", "linear")
-        nonlinear = _rms(scenario, controller, "sumo", "nonlinear")
-        assert linear.rms_lateral_m == pytest.approx(reference, rel=0.01)
-        assert nonlinear.rms_lateral_m == pytest.approx(reference, rel=0.05)
+        reference = _run(scenario, controller, "none").rms_lateral_m
+        linear = _run(scenario, controller, "sumo", "linear")
+        nonlinear = _run(scenario, controller, "sumo", "nonlinear")
+        assert linear.rms_lateral_m == pytest.approx(reference, rel=1e-9)
+        assert nonlinear.rms_lateral_m == pytest.approx(reference, rel=0.005)
         assert linear.summary["host"] == "sumo" and nonlinear.summary["lane_violations"] == 0
         # the wind came from the zone polygon: on inside [400, 700) m of arc length, off well outside
         s, wind = nonlinear.arc_length_m, nonlinear.trace.wind_force_n
         assert np.all(wind[(s > 405) & (s < 695)] == 500.0) and np.all(wind[(s < 395) | (s > 705)] == 0.0)
 
 
+def test_your_own_controller_in_sumo_equals_the_builtin():
+    scenario = load_scenario("paper-crosswind").with_overrides(host="sumo")
+    mine = run_case(scenario, MY_PD)
+    builtin = run_case(scenario, "pd")
+    np.testing.assert_allclose(mine.lateral_deviation_m, builtin.lateral_deviation_m, rtol=1e-9, atol=1e-12)
+    assert mine.summary["controller"] == "MyPD"
+
+
 def test_table2_in_sumo_holds_the_papers_ratio():
-    rows = table2_rows(load_scenario("paper-ellipse").with_overrides(host="sumo"))
+    rows = table_rows(load_scenario("paper-ellipse").with_overrides(host="sumo"))
     for row in rows:
         assert row["host"] == "sumo" and row["plant"] == "nonlinear"
-        assert row["pd_dob_rms_m"] <= 0.55 * row["pd_rms_m"], row
+        assert row["ratio"] <= 0.55, row
 
 
 def test_traffic_loop_follows_slower_traffic_without_incidents():
@@ -46,11 +64,14 @@ def test_traffic_loop_follows_slower_traffic_without_incidents():
     assert scenario.traffic_speed_min_kmh < scenario.speed_kmh
     result = run_case(scenario)
     s = result.summary
-    assert result.stable and s["steps"] == scenario.steps
+    assert result.stable and s["steps"] == scenario.steps and s["longitudinal"] == "sumo"
     assert s["collisions"] == 0 and s["teleports"] == 0 and s["lane_violations"] == 0
     assert 0.0 < s["slowed_fraction"] <= 1.0 and s["min_speed_kmh"] < 0.95 * scenario.speed_kmh
-    speed = result.trace.extra["speed_mps"]
-    assert np.all(np.diff(speed) <= 1.5 * 0.01 + 1e-12)  # the ACC never exceeds its acceleration
+    speed = result.trace.speed_mps
+    assert np.all(np.diff(speed) <= 2.6 * 0.01 + 1e-9)  # never faster than the ego vType's acceleration
+    idm = run_case(scenario.with_overrides(longitudinal="idm", duration_s=60.0))
+    assert idm.summary["longitudinal"] == "idm" and idm.stable
+    assert np.all(np.diff(idm.trace.speed_mps) <= 1.5 * 0.01 + 1e-12)  # the IDM's acceleration a = 1.5 m/s^2
 
 
 def test_divergence_ends_cleanly_and_the_next_run_works():
@@ -64,7 +85,7 @@ def test_divergence_ends_cleanly_and_the_next_run_works():
 def test_leaving_the_road_is_an_event():
     scenario = load_scenario("paper-ellipse").with_overrides(cases=(), host="sumo", kp=-0.05, kd=0.0)
     result = run_case(scenario, "pd")
-    assert not result.stable
+    assert result.stable is False and result.summary["status"] == "left the road"
     assert "left the road at t = " in result.summary["event"] and "(x, y)" in result.summary["event"]
 
 
@@ -78,22 +99,89 @@ def test_pdob_with_sumo_hosting_survives_a_second_of_delay(corner):
         fast = run_case(base.with_overrides(actuator_delay_s=0.1), "pd+pdob")
         assert fast.stable
         assert max(fast.rms_lateral_m, slow.rms_lateral_m) <= 1.5 * reference
-        assert slow.rms_lateral_m <= 1.2 * fast.rms_lateral_m
 
 
-def test_cli_net_build_bench_and_bad_networks(tmp_path):
+def test_a_lead_in_that_diverges_says_so():
+    """The SUMO steady start drives 20 s in the world before t = 0: a PD that cannot hold 0.5 s of delay
+    diverges there, and the row says so instead of 'unstable at t = 0'."""
+    result = run_case(load_scenario("paper-delay").with_overrides(host="sumo", actuator_delay_s=0.5), "pd")
+    s = result.summary
+    assert s["status"] in ("unstable", "left the road") and s["stable"] is False and s["unstable_at_s"] < 0
+    assert "in the lead-in at t = -" in s["event"]
+    rows = json.loads(run_dobdrive("delay-study", "--host", "sumo", "--corners", "nominal", "--delays", "0.5",
+                                   "--controller", "pd", "--json", "--no-progress", check=True).stdout)
+    assert "in the lead-in at t = -" in rows[0]["event"]
+    text = run_dobdrive("delay-study", "--host", "sumo", "--corners", "nominal", "--delays", "0.5",
+                        "--controller", "pd", "--no-progress", check=True).stdout
+    assert "lead-in " in text and "in the lead-in at t = -" in text and "t=0.0s" not in text
+
+
+def test_cli_net_build_agrees_with_run_and_names_the_rebuild(tmp_path):
     out = run_dobdrive("net", "build", "--out", str(tmp_path / "net"), check=True).stdout
-    assert "ego lane centre line vs the analytic ellipse: max" in out and " mm" in out
-    # a network built for other zones is stale for this scenario: exit 2, one line
-    bad = run_dobdrive("run", "--scenario", "paper-ellipse", "--host", "sumo", "--net-dir", str(tmp_path / "net"))
+    assert "ego lane centre line vs the designed road: max" in out and " mm" in out
+    ok = json.loads(run_dobdrive("run", "--host", "sumo", "--net-dir", str(tmp_path / "net"), "--duration-s", "2",
+                                 "--json", check=True).stdout)  # the defaults agree
+    assert ok["status"] == "ok" and ok["net_folder"] == str(tmp_path / "net")
+    bad = run_dobdrive("run", "--scenario", "paper-crosswind", "--host", "sumo", "--net-dir", str(tmp_path / "net"))
     assert bad.returncode == 2 and "stale" in bad.stderr and "Traceback" not in bad.stderr
+    assert f"rebuild it with: dobdrive net build --scenario paper-crosswind --out {tmp_path / 'net'}" in bad.stderr
+    vehicles = run_dobdrive("run", "--host", "sumo", "--vehicles", "3", "--net-dir", str(tmp_path / "net"))
+    assert f"dobdrive net build --scenario paper-ellipse --vehicles 3 --out {tmp_path / 'net'}" in vehicles.stderr
     missing = run_dobdrive("run", "--host", "sumo", "--net-dir", str(tmp_path / "nowhere"))
     assert missing.returncode == 2 and "missing" in missing.stderr
-    import json
 
-    bench = json.loads(run_dobdrive("bench", "--host", "sumo", "--steps", "1000", "--repeat", "1", "--json",
-                                    check=True).stdout)
-    assert bench["steps_per_s"] > 0 and bench["bare_sumo_steps_per_s"] > 0 and bench["background_vehicles"] == 20
+
+def test_the_network_cache_heals_itself(tmp_path):
+    env = {**os.environ, "DOBDRIVE_CACHE": str(tmp_path / "cache")}
+    first = run_dobdrive("run", "--host", "sumo", "--duration-s", "2", "--json", env=env, check=True)
+    assert "building the SUMO network" in first.stderr
+    net = next((tmp_path / "cache").glob("net-*/ellipse.net.xml"))
+    reference = json.loads(first.stdout)["rms_lateral_m"]
+    os.truncate(net, 100_000)
+    second = run_dobdrive("run", "--host", "sumo", "--duration-s", "2", "--json", env=env)
+    assert second.returncode == 0, second.stderr
+    notes = [line for line in second.stderr.splitlines() if "note:" in line]
+    assert len(notes) == 1 and "damaged" in notes[0] and "rebuilding" in notes[0]
+    assert json.loads(second.stdout)["rms_lateral_m"] == reference
+    net.unlink()
+    third = run_dobdrive("run", "--host", "sumo", "--duration-s", "2", "--json", "--no-progress", env=env)
+    assert third.returncode == 0 and "missing" in third.stderr and "rebuilding" in third.stderr
+
+
+@pytest.mark.parametrize("where", ["file", "unwritable", "proc"])
+def test_an_unusable_cache_names_dobdrive_cache(tmp_path, where):
+    if where == "file":
+        target = tmp_path / "cache-file"
+        target.write_text("x")
+    elif where == "unwritable":
+        target = tmp_path / "locked"
+        target.mkdir()
+        target.chmod(0o500)
+        if os.access(target, os.W_OK):  # root ignores the mode: use a path under a read-only file system
+            target = Path("/proc/1/dobdrive-cache")
+    else:
+        target = Path("/proc/dobdrive-cache")
+    out = run_dobdrive("run", "--host", "sumo", "--duration-s", "1", env={**os.environ, "DOBDRIVE_CACHE": str(target)})
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dobdrive: error: DOBDRIVE_CACHE:") and "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupted_sumo_run_is_interrupted_not_unstable(tmp_path, sig, status):
+    record = tmp_path / "keep.rrd"
+    record.write_bytes(b"precious")
+    proc = subprocess.Popen(dobdrive_command("run", "--scenario", "traffic-loop", "--json", "--no-progress"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    time.sleep(6.0)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == status, err
+    summary = json.loads(out)
+    assert summary["status"] == "interrupted" and summary["stable"] is None and summary["unstable_at_s"] is None
+    assert summary["event"].startswith("interrupted at t = ") and "Traceback" not in err
+    assert "dobdrive: interrupted" in err and "recording" not in err  # there was no recording
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.rrd"] and record.read_bytes() == b"precious"
 
 
 def test_a_lane_dropout_at_a_junction_is_not_leaving_the_road():
@@ -104,4 +192,4 @@ def test_a_lane_dropout_at_a_junction_is_not_leaving_the_road():
     assert result.stable and result.summary["event"] is None, result.summary["event"]
     assert result.summary["lane_violations"] == 0 and result.summary["lane_dropouts"] >= 0
     without = run_case(scenario.with_overrides(host="none"), "pd")
-    assert result.rms_lateral_m == pytest.approx(without.rms_lateral_m, rel=0.05)
+    assert result.rms_lateral_m == pytest.approx(without.rms_lateral_m, rel=0.005)

@@ -9,17 +9,21 @@ import time
 from pathlib import Path
 
 import pytest
-
+from conftest import dobdrive_command
 from conftest import run_dobdrive as dobdrive
-from scenarios.sweep import Axis, Range, SweepSpec, read_results
-from scenarios.config import ScenarioError
+
+from agent.errors import ScenarioError
+from scenarios.sweep import Axis, Range, SweepSpec, max_workers, read_results
+
+REPO = Path(__file__).resolve().parents[2]
+MY_PD = f"{REPO / 'scenarios' / 'examples' / 'my_pd.py'}:MyPD"
 
 GRID_9X9 = ["--grid", "speed_kmh=50:90:9", "mass_kg=1600:3200:9"]
 
 
 def comparable(rows):
-    """Rows without their timing (everything else must be identical)."""
-    return sorted(({k: v for k, v in r.items() if k != "wall_s"} for r in rows),
+    """Rows without their timing and path (everything else must be identical)."""
+    return sorted(({k: v for k, v in r.items() if k not in ("wall_s", "path")} for r in rows),
                   key=lambda r: (r["case_id"], r["controller"]))
 
 
@@ -87,11 +91,7 @@ def _wait_for(predicate, timeout_s=60.0):
 
 
 def _command(*args):
-    import shutil
-    import sys
-
-    exe = shutil.which("dobdrive")
-    return [exe, *args] if exe else [sys.executable, "-m", "scenarios.cli", *args]
+    return dobdrive_command(*args)
 
 
 def _children(pid):
@@ -138,7 +138,7 @@ def test_ctrl_c_keeps_finished_rows_and_resume_finishes(tmp_path):
 
 def test_a_killed_worker_loses_nothing(tmp_path):
     out = tmp_path / "grid.parquet"
-    args = ["sweep", "--grid", "speed_kmh=50:90:10", "mass_kg=1600:3200:5", "--controller", "pd+dob",
+    args = ["sweep", "--grid", "speed_kmh=50:90:20", "mass_kg=1600:3200:20", "--controller", "pd+dob", "--batch", "off",
             "--out", str(out), "--workers", "2", "--no-progress", "--json"]
     proc = subprocess.Popen(_command(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert _wait_for(lambda: len(_children(proc.pid)) >= 2)
@@ -148,8 +148,8 @@ def test_a_killed_worker_loses_nothing(tmp_path):
     stdout, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     rows = read_results(out)
-    assert len(rows) == 50 and not any(r["error"] for r in rows)
-    clean = json.loads(dobdrive(*args[:-6], "--workers", "1", "--no-progress", "--json", check=True).stdout)["results"]
+    assert len(rows) == 400 and not any(r["error"] for r in rows)
+    clean = json.loads(dobdrive(*args[:-6], "--workers", "2", "--no-progress", "--json", check=True).stdout)["results"]
     assert comparable(rows) == comparable(clean)
 
 
@@ -158,7 +158,7 @@ def test_diverging_and_crashing_cases_are_rows(tmp_path):
     dobdrive("sweep", "--params", "table1", "--grid", "speed_kmh=50:90:2", "--controller", "pd", "--out", str(out),
              "--no-progress", check=True)
     rows = read_results(out)
-    assert [r["stable"] for r in rows] == [False, False]
+    assert [r["stable"] for r in rows] == [False, False] and [r["status"] for r in rows] == ["unstable", "unstable"]
     assert all(r["unstable_at_s"] > 0 and r["rms_lateral_m"] is None and r["error"] is None for r in rows)
 
 
@@ -170,11 +170,19 @@ def test_sumo_host_sweep_same_on_one_and_two_workers_and_a_crash_is_a_row(tmp_pa
     two = json.loads(dobdrive(*args, "--workers", "2", check=True).stdout)["results"]
     assert all(r["host"] == "sumo" and r["stable"] and r["error"] is None for r in one)
     assert comparable(one) == comparable(two)
-    # a case the SUMO host refuses at run time (it steps at the network's 0.01 s) is a row with its error
-    crash = json.loads(dobdrive("sweep", "--host", "sumo", "--duration-s", "4", "--grid", "sample_time_s=0.01:0.02:2",
-                                "--controller", "pd", "--no-progress", "--json", check=True).stdout)["results"]
-    assert crash[0]["error"] is None and crash[0]["stable"]
-    assert crash[1]["error"].startswith("ScenarioError: sample_time_s") and crash[1]["stable"] is False
+    # a case that crashes at run time (a user controller that cannot be built at 80 km/h) is a row with its error
+    picky = tmp_path / "picky.py"
+    picky.write_text("class Picky:\n    def __init__(self, context):\n        if context.nominal_speed_mps > 20:\n"
+                     "            raise ValueError('too fast for me')\n    def reset(self):\n        pass\n"
+                     "    def step(self, m):\n        return -0.2 * m.lateral_deviation_m\n")
+    crash = json.loads(dobdrive("sweep", "--host", "sumo", "--duration-s", "4", "--grid", "speed_kmh=60:80:2",
+                                "--controller", f"{picky}:Picky", "--no-progress", "--json", check=True).stdout)["results"]
+    assert crash[0]["error"] is None and crash[0]["stable"] and crash[0]["controller"] == f"{picky}:Picky"
+    assert "too fast for me" in crash[1]["error"] and crash[1]["stable"] is None and crash[1]["status"] == "error"
+    # another step length than the network's 0.01 s is SUMO's --step-length: the same physics at 20 ms
+    slow = json.loads(dobdrive("sweep", "--host", "sumo", "--duration-s", "4", "--grid", "sample_time_s=0.02",
+                               "--controller", "pd", "--no-progress", "--json", check=True).stdout)["results"]
+    assert slow[0]["status"] == "ok"
 
 
 def test_dask_local_cluster_gives_the_local_results(tmp_path):
@@ -182,7 +190,8 @@ def test_dask_local_cluster_gives_the_local_results(tmp_path):
 
     args = ["sweep", "--grid", "speed_kmh=50:90:4", "mass_kg=1600:3200:3", "--no-progress", "--json"]
     local = json.loads(dobdrive(*args, "--workers", "2", check=True).stdout)["results"]
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      local_directory=str(tmp_path / "dask")) as cluster:
         out = tmp_path / "dask.parquet"
         done = json.loads(dobdrive(*args, "--cluster", cluster.scheduler_address, "--out", str(out), check=True).stdout)
     assert done["backend"] == "dask" and done["workers"] == 2
@@ -199,9 +208,12 @@ def test_dask_local_cluster_gives_the_local_results(tmp_path):
     (["--samples", "5"], "ranges: --samples needs --ranges"),
     ([], "samples: give --grid"),
     (["--grid", "speed_kmh=50:90:3", "--workers", "0"], "workers: must be >= 1"),
+    (["--grid", "speed_kmh=50:90:3", "--workers", "100000"], "workers: must be in [1, "),
+    (["--grid", "speed_kmh=50:90:3", "--controller", "nowhere.py:X"], "controller: no file"),
+    (["--grid", "speed_kmh=50:90:3", "--controller-option", "zap=1"], "controller-option: 'zap' is not an option"),
     (["--grid", "speed_kmh=50:90:3", "--cluster", "tcp://127.0.0.1:9"], "cluster: cannot reach a Dask scheduler"),
     (["--grid", "speed_kmh=50:90:3", "--out", "/no/such/dir/x.parquet"], "out: folder"),
-    (["--grid", "speed_kmh=50:90:3", "--out", "results.txt"], "out: must end in .parquet or .csv"),
+    (["--grid", "speed_kmh=50:90:3", "--out", "results.txt"], "out: 'results.txt' must end in .parquet or .csv"),
 ])
 def test_sweep_bad_input(args, message, tmp_path):
     done = subprocess.run(_command("sweep", "--no-progress", *args), capture_output=True, text=True, timeout=120,
@@ -210,3 +222,28 @@ def test_sweep_bad_input(args, message, tmp_path):
     assert len(done.stderr.strip().splitlines()) == 1 and message in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
     assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_a_user_controller_runs_in_the_workers_and_the_workers_used_are_reported():
+    args = ["sweep", "--grid", "speed_kmh=50:90:3", "--controller", "pd", MY_PD, "--batch", "off", "--no-progress",
+            "--json"]
+    done = json.loads(dobdrive(*args, "--workers", "8", check=True).stdout)
+    rows = done["results"]
+    assert done["workers"] == 6  # 3 cases x 2 controllers: 6 runs need no more than 6 processes
+    for cid in range(3):
+        pd = next(r for r in rows if r["case_id"] == cid and r["controller"] == "pd")
+        mine = next(r for r in rows if r["case_id"] == cid and r["controller"] == MY_PD)
+        assert mine["rms_lateral_m"] == pytest.approx(pd["rms_lateral_m"], rel=1e-9)
+    assert max_workers() == 4 * (os.cpu_count() or 1)
+
+
+def test_workers_exit_quietly_when_their_parent_dies(tmp_path):
+    proc = subprocess.Popen(_command("sweep", "--grid", "speed_kmh=50:90:40", "--batch", "off", "--workers", "2",
+                                     "--no-progress"), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert _wait_for(lambda: len(_children(proc.pid)) >= 2)
+    time.sleep(2.0)
+    workers = _children(proc.pid)
+    os.kill(proc.pid, signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)  # returns when every writer of the pipe, the workers too, has gone
+    assert _wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in workers), 30)
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err

@@ -1,0 +1,270 @@
+"""The paper's controllers: digital PD, disturbance observer (DOB) and communication disturbance observer (CDOB).
+
+Each is a controller of the contract (:mod:`agent.controllers.contract`):
+``__init__(context, **options)``, ``reset()``, ``step(m) -> steering [rad]``.
+All discrete realisations are computed once at construction
+(:mod:`agent.discretize`); ``step`` runs on floats.
+
+Sign convention: the loop is ``u = C(z) (r - y)``; ``G_n`` has positive DC sign.
+
+Options shared by the three (the scenario's ``kp``, ``kd``, ``pd_form``, and for the
+observers ``nominal_model`` and ``discretization``):
+
+``kp`` [rad/m], ``kd`` [rad/m (backward) or rad s/m (backward-ts)], ``pd_form``
+    C(z) = kp + kd (1 - z^-1) (``backward``, the default: the paper's gains give
+    PM 24 deg) or kp + kd (1 - z^-1) / Ts (``backward-ts``).
+``nominal_model``
+    The observers' G_n: ``published`` (eq. 21 as printed, discretised: eq. 23 for
+    ZOH), ``params`` (derived from ``context.vehicle`` at its nominal speed and
+    mass), ``scheduled`` (derived at the measured speed, per 2% speed cell).
+``discretization``
+    How the observer's nominal model and Q filter are discretised: ``zoh`` (the
+    paper's), ``tustin``, ``backward`` or ``al-alaoui``; the observer filters
+    (Q, Q/G_n; Q_c, G_n Q_c) are formed from them, as the paper does with ZOH.
+    A filter with direct feed-through closes an algebraic loop, solved exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from agent.discretize import (
+    DISCRETIZATIONS,
+    Q_CDOB_DEN_S,
+    Q_DOB_DEN_S,
+    DiscreteTF,
+    derived_gn_s,
+    discretize_tf,
+    published_gn_z,
+)
+from agent.errors import InputError
+from agent.filters import DigitalFilter
+from agent.params import MPS_PER_KMH
+from agent.plants import SpeedCells
+
+__all__ = ["PD_FORMS", "NOMINAL_MODELS", "PAPER_KP", "PAPER_KD", "PDGains", "PD", "PDDOB", "PDCDOB",
+           "FilterSchedule", "nominal_model_z"]
+
+PD_FORMS = ("backward", "backward-ts")
+NOMINAL_MODELS = ("published", "params", "scheduled")
+PAPER_KP = 0.2
+PAPER_KD = 0.07
+SCHEDULE_RATIO = 0.02  # width of a speed cell of a scheduled nominal model
+SCHEDULE_MIN_MPS = 5.0
+
+
+@dataclass(frozen=True)
+class PDGains:
+    """Digital PD gains (paper Section V: (kd, kp) = (0.07, 0.2))."""
+
+    kp: float = PAPER_KP  # proportional gain [rad/m]
+    kd: float = PAPER_KD  # derivative gain [rad/m] (backward) or [rad s/m] (backward-ts)
+    form: str = "backward"  # "backward": kp + kd (1 - z^-1); "backward-ts": kp + kd (1 - z^-1) / Ts
+
+    def __post_init__(self) -> None:
+        if self.form not in PD_FORMS:
+            raise InputError(f"pd_form: unknown form {self.form!r} (allowed: {', '.join(PD_FORMS)})")
+        for name in ("kp", "kd"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+                raise InputError(f"{name}: must be a number (got {value!r})")
+
+    def derivative_gain(self, dt: float) -> float:
+        """kd' of C(z) = kp + kd' (1 - z^-1)."""
+        return self.kd / dt if self.form == "backward-ts" else self.kd
+
+    def transfer_function(self, dt: float) -> DiscreteTF:
+        """C(z) in descending powers of z: ((kp + kd') z - kd') / z."""
+        kd_eff = self.derivative_gain(dt)
+        return DiscreteTF.from_coefficients((self.kp + kd_eff, -kd_eff), (1.0, 0.0), dt)
+
+
+class FilterSchedule:
+    """One filter's coefficients per speed cell (gain scheduling), built when a cell is first visited."""
+
+    def __init__(self, cells: SpeedCells, digital_filter: DigitalFilter) -> None:
+        self.cells = cells
+        self.filter = digital_filter
+        self.cell = cells.index(cells.set_speed_mps)
+
+    def apply(self, speed_mps: float) -> bool:
+        """Switch to the cell of ``speed_mps``; True if the cell changed."""
+        cell = self.cells.index(speed_mps)
+        if cell == self.cell:
+            return False
+        self.filter.retune(self.cells.get(cell))
+        self.cell = cell
+        return True
+
+
+def _check_choice(name: str, value, allowed) -> str:
+    if value not in allowed:
+        raise InputError(f"{name}: unknown value {value!r} (allowed: {', '.join(allowed)})")
+    return value
+
+
+def nominal_model_z(context, nominal_model: str, discretization: str, speed_mps: float | None = None) -> DiscreteTF:
+    """The observers' G_n(z): ``published``, ``params`` or ``scheduled`` (at ``speed_mps``), discretised."""
+    dt = context.sample_time_s
+    if nominal_model == "published":
+        return published_gn_z(dt, discretization)
+    vehicle = context.vehicle
+    speed = speed_mps if nominal_model == "scheduled" else vehicle.nominal_speed_kmh * MPS_PER_KMH
+    num_s, den_s = derived_gn_s(vehicle, speed, vehicle.nominal_mass_kg)
+    return discretize_tf(num_s, den_s, dt, discretization)
+
+
+class PD:
+    """The paper's digital PD, C(z) = kp + kd (1 - z^-1) [/ Ts], acting on e = r - y (Section V)."""
+
+    def __init__(self, context, kp: float = PAPER_KP, kd: float = PAPER_KD, pd_form: str = "backward") -> None:
+        self.gains = PDGains(kp, kd, pd_form)
+        self.dt = context.sample_time_s
+        self._kp = float(kp)
+        self._kd = float(self.gains.derivative_gain(self.dt))
+        self._last_error = 0.0
+
+    def transfer_function(self) -> DiscreteTF:
+        """C(z)."""
+        return self.gains.transfer_function(self.dt)
+
+    def reset(self) -> None:
+        """Forget the past error."""
+        self._last_error = 0.0
+
+    def control(self, error_m: float) -> float:
+        """One PD step on the error e = r - y [m]; returns the command [rad]."""
+        out = self._kp * error_m + self._kd * (error_m - self._last_error)
+        self._last_error = error_m
+        return out
+
+    def step(self, m) -> float:
+        """Steering command [rad]."""
+        return self.control(m.lateral_reference_m - m.lateral_deviation_m)
+
+
+class _Observer:
+    """Shared parts of the DOB and the CDOB: the PD, the nominal model and its speed schedule."""
+
+    q_den_s: tuple = ()
+
+    def __init__(self, context, kp, kd, pd_form, nominal_model, discretization, nominal, q_filter) -> None:
+        self.pd = PD(context, kp, kd, pd_form)
+        self.context = context
+        self.nominal_model = _check_choice("nominal_model", nominal_model, NOMINAL_MODELS)
+        self.discretization = _check_choice("discretization", discretization, DISCRETIZATIONS)
+        dt = context.sample_time_s
+        self.q_filter = q_filter if q_filter is not None else discretize_tf((1.0,), self.q_den_s, dt, discretization)
+        self._set_speed = context.nominal_speed_mps
+        self.nominal = nominal if nominal is not None else self._nominal(self._set_speed)
+        self.estimate = 0.0
+        self._schedules: tuple = ()
+
+    def _nominal(self, speed_mps: float) -> DiscreteTF:
+        return nominal_model_z(self.context, self.nominal_model, self.discretization, speed_mps)
+
+    def _schedule(self, digital_filter: DigitalFilter, combine) -> None:
+        """With ``nominal_model = scheduled``: ``digital_filter`` follows the speed, ``combine(G_n) -> TF``."""
+        if self.nominal_model != "scheduled":
+            return
+        cells = SpeedCells(lambda v: combine(self._nominal(v)), self._set_speed, SCHEDULE_RATIO, SCHEDULE_MIN_MPS)
+        self._schedules = (FilterSchedule(cells, digital_filter),)
+
+    def schedule_speed(self, speed_mps: float) -> None:
+        """Hook: a scheduled nominal model switches to the speed cell of ``speed_mps``."""
+        for schedule in self._schedules:
+            schedule.apply(speed_mps)
+
+
+class PDDOB(_Observer):
+    """PD with disturbance observer, paper eq. (11) / Figure 4.
+
+    ``u = u1 - (Q / G_n) y + Q u`` with ``u1 = C (r - y)``.  ``estimate`` is the
+    equivalent input disturbance ``d^ = (Q / G_n) y - Q u`` [rad].  Q is eq. (22),
+    ZOH-discretised by default (eq. 24 corrected).
+
+    ``nominal`` and ``q_filter`` (Python API only) replace G_n(z) and Q(z).
+    """
+
+    q_den_s = Q_DOB_DEN_S
+
+    def __init__(self, context, kp: float = PAPER_KP, kd: float = PAPER_KD, pd_form: str = "backward",
+                 nominal_model: str = "published", discretization: str = "zoh", *,
+                 nominal: DiscreteTF | None = None, q_filter: DiscreteTF | None = None) -> None:
+        super().__init__(context, kp, kd, pd_form, nominal_model, discretization, nominal, q_filter)
+        self._q_over_gn = DigitalFilter(self.q_filter / self.nominal)
+        self._q_u = DigitalFilter(self.q_filter)
+        self._q0 = self.q_filter.num[0]  # direct feed-through of Q (0 for ZOH): an algebraic loop in Q u
+        if abs(1.0 - self._q0) < 1e-12:
+            raise InputError("discretization: Q(z) has unit feed-through; the DOB loop u = u1 - d^ + Q u is singular")
+        q_filter = self.q_filter
+        self._schedule(self._q_over_gn, lambda gn: q_filter / gn)
+
+    def reset(self) -> None:
+        """Back to rest."""
+        self.pd.reset()
+        self._q_over_gn.reset()
+        self._q_u.reset()
+        self.estimate = 0.0
+
+    def step(self, m) -> float:
+        """Steering command [rad]."""
+        y = m.lateral_deviation_m
+        u1 = self.pd.control(m.lateral_reference_m - y)
+        qy = self._q_over_gn.step(y)
+        # u = u1 - qy + (q0 u + state) -> u (1 - q0) = u1 - qy + state
+        u = (u1 - qy + self._q_u.output()) / (1.0 - self._q0) if self._q0 else u1 - qy + self._q_u.output()
+        qu = self._q_u.step(u)
+        self.estimate = qy - qu
+        return u
+
+
+class PDCDOB(_Observer):
+    """PD with communication disturbance observer, paper eq. (15)-(18) / Figure 7.
+
+    ``d^ = Q (u - G_n^-1 y)`` and the feedback signal is ``y_fb = y + G_n d^``,
+    realised as ``y_fb = (1 - Q) y + Q G_n u``; ``u = C (r - y_fb)``.  ``u`` is the
+    command *before* the delay line, as in Figure 7.  ``estimate`` is the
+    correction ``G_n d^ = y_fb - y`` [m].  Q is eq. (25) (50 rad/s).
+    """
+
+    q_den_s = Q_CDOB_DEN_S
+
+    def __init__(self, context, kp: float = PAPER_KP, kd: float = PAPER_KD, pd_form: str = "backward",
+                 nominal_model: str = "published", discretization: str = "zoh", *,
+                 nominal: DiscreteTF | None = None, q_filter: DiscreteTF | None = None) -> None:
+        super().__init__(context, kp, kd, pd_form, nominal_model, discretization, nominal, q_filter)
+        q_gn = self.q_filter * self.nominal
+        self._q_y = DigitalFilter(self.q_filter)
+        self._q_gn_u = DigitalFilter(q_gn)
+        self._g0 = q_gn.num[0]  # feed-through of Q G_n (0 for ZOH)
+        self._c0 = self.pd._kp + self.pd._kd
+        if abs(1.0 + self._c0 * self._g0) < 1e-12:
+            raise InputError("discretization: 1 + C(inf) Q G_n(inf) = 0; the CDOB loop is singular")
+        q_filter = self.q_filter
+        self._schedule(self._q_gn_u, lambda gn: q_filter * gn)
+
+    def reset(self) -> None:
+        """Back to rest."""
+        self.pd.reset()
+        self._q_y.reset()
+        self._q_gn_u.reset()
+        self.estimate = 0.0
+
+    def step(self, m) -> float:
+        """Steering command [rad] for the measured (delayed) deviation."""
+        y = m.lateral_deviation_m
+        # y_fb = y - Q y + Q G_n u, with Q G_n u = g0 u + state
+        partial = self._q_gn_u.output() - self._q_y.step(y)
+        error_known = m.lateral_reference_m - y - partial
+        if self._g0:
+            pd = self.pd
+            u = (self._c0 * error_known - pd._kd * pd._last_error) / (1.0 + self._c0 * self._g0)
+            correction = partial + self._g0 * u
+            pd._last_error = error_known - self._g0 * u
+        else:
+            correction = partial
+            u = self.pd.control(error_known)
+        self._q_gn_u.step(u)
+        self.estimate = correction
+        return u

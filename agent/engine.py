@@ -1,0 +1,493 @@
+"""The one closed loop, for every host: measure -> control -> integrate -> move -> step -> record.
+
+Every sample k:
+
+1. measure   -- the host gives the ego's arc length s, lateral offset e, heading
+   error dpsi and y = e + l_s sin(dpsi) (eq. 1), and the crosswind where the car
+   is.  Without a world (:class:`NoHost`) it reads the linear plant's path-frame
+   state, or projects a global plant's pose on the road; the SUMO host
+   (:class:`agent.sumo_host.SumoHost`) projects the pose SUMO reports on the lane.
+2. control   -- the measurement passes the sensor's CAN delay, the controller
+   returns a steering command, which passes the actuator's CAN delay.
+3. integrate -- the plant advances one sample at the host's speed (constant, or
+   the ACC's in traffic).
+4. move, 5. step -- the host places the ego where the plant is and advances its world.
+6. record    -- plain preallocated lists; a live sink sees them in blocks.
+
+A host is any object with this protocol (both shipped hosts are)::
+
+    host.name                          # "none", "sumo"
+    host.placement() -> (track, origin_m)  # where path-frame states live in the world
+    host.open(plant)                   # start the world, insert the ego where the plant is
+    host.measure(plant) -> (s, e, dpsi, y, wind_n, pose or None)
+    host.event                         # None, or why the run must end now ("left the road at ...")
+    host.next_speed(speed_mps) -> float
+    host.move(plant); host.step()
+    host.close(); host.summary() -> dict; host.traffic_snapshot() -> list
+
+The run's outcome is a result, never an exception: ``ok``, ``unstable`` (|y|
+beyond the limit or not finite), ``left the road``, ``interrupted`` (Ctrl-C,
+SIGTERM) or ``controller error`` (the controller raised or returned something
+that is not a finite number), each with its event text and time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.controllers.contract import ControllerContext, Measurement
+from agent.model import steady_cornering
+from agent.plants import PathFramePlant
+from agent.road import LeadInRoad, ZonesAlongRoad
+
+__all__ = ["Case", "Trace", "Outcome", "NoHost", "Sinks", "run", "WARMUP_S", "STATUSES"]
+
+WARMUP_S = 60.0  # constant-curvature warm-up of a steady-state start [s]
+WARMUP_SETTLED_M = 1e-5  # change of the 1 s mean of y between the last two seconds that counts as settled [m]
+STATUSES = ("ok", "unstable", "left the road", "interrupted", "controller error")
+_FINITE = 1e300
+
+
+@dataclass
+class Case:
+    """Everything one run needs, assembled before the loop (``scenarios.api.build_case`` does it from a scenario).
+
+    Attributes
+    ----------
+    controller : object
+        A controller of the contract (:mod:`agent.controllers.contract`).
+    controller_label : str
+        Its name in tables and recordings.
+    context : ControllerContext
+        What the controller was built with (its ``road`` includes the lead-in arc of a steady start).
+    road : Road
+        The real road.
+    plant : PathFramePlant or GlobalSingleTrack
+    host : NoHost or SumoHost
+    steps : int
+        Recorded samples.
+    actuator_delay, sensor_delay : DelayLine or VariableDelayLine
+        CAN delays [samples].
+    divergence_limit_m : float
+        |y| beyond this ends the run as unstable [m].
+    start : str
+        ``rest`` (zero state at s = 0) or ``steady-state`` (steady cornering, warmed up).
+    lead_in_steps : int
+        Steady start with a world: samples driven in the world before t = 0 (not recorded).
+    warmup_plant : PathFramePlant or None
+        The path-frame model the steady start warms up on (on the lead-in arc).
+    reference_m : sequence of float or None
+        Lateral reference per recorded sample [m] (None: 0, follow the road).
+    sink : object or None
+        A live recorder: ``sink.samples(trace, start, stop)`` every ``sink.block`` samples, ``sink.finish(trace)``.
+    realtime_factor : float or None
+        Pace the recorded samples to the wall clock (1.0: real time).
+    traffic_every : int
+        Record the other vehicles every this many samples (0: never).
+    """
+
+    controller: object
+    controller_label: str
+    context: ControllerContext
+    road: object
+    plant: object
+    host: object
+    steps: int
+    actuator_delay: object
+    sensor_delay: object
+    divergence_limit_m: float = 10.0
+    start: str = "rest"
+    lead_in_steps: int = 0
+    warmup_plant: object = None
+    reference_m: object = None
+    sink: object = None
+    realtime_factor: float | None = None
+    traffic_every: int = 0
+
+    @property
+    def dt(self) -> float:
+        return self.context.sample_time_s
+
+    @property
+    def speed_mps(self) -> float:
+        return self.context.nominal_speed_mps
+
+
+@dataclass
+class Outcome:
+    """How a run ended."""
+
+    status: str = "ok"  # one of STATUSES
+    event: str | None = None  # the sentence for humans ("unstable at t = 3.14 s")
+    at_s: float | None = None  # when it ended early [s] (negative: in the lead-in)
+    details: str | None = None  # the traceback of a controller that raised
+    note: str | None = None  # a remark that is not a failure ("the route ended at t = ...")
+
+    @property
+    def stable(self) -> bool | None:
+        """True when the run went to its end, False when it diverged or left the road, None when
+        it was interrupted or the controller failed (nothing is known about stability then)."""
+        if self.status == "ok":
+            return True
+        if self.status in ("unstable", "left the road"):
+            return False
+        return None
+
+
+class Trace:
+    """The recorded samples of one run (preallocated lists while running, numpy arrays after)."""
+
+    CHANNELS = ("lateral_deviation_m", "lateral_offset_m", "heading_error_rad", "arc_length_m", "steering_rad",
+                "command_rad", "observer_estimate", "delay_estimate_s", "speed_mps", "wind_force_n",
+                "yaw_rate_rps")
+
+    def __init__(self, steps: int, dt: float, world_pose: bool) -> None:
+        self.dt = dt
+        self.planned = steps
+        self.n = 0
+        for name in self.CHANNELS:
+            setattr(self, name, [0.0] * steps)
+        self.pose_x = [0.0] * steps if world_pose else None
+        self.pose_y = [0.0] * steps if world_pose else None
+        self.pose_heading = [0.0] * steps if world_pose else None
+        self.traffic: list = []
+        self.curvature_1pm = None
+        self.extra: dict = {}
+
+    @property
+    def steps(self) -> int:
+        """Samples actually simulated."""
+        return self.n
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return np.arange(self.n) * self.dt
+
+    def finish(self, road) -> None:
+        """Trim to the simulated samples and turn the lists into arrays."""
+        n = self.n
+        for name in self.CHANNELS:
+            setattr(self, name, np.asarray(getattr(self, name)[:n], dtype=float))
+        if self.pose_x is not None:
+            self.pose_x = np.asarray(self.pose_x[:n])
+            self.pose_y = np.asarray(self.pose_y[:n])
+            self.pose_heading = np.asarray(self.pose_heading[:n])
+        self.curvature_1pm = np.asarray(road.curvature_at(self.arc_length_m), dtype=float) if n else np.zeros(0)
+
+    def world_pose(self, road) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """CG position and heading per sample: logged when the host has a world, else from (s, e, dpsi) on the road."""
+        if self.pose_x is not None:
+            return self.pose_x, self.pose_y, self.pose_heading
+        s = self.arc_length_m
+        e = self.lateral_offset_m
+        px, py = road.point_at(s)
+        tangent = road.heading_at(s)
+        return px - np.sin(tangent) * e, py + np.cos(tangent) * e, tangent + self.heading_error_rad
+
+
+class NoHost:
+    """The run without a world: the road itself is the host.
+
+    The measurement comes from the linear plant's path-frame state (exact), or
+    from projecting a global plant's pose on the road; the crosswind acts by arc
+    length; the speed is constant.
+    """
+
+    name = "none"
+
+    def __init__(self, road, zones=(), preview_distance_m: float = 0.0) -> None:
+        self.road = road
+        self._zones = ZonesAlongRoad(zones, road)
+        self._preview_m = float(preview_distance_m)
+        self._track = None
+        self.event = None
+
+    def placement(self):
+        return self.road.track(), 0.0
+
+    def open(self, plant) -> None:
+        self._track = self.road.track()
+        self._path_frame = isinstance(plant, PathFramePlant)
+        self._end_m = math.inf if self.road.closed else float(self.road.length_m)
+        self.event = None
+
+    def measure(self, plant, time_s: float):
+        if self._path_frame:
+            s, e, dpsi, y = plant.path_state()
+            pose = None
+        else:
+            x, yy, heading = plant.pose()
+            s, e, tangent = self._track.project(x, yy)
+            dpsi = math.atan2(math.sin(heading - tangent), math.cos(heading - tangent))
+            y = e + self._preview_m * math.sin(dpsi)
+            pose = (x, yy, heading)
+        if s >= self._end_m:
+            self.event = Outcome("ok", None, time_s, note=f"the road ended at t = {time_s:.2f} s (s = {self._end_m:.1f} m)")
+        return s, e, dpsi, y, self._zones.force_at(s), pose
+
+    def next_speed(self, speed_mps: float) -> float:
+        return speed_mps
+
+    def move(self, plant) -> None:
+        pass
+
+    def step(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def summary(self) -> dict:
+        return {}
+
+    def traffic_snapshot(self) -> list:
+        return []
+
+
+def _warm_start(case: Case, s_start: float) -> tuple[tuple, str]:
+    """Warm the loop up on a constant-curvature arc ending at ``s_start``; the path-frame state to start from.
+
+    The car starts in steady cornering for the curvature at ``s_start`` (on the
+    path), the actuator delay line full of the steady steering angle; the whole
+    loop then drives the arc for ``WARMUP_S`` so controller and observer states
+    settle.  If the warm-up diverges (an unstable loop, a drifting observer) it
+    is discarded and the run starts from the open-loop steady state instead.
+    """
+    plant = case.warmup_plant
+    dt = case.dt
+    speed = case.speed_mps
+    params = case.context.vehicle
+    rho0 = float(case.road.curvature_at(float(s_start)))
+    state, steering = steady_cornering(params, speed, plant.virtual_mass_kg, rho0)
+    steps = int(round(WARMUP_S / dt))
+    s_begin = s_start - steps * speed * dt
+    controller = case.controller
+    actuator, sensor = case.actuator_delay, case.sensor_delay
+    dpsi0 = float(state[2])
+    e0 = -params.preview_distance_m * math.sin(dpsi0)
+
+    def fresh():
+        hook = getattr(controller, "warm_start", None)
+        if hook is not None:
+            hook(steering, rho0)
+        else:
+            controller.reset()
+        actuator.reset(steering)
+        n = getattr(sensor, "steps", 0)
+        if n:
+            sensor.fill([Measurement(-(WARMUP_S + (n - i) * dt), 0.0, e0, dpsi0, s_begin - speed * dt * (n - i), speed)
+                         for i in range(n)])
+
+    fresh()
+    plant.road = LeadInRoad(case.road, s_start, rho0)
+    plant.start_at(state, s_begin)
+    warm = Case(controller, case.controller_label, case.context, plant.road, plant, NoHost(plant.road),
+                steps, actuator, sensor, case.divergence_limit_m)
+    warm.host.open(plant)
+    trace, outcome = _loop(warm, steps, 0, time_offset_s=-WARMUP_S - case.lead_in_steps * dt)
+    if outcome.status == "ok":
+        second = int(round(1.0 / dt))
+        y = trace.lateral_deviation_m
+        settled = abs(np.mean(y[-second:]) - np.mean(y[-2 * second:-second])) < WARMUP_SETTLED_M
+        start = tuple(plant.state), ("steady state (settled)" if settled
+                                     else f"after a {WARMUP_S:g} s warm-up (still settling)")
+    elif outcome.status == "interrupted":
+        raise KeyboardInterrupt
+    else:
+        fresh()
+        reason = outcome.event or outcome.status
+        start = tuple(state), f"open-loop steady state (the warm-up ended: {reason})"
+    if hasattr(actuator, "rewind"):
+        actuator.rewind()
+    return start
+
+
+def run(case: Case) -> tuple[Trace, Outcome, str]:
+    """Run a case: (trace of the recorded samples, outcome, how it started).
+
+    The controller, plant, host and delay lines are used as they are; a rest
+    start resets the controller, a steady-state start warms the loop up first.
+    """
+    dt = case.dt
+    lead = case.lead_in_steps
+    s_start = -lead * dt * case.speed_mps
+    if case.start == "steady-state":
+        path_state, start_note = _warm_start(case, s_start)
+        if lead:
+            start_note += f", then {lead * dt:g} s in the world before t = 0"
+    else:
+        case.controller.reset()
+        if getattr(case.sensor_delay, "steps", 0):  # before t = 0 the sensor reported the car at rest at the start
+            case.sensor_delay.reset(Measurement(0.0, 0.0, 0.0, 0.0, 0.0, case.speed_mps))
+        path_state, start_note = (0.0, 0.0, 0.0, 0.0), "rest"
+    track, origin = case.host.placement()
+    case.plant.start_at(path_state, s_start, track, origin)
+    if case.sink is not None:
+        case.sink.start(case)
+    case.host.open(case.plant)
+    try:
+        trace, outcome = _loop(case, case.steps, lead)
+    finally:
+        case.host.close()
+    trace.finish(case.road)
+    return trace, outcome, start_note
+
+
+class Sinks:
+    """Several live sinks as one: each is fed when its own ``block`` of samples is full."""
+
+    def __init__(self, sinks) -> None:
+        self.sinks = [s for s in sinks if s is not None]
+        self.block = min((int(s.block) for s in self.sinks), default=0)
+        self._sent = [0] * len(self.sinks)
+
+    def start(self, case) -> None:
+        for sink in self.sinks:
+            sink.start(case)
+        self.block = min((int(s.block) for s in self.sinks), default=0)
+        self._sent = [0] * len(self.sinks)
+
+    def samples(self, trace, start: int, stop: int) -> None:
+        for i, sink in enumerate(self.sinks):
+            if stop - self._sent[i] >= sink.block:
+                sink.samples(trace, self._sent[i], stop)
+                self._sent[i] = stop
+
+    def flush(self, trace) -> None:
+        for i, sink in enumerate(self.sinks):
+            if trace.n > self._sent[i]:
+                sink.samples(trace, self._sent[i], trace.n)
+                self._sent[i] = trace.n
+
+    def finish(self) -> None:
+        for sink in self.sinks:
+            if hasattr(sink, "finish"):
+                sink.finish()
+
+
+def _controller_name(controller) -> str:
+    return type(controller).__name__
+
+
+def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tuple[Trace, Outcome]:
+    """The loop itself: ``lead`` unrecorded samples (k < 0), then ``steps`` recorded ones."""
+    dt = case.dt
+    host, plant, controller = case.host, case.plant, case.controller
+    measure, host_move, host_step, next_speed = host.measure, host.move, host.step, host.next_speed
+    plant_step = plant.step
+    ctrl_step = controller.step
+    schedule = getattr(controller, "schedule_speed", None)
+    has_estimate = hasattr(controller, "estimate")
+    has_delay = hasattr(controller, "delay_estimate_s")
+    act_step = case.actuator_delay.step
+    sensor = case.sensor_delay
+    sen_step = sensor.step if getattr(sensor, "steps", 0) else None
+    limit = float(case.divergence_limit_m)
+    reference = case.reference_m
+    world = not isinstance(host, NoHost) or not isinstance(plant, PathFramePlant)
+    trace = Trace(steps, dt, world)
+    y_log, e_log, dpsi_log, s_log = (trace.lateral_deviation_m, trace.lateral_offset_m, trace.heading_error_rad,
+                                     trace.arc_length_m)
+    u_log, cmd_log, est_log, dly_log = trace.steering_rad, trace.command_rad, trace.observer_estimate, trace.delay_estimate_s
+    v_log, w_log, r_log = trace.speed_mps, trace.wind_force_n, trace.yaw_rate_rps
+    px_log, py_log, ph_log = trace.pose_x, trace.pose_y, trace.pose_heading
+    sink = case.sink
+    block = int(getattr(sink, "block", 0)) if sink is not None else 0
+    flushed = 0
+    traffic_every = case.traffic_every
+    pace = case.realtime_factor
+    outcome = Outcome()
+    speed = case.speed_mps
+    scheduled_speed = speed
+    k = -lead
+    wall0 = pace_origin = time.perf_counter()
+    try:
+        for k in range(-lead, steps):
+            t = k * dt
+            s, e, dpsi, y, wind, pose = measure(plant, t)
+            if not (-limit <= y <= limit):
+                outcome = Outcome("unstable", (f"diverged in the lead-in at t = {t:.2f} s" if k < 0
+                                               else f"unstable at t = {t:.2f} s"), t)
+                break
+            if host.event is not None:  # left the road, or the route ended (a result with a note)
+                outcome = host.event
+                break
+            ref = reference[k] if reference is not None and k >= 0 else 0.0
+            m = Measurement(t + time_offset_s, y, e, dpsi, s, speed, ref)
+            if sen_step is not None:
+                m = sen_step(m)
+            if schedule is not None and speed != scheduled_speed:
+                schedule(speed)
+                scheduled_speed = speed
+            try:
+                command = ctrl_step(m)
+            except Exception as exc:  # the controller is the user's code: its failure ends the run, as a result
+                outcome = Outcome("controller error", f"controller {_controller_name(controller)} raised at "
+                                  f"t = {t:.2f} s: {type(exc).__name__}: {exc}", t, traceback.format_exc())
+                break
+            if type(command) is not float:
+                if isinstance(command, bool) or not isinstance(command, (int, float, np.floating, np.integer)):
+                    outcome = Outcome("controller error", f"controller {_controller_name(controller)} returned "
+                                      f"{type(command).__name__} {command!r:.40} at t = {t:.2f} s, not a number", t)
+                    break
+                command = float(command)
+            if not (-_FINITE < command < _FINITE):
+                outcome = Outcome("controller error", f"controller {_controller_name(controller)} returned a "
+                                  f"non-finite steering command ({command}) at t = {t:.2f} s", t)
+                break
+            steering = act_step(command)
+            speed_next = next_speed(speed)
+            plant_step(steering, wind, speed if speed > 0.1 else 0.1, speed_next)
+            host_move(plant)
+            host_step()
+            if k >= 0:
+                y_log[k] = y
+                e_log[k] = e
+                dpsi_log[k] = dpsi
+                s_log[k] = s
+                u_log[k] = steering
+                cmd_log[k] = command
+                v_log[k] = speed
+                w_log[k] = wind
+                r_log[k] = plant.yaw_rate_rps
+                if has_estimate:
+                    est_log[k] = controller.estimate
+                if has_delay:
+                    dly_log[k] = controller.delay_estimate_s
+                if pose is not None and px_log is not None:
+                    px_log[k], py_log[k], ph_log[k] = pose
+                if traffic_every and k % traffic_every == 0:
+                    trace.traffic.append((k, host.traffic_snapshot()))
+                if block and k + 1 - flushed >= block:
+                    trace.n = k + 1
+                    sink.samples(trace, flushed, k + 1)
+                    flushed = k + 1
+                if pace:
+                    ahead = (k + 1) * dt / pace - (time.perf_counter() - pace_origin)
+                    if ahead > 0.002:
+                        time.sleep(ahead)
+            elif k == -1:
+                pace_origin = time.perf_counter()  # pacing starts at t = 0, after the lead-in
+            speed = speed_next
+        else:
+            k = steps
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was simulated
+        t = max(k, 0) * dt
+        outcome = Outcome("interrupted", f"interrupted at t = {t:.2f} s", t)
+    trace.n = max(k, 0)  # samples 0 .. k-1 were recorded (k = steps when the run went to its end)
+    trace.extra["loop_wall_s"] = time.perf_counter() - wall0
+    trace.extra["has_estimate"] = has_estimate
+    trace.extra["has_delay_estimate"] = has_delay
+    if sink is not None and block:
+        if hasattr(sink, "flush"):
+            sink.flush(trace)
+        elif trace.n > flushed:
+            sink.samples(trace, flushed, trace.n)
+    if sink is not None and hasattr(sink, "finish"):
+        sink.finish()
+    return trace, outcome

@@ -1,0 +1,67 @@
+"""The project's exceptions, in one module.
+
+Every error that means *bad input* derives from :class:`DobdriveError`; its
+message is one line that names the field and, where there is one, the allowed
+range.  The command line turns exactly these into ``dobdrive: error: ...`` and
+exit status 2.  Anything else (a ``ValueError`` from a bug, say) is not taken
+for bad input: it surfaces with its traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "DobdriveError",
+    "InputError",
+    "ScenarioError",
+    "ParamsError",
+    "ControllerSpecError",
+    "ControllerBuildError",
+    "DesignError",
+    "NetworkError",
+    "SumoError",
+    "RecordingError",
+]
+
+
+class DobdriveError(Exception):
+    """Bad input: a one-line message naming the field (exit status 2 on the command line)."""
+
+
+class InputError(DobdriveError):
+    """A value out of its documented range (a model, filter or path argument)."""
+
+
+class ScenarioError(InputError):
+    """Invalid scenario content or override."""
+
+
+class ParamsError(InputError):
+    """An invalid vehicle parameter set (a missing, negative or unknown field)."""
+
+
+class ControllerSpecError(InputError):
+    """A controller that cannot be found, imported or given its options."""
+
+
+class ControllerBuildError(DobdriveError):
+    """A user controller raised while it was imported or built; ``details`` holds its traceback."""
+
+    def __init__(self, message: str, details: str = "") -> None:
+        super().__init__(message)
+        self.details = details
+
+
+class DesignError(InputError):
+    """Bad input to the parameter-space design."""
+
+
+class NetworkError(DobdriveError):
+    """A SUMO network that cannot be built, read or used (missing netconvert, stale or broken files)."""
+
+
+class SumoError(DobdriveError):
+    """SUMO refused something (a route, a lane, a start)."""
+
+
+class RecordingError(DobdriveError):
+    """A file that is not a readable rerun recording, or a viewer that cannot be shown."""

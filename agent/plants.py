@@ -1,0 +1,252 @@
+"""The lateral plants: one protocol, two models, discrete matrices per speed cell.
+
+Protocol (what the engine uses)::
+
+    plant.start_at(path_state, arc_length_m, track, origin_m)   # place it (path-frame state at arc length s)
+    plant.step(steering_rad, wind_force_n, speed_mps, next_speed_mps)
+    plant.pose() -> (x_cg, y_cg, heading)                      # world pose (for a host that has a world)
+    plant.yaw_rate_rps
+
+:class:`PathFramePlant`
+    The linear path-frame model of eq. (2): state [beta, r, dpsi, y], the road's
+    curvature as input (read at the plant's own arc length), exact ZOH with
+    steering, curvature and wind held over each step.  ``path_state()`` is the
+    measurement without a world.
+:class:`GlobalSingleTrack`
+    The nonlinear single-track car in global coordinates (CG position, heading,
+    side-slip, yaw rate), linear tyres from the same parameter set: the
+    (beta, r, psi) part is ZOH-exact per speed cell, the position is integrated
+    with the mid-point course angle (:func:`agent.model.single_track_derivative`
+    is the same physics as a pure function).
+
+Speed cells are computed when first visited (:class:`SpeedCells`), so a run at
+constant speed computes one matrix exponential and a run in traffic only the
+cells it visits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agent.discretize import zoh_state_space
+from agent.model import path_frame_matrices
+from agent.params import VehicleParams
+
+__all__ = ["SpeedCells", "PathFramePlant", "GlobalSingleTrack", "MIN_SCHEDULED_SPEED_MPS"]
+
+MIN_SCHEDULED_SPEED_MPS = 2.0
+
+
+class SpeedCells:
+    """Speeds ``v_set * (1 - k * ratio)`` (exact at the set speed), a value per cell built when first visited.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(speed_mps)`` -> the cell's value (matrices, filter coefficients).
+    set_speed_mps : float
+        Cell 0 [m/s]; faster speeds use cell 0.
+    ratio : float
+        Relative width of a cell.
+    min_mps : float
+        The slowest cell's speed [m/s]; slower speeds use it.
+    """
+
+    __slots__ = ("_build", "set_speed_mps", "ratio", "last", "_cells", "_cache")
+
+    def __init__(self, build, set_speed_mps: float, ratio: float = 0.005, min_mps: float = MIN_SCHEDULED_SPEED_MPS):
+        self._build = build
+        self.set_speed_mps = float(set_speed_mps)
+        self.ratio = float(ratio)
+        self.last = max(0, int(math.floor((1.0 - min(min_mps, set_speed_mps) / set_speed_mps) / ratio)))
+        self._cache: dict[int, object] = {}
+
+    def index(self, speed_mps: float) -> int:
+        """Cell of the nearest grid speed."""
+        k = int(round((1.0 - speed_mps / self.set_speed_mps) / self.ratio))
+        return 0 if k < 0 else self.last if k > self.last else k
+
+    def speed_of(self, cell: int) -> float:
+        """Grid speed of a cell [m/s]."""
+        return self.set_speed_mps * (1.0 - cell * self.ratio)
+
+    def get(self, cell: int):
+        """The value of a cell (built now if it was never visited)."""
+        value = self._cache.get(cell)
+        if value is None:
+            value = self._cache[cell] = self._build(self.speed_of(cell))
+        return value
+
+    def __call__(self, speed_mps: float):
+        return self.get(self.index(speed_mps))
+
+    @property
+    def visited(self) -> int:
+        """Number of cells built so far."""
+        return len(self._cache)
+
+
+def _rows(ad: np.ndarray, bd: np.ndarray) -> tuple:
+    return tuple(tuple(float(v) for v in row) for row in np.hstack([ad, bd]))
+
+
+class PathFramePlant:
+    """The linear path-frame plant of eq. (2): state [beta, r, dpsi, y], inputs [delta_f, rho_ref, F_wind].
+
+    Parameters
+    ----------
+    params : VehicleParams
+    virtual_mass_kg : float
+        m~ = m / mu [kg].
+    dt : float
+        Sample time [s].
+    road : Road
+        Supplies the curvature input at the plant's arc length.
+    set_speed_mps : float
+        Cell 0 of the speed schedule (the run's set speed) [m/s].
+    wind_arm_m, friction : float
+        l_wind [m] and mu (eq. 2).
+    """
+
+    def __init__(self, params: VehicleParams, virtual_mass_kg: float, dt: float, road, set_speed_mps: float,
+                 wind_arm_m: float = 0.0, friction: float = 1.0) -> None:
+        self.params = params
+        self.virtual_mass_kg = float(virtual_mass_kg)
+        self.wind_arm_m = float(wind_arm_m)
+        self.friction = float(friction)
+        self.dt = float(dt)
+        self.road = road
+        self.preview_m = params.preview_distance_m
+
+        def build(speed_mps: float) -> tuple:
+            a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg, wind_arm_m, friction)
+            return _rows(*zoh_state_space(a_matrix, b_matrix, self.dt))
+
+        self.cells = SpeedCells(build, set_speed_mps)
+        self.state = [0.0, 0.0, 0.0, 0.0]
+        self.arc_length_m = 0.0
+        self._arc_carry = 0.0
+        self._speed = None  # the speed whose cell ``_flat`` holds
+        self._flat = ()
+        self._track = None
+        self._origin_m = 0.0
+
+    def matrices(self, speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Ad, Bd) of the speed cell of ``speed_mps`` (for analysis and the batched sweep path)."""
+        rows = np.asarray(self.cells(speed_mps))
+        return rows[:, :4], rows[:, 4:]
+
+    def start_at(self, path_state, arc_length_m: float, track=None, origin_m: float = 0.0) -> None:
+        """Start from a path-frame state at arc length s; ``track`` (+ ``origin_m``) places it in a world."""
+        self.state = [float(v) for v in path_state]
+        self.arc_length_m = float(arc_length_m)
+        self._arc_carry = 0.0
+        self._track = track
+        self._origin_m = float(origin_m)
+
+    def step(self, steering_rad: float, wind_force_n: float, speed_mps: float, next_speed_mps: float) -> None:
+        """Advance one sample (curvature read at the arc length at the start of the sample)."""
+        if speed_mps != self._speed:
+            self._flat = sum(self.cells(speed_mps), ())
+            self._speed = speed_mps
+        (a00, a01, a02, a03, b00, b01, b02, a10, a11, a12, a13, b10, b11, b12,
+         a20, a21, a22, a23, b20, b21, b22, a30, a31, a32, a33, b30, b31, b32) = self._flat
+        beta, r, dpsi, y = self.state
+        u, rho, w = steering_rad, self.road.curvature_at(self.arc_length_m), wind_force_n
+        self.state = [
+            a00 * beta + a01 * r + a02 * dpsi + a03 * y + b00 * u + b01 * rho + b02 * w,
+            a10 * beta + a11 * r + a12 * dpsi + a13 * y + b10 * u + b11 * rho + b12 * w,
+            a20 * beta + a21 * r + a22 * dpsi + a23 * y + b20 * u + b21 * rho + b22 * w,
+            a30 * beta + a31 * r + a32 * dpsi + a33 * y + b30 * u + b31 * rho + b32 * w,
+        ]
+        # compensated (Kahan) sum: at constant speed s_k stays k * V * dt rounded once, not k times
+        increment = 0.5 * (speed_mps + next_speed_mps) * self.dt - self._arc_carry
+        total = self.arc_length_m + increment
+        self._arc_carry = (total - self.arc_length_m) - increment
+        self.arc_length_m = total
+
+    def path_state(self) -> tuple[float, float, float, float]:
+        """(arc length s [m], lateral offset of the CG e [m], heading error dpsi [rad], y [m]) from the state.
+
+        e = y - l_s sin(dpsi): the measurement model y = e + l_s sin(dpsi) inverted.
+        """
+        _, _, dpsi, y = self.state
+        return self.arc_length_m, y - self.preview_m * math.sin(dpsi), dpsi, y
+
+    def pose(self) -> tuple[float, float, float]:
+        """CG position and heading in the world, placed on the track at the plant's arc length and offset."""
+        track = self._track if self._track is not None else self.road.track()
+        _, e, dpsi, _ = self.path_state()
+        x, y, tangent = track.pose_at(self._origin_m + self.arc_length_m, e)
+        return x, y, tangent + dpsi
+
+    @property
+    def yaw_rate_rps(self) -> float:
+        return self.state[1]
+
+
+class GlobalSingleTrack:
+    """Nonlinear single-track vehicle in global coordinates.
+
+    State: CG position (x, y) [m], heading psi [rad, mathematical], side-slip
+    beta [rad], yaw rate r [rad/s]; inputs steering delta_f [rad] and lateral
+    wind force [N] (body frame).  Rows 1-2 of eq. (2) with linear tyres.
+    """
+
+    def __init__(self, params: VehicleParams, virtual_mass_kg: float, dt: float, set_speed_mps: float,
+                 wind_arm_m: float = 0.0, friction: float = 1.0) -> None:
+        self.params = params
+        self.virtual_mass_kg = float(virtual_mass_kg)
+        self.dt = float(dt)
+        self.preview_m = params.preview_distance_m
+
+        def build(speed_mps: float) -> tuple:
+            a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg, wind_arm_m, friction)
+            a3 = np.zeros((3, 3))  # states beta, r, psi; inputs delta, wind
+            a3[:2, :2] = a_matrix[:2, :2]
+            a3[2, 1] = 1.0
+            b3 = np.zeros((3, 2))
+            b3[:2, 0] = b_matrix[:2, 0]
+            b3[:2, 1] = b_matrix[:2, 2]
+            return _rows(*zoh_state_space(a3, b3, self.dt))
+
+        self.cells = SpeedCells(build, set_speed_mps)
+        self._speed = None
+        self._flat = ()
+        self.reset(0.0, 0.0, 0.0)
+
+    def reset(self, x_m: float, y_m: float, heading_rad: float, side_slip_rad: float = 0.0,
+              yaw_rate_rps: float = 0.0) -> None:
+        """Set the state."""
+        self.x, self.y, self.heading = float(x_m), float(y_m), float(heading_rad)
+        self.side_slip, self.yaw_rate_rps = float(side_slip_rad), float(yaw_rate_rps)
+
+    def start_at(self, path_state, arc_length_m: float, track, origin_m: float = 0.0) -> None:
+        """Start from a path-frame state [beta, r, dpsi, y] at arc length s on ``track``."""
+        beta, r, dpsi, y = (float(v) for v in path_state)
+        e = y - self.preview_m * math.sin(dpsi)
+        x, yy, tangent = track.pose_at(origin_m + arc_length_m, e)
+        self.reset(x, yy, tangent + dpsi, beta, r)
+
+    def step(self, steering_rad: float, wind_force_n: float, speed_mps: float, next_speed_mps: float) -> None:
+        """Advance one sample."""
+        if speed_mps != self._speed:
+            self._flat = sum(self.cells(speed_mps), ())
+            self._speed = speed_mps
+        a00, a01, a02, b00, b01, a10, a11, a12, b10, b11, a20, a21, a22, b20, b21 = self._flat
+        beta, r, psi = self.side_slip, self.yaw_rate_rps, self.heading
+        u, w = steering_rad, wind_force_n
+        nb = a00 * beta + a01 * r + a02 * psi + b00 * u + b01 * w
+        nr = a10 * beta + a11 * r + a12 * psi + b10 * u + b11 * w
+        npsi = a20 * beta + a21 * r + a22 * psi + b20 * u + b21 * w
+        course = 0.5 * (psi + beta + npsi + nb)
+        distance = 0.5 * (speed_mps + next_speed_mps) * self.dt
+        self.x += distance * math.cos(course)
+        self.y += distance * math.sin(course)
+        self.side_slip, self.yaw_rate_rps, self.heading = nb, nr, npsi
+
+    def pose(self) -> tuple[float, float, float]:
+        """CG position and heading."""
+        return self.x, self.y, self.heading

@@ -1,0 +1,238 @@
+"""SUMO as the host of the engine's loop: the ego drives its route in real traffic.
+
+Per sample (the engine's steps, see :mod:`agent.engine`):
+
+1. measure -- the ego's pose from SUMO (subscription), front bumper -> CG,
+   projected on the route's lane centre line: arc length s, lateral offset e,
+   heading error dpsi and y = e + l_s sin(dpsi) (eq. 1); the crosswind of the
+   zone polygon that contains the CG; the leader.
+4. move    -- ``moveToXY(..., keepRoute=2)`` with the plant's new front-bumper pose.
+5. step    -- ``simulation.step()``, then ``setPreviousSpeed`` with the true speed.
+
+The ego's speed in traffic follows its leader with SUMO's own car-following
+model for the ego's vType (``vehicle.getFollowSpeed``, the default) or with
+the intelligent driver model of :mod:`agent.longitudinal` (``longitudinal =
+"idm"``), never above the set speed.  Leaving the road (no lane for 0.1 s),
+collisions and teleports are counted; a one-step lane dropout at a junction
+(cf. SUMO issue #7459) is not leaving the road.
+"""
+
+from __future__ import annotations
+
+import math
+
+from agent.engine import Outcome
+from agent.errors import SumoError
+from agent.geometry import ZonePolygons
+from agent.longitudinal import IDM, idm_acceleration
+from agent.sumo_adapter import (
+    SumoAdapter,
+    cg_to_front_bumper,
+    front_bumper_to_cg,
+    heading_to_sumo_deg,
+)
+
+__all__ = ["SumoHost", "FRONT_OVERHANG_M", "LEAD_IN_S"]
+
+FRONT_OVERHANG_M = 0.9  # front axle to front bumper (the ego vType is 4.9 m long)
+EGO_MIN_GAP_M = 2.0  # the ego vType's minGap (SUMO's leader gap excludes it)
+OFF_ROAD_CONFIRM_STEPS = 10  # samples without a lane (0.1 s) that count as leaving the road
+LEAD_IN_S = 20.0  # steady-state start: seconds driven in the world before the recording begins
+LEADER_RANGE_M = 150.0
+
+
+class SumoHost:
+    """The SUMO host (libsumo, or sumo-gui over TraCI with ``gui=True``).
+
+    Parameters
+    ----------
+    config_file : path
+        The ``.sumocfg`` (network, traffic, zone polygons).
+    track : PolylineTrack
+        The centre line the ego is measured against (its lane through the route).
+    origin_m : float
+        Arc length on ``track`` where the road's s = 0 lies.
+    edges : sequence of (edge id, s_begin, s_end)
+        The route's edges in driving order with their arc-length span on ``track``.
+    lane_index : int
+        The ego's lane on every edge.
+    params : VehicleParams
+        For the CG <-> front-bumper conversion and the preview distance.
+    set_speed_mps : float
+        The ego's set (and highest) speed [m/s].
+    dt : float
+        Sample time [s]; must equal the configuration's step length.
+    longitudinal : str
+        ``sumo`` (SUMO's car-following for the ego vType) or ``idm``.
+    zone_count : int or None
+        Crosswind polygons the network must hold (a stale network otherwise).
+    lane_check : bool
+        Count samples outside the ego's lane (off for a road whose reference changes lanes).
+    route_length_m : float or None
+        An open route's length from the start: the run ends there, with a note.
+    gui : bool
+        sumo-gui over TraCI; the view follows the ego.
+    sublane_resolution_m : float or None
+        SUMO's sublane model, so that others see the ego's lateral position.
+    """
+
+    name = "sumo"
+
+    def __init__(self, config_file, track, origin_m: float, edges, lane_index: int, params, set_speed_mps: float,
+                 dt: float, *, closed: bool = True, longitudinal: str = "sumo", zone_count: int | None = None,
+                 lane_check: bool = True, route_length_m: float | None = None, gui: bool = False,
+                 sublane_resolution_m: float | None = None, laps: int = 1, traffic_radius_m: float = 0.0,
+                 net_folder: str = "") -> None:
+        self.adapter = SumoAdapter(config_file, sublane_resolution_m=sublane_resolution_m, gui=gui,
+                                   extra_args=("--step-length", f"{dt:g}"))
+        self.track = track
+        self.origin_m = float(origin_m)
+        self.edges = list(edges)
+        self.closed = closed
+        self.laps = max(1, int(laps))
+        self.lane_index = int(lane_index)
+        self.preview_m = params.preview_distance_m
+        self.cg_to_front = params.cg_to_front_axle_m + FRONT_OVERHANG_M
+        self.set_speed = float(set_speed_mps)
+        self.dt = float(dt)
+        self.longitudinal = longitudinal
+        self.zone_count = zone_count
+        self.lane_check = lane_check
+        self.end_m = float(route_length_m) if route_length_m is not None else math.inf
+        self.traffic_radius_m = traffic_radius_m
+        self.net_folder = net_folder
+        self.idm = IDM()
+        self.event = None
+        self._lap = track.length_m if closed else None
+        self.counts = {"collisions": 0, "teleports": 0, "lane_violations": 0, "lane_dropouts": 0}
+
+    # -- protocol -----------------------------------------------------------------------
+    def placement(self):
+        return self.track, self.origin_m
+
+    def _route_from(self, s_on_track: float) -> tuple[list[str], float, float]:
+        """The ego's route from the edge that holds ``s_on_track`` (laps repeated on a loop), the offset on
+        that edge and the edge's length.  An edge's span runs to the next edge (its junction included)."""
+        ids = [e[0] for e in self.edges]
+        s = s_on_track % self.track.length_m if self.closed else s_on_track
+        index = 0
+        for i, (_, begin, _end) in enumerate(self.edges):
+            if begin <= s:
+                index = i
+        _, begin, end = self.edges[index]
+        route = ids[index:] + (ids * self.laps + ids[:index] if self.closed else [])
+        return route, s - begin, end - begin
+
+    def open(self, plant) -> None:
+        """Start SUMO, insert the ego on its route and place it where the plant is."""
+        adapter = self.adapter
+        adapter.start()
+        try:
+            x, y, heading = plant.pose()
+            s_track = self.track.project(x, y)[0]
+            route, offset, edge_length = self._route_from(s_track)
+            depart = min(max(offset + self.cg_to_front, 1.0), max(edge_length - 1.0, 0.1))
+            adapter.add_ego(route, self.lane_index, depart, self.set_speed)
+            zones = [{"id": p["id"], "shape": p["shape"], "force_n": float(p["params"]["force_n"] or 0.0)}
+                     for p in adapter.polygons("crosswind")]
+            if self.zone_count is not None and len(zones) != self.zone_count:
+                raise SumoError(f"crosswind: the network has {len(zones)} zone polygons, the scenario {self.zone_count}")
+            self.zones = ZonePolygons(zones) if zones else None
+            self._move(x, y, heading)
+            adapter.step()
+            adapter.set_ego_speed(self.set_speed)
+            if self.traffic_radius_m:
+                adapter.subscribe_traffic(radius_m=self.traffic_radius_m)
+            adapter.gui_follow_ego()
+            self._accel = adapter.ego_accel_mps2()
+        except BaseException:
+            adapter.close()
+            raise
+        self.event = None
+        self._off_road_steps = 0
+        self._off_road_since = None
+        self._leader = ("", -1.0)
+        self._next_speed = self.set_speed
+        self._lane_suffix = f"_{self.lane_index}"
+
+    def measure(self, plant, time_s: float):
+        front_x, front_y, angle_deg, lane_id, leader = self.adapter.ego()
+        heading = math.radians(90.0 - angle_deg)
+        cg_x, cg_y = front_bumper_to_cg(front_x, front_y, heading, self.cg_to_front)
+        s_track, lateral, tangent = self.track.project(cg_x, cg_y)
+        dpsi = heading - tangent
+        dpsi = math.atan2(math.sin(dpsi), math.cos(dpsi))
+        y = lateral + self.preview_m * math.sin(dpsi)
+        s = s_track - self.origin_m
+        if self._lap is not None:
+            s %= self._lap
+        counts = self.counts
+        if lane_id == "":
+            # SUMO maps a vehicle placed by moveToXY onto no lane for a single step when it passes from a
+            # continuation junction's (near zero-length) internal lane to the next edge (cf. SUMO issue #7459);
+            # only a lane-less stretch of OFF_ROAD_CONFIRM_STEPS samples is leaving the road
+            if self._off_road_steps == 0:
+                self._off_road_since = (time_s, cg_x, cg_y)
+            self._off_road_steps += 1
+            if self._off_road_steps >= OFF_ROAD_CONFIRM_STEPS:
+                t0, x0, y0 = self._off_road_since
+                where = " in the lead-in" if t0 < 0 else ""
+                self.event = Outcome("left the road", f"left the road{where} at t = {t0:.2f} s, (x, y) = ({x0:.1f}, {y0:.1f}) m",
+                                     t0)
+        else:
+            if self._off_road_steps:
+                counts["lane_dropouts"] += 1
+            self._off_road_steps = 0
+            if self.lane_check and time_s >= 0.0 and not lane_id.endswith(self._lane_suffix):
+                counts["lane_violations"] += 1
+        if s >= self.end_m and self.event is None:
+            self.event = Outcome("ok", None, time_s, note=f"the route ended at t = {time_s:.2f} s (s = {self.end_m:.1f} m)")
+        self._leader = leader
+        zones = self.zones
+        wind = zones.force_at(cg_x, cg_y) if zones is not None else 0.0
+        return s, lateral, dpsi, y, wind, (cg_x, cg_y, heading)
+
+    def next_speed(self, speed_mps: float) -> float:
+        leader_id, gap = self._leader
+        set_speed = self.set_speed
+        if self.longitudinal == "idm":
+            if leader_id and 0.0 <= gap < LEADER_RANGE_M:
+                accel = idm_acceleration(speed_mps, set_speed, gap + EGO_MIN_GAP_M, self.adapter.speed_of(leader_id),
+                                         self.idm)
+            else:
+                accel = idm_acceleration(speed_mps, set_speed, None, 0.0, self.idm)
+            speed = max(0.0, speed_mps + accel * self.dt)
+        else:
+            speed = min(set_speed, speed_mps + self._accel * self.dt)
+            if leader_id and 0.0 <= gap < LEADER_RANGE_M:
+                speed = min(speed, self.adapter.follow_speed(speed_mps, gap, self.adapter.speed_of(leader_id), leader_id))
+            speed = max(0.0, speed)
+        self._next_speed = speed
+        return speed
+
+    def _move(self, x: float, y: float, heading: float) -> None:
+        fx, fy = cg_to_front_bumper(x, y, heading, self.cg_to_front)
+        self.adapter.move_ego(fx, fy, heading_to_sumo_deg(heading))
+
+    def move(self, plant) -> None:
+        x, y, heading = plant.pose()
+        self._move(x, y, heading)
+
+    def step(self) -> None:
+        adapter = self.adapter
+        adapter.step()
+        adapter.set_ego_speed(self._next_speed)
+        colliding, teleporting = adapter.incident_counts()
+        if colliding or teleporting:
+            collided, teleported = adapter.ego_incidents()
+            self.counts["collisions"] += collided
+            self.counts["teleports"] += teleported
+
+    def traffic_snapshot(self) -> list:
+        return self.adapter.traffic_poses() if self.traffic_radius_m else []
+
+    def close(self) -> None:
+        self.adapter.close()
+
+    def summary(self) -> dict:
+        return {**self.counts, "longitudinal": self.longitudinal, "net_folder": self.net_folder}

@@ -1,0 +1,111 @@
+"""``dobdrive design``: the parameter-space PD design of Section V, as a command (plot, Table II check)."""
+
+from __future__ import annotations
+
+import json
+
+from agent.errors import ScenarioError
+from scenarios.design_plants import design_plants
+from scenarios.files import check_writable
+
+__all__ = ["run_design"]
+
+
+def _cell(entry) -> str:
+    from scenarios.api import fmt_m
+
+    if entry["status"] in ("unstable", "left the road"):
+        return f"unstable at t = {entry['unstable_at_s']:.2f} s"
+    return fmt_m(entry["rms_lateral_m"])
+
+
+def run_design(args) -> int:
+    """Map the constraints into the (kd, kp) plane, check a point, suggest one; print or write JSON."""
+    from agent import design
+
+    plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
+    dt = args.sample_time_s
+    spec = design.DesignSpec(
+        pd_form=args.pd_form, pm_range_deg=tuple(args.pm),
+        ws=design.Weight(*args.ws, kind="sensitivity"), wt=design.Weight(*args.wt, kind="complementary"),
+        n_frequencies=args.frequencies, weight_method=args.weights)
+    plants, plant_label, _ = design_plants(dt, args.params, args.vertices, args.box_grid,
+                                                     args.plant_num, args.plant_den)
+    window = None
+    if args.kd_range or args.kp_range:
+        if not (args.kd_range and args.kp_range):
+            raise ScenarioError("kd_range: give --kd-range and --kp-range together")
+        window = (args.kd_range[0], args.kd_range[1], args.kp_range[0], args.kp_range[1])
+    result = design.design_region(plants, spec, window)
+    kd, kp = args.point
+    point_reports = {name: design.evaluate_point(plant, kd, kp, spec).as_dict() for name, plant in plants}
+    inside = {c: result.region(c).contains(design.shapely_point(kd, kp))
+              for c in ("stable", "phase_margin", "mixed_sensitivity", "admissible")}
+    suggested, meets = design.suggestion(result)
+    suggested_reports = ({name: design.evaluate_point(plant, *suggested, spec).as_dict() for name, plant in plants}
+                         if suggested else {})
+    out = {
+        "plants": plant_label, "pd_form": spec.pd_form, "pm_range_deg": list(spec.pm_range_deg),
+        "ws": list(spec.ws.as_tuple()), "wt": list(spec.wt.as_tuple()), "weight_method": spec.weight_method,
+        "frequencies": spec.n_frequencies, "window": [float(v) for v in result.window],
+        "kd_unit": "rad s/m" if spec.pd_form == "backward-ts" else "rad/m",
+        "areas": {c: float(result.region(c).area) for c in ("stable", "phase_margin", "mixed_sensitivity", "admissible")},
+        "admissible_boundary": design.polylines(result.admissible),
+        "point": {"kd": kd, "kp": kp, "inside": inside, "per_plant": point_reports},
+        "suggested": ({"kd": suggested[0], "kp": suggested[1], "meets": meets, "per_plant": suggested_reports}
+                      if suggested else None),
+        "elapsed_s": result.elapsed_s,
+    }
+    if args.table2 and suggested:
+        from scenarios.api import table_rows
+        from scenarios.config import load_scenario
+
+        scenario = load_scenario("paper-ellipse").with_overrides(
+            params=args.params or "eq21", pd_form=spec.pd_form, kd=suggested[0], kp=suggested[1], host="none")
+        out["table2"] = table_rows(scenario)
+    if plot_path:
+        from scenarios.figures import design_figure
+
+        design_figure(result, (kd, kp), suggested, plot_path)
+        out["plot"] = str(plot_path)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"Parameter-space PD design: {plant_label}; PD form {spec.pd_form} (kd in {out['kd_unit']})")
+    print(f"  PM in [{spec.pm_range_deg[0]:g}, {spec.pm_range_deg[1]:g}] deg; W_S (l, h, w) = {spec.ws.as_tuple()}, "
+          f"W_T = {spec.wt.as_tuple()}, {spec.weight_method} weights; {spec.n_frequencies} frequencies")
+    w = result.window
+    print(f"  window kd [{w[0]:.4g}, {w[1]:.4g}], kp [{w[2]:.4g}, {w[3]:.4g}]; region areas: "
+          + ", ".join(f"{c.replace('_', ' ')} {a:.4g}" for c, a in out["areas"].items()))
+    for ring in out["admissible_boundary"][:4]:
+        xs = [p[0] for p in ring]
+        ys = [p[1] for p in ring]
+        print(f"  admissible boundary: {len(ring)} vertices, kd [{min(xs):.4g}, {max(xs):.4g}], kp [{min(ys):.4g}, {max(ys):.4g}]")
+    if not out["admissible_boundary"]:
+        print("  admissible region: EMPTY")
+
+    def describe(reports):
+        for name, rep in reports.items():
+            pm = "none" if rep["phase_margin_deg"] is None else f"{rep['phase_margin_deg']:.1f} deg at {rep['crossover_rps']:.2f} rad/s"
+            print(f"    {name:<12} {'stable' if rep['stable'] else 'UNSTABLE':<9} PM {pm:<26} "
+                  f"max |W_S S| + |W_T T| = {rep['mixed_sensitivity_peak']:.3f} at {rep['mixed_sensitivity_peak_rps']:.2f} rad/s")
+
+    verdict = ", ".join(f"{c.replace('_', ' ')}: {'inside' if v else 'OUTSIDE'}" for c, v in inside.items())
+    print(f"  point (kd, kp) = ({kd:g}, {kp:g}): {verdict}")
+    describe(point_reports)
+    if suggested:
+        print(f"  suggested (kd, kp) = ({suggested[0]:.4g}, {suggested[1]:.4g}), farthest from the boundary; meets {meets}")
+        describe(suggested_reports)
+    else:
+        print(f"  suggested: {meets}")
+    if "table2" in out:
+        print("  Table II (paper-ellipse, host none) with the suggested gains, RMS [m]:")
+        for row in out["table2"]:
+            print(f"    {row['corner']}  PD {_cell(row['controllers']['pd']):>22}"
+                  f"  PD+DOB {_cell(row['controllers']['pd+dob']):>22}")
+    if plot_path:
+        print(f"  plot: {plot_path}")
+    print(f"  computed in {result.elapsed_s:.2f} s ({len(plants)} plant(s) x {spec.n_frequencies} frequencies)")
+    return 0
+
+

@@ -1,0 +1,111 @@
+"""The SUMO world of a scenario: which network, which route, which centre line, and the host on it.
+
+Built-in roads (``ellipse``, ``straight``, ``double-lane-change``,
+``clothoid-highway``) are built by :mod:`sumo_net.builder` into the cache (or
+read from ``--net-dir``); a ``path.kind = "sumo"`` scenario drives your own
+network and route (:mod:`sumo_net.imports`).
+"""
+
+from __future__ import annotations
+
+import math
+
+from agent.errors import ScenarioError
+from agent.geometry import PolylineTrack
+from agent.sumo_host import SumoHost
+from scenarios.config import Scenario
+from sumo_net.builder import NetworkConfig, TrafficConfig, cached_network, read_network
+from sumo_net.routes import route_geometry
+
+__all__ = ["network_config", "net_build_command", "sumo_host", "ROAD_DEFAULTS"]
+
+# per built-in road: (speed limit [km/h], edges)
+ROAD_DEFAULTS = {"ellipse": (110.0, 32), "straight": (130.0, 20), "double-lane-change": (100.0, 12),
+                 "clothoid-highway": (120.0, 31)}
+
+
+def network_config(scenario: Scenario) -> NetworkConfig:
+    """The SUMO network a scenario on a built-in road needs (road, lanes, zones, traffic)."""
+    if scenario.path_kind == "sumo":
+        raise ScenarioError("net: a path.kind = 'sumo' scenario brings its own network (net_file)")
+    limit, edges = ROAD_DEFAULTS[scenario.path_kind]
+    return NetworkConfig(
+        road=scenario.path_kind,
+        semi_axis_x_m=scenario.semi_axis_x_m,
+        semi_axis_y_m=scenario.semi_axis_y_m,
+        length_m=scenario.straight_length_m,
+        crosswind=tuple(scenario.crosswind),
+        lanes=int(scenario.lanes),
+        ego_lane=int(scenario.ego_lane),
+        speed_limit_kmh=limit,
+        edges=edges,
+        traffic=TrafficConfig(
+            vehicles=int(scenario.traffic_vehicles),
+            speed_min_kmh=scenario.traffic_speed_min_kmh,
+            speed_max_kmh=scenario.traffic_speed_max_kmh,
+            seed=int(scenario.traffic_seed),
+        ),
+    )
+
+
+def net_build_command(scenario: Scenario, out: str) -> str:
+    """The ``dobdrive net build`` command that builds the network this scenario expects into ``out``."""
+    parts = ["dobdrive net build", f"--scenario {scenario.source or scenario.name}"]
+    from scenarios.config import load_scenario
+
+    try:
+        shipped = load_scenario(scenario.source or scenario.name)
+    except Exception:  # noqa: BLE001 - a scenario built in Python: no file to name
+        shipped = None
+    if shipped is None or shipped.traffic_vehicles != scenario.traffic_vehicles:
+        parts.append(f"--vehicles {int(scenario.traffic_vehicles)}")
+    parts.append(f"--out {out}")
+    return " ".join(parts)
+
+
+def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gui: bool = False,
+              progress=None) -> tuple[SumoHost, dict]:
+    """The SUMO host for a scenario and what its summary reports about the world."""
+    params = scenario.params
+    dt = scenario.sample_time_s
+    if scenario.path_kind == "sumo":
+        from sumo_net.imports import scenario_route, scenario_sumocfg
+
+        route = scenario_route(scenario)
+        config_file = scenario_sumocfg(scenario, route, progress=progress)
+        track = route.road.track()
+        origin = route.road.origin_m
+        spans = route.geometry.spans
+        closed = route.geometry.closed
+        lane = scenario.route_lane
+        lane_check = True
+        world = {"net_file": scenario.net_file, "route": list(route.geometry.edges)}
+        folder = str(config_file.parent)
+    else:
+        config = network_config(scenario)
+        if net_dir:
+            files = read_network(net_dir, expect=config, rebuild_hint=net_build_command(scenario, str(net_dir)))
+        else:
+            files = cached_network(config, progress=progress)
+        geometry = route_geometry(files.net, files.edges, scenario.ego_lane)
+        closed = geometry.closed
+        spans = geometry.spans
+        lane = scenario.ego_lane
+        config_file = files.config
+        if scenario.path_kind == "double-lane-change":
+            track, origin, lane_check = road.track(), 0.0, False  # measured against the reference, across lanes
+        else:
+            track = PolylineTrack(geometry.points, closed=closed)
+            x0, y0 = (float(v[0]) for v in road.point_at([0.0]))
+            origin = track.project(x0, y0)[0]
+            lane_check = True
+        world = {"lane_error_m": files.max_lane_error_m}
+        folder = str(files.folder)
+    distance = scenario.duration_s * scenario.speed_mps
+    laps = int(math.ceil(distance / track.length_m)) + 2 if closed else 1
+    host = SumoHost(config_file, track, origin, spans, lane, params, scenario.speed_mps, dt, closed=closed,
+                    longitudinal=scenario.longitudinal, zone_count=len(scenario.crosswind), lane_check=lane_check,
+                    route_length_m=None if closed else road.length_m - 10.0, gui=gui,
+                    sublane_resolution_m=scenario.sublane_resolution_m or None, laps=laps,
+                    traffic_radius_m=10_000.0 if traffic_every else 0.0, net_folder=folder)
+    return host, world

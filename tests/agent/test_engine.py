@@ -1,0 +1,156 @@
+"""Tier 2: the one engine without SUMO: your own controller, outcomes as results, plants, starts, hooks."""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from agent.errors import ScenarioError
+from scenarios import load_scenario, run_case
+
+REPO = Path(__file__).resolve().parents[2]
+MY_PD = f"{REPO / 'scenarios' / 'examples' / 'my_pd.py'}:MyPD"
+
+
+def _controller_file(tmp_path, body: str, name: str = "Probe") -> str:
+    path = tmp_path / f"{name.lower()}.py"
+    path.write_text(f"import math\n\nclass {name}:\n    def __init__(self, context, **options):\n"
+                    f"        self.dt = context.sample_time_s\n        self.options = options\n"
+                    f"    def reset(self):\n        self.k = 0\n    def step(self, m):\n        self.k += 1\n{body}")
+    return f"{path}:{name}"
+
+
+@pytest.mark.parametrize("scenario, overrides", [("paper-ellipse", {"speed_kmh": 90.0, "mass_kg": 3200.0, "cases": ()}),
+                                                 ("paper-crosswind", {}),
+                                                 ("paper-delay", {"actuator_delay_s": 0.1})])
+def test_a_user_pd_reproduces_the_builtin_pd(scenario, overrides):
+    """The issue's contract, exactly as written, implementing the paper's PD: equal to 1e-9 (here: to rounding)."""
+    case = load_scenario(scenario).with_overrides(**overrides)
+    builtin = run_case(case, "pd")
+    mine = run_case(case, MY_PD)
+    assert mine.controller == "MyPD" and mine.summary["controller"] == "MyPD"
+    assert_allclose(mine.lateral_deviation_m, builtin.lateral_deviation_m, rtol=1e-9, atol=1e-12)
+    assert mine.rms_lateral_m == pytest.approx(builtin.rms_lateral_m, rel=1e-9)
+
+
+def test_options_reach_a_user_controller():
+    case = load_scenario("paper-crosswind").with_overrides(controller_options=(("kp", 0.3),))
+    mine = run_case(case, MY_PD)
+    builtin = run_case(case.with_overrides(kp=0.3, controller_options=()), "pd")
+    assert mine.rms_lateral_m == pytest.approx(builtin.rms_lateral_m, rel=1e-9)
+    with pytest.raises(ScenarioError, match="controller.options"):
+        case.with_overrides(controller_options=(("kp", [1, 2]),))
+
+
+def test_a_controller_that_raises_ends_the_run_as_a_result(tmp_path):
+    spec = _controller_file(tmp_path, "        if self.k > 150:\n            raise ValueError('my bug')\n"
+                                      "        return -0.2 * m.lateral_deviation_m\n", "Boom")
+    result = run_case(load_scenario("paper-crosswind"), spec)
+    s = result.summary
+    assert s["status"] == "controller error" and s["stable"] is None and s["rms_lateral_m"] is None
+    assert s["event"] == "controller Boom raised at t = 1.50 s: ValueError: my bug"
+    assert "boom.py" in s["error_traceback"] and "ValueError: my bug" in s["error_traceback"]
+    assert result.trace.steps == 150
+
+
+@pytest.mark.parametrize("body, text", [("        return math.nan if self.k > 20 else 0.0\n", "non-finite steering command (nan)"),
+                                        ("        return 'left'\n", "returned str 'left' at t = 0.00 s, not a number"),
+                                        ("        return None\n", "returned NoneType None"),
+                                        ("        return math.inf\n", "non-finite")])
+def test_a_controller_that_returns_nonsense_ends_the_run(tmp_path, body, text):
+    result = run_case(load_scenario("paper-ellipse").with_overrides(cases=()), _controller_file(tmp_path, body))
+    assert result.summary["status"] == "controller error" and text in result.summary["event"]
+
+
+def test_numpy_and_integer_commands_are_numbers(tmp_path):
+    spec = _controller_file(tmp_path, "        import numpy\n        return numpy.float64(0.0) if self.k % 2 else 0\n")
+    assert run_case(load_scenario("paper-ellipse").with_overrides(cases=(), duration_s=1.0), spec).summary["status"] == "ok"
+
+
+def test_an_interrupt_is_not_instability(tmp_path):
+    spec = _controller_file(tmp_path, "        if self.k > 200:\n            raise KeyboardInterrupt\n        return 0.0\n")
+    result = run_case(load_scenario("paper-ellipse").with_overrides(cases=()), spec)
+    s = result.summary
+    assert s["status"] == "interrupted" and s["stable"] is None and s["interrupted"] is True
+    assert s["event"] == "interrupted at t = 2.00 s" and s["unstable_at_s"] is None
+    assert s["steps"] == 200 and s["rms_lateral_m"] == pytest.approx(np.sqrt(np.mean(result.lateral_deviation_m ** 2)))
+
+
+def test_unstable_is_a_result_with_its_time():
+    result = run_case(load_scenario("paper-ellipse").with_overrides(cases=(), params="table1", speed_kmh=90.0), "pd")
+    s = result.summary
+    assert s["status"] == "unstable" and s["stable"] is False and 0 < s["unstable_at_s"] < 60
+    assert s["event"] == f"unstable at t = {s['unstable_at_s']:.2f} s" and s["rms_lateral_m"] is None
+    assert np.all(np.isfinite(result.lateral_deviation_m))
+
+
+def test_the_nonlinear_plant_runs_without_sumo_and_agrees_with_the_linear_one():
+    case = load_scenario("paper-crosswind")
+    linear = run_case(case, "pd+dob")
+    nonlinear = run_case(case.with_overrides(plant="nonlinear"), "pd+dob")
+    assert nonlinear.summary["plant"] == "nonlinear" and nonlinear.summary["host"] == "none"
+    assert nonlinear.rms_lateral_m == pytest.approx(linear.rms_lateral_m, rel=0.005)
+
+
+def test_an_open_road_ends_the_run_with_a_note():
+    case = load_scenario("paper-ellipse").with_overrides(path_kind="straight", straight_length_m=100.0, cases=())
+    result = run_case(case, "pd+dob")
+    s = result.summary
+    assert s["status"] == "ok" and s["stable"] is True and s["steps"] < case.steps
+    assert s["note"].startswith("the road ended at t = 6.0")
+
+
+def test_sensor_delay_from_rest_and_from_steady_state():
+    for start in ("rest", "steady-state"):
+        case = load_scenario("paper-delay").with_overrides(start=start, actuator_delay_s=0.0, sensor_delay_s=0.05)
+        result = run_case(case, "pd")
+        assert result.summary["status"] == "ok", result.summary
+
+
+def test_the_step_loop_calls_neither_control_nor_scipy():
+    from agent.engine import run
+    from scenarios.api import build_case
+
+    built = build_case(load_scenario("paper-crosswind").with_overrides(duration_s=2.0), "pd+dob")
+    called = set()
+
+    def profiler(frame, event, arg):
+        if event in ("call", "c_call"):
+            module = frame.f_globals.get("__name__", "") if event == "call" else getattr(arg, "__module__", "") or ""
+            called.add(module.split(".")[0])
+
+    built.case.plant.cells(built.case.speed_mps)  # the one speed cell, computed before the loop
+    sys.setprofile(profiler)
+    try:
+        trace, outcome, _ = run(built.case)
+    finally:
+        sys.setprofile(None)
+    assert trace.steps == 200 and outcome.status == "ok"
+    assert "control" not in called and "scipy" not in called, called
+    assert {"agent"} <= called
+
+
+@pytest.mark.parametrize("controller", ["stanley", "lqr", "pd+smith"])
+@pytest.mark.parametrize("corner", ["a", "b", "c", "d"])
+def test_the_baselines_are_stable_at_the_four_corners(controller, corner):
+    """With their defaults (the Smith predictor told the delay, here none)."""
+    base = load_scenario("paper-ellipse")
+    point = next(c for c in base.cases if c.name == corner)
+    case = base.with_overrides(speed_kmh=point.speed_kmh, mass_kg=point.mass_kg, cases=())
+    if controller == "pd+smith":
+        case = case.with_overrides(controller_options=(("delay_s", 0.0),))
+    result = run_case(case, controller)
+    assert result.summary["status"] == "ok", result.summary["event"]
+    assert result.summary["max_lateral_m"] < 1.0
+
+
+def test_lqr_feedforward_and_stanley_kinematics():
+    """LQR with curvature feed-forward has no steady offset at the nominal point; Stanley without it needs one."""
+    case = load_scenario("paper-ellipse").with_overrides(cases=(), path_kind="ellipse")
+    lqr = run_case(case, "lqr")
+    stanley = run_case(case, "stanley")
+    assert lqr.rms_lateral_m < 0.005 < stanley.rms_lateral_m
+    assert math.isfinite(lqr.trace.observer_estimate[-1])  # its side-slip estimate is recorded
