@@ -38,6 +38,7 @@ import numpy as np
 
 from agent.discretize import DiscreteTF, derived_gn_z
 from agent.errors import DesignError
+from agent.params import MPS_PER_KMH
 
 DEFAULT_PM_RANGE_DEG = (20.0, 80.0)
 DEFAULT_WS = (0.5, 4.0, 5.0)  # (l_s, h_s, w_s): low-frequency bound, high-frequency bound, bandwidth [rad/s]
@@ -646,7 +647,7 @@ def box_plants(params, box, dt: float, grid: int = 0) -> list[tuple[str, Discret
                 points.append((f"V{speed:g}-m{mass:g}", float(speed), float(mass)))
     else:
         raise DesignError(f"grid: need 0 (vertices) or at least 3 points per side (got {grid})")
-    return [(name, derived_gn_z(params, speed / 3.6, mass, dt)) for name, speed, mass in points]
+    return [(name, derived_gn_z(params, speed * MPS_PER_KMH, mass, dt)) for name, speed, mass in points]
 
 
 def suggestion(result: DesignResult) -> tuple[tuple[float, float] | None, str]:

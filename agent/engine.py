@@ -207,6 +207,11 @@ class NoHost:
         self._track = None
         self.event = None
 
+    @property
+    def zones(self) -> ZonesAlongRoad:
+        """The crosswind zones along the road."""
+        return self._zones
+
     def placement(self):
         return self.road.track(), 0.0
 

@@ -10,7 +10,27 @@ from __future__ import annotations
 from agent.discretize import DiscreteTF
 from agent.errors import InputError
 
-__all__ = ["DigitalFilter", "DelayLine"]
+__all__ = ["DigitalFilter", "DelayLine", "df2t_state_space"]
+
+
+def df2t_state_space(tf: DiscreteTF) -> tuple[list, list, list, float]:
+    """The state space of :class:`DigitalFilter`'s own states: out = C s + D x, s+ = A s + B x.
+
+    With b, a the coefficients (a_0 = 1): out = b_0 x + s_0, s_i+ = b_{i+1} x - a_{i+1} out + s_{i+1};
+    so A[i][0] = -a_{i+1}, A[i][i+1] = 1, B[i] = b_{i+1} - a_{i+1} b_0, C = e_0, D = b_0.
+    Plain lists (the batched sweep composes them per case).
+    """
+    n = tf.order
+    b0 = tf.num[0]
+    a_rows = [[0.0] * n for _ in range(n)]
+    b_col = [0.0] * n
+    for i in range(n):
+        a_rows[i][0] = -tf.den[i + 1]
+        if i + 1 < n:
+            a_rows[i][i + 1] = 1.0
+        b_col[i] = tf.num[i + 1] - tf.den[i + 1] * b0
+    c_row = [1.0 if i == 0 else 0.0 for i in range(n)]
+    return a_rows, b_col, c_row, b0
 
 
 class DigitalFilter:

@@ -26,6 +26,7 @@ from pathlib import Path
 from agent.errors import ParamsError
 
 __all__ = [
+    "KMH_PER_MPS",
     "MPS_PER_KMH",
     "GRAVITY_MPS2",
     "VehicleParams",
@@ -41,7 +42,8 @@ __all__ = [
     "PAPER_TABLE2_RMS_M",
 ]
 
-MPS_PER_KMH = 1.0 / 3.6
+KMH_PER_MPS = 3.6
+MPS_PER_KMH = 1.0 / KMH_PER_MPS
 GRAVITY_MPS2 = 9.81
 
 

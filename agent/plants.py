@@ -27,6 +27,7 @@ cells it visits.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -92,6 +93,14 @@ def _rows(ad: np.ndarray, bd: np.ndarray) -> tuple:
     return tuple(tuple(float(v) for v in row) for row in np.hstack([ad, bd]))
 
 
+@lru_cache(maxsize=4096)
+def _path_frame_rows(params: VehicleParams, speed_mps: float, virtual_mass_kg: float, wind_arm_m: float,
+                     friction: float, dt: float) -> tuple:
+    """[Ad | Bd] of eq. 2 (ZOH), remembered: every controller of a sweep case drives the same car."""
+    a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg, wind_arm_m, friction)
+    return _rows(*zoh_state_space(a_matrix, b_matrix, dt))
+
+
 class PathFramePlant:
     """The linear path-frame plant of eq. (2): state [beta, r, dpsi, y], inputs [delta_f, rho_ref, F_wind].
 
@@ -121,8 +130,7 @@ class PathFramePlant:
         self.preview_m = params.preview_distance_m
 
         def build(speed_mps: float) -> tuple:
-            a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg, wind_arm_m, friction)
-            return _rows(*zoh_state_space(a_matrix, b_matrix, self.dt))
+            return _path_frame_rows(params, speed_mps, self.virtual_mass_kg, self.wind_arm_m, self.friction, self.dt)
 
         self.cells = SpeedCells(build, set_speed_mps)
         self.state = [0.0, 0.0, 0.0, 0.0]

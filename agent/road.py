@@ -94,15 +94,33 @@ class Road(Protocol):
 class _CurvatureTable:
     """Curvature on a dense grid, looked up with floats only (linear interpolation)."""
 
-    __slots__ = ("closed", "length_m", "_values", "_inverse_spacing", "_last")
+    __slots__ = ("closed", "length_m", "_values", "_inverse_spacing", "_last", "_array")
 
     def __init__(self, road, spacing_m: float) -> None:
         self.closed = bool(road.closed)
         self.length_m = float(road.length_m)
         s = np.arange(0.0, self.length_m + 2 * spacing_m, spacing_m)
-        self._values = road.curvature_at(s).tolist()
+        self._array = np.asarray(road.curvature_at(s), dtype=float)
+        self._values = self._array.tolist()
         self._inverse_spacing = 1.0 / spacing_m
         self._last = len(self._values) - 2
+
+    def at_array(self, arc_length_m: np.ndarray) -> np.ndarray:
+        """:meth:`at` for an array, with the same arithmetic (so the batched sweep reads the same values)."""
+        s = np.asarray(arc_length_m, dtype=float)
+        x = np.mod(s, self.length_m) if self.closed else s
+        pos = x * self._inverse_spacing
+        j = pos.astype(np.int64)  # int() of the scalar lookup: truncation
+        values = self._array
+        inside = (j >= 0) & (pos >= 0.0) & (j <= self._last)
+        if inside.all():
+            frac = pos - j
+            return values[j] * (1.0 - frac) + values[j + 1] * frac
+        j_clip = np.clip(j, 0, self._last)
+        frac = pos - j_clip
+        out = values[j_clip] * (1.0 - frac) + values[j_clip + 1] * frac
+        out = np.where((j < 0) | (pos < 0.0), values[0], out)
+        return np.where(j > self._last, values[-1], out)
 
     def at(self, arc_length_m: float) -> float:
         x = arc_length_m % self.length_m if self.closed else arc_length_m
@@ -144,6 +162,10 @@ class _AnalyticRoad:
                 object.__setattr__(self, "_scalar_table", table)
             return table.at(arc_length_m)
         return self.curvature_along(np.asarray(arc_length_m, dtype=float))
+
+    def curvature_table(self) -> _CurvatureTable:
+        """The table behind scalar ``curvature_at`` lookups (the batched sweep reads it vectorised)."""
+        return _shared_table(self)
 
     def track(self) -> PolylineTrack:
         """The road sampled every ~0.5 m as a polyline (projection of a global pose)."""
@@ -377,6 +399,21 @@ class ZonesAlongRoad:
         s = arc_length_m % self.lap_m if self.lap_m else arc_length_m
         i = bisect.bisect_right(self._edges, s) - 1
         return self._force[i] if i >= 0 else 0.0
+
+    def segments(self, arc_length_m: np.ndarray) -> np.ndarray:
+        """Index of the zone segment at each arc length (-1 before the first edge): :meth:`force_at` vectorised."""
+        s = np.asarray(arc_length_m, dtype=float)
+        if self.lap_m:
+            s = np.mod(s, self.lap_m)
+        return np.searchsorted(np.asarray(self._edges), s, side="right") - 1
+
+    @property
+    def edges(self) -> tuple[float, ...]:
+        return tuple(self._edges)
+
+    @property
+    def forces(self) -> tuple[float, ...]:
+        return tuple(self._force)
 
 
 # -- built-in roads ---------------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from agent.delay import VariableDelayLine, delay_schedule
 from agent.engine import Case, NoHost, Outcome, Trace, run
 from agent.errors import InputError, ScenarioError
 from agent.filters import DelayLine
-from agent.params import GRAVITY_MPS2, PAPER_TABLE2_RMS_M
+from agent.params import GRAVITY_MPS2, KMH_PER_MPS, PAPER_TABLE2_RMS_M
 from agent.plants import GlobalSingleTrack, PathFramePlant
 from agent.road import (
     EllipseRoad,
@@ -73,10 +74,15 @@ def make_road(scenario: Scenario):
     return scenario_route(scenario).road
 
 
-def controller_class(scenario: Scenario, controller: str | None = None):
-    """(spec, class) of a controller name (default: the scenario's); imports it."""
-    spec = resolve_controller(controller or scenario.controller)
+@lru_cache(maxsize=64)
+def _controller_class(text: str):
+    spec = resolve_controller(text)
     return spec, load_controller_class(spec)
+
+
+def controller_class(scenario: Scenario, controller: str | None = None):
+    """(spec, class) of a controller name (default: the scenario's); imports it (once per name)."""
+    return _controller_class(controller or scenario.controller)
 
 
 def case_warnings(scenario: Scenario, road) -> list[str]:
@@ -88,9 +94,8 @@ def case_warnings(scenario: Scenario, road) -> list[str]:
         critical = params.limit_speed_mps(scenario.mass_kg)
         if scenario.speed_mps > critical:
             out.append(f"params {params.name} oversteers: {scenario.speed_kmh:g} km/h is above its critical speed "
-                       f"{critical * 3.6:.1f} km/h at {scenario.mass_kg:g} kg (the car is open-loop unstable)")
-    s = np.linspace(0.0, road.length_m, max(2, int(road.length_m / 0.5)))
-    kappa = float(np.max(np.abs(road.curvature_at(s))))
+                       f"{critical * KMH_PER_MPS:.1f} km/h at {scenario.mass_kg:g} kg (the car is open-loop unstable)")
+    kappa = _tightest_curvature(road)
     need = kappa * scenario.speed_mps**2
     grip = scenario.friction * GRAVITY_MPS2
     if need > grip:
@@ -98,6 +103,23 @@ def case_warnings(scenario: Scenario, road) -> list[str]:
                    f"acceleration at {scenario.speed_kmh:g} km/h, more than friction allows (mu g = {grip:.1f} m/s^2); "
                    "the linear tyres do not saturate")
     return out
+
+
+_TIGHTEST: dict = {}
+
+
+def _tightest_curvature(road) -> float:
+    """The largest |curvature| of a road [1/m] (sampled every 0.5 m; remembered per road)."""
+    try:
+        key = ("value", road)
+        hash(key)
+    except TypeError:
+        key = ("object", id(road))
+    value = _TIGHTEST.get(key)
+    if value is None:
+        s = np.linspace(0.0, road.length_m, max(2, int(road.length_m / 0.5)))
+        value = _TIGHTEST[key] = float(np.max(np.abs(road.curvature_at(s))))
+    return value
 
 
 def _actuator_delay(scenario: Scenario):
@@ -157,7 +179,8 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
         plant = PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction)
     else:
         plant = GlobalSingleTrack(params, scenario.mass_kg, dt, speed, scenario.wind_arm_m, scenario.friction)
-    warmup = PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction)
+    warmup = (PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction)
+              if scenario.start == "steady-state" else None)
     world = {}
     if scenario.host == "sumo":
         from scenarios.worlds import sumo_host
@@ -294,7 +317,7 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
     }
     if host == "sumo" and speed.size:
         summary["slowed_fraction"] = float(np.mean(speed < SLOWED_FRACTION_OF_SET_SPEED * scenario.speed_mps))
-        summary["min_speed_kmh"] = float(np.min(speed) * 3.6)
+        summary["min_speed_kmh"] = float(np.min(speed) * KMH_PER_MPS)
     summary.update(extra or {})
     return summary
 

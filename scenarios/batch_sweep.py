@@ -1,10 +1,59 @@
-"""The sweep's batched path: linear time-invariant cases stepped together (:mod:`agent.batch`)."""
+"""The sweep's batched path: the linear time-invariant runs stepped together (:mod:`agent.batch`).
+
+Each run is assembled by :func:`scenarios.api.build_case`, exactly as the
+engine would run it; :func:`agent.batch.batchable` says whether its loop is
+linear and time-invariant.  Those runs go into one vectorised batch (in blocks,
+so memory stays bounded); the others (``pd+pdob``, your own controllers, SUMO,
+the nonlinear plant, a steady-state start, a varying delay) go back to the
+per-case engine.  Every row names its ``path``: ``batch`` or ``engine``.
+"""
 
 from __future__ import annotations
 
-__all__ = ["run_batchable"]
+import time
+
+from agent.batch import batchable, run_batch
+from scenarios.api import build_case
+
+__all__ = ["run_batchable", "BATCH_BLOCK"]
+
+BATCH_BLOCK = 4096  # runs stepped together at most (bounds the memory of the road inputs)
 
 
-def run_batchable(base, tasks, on_row) -> list:
-    """Run the batchable tasks as one vectorised batch, hand their rows to ``on_row``; return the other tasks."""
-    return list(tasks)
+def run_batchable(case_scenarios, tasks, on_row) -> list:
+    """Run the batchable tasks [(case_id, controller, params)] as vectorised batches, hand their rows to
+    ``on_row``; return the tasks that need the engine.  ``case_scenarios[case_id]`` is the case's scenario."""
+    from scenarios.sweep import summary_row
+
+    rest, pending = [], []
+    for task in tasks:
+        case_id, controller, params = task
+        scenario = case_scenarios[case_id]
+        if scenario.host != "none":
+            rest.append(task)
+            continue
+        started = time.perf_counter()
+        try:
+            built = build_case(scenario, controller)
+        except Exception:  # noqa: BLE001 - the engine path reports it as the run's error row
+            rest.append(task)
+            continue
+        if batchable(built.case):
+            pending.append((task, built, time.perf_counter() - started))
+        else:
+            rest.append(task)
+        if len(pending) >= BATCH_BLOCK:
+            _flush(pending, on_row, summary_row)
+            pending = []
+    if pending:
+        _flush(pending, on_row, summary_row)
+    return rest
+
+
+def _flush(pending, on_row, summary_row) -> None:
+    rows = run_batch([built.case for _, built, _ in pending])
+    for ((case_id, controller, params), built, setup_s), row in zip(pending, rows):
+        summary = {"status": row.status, "stable": row.stable, "rms_lateral_m": row.rms_lateral_m,
+                   "max_lateral_m": row.max_lateral_m, "unstable_at_s": row.unstable_at_s, "event": row.event,
+                   "error": None, "host": "none", "plant": built.plant_kind}
+        on_row(summary_row(case_id, controller, params, summary, "batch", setup_s + row.wall_s))

@@ -266,14 +266,35 @@ class Scenario:
     cases: tuple[Case, ...] = ()
 
     def __post_init__(self) -> None:
-        for name in _SCHEMA:
+        self._check_fields(_SCHEMA)
+        self._check_special(("params", "controller", "controller_options", "crosswind", "cases"))
+        self._check_together()
+
+    def _check_fields(self, names) -> None:
+        for name in names:
             object.__setattr__(self, name, _check_field(name, getattr(self, name)))
-        try:
-            object.__setattr__(self, "params", load_params(self.params))
-        except DobdriveError as exc:
-            raise ScenarioError(str(exc)) from None
-        resolve_controller(self.controller)
-        object.__setattr__(self, "controller_options", _check_options(self.controller_options))
+
+    def _check_special(self, names) -> None:
+        """The fields that are not in the schema table (a parameter set, the controller, tuples)."""
+        if "params" in names:
+            try:
+                object.__setattr__(self, "params", load_params(self.params))
+            except DobdriveError as exc:
+                raise ScenarioError(str(exc)) from None
+        if "controller" in names:
+            resolve_controller(self.controller)
+        if "controller_options" in names:
+            object.__setattr__(self, "controller_options", _check_options(self.controller_options))
+        if "crosswind" in names:
+            object.__setattr__(self, "crosswind", tuple(self.crosswind))
+            for index, zone in enumerate(self.crosswind):
+                _check_float(f"crosswind[{index}].force_n", zone.force_n, -1e5, 1e5, False, "N")
+                _check_float(f"crosswind[{index}].start_m", zone.start_m, 0.0, 1e7, False, "m")
+        if "cases" in names:
+            object.__setattr__(self, "cases", tuple(self.cases))
+
+    def _check_together(self) -> None:
+        """The checks that involve several fields."""
         if self.duration_s < self.sample_time_s:
             raise ScenarioError(f"duration_s: must be at least one sample (>= sample_time_s = {self.sample_time_s:g} s; "
                                 f"got {self.duration_s:g} s)")
@@ -301,16 +322,11 @@ class Scenario:
                 raise ScenarioError("net_file: path.kind = 'sumo' needs net_file (a .net.xml)")
             if not self.route:
                 raise ScenarioError("route: path.kind = 'sumo' needs route (edge ids, or a route id)")
-        object.__setattr__(self, "crosswind", tuple(self.crosswind))
-        for index, zone in enumerate(self.crosswind):
-            _check_float(f"crosswind[{index}].force_n", zone.force_n, -1e5, 1e5, False, "N")
-            _check_float(f"crosswind[{index}].start_m", zone.start_m, 0.0, 1e7, False, "m")
-        if self.path_kind == "ellipse":  # the other roads are checked when they are built
+        if self.path_kind == "ellipse" and self.crosswind:  # the other roads are checked when they are built
             try:
                 check_zones_on_road(self.crosswind, EllipseRoad(self.semi_axis_x_m, self.semi_axis_y_m))
             except DobdriveError as exc:
                 raise ScenarioError(str(exc)) from None
-        object.__setattr__(self, "cases", tuple(self.cases))
 
     # -- derived quantities -------------------------------------------------
     @property
@@ -339,15 +355,27 @@ class Scenario:
         return _whole_samples("sensor_delay_s", self.sensor_delay_s, self.sample_time_s)
 
     def with_overrides(self, **overrides) -> "Scenario":
-        """A copy with some fields replaced (validated).  ``None`` values are ignored."""
-        known = {f.name for f in fields(self)}
+        """A copy with some fields replaced.  ``None`` values are ignored.
+
+        The changed fields are checked one by one and then everything that
+        involves several fields (the unchanged ones were checked when this
+        scenario was made), so a sweep of 10,000 cases validates fast.
+        """
+        known = _FIELD_NAMES
         clean = {}
         for key, value in overrides.items():
             if key not in known:
                 raise ScenarioError(f"{key}: unknown scenario field (allowed: {', '.join(sorted(known))})")
             if value is not None:
                 clean[key] = value
-        return replace(self, **clean)
+        copy = object.__new__(Scenario)
+        copy.__dict__.update(self.__dict__)
+        for key, value in clean.items():
+            object.__setattr__(copy, key, value)
+        copy._check_fields([name for name in clean if name in _SCHEMA])
+        copy._check_special([name for name in clean if name not in _SCHEMA])
+        copy._check_together()
+        return copy
 
     def case_scenarios(self) -> list["Scenario"]:
         """One scenario per operating point in ``cases`` (or ``[self]`` if there are none)."""
@@ -360,6 +388,7 @@ class Scenario:
         return [c.name for c in self.cases] or [self.name]
 
 
+_FIELD_NAMES = frozenset(f.name for f in fields(Scenario))
 _SECTIONS = ("path", "vehicle", "controller", "simulation", "traffic")
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.errors import RecordingError
+from agent.params import KMH_PER_MPS
 from scenarios.files import atomic_temporary, publish, write_atomically
 
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
@@ -166,7 +167,7 @@ class RunChannels:
             "observer_estimate": trace.observer_estimate,
         }
         for key, values in signals.items():
-            data = speed * 3.6 if key == "speed_kmh" else np.asarray(values[start:stop], dtype=float)
+            data = speed * KMH_PER_MPS if key == "speed_kmh" else np.asarray(values[start:stop], dtype=float)
             rec.send_columns(f"signals/{key}/{self.label}", indexes=index, columns=rr.Scalars.columns(scalars=data))
         x, y, heading = self._pose(trace, start, stop)
         self._x.extend(x.tolist())

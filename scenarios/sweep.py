@@ -242,13 +242,15 @@ def case_scenario(base: Scenario, params: dict) -> Scenario:
     return scenario
 
 
-def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> None:
-    """Build every case's scenario once, so a bad value fails before anything runs."""
+def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> list[Scenario]:
+    """Build every case's scenario once, so a bad value fails before anything runs; returns them."""
+    out = []
     for case in cases:
         try:
-            case_scenario(base, case)
-        except ScenarioError as exc:
+            out.append(case_scenario(base, case))
+        except DobdriveError as exc:
             raise ScenarioError(f"{exc} [in case {json.dumps(case)}]") from None
+    return out
 
 
 def error_row(base: Scenario, case_id: int, controller: str, params: dict, error: str, wall_s=None) -> dict:
@@ -685,11 +687,11 @@ def check_controllers(spec: SweepSpec, base: Scenario) -> None:
 
 def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | None = None,
               cluster: str | None = None, progress: bool = True, validated_cases: list[dict] | None = None,
-              batch: str = "auto") -> SweepOutcome:
+              batch: str = "auto", case_scenarios: list[Scenario] | None = None) -> SweepOutcome:
     """Run every missing (case, controller) of ``spec``; rows go to ``store`` as they finish.
 
     ``validated_cases``: ``spec.cases()`` already checked with :func:`validate_cases` (the command
-    line checks them before it creates the store).  ``batch``: ``auto`` runs the linear
+    line checks them before it creates the store; ``case_scenarios`` what that check built).  ``batch``: ``auto`` runs the linear
     time-invariant cases as one vectorised batch (:mod:`agent.batch`), ``off`` runs every case by
     the engine.
     """
@@ -697,8 +699,10 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
     cases = validated_cases
     if cases is None:
         cases = spec.cases()
-        validate_cases(spec, base, cases)
+        case_scenarios = validate_cases(spec, base, cases)
         check_controllers(spec, base)
+    elif case_scenarios is None:
+        case_scenarios = validate_cases(spec, base, cases)
     done = store.done() if store else set()
     tasks = [(cid, ctl, case) for cid, case in enumerate(cases) for ctl in spec.controllers if (cid, ctl) not in done]
     rows: list[dict] = list(store.rows) if store else []
@@ -746,7 +750,7 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
             if batch == "auto":
                 from scenarios.batch_sweep import run_batchable
 
-                tasks = run_batchable(base, tasks, on_row)
+                tasks = run_batchable(case_scenarios, tasks, on_row)
                 batched = ran[0]
             if tasks:
                 workers = min(workers, len(tasks))
@@ -856,7 +860,7 @@ def run_sweep_command(args, options: dict) -> int:
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
     cases = spec.cases()
     base = spec.base()
-    validate_cases(spec, base, cases)
+    case_scenarios = validate_cases(spec, base, cases)
     check_controllers(spec, base)
     store = None
     if args.out:
@@ -866,7 +870,7 @@ def run_sweep_command(args, options: dict) -> int:
     if args.out:
         store = ResultStore(args.out, spec, spec.parameters, resume=args.resume, force=args.force)
     outcome = run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress,
-                        validated_cases=cases, batch=args.batch)
+                        validated_cases=cases, batch=args.batch, case_scenarios=case_scenarios)
     rows = outcome.rows
     worst = worst_cases(rows, spec.controllers)
     ratio = dob_ratio_check(rows)

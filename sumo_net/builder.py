@@ -53,6 +53,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from agent.errors import NetworkError
+from agent.params import MPS_PER_KMH
 from agent.road import (
     CrosswindZone,
     EllipseRoad,
@@ -298,7 +299,7 @@ def _build_into(folder: Path, config: NetworkConfig, netconvert: str) -> None:
         points = _offset_points(road, bounds[k], bounds[k + 1], config.shape_spacing_m, left)
         edges.append(
             f'    <edge id="{ids[k]}" from="n{k}" to="n{(k + 1) % node_count}" numLanes="{config.lanes}" '
-            f'speed="{config.speed_limit_kmh / 3.6:.4f}" width="{config.lane_width_m}" spreadType="center" '
+            f'speed="{config.speed_limit_kmh * MPS_PER_KMH:.4f}" width="{config.lane_width_m}" spreadType="center" '
             f'shape="{_fmt_shape(points)}"/>'
         )
     _write(folder / f"{stem}.nod.xml", xml_header("nodes", "nodes_file.xsd") + "\n" + "\n".join(nodes) + "\n</nodes>\n")
@@ -353,7 +354,7 @@ def _routes_xml(config: NetworkConfig, ids: list[str], length: float) -> str:
         for k in range(m):  # one route per starting edge, to the end of the road
             lines.append(f'    <route id="{"main" if k == 0 else f"main{k}"}" edges="{" ".join(ids[k:])}"/>')
     n = traffic.vehicles
-    speeds = rng.uniform(traffic.speed_min_kmh, traffic.speed_max_kmh, size=n) / 3.6
+    speeds = rng.uniform(traffic.speed_min_kmh, traffic.speed_max_kmh, size=n) * MPS_PER_KMH
     edge_len = length / m
     prefix = "loop" if config.closed else "main"
     # spread along the road, away from the ego's start (s = 0 on e0); on an open road well ahead of it
@@ -367,7 +368,7 @@ def _routes_xml(config: NetworkConfig, ids: list[str], length: float) -> str:
         lines.append(
             f'    <vehicle id="bg{i}" type="car" route="{route}" depart="0" departLane="{lane}" '
             f'departPos="{pos:.2f}" departSpeed="{speeds[i]:.3f}" '
-            f'speedFactor="{speeds[i] / (config.speed_limit_kmh / 3.6):.5f}"/>'
+            f'speedFactor="{speeds[i] / (config.speed_limit_kmh * MPS_PER_KMH):.5f}"/>'
         )
     if not config.closed and n:
         mean = 0.5 * (traffic.speed_min_kmh + traffic.speed_max_kmh) / config.speed_limit_kmh

@@ -27,6 +27,9 @@ observers ``nominal_model`` and ``discretization``):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
 
 from agent.discretize import (
     DISCRETIZATIONS,
@@ -36,9 +39,11 @@ from agent.discretize import (
     derived_gn_s,
     discretize_tf,
     published_gn_z,
+    q_cdob_z,
+    q_dob_z,
 )
 from agent.errors import InputError
-from agent.filters import DigitalFilter
+from agent.filters import DigitalFilter, df2t_state_space
 from agent.params import MPS_PER_KMH
 from agent.plants import SpeedCells
 
@@ -142,11 +147,30 @@ class PD:
         """Steering command [rad]."""
         return self.control(m.lateral_reference_m - m.lateral_deviation_m)
 
+    def state_space(self):
+        """(A, B, C, D) from y to u (r = 0) in this object's own state, the last error: for the batched sweep."""
+        return (np.zeros((1, 1)), np.array([-1.0]), np.array([-self._kd]), -(self._kp + self._kd))
+
+
+def _filter_blocks(*tfs):
+    """Block-diagonal A of several DigitalFilters' states and the slices of each block."""
+    parts = [df2t_state_space(tf) for tf in tfs]
+    sizes = [len(p[1]) for p in parts]
+    n = sum(sizes)
+    a = np.zeros((n, n))
+    slices, start = [], 0
+    for (a_rows, _, _, _), size in zip(parts, sizes):
+        a[start:start + size, start:start + size] = np.asarray(a_rows, dtype=float).reshape(size, size)
+        slices.append(slice(start, start + size))
+        start += size
+    return a, [np.asarray(p[1], dtype=float) for p in parts], slices
+
 
 class _Observer:
     """Shared parts of the DOB and the CDOB: the PD, the nominal model and its speed schedule."""
 
     q_den_s: tuple = ()
+    q_factory = None  # the cached discretised Q of the observer: q_dob_z or q_cdob_z
 
     def __init__(self, context, kp, kd, pd_form, nominal_model, discretization, nominal, q_filter) -> None:
         self.pd = PD(context, kp, kd, pd_form)
@@ -154,7 +178,7 @@ class _Observer:
         self.nominal_model = _check_choice("nominal_model", nominal_model, NOMINAL_MODELS)
         self.discretization = _check_choice("discretization", discretization, DISCRETIZATIONS)
         dt = context.sample_time_s
-        self.q_filter = q_filter if q_filter is not None else discretize_tf((1.0,), self.q_den_s, dt, discretization)
+        self.q_filter = q_filter if q_filter is not None else type(self).q_factory(dt, discretization)
         self._set_speed = context.nominal_speed_mps
         self.nominal = nominal if nominal is not None else self._nominal(self._set_speed)
         self.estimate = 0.0
@@ -176,6 +200,18 @@ class _Observer:
             schedule.apply(speed_mps)
 
 
+@lru_cache(maxsize=256)
+def _ratio(q_filter: DiscreteTF, nominal: DiscreteTF) -> DiscreteTF:
+    """Q / G_n, computed once per pair (a sweep builds thousands of observers on the same models)."""
+    return q_filter / nominal
+
+
+@lru_cache(maxsize=256)
+def _product(q_filter: DiscreteTF, nominal: DiscreteTF) -> DiscreteTF:
+    """Q G_n, computed once per pair."""
+    return q_filter * nominal
+
+
 class PDDOB(_Observer):
     """PD with disturbance observer, paper eq. (11) / Figure 4.
 
@@ -187,12 +223,13 @@ class PDDOB(_Observer):
     """
 
     q_den_s = Q_DOB_DEN_S
+    q_factory = staticmethod(q_dob_z)
 
     def __init__(self, context, kp: float = PAPER_KP, kd: float = PAPER_KD, pd_form: str = "backward",
                  nominal_model: str = "published", discretization: str = "zoh", *,
                  nominal: DiscreteTF | None = None, q_filter: DiscreteTF | None = None) -> None:
         super().__init__(context, kp, kd, pd_form, nominal_model, discretization, nominal, q_filter)
-        self._q_over_gn = DigitalFilter(self.q_filter / self.nominal)
+        self._q_over_gn = DigitalFilter(_ratio(self.q_filter, self.nominal))
         self._q_u = DigitalFilter(self.q_filter)
         self._q0 = self.q_filter.num[0]  # direct feed-through of Q (0 for ZOH): an algebraic loop in Q u
         if abs(1.0 - self._q0) < 1e-12:
@@ -206,6 +243,34 @@ class PDDOB(_Observer):
         self._q_over_gn.reset()
         self._q_u.reset()
         self.estimate = 0.0
+
+    def state_space(self):
+        """(A, B, C, D) from y to u (r = 0) in the states [PD's last error, Q/G_n's, Q's]: for the batched sweep
+        (None when the nominal model follows the speed).
+
+        u = (u1 - (g0 y + s_g0) + s_q0) / (1 - q0) with u1 = -(kp + kd') y - kd' e_prev.
+        """
+        if self._schedules:
+            return None  # a speed-scheduled nominal model is not time-invariant
+        kp, kd = self.pd._kp, self.pd._kd
+        filters, inputs, (g, q) = _filter_blocks(self._q_over_gn.tf, self._q_u.tf)
+        n = 1 + filters.shape[0]
+        scale = 1.0 / (1.0 - self._q0)
+        g0 = self._q_over_gn.tf.num[0]
+        c = np.zeros(n)
+        c[0] = -kd * scale
+        c[1 + g.start] = -scale
+        c[1 + q.start] = scale
+        d = (-(kp + kd) - g0) * scale
+        a = np.zeros((n, n))
+        a[1:, 1:] = filters
+        b = np.zeros(n)
+        b[0] = -1.0
+        b[1 + g.start:1 + g.stop] = inputs[0]
+        b_q = inputs[1]
+        a[1 + q.start:1 + q.stop, :] += np.outer(b_q, c)
+        b[1 + q.start:1 + q.stop] += b_q * d
+        return a, b, c, d
 
     def step(self, m) -> float:
         """Steering command [rad]."""
@@ -229,12 +294,13 @@ class PDCDOB(_Observer):
     """
 
     q_den_s = Q_CDOB_DEN_S
+    q_factory = staticmethod(q_cdob_z)
 
     def __init__(self, context, kp: float = PAPER_KP, kd: float = PAPER_KD, pd_form: str = "backward",
                  nominal_model: str = "published", discretization: str = "zoh", *,
                  nominal: DiscreteTF | None = None, q_filter: DiscreteTF | None = None) -> None:
         super().__init__(context, kp, kd, pd_form, nominal_model, discretization, nominal, q_filter)
-        q_gn = self.q_filter * self.nominal
+        q_gn = _product(self.q_filter, self.nominal)
         self._q_y = DigitalFilter(self.q_filter)
         self._q_gn_u = DigitalFilter(q_gn)
         self._g0 = q_gn.num[0]  # feed-through of Q G_n (0 for ZOH)
@@ -250,6 +316,36 @@ class PDCDOB(_Observer):
         self._q_y.reset()
         self._q_gn_u.reset()
         self.estimate = 0.0
+
+    def state_space(self):
+        """(A, B, C, D) from y to u (r = 0) in the states [PD's last error, Q's (on y), Q G_n's (on u)].
+
+        error = (q0 - 1) y + s_y0 - s_m0 - g0 u, u = (c0 (error + g0 u) - kd' e_prev) / (1 + c0 g0).
+        """
+        if self._schedules:
+            return None  # a speed-scheduled nominal model is not time-invariant
+        kd, c0, g0 = self.pd._kd, self._c0, self._g0
+        filters, inputs, (qy, qm) = _filter_blocks(self._q_y.tf, self._q_gn_u.tf)
+        n = 1 + filters.shape[0]
+        q0 = self._q_y.tf.num[0]
+        known = np.zeros(n)  # the error before the algebraic part: (q0 - 1) y + s_y0 - s_m0
+        known[1 + qy.start] = 1.0
+        known[1 + qm.start] = -1.0
+        scale = 1.0 / (1.0 + c0 * g0)
+        c = c0 * known * scale
+        c[0] += -kd * scale
+        d = c0 * (q0 - 1.0) * scale
+        a = np.zeros((n, n))
+        a[1:, 1:] = filters
+        b = np.zeros(n)
+        # e_prev+ = known - g0 u
+        a[0, :] = known - g0 * c
+        b[0] = (q0 - 1.0) - g0 * d
+        b[1 + qy.start:1 + qy.stop] = inputs[0]
+        b_m = inputs[1]
+        a[1 + qm.start:1 + qm.stop, :] += np.outer(b_m, c)
+        b[1 + qm.start:1 + qm.stop] += b_m * d
+        return a, b, c, d
 
     def step(self, m) -> float:
         """Steering command [rad] for the measured (delayed) deviation."""

@@ -48,7 +48,7 @@ from agent.discretize import DiscreteTF, q_cdob_z, zoh_state_space, zoh_tf
 from agent.errors import InputError
 from agent.filters import DigitalFilter
 from agent.model import DEVIATION_OUTPUT, path_frame_matrices, siso_numerator
-from agent.params import VehicleParams
+from agent.params import MPS_PER_KMH, VehicleParams
 from agent.plants import SpeedCells
 
 __all__ = ["PreviewDOB", "DelayIdentifier", "road_models", "q_lowpass_z"]
@@ -233,7 +233,7 @@ class PreviewDOB:
         self.road = context.road
         self.dt = dt
         self.learn_rate = float(learn_rate)
-        scale = (params.nominal_speed_kmh / 3.6 / self.speed_mps) ** 2
+        scale = (params.nominal_speed_kmh * MPS_PER_KMH / self.speed_mps) ** 2
         self._kp = kp * scale
         self._kd = kd * scale / dt
         self.nominal, self.road_inverse = road_models(params, self.speed_mps, params.nominal_mass_kg, dt)

@@ -16,6 +16,7 @@ paper PD's ``kp``, ``kd``, ``pd_form``), so ``--kp 0.3`` reaches it.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -161,6 +162,7 @@ def load_controller_class(spec: ControllerSpec) -> type:
     return cls
 
 
+@functools.lru_cache(maxsize=128)
 def controller_options(cls: type) -> tuple[list[str], bool]:
     """(named keyword options of ``cls.__init__`` after the context, whether it takes ``**options``)."""
     try:
@@ -168,7 +170,7 @@ def controller_options(cls: type) -> tuple[list[str], bool]:
     except (TypeError, ValueError):
         return [], True
     params = list(signature.parameters.values())[2:]  # self, context
-    named = [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    named = tuple(p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
     return named, any(p.kind is p.VAR_KEYWORD for p in params)
 
 

@@ -74,7 +74,7 @@ def truth(plant: DiscreteTF, kd: float, kp: float, spec: DesignSpec) -> dict:
 
 @pytest.mark.parametrize("form, pm_deg, crossover", [("backward", 24.0, 4.1), ("backward-ts", 100.8, 7.85)])
 def test_paper_point_phase_margin(form, pm_deg, crossover):
-    """NOTES.md s. 3: about 24 deg at 4.1 rad/s (backward), 101 deg at 7.9 rad/s (backward-ts)."""
+    """docs/paper-notes.md s. 3: about 24 deg at 4.1 rad/s (backward), 101 deg at 7.9 rad/s (backward-ts)."""
     spec = DesignSpec(pd_form=form)
     gn = published_gn_z(DT)
     report = design.evaluate_point(gn, 0.07, 0.2, spec)
@@ -101,7 +101,7 @@ def test_paper_point_classified_honestly():
     assert not scaled.phase_margin.contains(design.shapely_point(*point))
     assert not scaled.admissible.contains(design.shapely_point(*point))
     # With analog weights the backward-ts point meets the mixed-sensitivity bound (peak 0.85 at Nyquist);
-    # with ZOH-discretised weights it does not (the NOTES.md statement holds only for those).
+    # with ZOH-discretised weights it does not (the statement of docs/paper-notes.md s. 3 holds only for those).
     analog = design.evaluate_point(gn, *point, DesignSpec(pd_form="backward-ts"))
     zoh = design.evaluate_point(gn, *point, DesignSpec(pd_form="backward-ts", weight_method="zoh"))
     assert analog.mixed_sensitivity_peak < 1.0 < zoh.mixed_sensitivity_peak

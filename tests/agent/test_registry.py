@@ -34,7 +34,7 @@ def test_a_file_controller_loads_by_path(tmp_path):
     spec = resolve_controller(f"{path}:Mine")
     assert spec.label == "Mine" and not spec.builtin
     cls = load_controller_class(spec)
-    assert controller_options(cls) == (["gain"], False)
+    assert controller_options(cls) == (("gain",), False)
     assert build_controller(spec, cls, context(), {"gain": 2.0}).gain == 2.0
     with pytest.raises(ControllerSpecError, match="controller-option: 'speed' is not an option of Mine"):
         check_explicit_options([(spec, cls)], {"speed": 1})
