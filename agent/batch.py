@@ -26,7 +26,13 @@ count), so memory does not grow with the run's length.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import pickle
+import signal
+import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,10 +40,13 @@ import numpy as np
 from agent.engine import NoHost
 from agent.filters import DelayLine
 from agent.plants import PathFramePlant
+from agent.road import wrap_lap
 
 __all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS"]
 
-CHUNK_STEPS = 500  # samples whose road inputs are evaluated at once (per case: curvature and wind)
+CHUNK_STEPS = 100  # samples whose road inputs are evaluated at once (per case: curvature and wind)
+FORK_MIN_RUNS = 1000  # a batch this large is split over two processes (Linux)
+MAX_SHARED_GROUPS = 8  # distinct controller realisations stepped as separate shared-matrix groups
 
 
 def batchable(case) -> bool:
@@ -66,12 +75,6 @@ class BatchRow:
     wall_s: float
 
 
-def _curvature(road, s: np.ndarray) -> np.ndarray:
-    """The road's curvature at arc lengths ``s``, read as the engine's scalar lookups read it."""
-    table = getattr(road, "curvature_table", None)
-    return table().at_array(s) if table is not None else np.asarray(road.curvature_at(s), dtype=float)
-
-
 class _Drives:
     """The distinct drives of a batch: road, zone layout and forces, speed.  Runs that share a drive (a case's
     controllers) share its arc lengths, curvature and wind, which are looked up once per drive."""
@@ -94,35 +97,71 @@ class _Drives:
         roads: dict = {}
         layouts: dict = {}
         width = max(len(zones.forces) for _, zones, _ in self.members)
-        self.forces = np.zeros((count, width + 1))  # column 0: outside every zone
+        forces = np.zeros((count, width + 1))  # column 0: outside every zone
         for d, (road, zones, _) in enumerate(self.members):
             roads.setdefault(_key(road), (road, []))[1].append(d)
             layouts.setdefault((zones.edges, zones.lap_m), (zones, []))[1].append(d)
             if zones.active:
-                self.forces[d, 1:1 + len(zones.forces)] = zones.forces
-        self.roads = [(road, np.array(members)) for road, members in roads.values()]
-        self.layouts = [(zones, np.array(members)) for zones, members in layouts.values() if zones.active]
+                forces[d, 1:1 + len(zones.forces)] = zones.forces
+        self.roads = [(key, road, _members(m, count)) for key, (road, m) in roads.items()]
+        # per layout: its drives, where each drive's force row starts in the flat force table, and its road
+        # when the layout's drives are exactly that road's drives (then the wrapped arc lengths are shared)
+        by_road = {key: m for key, (_, m) in roads.items()}
+        self.layouts = []
+        self._whole_road = set()
+        for zones, m in layouts.values():
+            if not zones.active:
+                continue
+            road_key = _key(self.members[m[0]][0])
+            if by_road.get(road_key) == m and zones.lap_m == float(self.members[m[0]][0].length_m):
+                self._whole_road.add(road_key)
+            self.layouts.append((zones, _members(m, count), np.asarray(m) * (width + 1), road_key))
+        self._forces = forces.ravel()
 
     def chunk(self, samples: int) -> tuple[np.ndarray, np.ndarray]:
-        """Curvature and wind of every drive for the next ``samples`` samples: arrays (drives, samples)."""
+        """Curvature and wind of every drive for the next ``samples`` samples: arrays (samples, drives)."""
         count = len(self.members)
-        s_chunk = np.empty((count, samples))  # one drive per row: its lookups run along memory
+        s_chunk = np.empty((samples, count))  # one sample per row: a row is what every run needs at that step
         s, carry, ds = self.s, self._carry, self.ds
+        increment = np.empty(count)
+        total = np.empty(count)
         for i in range(samples):  # the engine's compensated sum of V Ts
-            s_chunk[:, i] = s
-            increment = ds - carry
-            total = s + increment
+            s_chunk[i] = s
+            np.subtract(ds, carry, out=increment)
+            np.add(s, increment, out=total)
             carry = (total - s) - increment
-            s = total
-        self.s, self._carry = s, carry
+            s, total = total, s
+        self.s, self._carry = s.copy(), carry
         kappa = np.empty_like(s_chunk)
         wind = np.zeros_like(s_chunk)
-        for road, members in self.roads:
-            kappa[members] = _curvature(road, s_chunk[members])
-        for zones, members in self.layouts:
-            segment = zones.segments(s_chunk[members]) + 1  # 0: before the first edge
-            wind[members] = np.take_along_axis(self.forces[members], segment, axis=1)
+        wrapped = {}  # road key -> s modulo its loop length, shared by its curvature and zone lookups
+        for key, road, members in self.roads:
+            table = getattr(road, "curvature_table", None)
+            s = s_chunk[:, members]
+            if table is None:
+                kappa[:, members] = np.asarray(road.curvature_at(s), dtype=float)
+            elif road.closed:
+                x = wrap_lap(s, float(road.length_m))
+                wrapped[key] = x
+                kappa[:, members] = table().at_array(x, wrapped=True)
+            else:
+                kappa[:, members] = table().at_array(s)
+        for zones, members, offsets, key in self.layouts:
+            x = wrapped.get(key) if zones.lap_m is not None else None
+            if x is not None and x.shape[1] == len(offsets) and key in self._whole_road:
+                segment = zones.segments(x, wrapped=True)
+            else:
+                segment = zones.segments(s_chunk[:, members])
+            segment += offsets + 1  # column 0 of a force row: before the first edge
+            wind[:, members] = np.take(self._forces, segment)
         return kappa, wind
+
+
+def _members(indices, count: int):
+    """A column selector for drive indices: a slice when they are all drives in order (no copy)."""
+    if len(indices) == count and indices[0] == 0 and indices[-1] == count - 1:
+        return slice(None)
+    return np.asarray(indices)
 
 
 def _key(road):
@@ -133,112 +172,152 @@ def _key(road):
         return ("object", id(road))
 
 
-class _Group:
-    """Runs with the same controller state dimension, stepped together.
+def _realisation_key(realisation) -> tuple:
+    a, b, c, d = realisation
+    return (a.shape[0], a.tobytes(), np.asarray(b).tobytes(), np.asarray(c).tobytes(), float(d))
 
-    ``fused``: no CAN delay in any run, so plant and controller are one closed
-    loop, X = [x_p; x_c], X+ = A_cl X + E_k (one product per sample); otherwise
-    plant and controller are stepped apart with ring buffers for the delays.
+
+class _Group:
+    """Runs stepped together: the same controller state dimension, with CAN delays or without.
+
+    Every sample, for all runs of the group at once (runs along the last axis):
+
+        Z = [x_c; y_m]  ->  W = M Z = [x_c+; u]        M = [[A_c, B_c], [C_c, D_c]]
+        P = [x_p; u_a; rho; F]  ->  x_p+ = [A_p, B_u, B_rho, B_w] P
+
+    When every run has the same controller realisation (a Monte Carlo over the
+    car, the speed and the wind) M is one matrix and its product one BLAS
+    call; otherwise each run has its own M.  The plant is each run's own.
+    The measurement y = x_p[3] of every sample is kept for the chunk, and
+    divergence, the sum of squares and the maximum are read from it when the
+    chunk ends (a run that left its divergence limit stops counting there).
     """
 
-    def __init__(self, cases, realisations, index, fused: bool) -> None:
+    def __init__(self, cases, realisations, index, delayed: bool, chunk_steps: int) -> None:
         count = len(index)
         self.index = np.asarray(index)
         n_c = realisations[0][0].shape[0]
-        self.fused = fused
         self.n_c = n_c
-        a_p = np.empty((4, 4, count))
-        b_p = np.empty((4, 3, count))
-        a_c = np.empty((n_c, n_c, count))
-        b_c = np.empty((n_c, count))
-        c_c = np.empty((n_c, count))
-        d_c = np.empty(count)
-        for j, (case, (a, b, c, d)) in enumerate(zip(cases, realisations)):
+        self.delayed = delayed
+        plant = np.empty((4, 7, count))  # [A_p | B_u B_rho B_w]
+        for j, case in enumerate(cases):
             ad, bd = case.plant.matrices(case.speed_mps)  # the engine's own plant object
-            a_p[:, :, j], b_p[:, :, j] = ad, bd
-            a_c[:, :, j], b_c[:, j], c_c[:, j], d_c[j] = a, b, c, d
-        self.b_road = b_p[:, 1]  # (4, N): the curvature's column
-        self.b_wind = b_p[:, 2]
+            plant[:, :4, j], plant[:, 4:, j] = ad, bd
+        self.plant = plant
+
+        def stacked(realisation):
+            a, b, c, d = realisation
+            m = np.empty((n_c + 1, n_c + 1))
+            m[:n_c, :n_c], m[:n_c, n_c], m[n_c, :n_c], m[n_c, n_c] = a, np.ravel(b), np.ravel(c), d
+            return m
+
+        self.shared = len({_realisation_key(r) for r in realisations}) == 1
+        if self.shared:
+            self.m = stacked(realisations[0])
+        else:
+            self.m = np.empty((n_c + 1, n_c + 1, count))
+            for j, realisation in enumerate(realisations):
+                self.m[:, :, j] = stacked(realisation)
         self.steps = np.array([case.steps for case in cases])
         self.limits = np.array([case.divergence_limit_m for case in cases])
-        self.smallest_limit = float(self.limits.min())
-        self.masked = not bool(np.all(self.steps == self.steps[0]))
+        self.uniform = bool(np.all(self.steps == self.steps[0]))
         self.active = np.ones(count, dtype=bool)
         self.ended = np.full(count, -1)
         self.sum_y2 = np.zeros(count)
         self.max_y = np.zeros(count)
-        n = 4 + n_c
-        if fused:
-            # u = C_c x_c + D_c y, y = x_p[3]: A_cl = [[A_p + B_u D_c e3', B_u C_c], [B_c e3', A_c]]
-            a = np.zeros((n, n, count))
-            b_u = b_p[:, 0]
-            a[:4, :4] = a_p
-            a[:4, 3] += b_u * d_c
-            a[:4, 4:] = b_u[:, None, :] * c_c[None, :, :]
-            a[4:, 3] = b_c
-            a[4:, 4:] = a_c
-            self.a = a
-            self.x = np.zeros((n, count))
-        else:
-            self.a_p, self.b_u = a_p, np.ascontiguousarray(b_p[:, 0])
-            self.a_c, self.b_c, self.c_c, self.d_c = a_c, b_c, c_c, d_c
+        self.p, self.p_next = np.zeros((7, count)), np.zeros((7, count))
+        self.z, self.w = np.zeros((n_c + 1, count)), np.zeros((n_c + 1, count))
+        self.y = np.empty((chunk_steps, count))
+        if delayed:
             self.act = np.array([case.actuator_delay.steps for case in cases])
             self.sen = np.array([case.sensor_delay.steps for case in cases])
-            self.ring = int(max(self.act.max(), self.sen.max())) + 1
-            self.u_ring = np.zeros((self.ring, count))
-            self.y_ring = np.zeros((self.ring, count))
-            self.columns = np.arange(count)
-            self.x_p = np.zeros((4, count))
-            self.x_c = np.zeros((n_c, count))
+            ring = int(max(self.act.max(), self.sen.max())) + 1
+            self.ring = ring
+            columns = np.arange(count)
+            # flat ring index of sample k's delayed value: ((k - delay) mod ring) * count + column
+            self._sen_base = (ring - self.sen) * count + columns
+            self._act_base = (ring - self.act) * count + columns
+            self.y_ring = np.zeros(ring * count)
+            self.u_ring = np.zeros(ring * count)
+            self._span = ring * count
+            self._index = np.empty(count, dtype=np.int64)
 
-    def exogenous(self, kappa: np.ndarray, wind: np.ndarray, drive_of_run: np.ndarray) -> np.ndarray:
-        """B_rho rho + B_w F of every sample of a chunk: (samples, 4, N) so that one sample is one slice."""
+    def select(self, kappa: np.ndarray, wind: np.ndarray, drive_of_run: np.ndarray):
+        """This group's columns of the chunk's road inputs: (samples, runs)."""
         drives = drive_of_run[self.index]
-        return np.ascontiguousarray((self.b_road[:, :, None] * kappa[drives][None] +
-                                     self.b_wind[:, :, None] * wind[drives][None]).transpose(2, 0, 1))
+        if len(drives) == kappa.shape[1] and np.array_equal(drives, np.arange(kappa.shape[1])):
+            return kappa, wind
+        return kappa[:, drives], wind[:, drives]
 
-    def step(self, k: int, e_k: np.ndarray) -> bool:
-        """One sample; False when every run has ended."""
-        y = (self.x[3] if self.fused else self.x_p[3]).copy()
-        running = None
-        if self.masked or not (np.max(np.abs(y)) <= self.smallest_limit):
-            running = self.active & (k < self.steps)
-            diverged = running & ~(np.abs(y) <= self.limits)
-            if diverged.any():
-                self.ended[diverged] = k
-                self.active &= ~diverged
-                running &= ~diverged
-            self.masked = True
-            if not running.any():
-                return bool(self.active.any()) and k < int(self.steps[self.active].max())
-            y = np.where(running, y, 0.0)
-        if self.fused:
-            x_next = np.einsum("ijn,jn->in", self.a, self.x)
-            x_next[:4] += e_k
-            self.x = x_next if running is None else np.where(running, x_next, self.x)
-        else:
-            slot = k % self.ring
-            self.y_ring[slot] = y
-            sen, act = self.sen, self.act
-            y_m = np.where(k >= sen, self.y_ring[(k - sen) % self.ring, self.columns], 0.0) if sen.any() else y
-            u = np.einsum("in,in->n", self.c_c, self.x_c) + self.d_c * y_m
-            x_c = np.einsum("ijn,jn->in", self.a_c, self.x_c) + self.b_c * y_m
-            self.u_ring[slot] = u
-            u_a = np.where(k >= act, self.u_ring[(k - act) % self.ring, self.columns], 0.0) if act.any() else u
-            x_p = np.einsum("ijn,jn->in", self.a_p, self.x_p) + self.b_u * u_a + e_k
-            if running is None:
-                self.x_c, self.x_p = x_c, x_p
+    def run_chunk(self, k0: int, kappa: np.ndarray, wind: np.ndarray) -> None:
+        """Step ``len(kappa)`` samples from sample ``k0``."""
+        n_c = self.n_c
+        p, p_next, z, w, y_chunk = self.p, self.p_next, self.z, self.w, self.y
+        plant, m, shared = self.plant, self.m, self.shared
+        einsum, matmul, copyto = np.einsum, np.matmul, np.copyto
+        delayed = self.delayed
+        if delayed:
+            count = len(self.index)
+            ring_y, ring_u, span, index = self.y_ring, self.u_ring, self._span, self._index
+        for i in range(len(kappa)):
+            y = p[3]
+            copyto(y_chunk[i], y)
+            if delayed:
+                k = k0 + i
+                slot = (k % self.ring) * count
+                ring_y[slot:slot + count] = y
+                np.remainder(self._sen_base + k * count, span, out=index)
+                np.take(ring_y, index, out=z[n_c])
             else:
-                self.x_c = np.where(running, x_c, self.x_c)
-                self.x_p = np.where(running, x_p, self.x_p)
+                copyto(z[n_c], y)
+            if shared:
+                matmul(m, z, out=w)
+            else:
+                einsum("ijn,jn->in", m, z, out=w)
+            if delayed:
+                ring_u[slot:slot + count] = w[n_c]
+                np.remainder(self._act_base + k * count, span, out=index)
+                np.take(ring_u, index, out=p[4])
+            else:
+                copyto(p[4], w[n_c])
+            copyto(p[5], kappa[i])
+            copyto(p[6], wind[i])
+            einsum("ijn,jn->in", plant, p, out=p_next[:4])
+            p, p_next = p_next, p
+            z, w = w, z
+        self.p, self.p_next, self.z, self.w = p, p_next, z, w
+        self._account(k0, len(kappa))
+
+    def _account(self, k0: int, samples: int) -> None:
+        """Divergence, sum of squares and maximum of the chunk's measurements."""
+        y = self.y[:samples]
         magnitude = np.abs(y)
-        if running is None:
-            self.sum_y2 += y * y
-            np.maximum(self.max_y, magnitude, out=self.max_y)
+        within = magnitude <= self.limits  # False for NaN too
+        counted = self.active
+        if not (self.uniform and k0 + samples <= self.steps[0]):
+            counted = counted[None, :] & ((k0 + np.arange(samples))[:, None] < self.steps[None, :])
+        bad = ~within & counted
+        if bad.any():
+            diverged = bad.any(axis=0)
+            first = bad[:, diverged].argmax(axis=0)
+            self.ended[diverged] = k0 + first
+            self.active &= ~diverged  # (an unstable run reports no RMS: its later samples need no mask)
+            for state in (self.p, self.p_next, self.z, self.w):  # no overflow in the samples still to come
+                state[:, diverged] = 0.0
+            if self.delayed:
+                self.y_ring.reshape(-1, len(self.index))[:, diverged] = 0.0
+                self.u_ring.reshape(-1, len(self.index))[:, diverged] = 0.0
+        if counted is self.active and self.active.all():
+            self.sum_y2 += np.einsum("kn,kn->n", y, y)
+            np.maximum(self.max_y, magnitude.max(axis=0), out=self.max_y)
         else:
-            self.sum_y2 += np.where(running, y * y, 0.0)
-            np.maximum(self.max_y, np.where(running, magnitude, 0.0), out=self.max_y)
-        return True
+            y_counted = np.where(counted, y, 0.0)
+            self.sum_y2 += np.einsum("kn,kn->n", y_counted, y_counted)
+            np.maximum(self.max_y, np.abs(y_counted).max(axis=0), out=self.max_y)
+
+    def alive(self, k: int) -> bool:
+        """Whether any run still has samples from sample ``k`` on."""
+        return bool(np.any(self.active & (k < self.steps)))
 
     def rows(self, dt: float, wall: float) -> list[BatchRow]:
         out = []
@@ -254,21 +333,76 @@ class _Group:
         return out
 
 
-def run_batch(cases) -> list[BatchRow]:
+def run_batch(cases, processes: int | None = None) -> list[BatchRow]:
     """Run batchable cases (:func:`batchable`) together; one :class:`BatchRow` per case, in order.
 
     Cases may differ in everything (speed, mass, friction, wind, gains, delays,
     duration, road); runs with the same controller state dimension (and delay
     or none) are one group, and every group is stepped in the same time loop.
+
+    ``processes``: how many processes share a large batch (default: the CPU
+    count, at most 2 on Linux, where a forked child inherits the cases; 1
+    elsewhere).  Every run is computed alone in its column, so the rows do not
+    depend on how the batch is split.
     """
     by_dt: dict[float, list[int]] = {}
     for index, case in enumerate(cases):
         by_dt.setdefault(case.dt, []).append(index)
+    if processes is None:
+        processes = min(2, os.cpu_count() or 1) if _can_fork() else 1
     rows: list[BatchRow | None] = [None] * len(cases)
     for dt, members in by_dt.items():
-        for index, row in zip(members, _run_same_dt([cases[i] for i in members], dt)):
+        part = [cases[i] for i in members]
+        done = _run_forked(part, dt) if processes > 1 and len(part) >= FORK_MIN_RUNS else _run_same_dt(part, dt)
+        for index, row in zip(members, done):
             rows[index] = row
     return rows
+
+
+def _can_fork() -> bool:
+    return sys.platform.startswith("linux") and hasattr(os, "fork")
+
+
+def _run_forked(cases, dt: float) -> list[BatchRow]:
+    """Half of the runs in a forked child, half here; the child sends its rows back through a pipe."""
+    half = len(cases) // 2
+    if half % 2:
+        half += 1  # keep a case's controllers (adjacent runs) together: they share their road inputs
+    mine, theirs = cases[:half], cases[half:]
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: compute, send, leave without running the parent's cleanup
+        status = 0
+        try:
+            os.close(read_end)
+            try:
+                payload = pickle.dumps(("rows", _run_same_dt(theirs, dt)))
+            except Exception as exc:  # noqa: BLE001 - re-raised in the parent
+                payload = pickle.dumps(("error", exc))
+            with os.fdopen(write_end, "wb") as pipe:
+                pipe.write(payload)
+        except BaseException:  # noqa: BLE001 - Ctrl-C, SIGTERM: the parent reports it
+            status = 1
+        finally:
+            os._exit(status)
+    os.close(write_end)
+    try:
+        rows = _run_same_dt(mine, dt)
+        with os.fdopen(read_end, "rb") as pipe:
+            data = pipe.read()
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(pid, 0)
+        raise
+    os.waitpid(pid, 0)
+    if not data:
+        raise RuntimeError("batch: the forked half ended without its rows")
+    kind, value = pickle.loads(data)
+    if kind == "error":
+        raise value
+    return rows + value
 
 
 def _run_same_dt(cases, dt: float) -> list[BatchRow]:
@@ -276,30 +410,38 @@ def _run_same_dt(cases, dt: float) -> list[BatchRow]:
     realisations = [case.controller.state_space() for case in cases]
     layout: dict[tuple, list[int]] = {}
     for j, (case, realisation) in enumerate(zip(cases, realisations)):
-        fused = case.actuator_delay.steps == 0 and case.sensor_delay.steps == 0
-        layout.setdefault((realisation[0].shape[0], fused), []).append(j)
-    groups = [_Group([cases[j] for j in index], [realisations[j] for j in index], index, fused)
-              for (_, fused), index in layout.items()]
-    drives = _Drives(cases, dt)
+        delayed = case.actuator_delay.steps > 0 or case.sensor_delay.steps > 0
+        layout.setdefault((realisation[0].shape[0], delayed), []).append(j)
     horizon = max(case.steps for case in cases)
+    chunk_steps = min(CHUNK_STEPS, horizon)
+    groups = []
+    for (_, delayed), index in layout.items():
+        distinct: dict[tuple, list[int]] = {}
+        for j in index:
+            distinct.setdefault(_realisation_key(realisations[j]), []).append(j)
+        # a few distinct controllers: one shared product each; many: one group with a product per run
+        parts = list(distinct.values()) if len(distinct) <= MAX_SHARED_GROUPS else [index]
+        for part in parts:
+            groups.append(_Group([cases[j] for j in part], [realisations[j] for j in part], part, delayed,
+                                 chunk_steps))
+    drives = _Drives(cases, dt)
     alive = list(groups)
-    for chunk_start in range(0, horizon, CHUNK_STEPS):
-        chunk = min(CHUNK_STEPS, horizon - chunk_start)
-        kappa, wind = drives.chunk(chunk)
-        inputs = [group.exogenous(kappa, wind, drives.of_run) for group in alive]
-        for i in range(chunk):
-            k = chunk_start + i
-            still = []
-            for group, e in zip(alive, inputs):
-                if group.step(k, e[i]):
-                    still.append((group, e))
-            if len(still) != len(alive):
-                alive = [g for g, _ in still]
-                inputs = [e for _, e in still]
+    starts = list(range(0, horizon, CHUNK_STEPS))
+    # The next chunk's road inputs are looked up in a second thread while this chunk is stepped (numpy
+    # releases the GIL in both); the results do not depend on the overlap.
+    with ThreadPoolExecutor(max_workers=1) as lookups, np.errstate(over="ignore", invalid="ignore"):
+        upcoming = lookups.submit(drives.chunk, min(CHUNK_STEPS, horizon))
+        for n, k0 in enumerate(starts):
+            samples = min(CHUNK_STEPS, horizon - k0)
+            kappa, wind = upcoming.result()
+            if n + 1 < len(starts):
+                upcoming = lookups.submit(drives.chunk, min(CHUNK_STEPS, horizon - starts[n + 1]))
+            for group in alive:  # (a diverging run overflows before its chunk ends: errstate)
+                group.run_chunk(k0, *group.select(kappa, wind, drives.of_run))
+            alive = [group for group in alive if group.alive(k0 + samples)]
             if not alive:
+                upcoming.cancel()
                 break
-        if not alive:
-            break
     wall = (time.perf_counter() - started) / max(len(cases), 1)
     rows: list[BatchRow | None] = [None] * len(cases)
     for group in groups:

@@ -411,6 +411,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     scheduled_speed = speed
     k = -lead
     wall0 = pace_origin = time.perf_counter()
+    cpu0 = time.process_time()
     try:
         for k in range(-lead, steps):
             t = k * dt
@@ -486,6 +487,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
         outcome = Outcome("interrupted", f"interrupted at t = {t:.2f} s", t)
     trace.n = max(k, 0)  # samples 0 .. k-1 were recorded (k = steps when the run went to its end)
     trace.extra["loop_wall_s"] = time.perf_counter() - wall0
+    trace.extra["loop_cpu_s"] = time.process_time() - cpu0  # (benchmarks: not inflated by other processes)
     trace.extra["has_estimate"] = has_estimate
     trace.extra["has_delay_estimate"] = has_delay
     if sink is not None and block:

@@ -154,21 +154,24 @@ class PolylineTrack:
         n = self.n
         closed = self.closed
         i = self._hint
-        best = self._segment_projection(i, x, y)
+        project = self._segment_projection
+        best = project(i, x, y)
+        # the squared distance is unimodal along the track near it: walk forward while it falls, else backward
         for direction in (1, -1):
-            j = i
+            moved = False
             while True:
-                k = j + direction
+                k = i + direction
                 if closed:
                     k %= n
                 elif k < 0 or k >= n:
                     break
-                cand = self._segment_projection(k, x, y)
-                if cand[2] < best[2]:
-                    best, j = cand, k
-                    i = k
+                candidate = project(k, x, y)
+                if candidate[2] < best[2]:
+                    best, i, moved = candidate, k, True
                 else:
                     break
+            if moved:
+                break  # the other side is where we came from
         self._hint = i
         frac, lateral, _ = best
         length = self._len[i]

@@ -91,6 +91,18 @@ class Road(Protocol):
         ...
 
 
+def wrap_lap(arc_length_m: np.ndarray, lap_m: float) -> np.ndarray:
+    """``np.mod(s, lap_m)`` bit for bit, cheaper for arc lengths within the first two laps.
+
+    For lap <= s < 2 lap the difference s - lap is exact (Sterbenz), which is
+    what fmod returns; anything else goes through ``np.mod``.
+    """
+    s = np.asarray(arc_length_m, dtype=float)
+    if s.size and s.min() >= 0.0 and s.max() < 2.0 * lap_m:
+        return s - lap_m * (s >= lap_m)
+    return np.mod(s, lap_m)
+
+
 class _CurvatureTable:
     """Curvature on a dense grid, looked up with floats only (linear interpolation)."""
 
@@ -105,17 +117,26 @@ class _CurvatureTable:
         self._inverse_spacing = 1.0 / spacing_m
         self._last = len(self._values) - 2
 
-    def at_array(self, arc_length_m: np.ndarray) -> np.ndarray:
-        """:meth:`at` for an array, with the same arithmetic (so the batched sweep reads the same values)."""
+    def at_array(self, arc_length_m: np.ndarray, wrapped: bool = False) -> np.ndarray:
+        """:meth:`at` for an array, with the same arithmetic (so the batched sweep reads the same values).
+
+        ``wrapped``: the arc lengths are already taken modulo the loop length (:func:`wrap_lap`).
+        """
         s = np.asarray(arc_length_m, dtype=float)
-        x = np.mod(s, self.length_m) if self.closed else s
+        x = wrap_lap(s, self.length_m) if self.closed and not wrapped else s
         pos = x * self._inverse_spacing
         j = pos.astype(np.int64)  # int() of the scalar lookup: truncation
         values = self._array
-        inside = (j >= 0) & (pos >= 0.0) & (j <= self._last)
-        if inside.all():
+        if j.size and j.min() >= 0 and x.min() >= 0.0 and j.max() <= self._last:
             frac = pos - j
-            return values[j] * (1.0 - frac) + values[j + 1] * frac
+            low = np.take(values, j)
+            j += 1
+            high = np.take(values, j)
+            high *= frac
+            np.subtract(1.0, frac, out=frac)
+            low *= frac
+            low += high
+            return low  # values[j] * (1 - frac) + values[j + 1] * frac, as in at()
         j_clip = np.clip(j, 0, self._last)
         frac = pos - j_clip
         out = values[j_clip] * (1.0 - frac) + values[j_clip + 1] * frac
@@ -240,6 +261,13 @@ class EllipseRoad(_AnalyticRoad):
         """Tangent heading [rad], mathematical convention (0 = +x, counter-clockwise)."""
         t = self.angle_at(arc_length_m)
         return np.arctan2(self.semi_axis_y_m * np.cos(t), -self.semi_axis_x_m * np.sin(t))
+
+    def frame_along(self, arc_length_m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x [m], y [m], heading [rad]) at arc lengths s: :meth:`point_at` and :meth:`heading_at` in one go."""
+        t = self.angle_at(arc_length_m)
+        a, b = self.semi_axis_x_m, self.semi_axis_y_m
+        cos_t, sin_t = np.cos(t), np.sin(t)
+        return a * cos_t, b * sin_t, np.arctan2(b * cos_t, -a * sin_t)
 
 
 @dataclass(frozen=True, eq=True)
@@ -389,7 +417,7 @@ class ZonesAlongRoad:
         self.lap_m = float(road.length_m) if road.closed else None
         edges = sorted({0.0, *(z.start_m for z in zones), *(z.end_m for z in zones)})
         self._edges = edges
-        self._force = [float(wind_force_along(zones, np.array([lo]), None)[0]) for lo in edges]
+        self._force = [float(f) for f in wind_force_along(zones, np.array(edges), None)]
         self.active = bool(zones)
 
     def force_at(self, arc_length_m: float) -> float:
@@ -400,12 +428,22 @@ class ZonesAlongRoad:
         i = bisect.bisect_right(self._edges, s) - 1
         return self._force[i] if i >= 0 else 0.0
 
-    def segments(self, arc_length_m: np.ndarray) -> np.ndarray:
-        """Index of the zone segment at each arc length (-1 before the first edge): :meth:`force_at` vectorised."""
+    def segments(self, arc_length_m: np.ndarray, wrapped: bool = False) -> np.ndarray:
+        """Index of the zone segment at each arc length (-1 before the first edge): :meth:`force_at` vectorised.
+
+        ``wrapped``: the arc lengths are already taken modulo the lap (:func:`wrap_lap`).
+        """
         s = np.asarray(arc_length_m, dtype=float)
-        if self.lap_m:
-            s = np.mod(s, self.lap_m)
-        return np.searchsorted(np.asarray(self._edges), s, side="right") - 1
+        if self.lap_m and not wrapped:
+            s = wrap_lap(s, self.lap_m)
+        edges = self._edges
+        if len(edges) <= 9 and edges[0] == 0.0 and s.size and s.min() >= 0.0:
+            # bisect_right - 1 = the number of edges after the first one that are <= s (few edges: compare)
+            index = np.zeros(s.shape, dtype=np.int64)
+            for edge in edges[1:]:
+                index += s >= edge
+            return index
+        return np.searchsorted(np.asarray(edges), s, side="right") - 1
 
     @property
     def edges(self) -> tuple[float, ...]:

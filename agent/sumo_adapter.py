@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import time
 import warnings
 
 from agent.errors import SumoError
@@ -247,6 +248,37 @@ class SumoAdapter:
     def step(self) -> None:
         """One simulation step."""
         self._sumo.simulation.step()
+
+    def time_stepping(self, front_poses, speeds=None, full: bool = False) -> float:
+        """Benchmark (``dobdrive bench``): CPU time [s] of one ``moveToXY`` and one step per pose.
+
+        ``front_poses``: (front x [m], front y [m], SUMO angle [deg]) per step.
+        ``full=False`` is bare libsumo stepping (the ego's subscriptions are
+        dropped first); ``full=True`` makes every call the SUMO host makes per
+        step: the subscription read, ``moveToXY``, the step,
+        ``setPreviousSpeed`` (``speeds`` [m/s]) and the incident counters.
+        """
+        sumo = self._sumo
+        ego = self.EGO
+        move, step = sumo.vehicle.moveToXY, sumo.simulation.step
+        if not full:
+            sumo.vehicle.unsubscribe(ego)
+            started = time.process_time()
+            for x, y, angle in front_poses:
+                move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2)
+                step()
+            return time.process_time() - started
+        read, set_speed = sumo.vehicle.getSubscriptionResults, sumo.vehicle.setPreviousSpeed
+        colliding, teleporting = sumo.simulation.getCollidingVehiclesNumber, sumo.simulation.getStartingTeleportNumber
+        started = time.process_time()
+        for (x, y, angle), speed in zip(front_poses, speeds):
+            read(ego)
+            move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2)
+            step()
+            set_speed(ego, speed)
+            colliding()
+            teleporting()
+        return time.process_time() - started
 
     def time_s(self) -> float:
         """Simulation time [s]."""

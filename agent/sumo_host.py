@@ -234,5 +234,29 @@ class SumoHost:
     def close(self) -> None:
         self.adapter.close()
 
+    def time_libsumo(self, cg_poses, speeds, full: bool = False) -> float:
+        """Benchmark (``dobdrive bench``): open the world, replay the libsumo calls of a hosted run along its
+        CG poses (x [m], y [m], heading [rad]) and speeds [m/s], close; the CPU time [s] of the calls
+        (:meth:`agent.sumo_adapter.SumoAdapter.time_stepping`)."""
+        self.open(_Placed(cg_poses[0]))
+        try:
+            front = []
+            for x, y, heading in cg_poses:
+                fx, fy = cg_to_front_bumper(x, y, heading, self.cg_to_front)
+                front.append((fx, fy, heading_to_sumo_deg(heading)))
+            return self.adapter.time_stepping(front, speeds, full)
+        finally:
+            self.close()
+
     def summary(self) -> dict:
         return {**self.counts, "longitudinal": self.longitudinal, "net_folder": self.net_folder}
+
+
+class _Placed:
+    """A stand-in plant for :meth:`SumoHost.time_libsumo`: only its pose."""
+
+    def __init__(self, pose) -> None:
+        self._pose = tuple(pose)
+
+    def pose(self):
+        return self._pose

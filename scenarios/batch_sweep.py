@@ -20,9 +20,9 @@ __all__ = ["run_batchable", "BATCH_BLOCK"]
 BATCH_BLOCK = 4096  # runs stepped together at most (bounds the memory of the road inputs)
 
 
-def run_batchable(case_scenarios, tasks, on_row) -> list:
-    """Run the batchable tasks [(case_id, controller, params)] as vectorised batches, hand their rows to
-    ``on_row``; return the tasks that need the engine.  ``case_scenarios[case_id]`` is the case's scenario."""
+def run_batchable(case_scenarios, tasks, on_rows) -> list:
+    """Run the batchable tasks [(case_id, controller, params)] as vectorised batches, hand each batch's rows
+    to ``on_rows`` (a list); return the tasks that need the engine.  ``case_scenarios[case_id]`` is the case's scenario."""
     from scenarios.sweep import summary_row
 
     rest, pending = [], []
@@ -43,17 +43,19 @@ def run_batchable(case_scenarios, tasks, on_row) -> list:
         else:
             rest.append(task)
         if len(pending) >= BATCH_BLOCK:
-            _flush(pending, on_row, summary_row)
+            _flush(pending, on_rows, summary_row)
             pending = []
     if pending:
-        _flush(pending, on_row, summary_row)
+        _flush(pending, on_rows, summary_row)
     return rest
 
 
-def _flush(pending, on_row, summary_row) -> None:
+def _flush(pending, on_rows, summary_row) -> None:
     rows = run_batch([built.case for _, built, _ in pending])
+    finished = []
     for ((case_id, controller, params), built, setup_s), row in zip(pending, rows):
         summary = {"status": row.status, "stable": row.stable, "rms_lateral_m": row.rms_lateral_m,
                    "max_lateral_m": row.max_lateral_m, "unstable_at_s": row.unstable_at_s, "event": row.event,
                    "error": None, "host": "none", "plant": built.plant_kind}
-        on_row(summary_row(case_id, controller, params, summary, "batch", setup_s + row.wall_s))
+        finished.append(summary_row(case_id, controller, params, summary, "batch", setup_s + row.wall_s))
+    on_rows(finished)

@@ -1,9 +1,387 @@
-"""``dobdrive bench``: speed measured as ratios (interleaved repeats, medians, the machine load beside them)."""
+"""``dobdrive bench``: speed measured as ratios (interleaved repeats, medians, the machine load beside them).
+
+Each part times a pair (or more) of things side by side, alternating them
+``--repeat`` times, and reports medians and their ratio against the bound the
+project holds itself to:
+
+``startup``
+    a whole ``dobdrive run --host none`` process (60 s simulated) and ``dobdrive
+    --help`` against ``python -c "import numpy, scipy.linalg"``.
+``setup``
+    ``dobdrive table2`` on the SUMO host against ``dobdrive table2 --host none``,
+    beside the floor libsumo alone sets (48,000 steps of one ``moveToXY`` and one
+    ``simulationStep``, from the ``hosted`` part).
+``loop``
+    the engine's loop without a world (steps/s) and the batched sweep core
+    (case-steps/s), in this process.
+``batch``
+    a 2,000-case Monte Carlo ``dobdrive sweep`` process against one ``dobdrive
+    run`` process, and the 10,000-case one in seconds.
+``hosted``
+    the SUMO-hosted loop (20 vehicles) against bare libsumo stepping with one
+    ``moveToXY`` per step along the very poses the hosted run produced, and
+    the share of the hosted loop that is the project's own Python (the hosted
+    loop less a replay of every libsumo call it makes).
+``stream``
+    a run streamed live to a rerun viewer (a headless ``rerun`` server on
+    127.0.0.1) against the same run without a viewer.
+``sweep``
+    an 81-case sweep on the per-case engine path (``--batch off``, two worker
+    processes), with the worker start-up it pays.
+
+Timed tests would be flaky on shared machines; the bounds are checked here,
+where a number comes with the load it was measured under.
+"""
 
 from __future__ import annotations
 
-__all__ = ["run_bench"]
+import json
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
 
+__all__ = ["run_bench", "PARTS", "BOUNDS"]
+
+PARTS = ("startup", "setup", "loop", "batch", "hosted", "stream", "sweep")
+
+# figure name -> (bound, what it bounds); a figure is "ok" when it is <= its bound
+BOUNDS = {
+    "startup.run_ratio": (2.0, "a whole 60 s `dobdrive run --host none` / `python -c 'import numpy, scipy.linalg'`"),
+    "startup.help_ratio": (1.0, "`dobdrive --help` / `python -c 'import numpy, scipy.linalg'`"),
+    "setup.table2_ratio": (2.0, "`dobdrive table2` (SUMO) / `dobdrive table2 --host none`"),
+    "batch.mc2000_ratio": (4.0, "2,000-case Monte Carlo sweep / one `dobdrive run --host none`"),
+    "batch.mc10000_s": (10.0, "10,000-case Monte Carlo sweep, whole process [s] ('in seconds')"),
+    "hosted.ratio": (1.15, "SUMO-hosted loop / bare libsumo stepping with one moveToXY (20 vehicles)"),
+    "hosted.python_share": (0.25, "share of the SUMO-hosted loop that is the project's own Python"),
+    "stream.ratio": (1.2, "a SUMO-hosted run streamed live to rerun / the same run without (in process)"),
+}
+
+MC_RANGES = ["speed_kmh=50:90", "mass_kg=1600:3200", "friction=0.5:1", "wind_n=0:1000"]
+TABLE2_STEPS = 4 * 2 * 6000  # four corners x two controllers x 60 s at 10 ms
+
+
+def _dobdrive() -> list[str]:
+    """How to start the command line: the installed ``dobdrive`` script next to this Python, else ``-m``."""
+    script = Path(sys.executable).with_name("dobdrive")
+    if script.exists():
+        return [str(script)]
+    found = shutil.which("dobdrive")
+    return [found] if found else [sys.executable, "-m", "scenarios.cli"]
+
+
+def _timed(command: list[str], cwd: str) -> float:
+    started = time.perf_counter()
+    done = subprocess.run(command, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - started
+    if done.returncode != 0:
+        tail = (done.stderr or "").strip().splitlines()[-1:] or [""]
+        raise RuntimeError(f"bench: `{' '.join(command[-6:])}` exited {done.returncode}: {tail[0]}")
+    return wall
+
+
+def _interleaved(commands: dict[str, list[str]], repeat: int, cwd: str, warm: bool = True) -> dict[str, list[float]]:
+    """Wall times of each command, alternating them ``repeat`` times (after one untimed warm-up round)."""
+    if warm:
+        for command in commands.values():
+            _timed(command, cwd)
+    walls: dict[str, list[float]] = {name: [] for name in commands}
+    for _ in range(repeat):
+        for name, command in commands.items():
+            walls[name].append(_timed(command, cwd))
+    return walls
+
+
+def _median(values) -> float:
+    return float(statistics.median(values))
+
+
+# -- parts ---------------------------------------------------------------------------------------------------
+
+def _startup(repeat: int, quick: bool, work: str, progress) -> dict:
+    dobdrive = _dobdrive()
+    walls = _interleaved({
+        "imports": [sys.executable, "-c", "import numpy, scipy.linalg"],
+        "run": dobdrive + ["run", "--host", "none", "--no-progress"],
+        "help": dobdrive + ["--help"],
+    }, repeat, work)
+    base = _median(walls["imports"])
+    return {"imports_s": base, "run_s": _median(walls["run"]), "help_s": _median(walls["help"]),
+            "run_ratio": _median(walls["run"]) / base, "help_ratio": _median(walls["help"]) / base,
+            "walls_s": walls}
+
+
+def _setup(repeat: int, quick: bool, work: str, progress) -> dict:
+    dobdrive = _dobdrive()
+    walls = _interleaved({
+        "none": dobdrive + ["table2", "--host", "none", "--no-progress"],
+        "sumo": dobdrive + ["table2", "--no-progress"],
+    }, max(1, repeat if not quick else 1), work)
+    none_s, sumo_s = _median(walls["none"]), _median(walls["sumo"])
+    out = {"table2_none_s": none_s, "table2_sumo_s": sumo_s, "table2_ratio": sumo_s / none_s, "walls_s": walls}
+    # the floor libsumo alone sets: bare stepping (one moveToXY per step) in table2's own world
+    from scenarios.config import load_scenario
+
+    world = load_scenario("paper-ellipse").with_overrides(host="sumo", start="rest")
+    bare_us = _median(_side_by_side(world, 1 if quick else 2)["bare"])
+    floor = TABLE2_STEPS * bare_us * 1e-6
+    out.update({"bare_step_us": bare_us, "libsumo_floor_s": floor, "libsumo_floor_ratio": (none_s + floor) / none_s,
+                "libsumo_share": floor / sumo_s})
+    return out
+
+
+def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
+    from agent.batch import run_batch
+    from agent.engine import run
+    from scenarios.api import build_case
+    from scenarios.config import load_scenario
+    from scenarios.sweep import Range, SweepSpec, case_scenario
+
+    scenario = load_scenario("paper-ellipse")
+    rates = []
+    for _ in range(repeat):
+        case = build_case(scenario, "pd+dob").case
+        trace, outcome, _ = run(case)
+        rates.append(case.steps / trace.extra["loop_wall_s"])
+    samples = 200 if quick else 2000
+    spec = SweepSpec("paper-crosswind", ("pd", "pd+dob"), samples=samples, ranges=tuple(Range.parse(text) for text in MC_RANGES))
+    base = spec.base()
+    cases = [build_case(case_scenario(base, params), controller).case
+             for params in spec.cases() for controller in spec.controllers]
+    batch_rates = []
+    for _ in range(max(1, repeat // 2)):
+        started = time.perf_counter()
+        run_batch(cases)
+        batch_rates.append(sum(c.steps for c in cases) / (time.perf_counter() - started))
+    return {"engine_steps_per_s": _median(rates), "engine_step_us": 1e6 / _median(rates),
+            "batch_runs": len(cases), "batch_case_steps_per_s": _median(batch_rates)}
+
+
+def _batch(repeat: int, quick: bool, work: str, progress) -> dict:
+    dobdrive = _dobdrive()
+    samples = 200 if quick else 2000
+    out_file = os.path.join(work, "mc.parquet")
+    sweep = dobdrive + ["sweep", "--scenario", "paper-crosswind", "--samples", str(samples), "--ranges", *MC_RANGES,
+                        "--out", out_file, "--force", "--no-progress"]
+    walls = _interleaved({"run": dobdrive + ["run", "--host", "none", "--no-progress"], "mc": sweep}, repeat, work)
+    out = {"mc_samples": samples, "run_s": _median(walls["run"]), "mc_s": _median(walls["mc"]),
+           f"mc{samples}_ratio": _median(walls["mc"]) / _median(walls["run"]), "walls_s": walls}
+    if not quick:
+        big = dobdrive + ["sweep", "--scenario", "paper-crosswind", "--samples", "10000", "--ranges", *MC_RANGES,
+                          "--out", os.path.join(work, "mc10k.parquet"), "--force", "--no-progress"]
+        tens = [_timed(big, work) for _ in range(max(1, min(repeat, 3)))]
+        out["mc10000_s"] = _median(tens)
+        out["mc10000_walls_s"] = tens
+    return out
+
+
+def _side_by_side(scenario, repeat: int) -> dict:
+    """Per repeat: the SUMO-hosted loop, bare libsumo stepping along its poses, and a replay of all its libsumo
+    calls, one after the other (CPU us per step: libsumo runs in this thread)."""
+    from agent.engine import run
+    from scenarios.api import build_case
+
+    hosted, bare, replay = [], [], []
+    steps = 0
+    for _ in range(repeat):
+        case = build_case(scenario, "pd+dob").case
+        trace, _, _ = run(case)
+        steps = trace.n
+        hosted.append(1e6 * trace.extra["loop_cpu_s"] / steps)  # CPU time: steal and neighbours do not count
+        x, y, heading = trace.world_pose(case.road)
+        poses = list(zip(x.tolist(), y.tolist(), heading.tolist()))
+        speeds = trace.speed_mps.tolist()
+        for full, into in ((False, bare), (True, replay)):
+            host = build_case(scenario, "pd+dob").case.host
+            into.append(1e6 * host.time_libsumo(poses, speeds, full=full) / steps)
+    return {"steps": steps, "hosted": hosted, "bare": bare, "replay": replay}
+
+
+def _hosted(repeat: int, quick: bool, work: str, progress) -> dict:
+    from scenarios.config import load_scenario
+
+    duration = 10.0 if quick else 30.0
+    scenario = load_scenario("paper-ellipse").with_overrides(host="sumo", traffic_vehicles=20, duration_s=duration,
+                                                             start="rest")
+    walls = _side_by_side(scenario, repeat)
+    hosted, bare, replay = walls["hosted"], walls["bare"], walls["replay"]
+    # ratios of each repeat's neighbours (a drifting load cancels), then the median
+    ratios = [h / b for h, b in zip(hosted, bare)]
+    shares = [max(0.0, h - r) / h for h, r in zip(hosted, replay)]
+    return {"vehicles": 20, "steps": walls["steps"], "hosted_step_us": _median(hosted), "bare_step_us": _median(bare),
+            "libsumo_calls_step_us": _median(replay), "python_step_us": _median([h - r for h, r in zip(hosted, replay)]),
+            "ratio": _median(ratios), "python_share": _median(shares), "walls_us": walls}
+
+
+def _stream(repeat: int, quick: bool, work: str, progress) -> dict:
+    """A run streamed into a headless rerun receiver against the same run without it, in this process (wall
+    time; the one-time ``import rerun`` is reported apart): the SUMO-hosted run people watch, and the run
+    without SUMO."""
+    from agent.engine import run
+    from scenarios.api import build_case
+    from scenarios.config import load_scenario
+    from scenarios.recording import (
+        LiveRecording,
+        free_port,
+        start_receiver,
+        stop_receiver,
+    )
+
+    started = time.perf_counter()
+    import rerun  # noqa: F401 - timed: what a first --view or --connect pays once
+
+    import_s = time.perf_counter() - started
+    duration = 20.0 if quick else 60.0
+    port = free_port()
+    receiver = start_receiver(port, os.path.join(work, "received.rrd"))
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    out = {"duration_s": duration, "import_rerun_s": import_s}
+    try:
+        for host, prefix in (("sumo", ""), ("none", "none_")):
+            scenario = load_scenario("paper-crosswind").with_overrides(duration_s=duration, host=host)
+            plain, streamed = [], []
+            for _ in range(repeat + 1):  # the first round warms both up
+                started = time.perf_counter()  # wall time: rerun encodes and sends in its own threads
+                run(build_case(scenario, "pd+dob").case)
+                plain.append(time.perf_counter() - started)
+                started = time.perf_counter()
+                live = LiveRecording(url, scenario)
+                run(build_case(scenario, "pd+dob", sink=live.sink("pd+dob")).case)
+                live.close()
+                streamed.append(time.perf_counter() - started)
+            plain, streamed = plain[1:], streamed[1:]
+            out.update({f"{prefix}plain_s": _median(plain), f"{prefix}streamed_s": _median(streamed),
+                        f"{prefix}ratio": _median([s / p for s, p in zip(streamed, plain)]),
+                        f"{prefix}stream_ms_per_sim_s": 1e3 * _median([s - p for s, p in zip(streamed, plain)]) / duration})
+    finally:
+        stop_receiver(receiver)
+    return out
+
+
+def _sweep(repeat: int, quick: bool, work: str, progress) -> dict:
+    dobdrive = _dobdrive()
+    n = 3 if quick else 9
+    command = dobdrive + ["sweep", "--grid", f"speed_kmh=50:90:{n}", f"mass_kg=1600:3200:{n}", "--batch", "off",
+                          "--workers", "2", "--controller", "pd+dob", "--no-progress", "--json"]
+    walls = []
+    worker_ready = []
+    for _ in range(max(1, min(repeat, 3))):
+        started = time.perf_counter()
+        done = subprocess.run(command, cwd=work, capture_output=True, text=True)
+        walls.append(time.perf_counter() - started)
+        if done.returncode != 0:
+            raise RuntimeError(f"bench: sweep exited {done.returncode}")
+        summary = json.loads(done.stdout)
+        if summary.get("steady_runs_per_s"):
+            worker_ready.append(summary["wall_s"] - summary["ran"] / summary["steady_runs_per_s"])
+    out = {"cases": n * n, "wall_s": _median(walls)}
+    if worker_ready:
+        out["worker_start_s"] = _median(worker_ready)
+        out["worker_start_share"] = out["worker_start_s"] / out["wall_s"]
+    return out
+
+
+# -- the command ---------------------------------------------------------------------------------------------
 
 def run_bench(args, progress) -> int:
-    raise NotImplementedError
+    """``dobdrive bench``: measure the parts, print the figures (``--json``: every figure)."""
+    parts = tuple(args.only) if args.only else PARTS
+    repeat = 2 if args.quick and args.repeat == 5 else args.repeat
+    load_before = os.getloadavg()
+    results: dict[str, dict] = {}
+    errors: dict[str, str] = {}
+    with tempfile.TemporaryDirectory(prefix="dobdrive-bench-") as work:
+        for part in [p for p in PARTS if p in parts]:
+            progress(f"bench {part} ...")
+            started = time.perf_counter()
+            try:
+                results[part] = PART_FUNCTIONS[part](repeat, args.quick, work, progress)
+            except Exception as exc:  # noqa: BLE001 - one failing part does not hide the others
+                errors[part] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            results.get(part, {})["bench_wall_s"] = time.perf_counter() - started
+    load_after = os.getloadavg()
+    checks = []
+    for name, (bound, what) in BOUNDS.items():
+        part, key = name.split(".", 1)
+        value = results.get(part, {}).get(key)
+        if value is not None:
+            checks.append({"figure": name, "value": value, "bound": bound, "ok": bool(value <= bound), "what": what})
+    report = {
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
+                    **_versions()},
+        "load_before": list(load_before), "load_after": list(load_after), "repeat": repeat, "quick": bool(args.quick),
+        "parts": results, "checks": checks, "errors": errors,
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(_text(report))
+    return 0 if not errors else 1
+
+
+def _versions() -> dict:
+    from importlib import metadata
+
+    out = {}
+    for name in ("numpy", "scipy", "control", "eclipse-sumo", "libsumo", "rerun-sdk", "pyarrow"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def _text(report: dict) -> str:
+    lines = [f"dobdrive bench: {report['machine']['cpus']} CPUs, load {_load(report['load_before'])} before, "
+             f"{_load(report['load_after'])} after; medians of {report['repeat']} interleaved repeats"
+             + (" (--quick)" if report["quick"] else "")]
+    parts = report["parts"]
+    figure_lines = {
+        "startup": lambda r: [f"startup  run --host none {r['run_s']:.2f} s, --help {r['help_s']:.2f} s, "
+                              f"import numpy, scipy.linalg {r['imports_s']:.2f} s"],
+        "setup": lambda r: [f"setup    table2: SUMO {r['table2_sumo_s']:.2f} s, none {r['table2_none_s']:.2f} s"
+                            + (f"; libsumo alone (48,000 bare steps of {r['bare_step_us']:.0f} us) {r['libsumo_floor_s']:.2f} s = "
+                               f"{r['libsumo_share']:.0%} of the SUMO run, so no SUMO table2 can be below "
+                               f"{r['libsumo_floor_ratio']:.1f}x" if "libsumo_floor_s" in r else "")],
+        "loop": lambda r: [f"loop     engine {r['engine_steps_per_s'] / 1e3:.0f} k steps/s "
+                           f"({r['engine_step_us']:.1f} us/step); batch {r['batch_case_steps_per_s'] / 1e6:.1f} M "
+                           f"case-steps/s over {r['batch_runs']} runs"],
+        "batch": lambda r: [f"batch    {r['mc_samples']}-case Monte Carlo {r['mc_s']:.2f} s, one run {r['run_s']:.2f} s"
+                            + (f"; 10,000 cases {r['mc10000_s']:.1f} s" if "mc10000_s" in r else "")],
+        "hosted": lambda r: [f"hosted   {r['hosted_step_us']:.0f} us/step hosted, {r['bare_step_us']:.0f} us bare "
+                             f"(step + moveToXY), {r['libsumo_calls_step_us']:.0f} us all libsumo calls, "
+                             f"{r['python_step_us']:.0f} us the project's Python ({r['vehicles']} vehicles)"],
+        "stream": lambda r: [f"stream   SUMO-hosted {r['duration_s']:g} s run: {r['streamed_s']:.2f} s streamed live, "
+                             f"{r['plain_s']:.2f} s without; without SUMO {r['none_streamed_s']:.2f} s vs "
+                             f"{r['none_plain_s']:.2f} s ({r['none_ratio']:.1f}x); streaming costs "
+                             f"{r['stream_ms_per_sim_s']:.1f} ms per simulated second; import rerun once "
+                             f"{r['import_rerun_s']:.2f} s"],
+        "sweep": lambda r: [f"sweep    {r['cases']} cases, engine path, 2 workers: {r['wall_s']:.2f} s"
+                            + (f" (worker start {r['worker_start_s']:.2f} s, {r['worker_start_share']:.0%})"
+                               if "worker_start_s" in r else "")],
+    }
+    for part in PARTS:
+        if part in parts and part not in report["errors"]:
+            lines.extend(figure_lines[part](parts[part]))
+    for part, message in report["errors"].items():
+        lines.append(f"{part:8s} failed: {message}")
+    if report["checks"]:
+        lines.append("")
+        lines.append(f"{'figure':24s} {'value':>8s} {'bound':>6s}  ")
+        for check in report["checks"]:
+            lines.append(f"{check['figure']:24s} {check['value']:8.3g} {check['bound']:6.3g}  "
+                         f"{'ok' if check['ok'] else 'OVER'}  {check['what']}")
+    return "\n".join(lines)
+
+
+def _load(values) -> str:
+    return " ".join(f"{v:.2f}" for v in values)
+
+
+PART_FUNCTIONS = {"startup": _startup, "setup": _setup, "loop": _loop, "batch": _batch, "hosted": _hosted, "stream": _stream,
+                  "sweep": _sweep}

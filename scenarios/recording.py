@@ -33,7 +33,8 @@ from agent.params import KMH_PER_MPS
 from scenarios.files import atomic_temporary, publish, write_atomically
 
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
-           "check_recording", "render_preview", "spawn_viewer", "blueprint"]
+           "check_recording", "render_preview", "spawn_viewer", "blueprint", "free_port", "start_receiver",
+           "stop_receiver"]
 
 SIGNALS = (
     ("lateral_deviation_m", "lateral deviation [m]"),
@@ -46,8 +47,10 @@ SIGNALS = (
 COLORS = {"pd": (230, 80, 60), "pd+dob": (40, 140, 230), "pd+cdob": (240, 170, 30), "pd+pdob": (60, 180, 90),
           "stanley": (150, 90, 200), "lqr": (20, 170, 170), "pd+smith": (200, 120, 160)}
 EGO_LENGTH_M, EGO_WIDTH_M, CG_TO_REAR_M = 4.9, 1.9, 2.7
-TRAIL_S = 10.0
-LIVE_BLOCK_S = 0.5  # simulated time per streamed block
+TRAIL_S = 10.0  # the trail behind the ego [s]
+TRAIL_POINT_S = 0.25  # one trail point every this [s]
+LIVE_BLOCK_S = 2.0  # simulated time per streamed block (8 send_columns calls of ~0.3 ms each), as fast as it goes
+LIVE_BLOCK_PACED_S = 0.25  # ... and with --realtime, where the loop waits anyway: smooth updates
 
 
 def run_label(controller: str, delay_s: float = 0.0) -> str:
@@ -72,11 +75,13 @@ def blueprint(labels=()):
 
 
 def _box(x, y, heading):
-    """Closed outline (5, 2) of the ego's box around its CG."""
-    c, s = np.cos(heading), np.sin(heading)
+    """Closed outline (5, 2) of the ego's box around its CG (arrays of poses give (n, 5, 2))."""
+    x, y, heading = np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.asarray(heading, dtype=float)
+    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
     front, rear, half = EGO_LENGTH_M - CG_TO_REAR_M, -CG_TO_REAR_M, EGO_WIDTH_M / 2
-    local = np.array([[front, half], [rear, half], [rear, -half], [front, -half], [front, half]])
-    return np.column_stack([x + c * local[:, 0] - s * local[:, 1], y + s * local[:, 0] + c * local[:, 1]])
+    along = np.array([front, rear, rear, front, front])
+    across = np.array([half, half, -half, -half, half])
+    return np.stack([x[..., None] + c * along - s * across, y[..., None] + s * along + c * across], axis=-1)
 
 
 @lru_cache(maxsize=4)
@@ -123,7 +128,13 @@ def log_static(rec, road, scenario, net_file: str | None) -> None:
 
 
 class RunChannels:
-    """One run's entities in a recording, written block by block (the file writer and the live stream share it)."""
+    """One run's entities in a recording, written block by block (the file writer and the live stream share it).
+
+    The spatial entities are sent at the frame rate (``spatial_every`` samples):
+    the ego box, and its trail as a strip of fixed length (one point every
+    ``TRAIL_POINT_S`` over the last ``TRAIL_S``, then the ego's position), so
+    every frame's data is one array and each block is one ``send_columns``.
+    """
 
     def __init__(self, rec, label: str, controller: str, road, dt: float, spatial_every: int) -> None:
         import rerun as rr
@@ -134,23 +145,30 @@ class RunChannels:
         self.road = road
         self.dt = dt
         self.every = max(1, int(spatial_every))
-        self.color = COLORS.get(controller, (200, 200, 200))
-        self.trail_steps = int(round(TRAIL_S / dt))
-        self._x: list = []
-        self._y: list = []
+        color = COLORS.get(controller, (200, 200, 200))
+        frame_s = self.every * dt
+        self.trail_stride = max(1, int(round(TRAIL_POINT_S / frame_s)))  # frames between trail points
+        self.trail_points = max(1, int(round(TRAIL_S / (self.trail_stride * frame_s))))
+        self._frames_xy = np.zeros((0, 2))  # the ego's position at every frame so far
         self._traffic_index = 0
         for key, _ in SIGNALS:
-            rec.log(f"signals/{key}/{label}", rr.SeriesLines(names=label, colors=[self.color]), static=True)
+            rec.log(f"signals/{key}/{label}", rr.SeriesLines(names=label, colors=[color]), static=True)
+        for part, radius in (("ego", 0.12), ("trail", 0.25)):  # style once; the blocks carry geometry only
+            rec.log(f"world/{label}/{part}", rr.LineStrips2D.from_fields(colors=[color], radii=[radius]), static=True)
 
-    def _pose(self, trace, start: int, stop: int):
+    def _pose(self, trace, samples: np.ndarray):
+        """CG x, y [m] and heading [rad] at the given samples."""
         if trace.pose_x is not None:
-            return (np.asarray(trace.pose_x[start:stop], dtype=float), np.asarray(trace.pose_y[start:stop], dtype=float),
-                    np.asarray(trace.pose_heading[start:stop], dtype=float))
-        s = np.asarray(trace.arc_length_m[start:stop], dtype=float)
-        e = np.asarray(trace.lateral_offset_m[start:stop], dtype=float)
-        dpsi = np.asarray(trace.heading_error_rad[start:stop], dtype=float)
-        px, py = self.road.point_at(s)
-        tangent = self.road.heading_at(s)
+            pick = lambda values: np.asarray([values[k] for k in samples], dtype=float)  # noqa: E731
+            return pick(trace.pose_x), pick(trace.pose_y), pick(trace.pose_heading)
+        s = np.asarray([trace.arc_length_m[k] for k in samples], dtype=float)
+        e = np.asarray([trace.lateral_offset_m[k] for k in samples], dtype=float)
+        dpsi = np.asarray([trace.heading_error_rad[k] for k in samples], dtype=float)
+        frame = getattr(self.road, "frame_along", None)
+        if frame is not None:
+            px, py, tangent = frame(s)
+        else:
+            (px, py), tangent = self.road.point_at(s), self.road.heading_at(s)
         return px - np.sin(tangent) * e, py + np.cos(tangent) * e, tangent + dpsi
 
     def block(self, trace, start: int, stop: int) -> None:
@@ -160,34 +178,32 @@ class RunChannels:
         rr, rec = self.rr, self.rec
         time_s = np.arange(start, stop) * self.dt
         index = [rr.TimeColumn("sim_time", duration=time_s)]
-        speed = np.asarray(trace.speed_mps[start:stop], dtype=float)
         signals = {
             "lateral_deviation_m": trace.lateral_deviation_m, "steering_rad": trace.steering_rad,
-            "yaw_rate_rps": trace.yaw_rate_rps, "speed_kmh": None, "wind_force_n": trace.wind_force_n,
+            "yaw_rate_rps": trace.yaw_rate_rps, "speed_kmh": trace.speed_mps, "wind_force_n": trace.wind_force_n,
             "observer_estimate": trace.observer_estimate,
         }
         for key, values in signals.items():
-            data = speed * KMH_PER_MPS if key == "speed_kmh" else np.asarray(values[start:stop], dtype=float)
+            data = np.asarray(values[start:stop], dtype=float)
+            if key == "speed_kmh":
+                data = data * KMH_PER_MPS
             rec.send_columns(f"signals/{key}/{self.label}", indexes=index, columns=rr.Scalars.columns(scalars=data))
-        x, y, heading = self._pose(trace, start, stop)
-        self._x.extend(x.tolist())
-        self._y.extend(y.tolist())
-        first = start + (-start) % self.every
-        frames = np.arange(first, stop, self.every)
+        frames = np.arange(start + (-start) % self.every, stop, self.every)
         if frames.size:
-            xs, ys = np.asarray(self._x), np.asarray(self._y)
-            local = frames - start
-            boxes = [_box(x[i], y[i], heading[i]) for i in local]
-            span = self.trail_steps
-            trails = [np.column_stack([xs[max(0, k - span):k + 1:self.every], ys[max(0, k - span):k + 1:self.every]])
-                      for k in frames]
-            trails = [t if len(t) > 1 else np.vstack([t, t]) for t in trails]
+            x, y, heading = self._pose(trace, frames)
+            first_frame = len(self._frames_xy)
+            self._frames_xy = np.vstack([self._frames_xy, np.column_stack([x, y])])
+            # trail of frame f: frames f - m stride, ..., f - stride (clipped at the first frame), then f itself
+            numbers = first_frame + np.arange(len(frames))
+            back = self.trail_stride * np.arange(self.trail_points, 0, -1)
+            picks = np.maximum(numbers[:, None] - back[None, :], 0)
+            trails = np.concatenate([self._frames_xy[picks], self._frames_xy[numbers][:, None, :]], axis=1)
             times = [rr.TimeColumn("sim_time", duration=frames * self.dt)]
-            colors = [self.color] * len(frames)
+            ones = [1] * len(frames)
             rec.send_columns(f"world/{self.label}/ego", indexes=times,
-                             columns=rr.LineStrips2D.columns(strips=boxes, colors=colors).partition([1] * len(frames)))
+                             columns=rr.LineStrips2D.columns(strips=_box(x, y, heading)).partition(ones))
             rec.send_columns(f"world/{self.label}/trail", indexes=times,
-                             columns=rr.LineStrips2D.columns(strips=trails, colors=colors).partition([1] * len(frames)))
+                             columns=rr.LineStrips2D.columns(strips=trails).partition(ones))
         traffic = trace.traffic[self._traffic_index:]
         traffic = [(k, v) for k, v in traffic if k < stop]
         if traffic:
@@ -325,7 +341,8 @@ class _LiveSink:
     def start(self, case) -> None:
         live = self.live
         dt = case.dt
-        self.block = max(1, int(round(LIVE_BLOCK_S / dt)))
+        block_s = LIVE_BLOCK_PACED_S if case.realtime_factor else LIVE_BLOCK_S
+        self.block = max(1, int(round(block_s / dt)))
         if not live._static_done:
             net_file = None
             folder = getattr(case.host, "net_folder", "")
@@ -345,6 +362,49 @@ def spawn_viewer(port: int) -> subprocess.Popen:
     viewer = _viewer_binary()
     return subprocess.Popen([viewer, "--port", str(port), "--bind", "127.0.0.1", "--hide-welcome-screen"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 right now."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def start_receiver(port: int, save_path) -> subprocess.Popen:
+    """A headless rerun receiver on 127.0.0.1:``port`` that writes what it receives to ``save_path`` (.rrd);
+    stream to it with ``rerun+http://127.0.0.1:PORT/proxy``.  Stop it with :func:`stop_receiver`."""
+    import socket
+
+    process = subprocess.Popen([_viewer_binary(), "--port", str(port), "--bind", "127.0.0.1", "--save", str(save_path)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:  # until it accepts connections
+        if process.poll() is not None:
+            raise RecordingError(f"receiver: rerun exited ({process.returncode}) before listening on port {port}")
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            probe.settimeout(0.2)
+            if probe.connect_ex(("127.0.0.1", port)) == 0:
+                return process
+        time.sleep(0.05)
+    stop_receiver(process)
+    raise RecordingError(f"receiver: rerun did not listen on 127.0.0.1:{port} within 20 s")
+
+
+def stop_receiver(process: subprocess.Popen, settle_s: float = 0.5) -> None:
+    """Let a receiver write what it holds, then stop it (SIGINT, then SIGKILL)."""
+    import signal
+
+    time.sleep(settle_s)
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
 
 
 def _viewer_binary() -> str:

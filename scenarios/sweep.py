@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.controllers.registry import resolve_controller
-from agent.errors import ScenarioError
+from agent.errors import DobdriveError, ScenarioError
 from scenarios.config import Scenario, load_scenario, numeric_fields
 from scenarios.files import write_atomically
 
@@ -410,6 +410,12 @@ class ResultStore:
         if len(self._pending) >= flush_rows or time.monotonic() - self._last_flush > flush_s:
             self.flush()
 
+    def extend(self, rows: list[dict]) -> None:
+        """Rows that finished together (a batch): one chunk."""
+        self.rows.extend(rows)
+        self._pending.extend(rows)
+        self.flush()
+
     def flush(self) -> None:
         """Write the pending rows as one chunk (temporary file, then rename)."""
         import pyarrow.parquet as pq
@@ -731,6 +737,15 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
         if bar:
             bar.update(1)
 
+    def on_rows(finished):
+        ran[0] += len(finished)
+        if store:
+            store.extend(finished)
+        else:
+            rows.extend(finished)
+        if bar:
+            bar.update(len(finished))
+
     interrupted = False
     backend = "local"
     pool = None
@@ -750,7 +765,7 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
             if batch == "auto":
                 from scenarios.batch_sweep import run_batchable
 
-                tasks = run_batchable(case_scenarios, tasks, on_row)
+                tasks = run_batchable(case_scenarios, tasks, on_rows)
                 batched = ran[0]
             if tasks:
                 workers = min(workers, len(tasks))
@@ -897,9 +912,12 @@ def run_sweep_command(args, options: dict) -> int:
         if args.cluster:
             where = f"the Dask cluster at {args.cluster} ({outcome.workers} workers)"
         else:
-            where = f"{outcome.workers} local worker process(es)"
-            if outcome.batched:
-                where += f", {outcome.batched} runs as one vectorised batch in this process"
+            if outcome.workers:
+                where = f"{outcome.workers} local worker process(es)"
+                if outcome.batched:
+                    where += f", {outcome.batched} runs as one vectorised batch in this process"
+            else:
+                where = "this process, as one vectorised batch"
         steady = f" ({outcome.steady_runs_per_s:.1f} runs/s once the workers were up)" if outcome.steady_runs_per_s else ""
         print(f"sweep {spec.scenario}: {len(cases)} cases x {len(spec.controllers)} controllers; ran {outcome.ran}"
               + (f", {outcome.skipped} already done" if outcome.skipped else "")

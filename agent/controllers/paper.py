@@ -152,8 +152,10 @@ class PD:
         return (np.zeros((1, 1)), np.array([-1.0]), np.array([-self._kd]), -(self._kp + self._kd))
 
 
+@lru_cache(maxsize=256)
 def _filter_blocks(*tfs):
-    """Block-diagonal A of several DigitalFilters' states and the slices of each block."""
+    """Block-diagonal A of several DigitalFilters' states and the slices of each block (read-only arrays,
+    computed once per set of filters: a sweep realises thousands of controllers on the same ones)."""
     parts = [df2t_state_space(tf) for tf in tfs]
     sizes = [len(p[1]) for p in parts]
     n = sum(sizes)
@@ -163,7 +165,10 @@ def _filter_blocks(*tfs):
         a[start:start + size, start:start + size] = np.asarray(a_rows, dtype=float).reshape(size, size)
         slices.append(slice(start, start + size))
         start += size
-    return a, [np.asarray(p[1], dtype=float) for p in parts], slices
+    inputs = [np.asarray(p[1], dtype=float) for p in parts]
+    for array in (a, *inputs):
+        array.setflags(write=False)
+    return a, inputs, tuple(slices)
 
 
 class _Observer:

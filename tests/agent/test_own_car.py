@@ -9,13 +9,13 @@ interpolation is exact to 1e-9 relative (``tests/agent/test_road.py``); that
 error passes linearly to y, hence rtol = 1e-7 on y (and its RMS).
 """
 
+import control
 import numpy as np
 import pytest
 import scipy.optimize
 import scipy.special
 from numpy.testing import assert_allclose
 
-import control
 from agent.params import EQ21
 from scenarios import load_scenario, run_case
 
@@ -33,7 +33,7 @@ def _ellipse_curvature(arc_length_m, a=500.0, b=300.0):
     lap = 4.0 * b * scipy.special.ellipe(m)
     out = []
     for s in np.mod(arc_length_m, lap):
-        t = scipy.optimize.brentq(lambda t: b * scipy.special.ellipeinc(t, m) - s, 0.0, 2 * np.pi + 1e-9, xtol=1e-15)
+        t = scipy.optimize.brentq(lambda t, s=s: b * scipy.special.ellipeinc(t, m) - s, 0.0, 2 * np.pi + 1e-9, xtol=1e-15)
         out.append(a * b / (a * a * np.sin(t) ** 2 + b * b * np.cos(t) ** 2) ** 1.5)
     return np.asarray(out)
 

@@ -61,7 +61,8 @@ def test_sumo_recording_has_traffic_and_the_ego_at_20_hz(tmp_path):
     np.testing.assert_array_equal(y, result.lateral_deviation_m)
     import rerun.chunk as rrc
 
-    ego_rows = sum(c.num_rows for c in rrc.RrdReader(str(path)).stream() if c.entity_path == "/world/pd_dob/ego")
+    ego_rows = sum(c.num_rows for c in rrc.RrdReader(str(path)).stream()
+                   if c.entity_path == "/world/pd_dob/ego" and not c.is_static)  # (the static row is its style)
     assert ego_rows == 2000 // 5
     assert len(result.trace.traffic) == 400 and all(len(v) == 40 for _, v in result.trace.traffic)
 

@@ -109,8 +109,9 @@ def _children(pid):
 
 def test_ctrl_c_keeps_finished_rows_and_resume_finishes(tmp_path):
     out = tmp_path / "mc.csv"
+    # the engine path (--batch off), whose rows land chunk by chunk (a batch lands as one block)
     args = ["sweep", "--samples", "60", "--seed", "11", "--ranges", "speed_kmh=50:90", "mass_kg=1600:3200",
-            "--out", str(out), "--workers", "2", "--no-progress"]
+            "--batch", "off", "--out", str(out), "--workers", "2", "--no-progress"]
     proc = subprocess.Popen(_command(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     parts = Path(str(out) + ".parts")
     assert _wait_for(lambda: parts.exists() and any(parts.glob("chunk-*.parquet")))
@@ -189,7 +190,8 @@ def test_dask_local_cluster_gives_the_local_results(tmp_path):
     from distributed import LocalCluster
 
     args = ["sweep", "--grid", "speed_kmh=50:90:4", "mass_kg=1600:3200:3", "--no-progress", "--json"]
-    local = json.loads(dobdrive(*args, "--workers", "2", check=True).stdout)["results"]
+    # the cluster runs every case by the engine; so does the local sweep with --batch off
+    local = json.loads(dobdrive(*args, "--workers", "2", "--batch", "off", check=True).stdout)["results"]
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                       local_directory=str(tmp_path / "dask")) as cluster:
         out = tmp_path / "dask.parquet"
@@ -247,3 +249,26 @@ def test_workers_exit_quietly_when_their_parent_dies(tmp_path):
     _, err = proc.communicate(timeout=60)  # returns when every writer of the pipe, the workers too, has gone
     assert _wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in workers), 30)
     assert "Traceback" not in err and "BrokenPipeError" not in err, err
+
+
+def test_batched_rows_equal_the_engine_rows_and_say_which_path_they_took(tmp_path):
+    """Issue 15: linear time-invariant runs go through the vectorised batch, the rest through the engine; a
+    batched row equals the engine's to 1e-9 relative (see tests/agent/test_batch.py for the reasoning)."""
+    args = ["sweep", "--scenario", "paper-crosswind", "--samples", "12", "--seed", "3", "--ranges", "speed_kmh=50:90",
+            "mass_kg=1600:3200", "wind_n=0:1000", "actuator_delay_s=0:0.1", "--duration-s", "10",
+            "--controller", "pd+dob", "pd+pdob", "--workers", "1", "--no-progress"]
+    fast, slow = tmp_path / "auto.parquet", tmp_path / "off.parquet"
+    dobdrive(*args, "--out", str(fast), check=True)
+    dobdrive(*args, "--batch", "off", "--out", str(slow), check=True)
+    auto, off = read_results(fast), read_results(slow)
+    assert {r["path"] for r in auto if r["controller"] == "pd+dob"} == {"batch"}
+    assert {r["path"] for r in auto if r["controller"] == "pd+pdob"} == {"engine"}  # adapts online
+    assert {r["path"] for r in off} == {"engine"}
+    for a, b in zip(comparable(auto), comparable(off)):
+        for key in ("rms_lateral_m", "max_lateral_m"):
+            if b[key] is None:
+                assert a[key] is None
+            else:
+                assert abs(a[key] - b[key]) <= 1e-9 * abs(b[key]), (key, a, b)
+        assert {k: v for k, v in a.items() if k not in ("rms_lateral_m", "max_lateral_m")} == \
+            {k: v for k, v in b.items() if k not in ("rms_lateral_m", "max_lateral_m")}

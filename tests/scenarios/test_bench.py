@@ -1,0 +1,42 @@
+"""``dobdrive bench``: every figure comes out, beside its bound and the machine load (no timing is asserted:
+speed is measured by the benchmark, never by a timed test)."""
+
+import json
+
+import pytest
+from conftest import run_dobdrive as dobdrive
+
+from scenarios.bench import BOUNDS
+
+
+@pytest.mark.sumo
+def test_bench_json_gives_every_figure_with_its_bound_and_the_load():
+    done = dobdrive("bench", "--quick", "--repeat", "1", "--only", "startup", "loop", "hosted", "stream", "--json",
+                    "--no-progress", check=True)
+    report = json.loads(done.stdout)
+    assert report["errors"] == {}
+    assert len(report["load_before"]) == 3 and len(report["load_after"]) == 3
+    assert report["machine"]["cpus"] >= 1 and report["machine"]["numpy"]
+    parts = report["parts"]
+    assert set(parts) == {"startup", "loop", "hosted", "stream"}
+    startup, hosted = parts["startup"], parts["hosted"]
+    assert 0 < startup["help_s"] and 0 < startup["imports_s"] < startup["run_s"]
+    assert startup["run_ratio"] == pytest.approx(startup["run_s"] / startup["imports_s"])
+    assert hosted["vehicles"] == 20 and hosted["steps"] == 1000
+    assert hosted["bare_step_us"] > 0 and hosted["hosted_step_us"] > 0 and 0 <= hosted["python_share"] <= 1
+    assert parts["loop"]["engine_steps_per_s"] > 0 and parts["loop"]["batch_case_steps_per_s"] > 0
+    assert parts["stream"]["streamed_s"] > 0 and parts["stream"]["none_streamed_s"] > 0
+    checks = {c["figure"]: c for c in report["checks"]}
+    expected = {"startup.run_ratio", "startup.help_ratio", "hosted.ratio", "hosted.python_share", "stream.ratio"}
+    assert set(checks) == expected
+    for name, check in checks.items():
+        assert check["bound"] == BOUNDS[name][0]
+        assert check["ok"] == (check["value"] <= check["bound"])
+
+
+def test_bench_text_and_bad_input():
+    done = dobdrive("bench", "--quick", "--repeat", "1", "--only", "loop", "--no-progress", check=True)
+    assert "engine" in done.stdout and "k steps/s" in done.stdout and "load" in done.stdout
+    for args, message in ((["--only", "warp"], "invalid choice"), (["--repeat", "0"], "repeat")):
+        bad = dobdrive("bench", *args)
+        assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
