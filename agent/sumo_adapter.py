@@ -77,6 +77,9 @@ def sumo_binary(gui: bool = False) -> str:
     return binary
 
 
+INSERT_WAIT_STEPS = 500  # steps the ego's insertion may wait for its spot to clear
+
+
 class SumoAdapter:
     """Start/close a SUMO simulation and move the ego in it.
 
@@ -101,6 +104,7 @@ class SumoAdapter:
         self.extra_args = tuple(extra_args)
         self.gui = bool(gui)
         self._sumo = None
+        self.departed = 0
         self._ego_vars = ()
         self._decel: dict[str, float] = {}
 
@@ -128,6 +132,7 @@ class SumoAdapter:
             except Exception as exc:  # noqa: BLE001 - libsumo raises its own TraCIException / FatalError
                 raise SumoError(f"sumo: cannot start with {self.config_file}: {_last_line(exc)}") from None
         self._sumo = sumo
+        self.departed = 0  # vehicles inserted so far (the ego included)
         _ACTIVE["adapter"] = self
         return self
 
@@ -188,9 +193,13 @@ class SumoAdapter:
         sumo.vehicle.setSpeedMode(self.EGO, 0)
         sumo.vehicle.setLaneChangeMode(self.EGO, 0)
         self._ego_vars = (sumo.VAR_POSITION, sumo.VAR_ANGLE, sumo.VAR_LANE_ID)
-        sumo.simulation.step()
-        if self.EGO not in sumo.vehicle.getIDList():
-            raise SumoError("route: the ego could not be inserted (lane occupied?)")
+        for _ in range(INSERT_WAIT_STEPS):  # SUMO retries an insertion that is blocked (a car at the spot)
+            self.step()
+            if self.EGO in sumo.vehicle.getIDList():
+                break
+        else:
+            raise SumoError(f"route: the ego could not be inserted on {edges[0]} lane {lane_index} within "
+                            f"{INSERT_WAIT_STEPS} steps (the spot stays occupied)")
         sumo.vehicle.subscribe(self.EGO, self._ego_vars)
         sumo.vehicle.subscribeLeader(self.EGO, 200.0)
 
@@ -246,8 +255,10 @@ class SumoAdapter:
         self._sumo.vehicle.setPreviousSpeed(self.EGO, speed_mps)
 
     def step(self) -> None:
-        """One simulation step."""
-        self._sumo.simulation.step()
+        """One simulation step (and the count of vehicles inserted in it)."""
+        simulation = self._sumo.simulation
+        simulation.step()
+        self.departed += simulation.getDepartedNumber()
 
     def time_stepping(self, front_poses, speeds=None, full: bool = False) -> float:
         """Benchmark (``dobdrive bench``): CPU time [s] of one ``moveToXY`` and one step per pose.

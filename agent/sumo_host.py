@@ -249,7 +249,8 @@ class SumoHost:
             self.close()
 
     def summary(self) -> dict:
-        return {**self.counts, "longitudinal": self.longitudinal, "net_folder": self.net_folder}
+        return {**self.counts, "longitudinal": self.longitudinal, "net_folder": self.net_folder,
+                "vehicles_seen": max(0, getattr(self.adapter, "departed", 1) - 1)}  # other vehicles inserted
 
 
 class _Placed:

@@ -20,10 +20,10 @@ __all__ = ["run_batchable", "BATCH_BLOCK"]
 BATCH_BLOCK = 4096  # runs stepped together at most (bounds the memory of the road inputs)
 
 
-def run_batchable(case_scenarios, tasks, on_rows) -> list:
+def run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
     """Run the batchable tasks [(case_id, controller, params)] as vectorised batches, hand each batch's rows
-    to ``on_rows`` (a list); return the tasks that need the engine.  ``case_scenarios[case_id]`` is the case's scenario."""
-    from scenarios.sweep import summary_row
+    to ``on_rows`` (a list); return the tasks that need the engine.  ``case_scenarios[case_id]`` is the case's
+    scenario; ``summary_row(case_id, controller, params, summary, path, wall_s)`` makes a row."""
 
     rest, pending = [], []
     for task in tasks:

@@ -125,13 +125,17 @@ def _add_case_options(parser: argparse.ArgumentParser, default_scenario: str = "
     parser.add_argument("--sublane", type=_finite_float("sublane_resolution_m"), metavar="RES_M",
                         help="turn on SUMO's sublane model with this lateral resolution [m]")
     parser.add_argument("--net-dir", help="SUMO host: a network folder from `dobdrive net build` (default: the cache)")
+    _add_route_options(parser)
+    parser.add_argument("--json", action="store_true", help="print JSON on stdout")
+    parser.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
+
+
+def _add_route_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--net", metavar="FILE.net.xml", help="drive your own SUMO network (with --route)")
     parser.add_argument("--route", metavar="E1,E2,...|ROUTE_ID", help="the ego's route on --net: edge ids, or a route id")
     parser.add_argument("--route-file", metavar="FILE.rou.xml", help="the file that defines --route's route id")
     parser.add_argument("--lane", type=_int_at_least("lane", 0, 31), help="the ego's lane index on --net (default 0)")
     parser.add_argument("--start-m", type=_finite_float("start_m"), help="where the run starts along --route [m]")
-    parser.add_argument("--json", action="store_true", help="print JSON on stdout")
-    parser.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
 
 
 def _add_point_options(parser: argparse.ArgumentParser) -> None:
@@ -215,6 +219,7 @@ def _build_parser() -> argparse.ArgumentParser:
                        help="start in steady-state cornering (the scenario's) or at rest (the blind bound is reported)")
     study.add_argument("--host", choices=("none", "sumo"), default="none", help="simulation host (default: none)")
     study.add_argument("--plant", choices=("linear", "nonlinear"), help="lateral plant with --host sumo (default: nonlinear)")
+    _add_route_options(study)
     study.add_argument("--plot", metavar="FILE.png", help="write a PNG of RMS against delay")
     study.add_argument("--json", action="store_true", help="print the rows as JSON")
     study.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
@@ -271,6 +276,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--duration-s", type=_finite_float("duration_s"), help="simulated time per case [s]")
     sw.add_argument("--host", choices=("none", "sumo"), help="simulation host (default: the scenario's)")
     sw.add_argument("--plant", choices=("linear", "nonlinear"), help="lateral plant")
+    _add_route_options(sw)
     sw.add_argument("--workers", type=_int_at_least("workers", 1), metavar="K",
                     help="local worker processes (default: the number of cores; at most 4 x the cores)")
     sw.add_argument("--batch", choices=("auto", "off"), default="auto",
@@ -288,7 +294,7 @@ def _build_parser() -> argparse.ArgumentParser:
                        help="interleaved repeats of each measurement, medians reported (default: %(default)s)")
     bench.add_argument("--quick", action="store_true", help="fewer, shorter measurements (a smoke test)")
     bench.add_argument("--only", nargs="+", metavar="PART",
-                       choices=("startup", "setup", "loop", "batch", "hosted", "stream", "design", "sweep"),
+                       choices=("startup", "setup", "loop", "batch", "hosted", "stream", "sweep"),
                        help="measure only these parts")
     bench.add_argument("--json", action="store_true", help="print every figure as JSON")
     bench.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
@@ -327,7 +333,7 @@ def _controller_options(args) -> dict:
 
 
 def _scenario_from_args(args):
-    from scenarios.config import load_scenario
+    from scenarios.config import load_scenario, route_overrides
 
     scenario = load_scenario(args.scenario)
     overrides = {
@@ -350,15 +356,7 @@ def _scenario_from_args(args):
         "sensor_delay_s": getattr(args, "sensor_delay_s", None),
         "start": getattr(args, "start", None),
     }
-    if getattr(args, "net", None) or getattr(args, "route", None):
-        if not (args.net and args.route):
-            raise ScenarioError("net: give --net FILE.net.xml and --route together")
-        overrides.update(path_kind="sumo", net_file=args.net, route=args.route, route_file=args.route_file or "",
-                         route_lane=args.lane or 0, start_m=args.start_m or 0.0, crosswind=(), cases=())
-    else:
-        for flag in ("route_file", "lane", "start_m"):
-            if getattr(args, flag, None) is not None:
-                raise ScenarioError(f"{flag}: only with --net and --route")
+    overrides.update(route_overrides(args))
     options = _controller_options(args)
     if options:
         overrides["controller_options"] = tuple(sorted({**dict(scenario.controller_options), **options}.items()))

@@ -553,3 +553,17 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError(f"scenario: malformed TOML in {text_source}: {exc}") from None
     scenario = scenario_from_dict(data, source=text_source, base_dir=base_dir)
     return replace(scenario, source=text_source)
+
+
+def route_overrides(args) -> dict:
+    """The scenario fields of ``--net/--route/--route-file/--lane/--start-m`` (empty without --net)."""
+    if getattr(args, "net", None) or getattr(args, "route", None):
+        if not (args.net and args.route):
+            raise ScenarioError("net: give --net FILE.net.xml and --route together")
+        return {"path_kind": "sumo", "net_file": args.net, "route": args.route, "route_file": args.route_file or "",
+                "route_lane": args.lane or 0, "start_m": args.start_m or 0.0, "crosswind": (), "cases": (),
+                "name": Path(args.net).name.removesuffix(".net.xml")}
+    for flag in ("route_file", "lane", "start_m"):
+        if getattr(args, flag, None) is not None:
+            raise ScenarioError(f"{flag}: only with --net and --route")
+    return {}

@@ -219,7 +219,10 @@ def run_delay_study_command(args, progress) -> int:
 
     delays = tuple(args.delays) if args.delays else DEFAULT_DELAYS_S
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
-    scenario = load_scenario(args.scenario).with_overrides(host=args.host, plant=args.plant, start=args.start)
+    from scenarios.config import route_overrides
+
+    scenario = load_scenario(args.scenario).with_overrides(host=args.host, plant=args.plant, start=args.start,
+                                                           **route_overrides(args))
     for delay in delays:
         scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
     controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))

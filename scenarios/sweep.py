@@ -765,7 +765,7 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
             if batch == "auto":
                 from scenarios.batch_sweep import run_batchable
 
-                tasks = run_batchable(case_scenarios, tasks, on_rows)
+                tasks = run_batchable(case_scenarios, tasks, on_rows, summary_row)
                 batched = ran[0]
             if tasks:
                 workers = min(workers, len(tasks))
@@ -851,9 +851,11 @@ def sweep_spec_from_args(args, options: dict) -> SweepSpec:
                             f"got {args.workers})")
     grid = tuple(Axis.parse(text) for text in (args.grid or ()))
     ranges = tuple(Range.parse(text) for text in (args.ranges or ()))
+    from scenarios.config import route_overrides
+
     overrides = {"params": args.params, "pd_form": args.pd_form, "kp": args.kp, "kd": args.kd,
                  "discretization": args.discretization, "duration_s": args.duration_s, "host": args.host,
-                 "plant": args.plant}
+                 "plant": args.plant, **route_overrides(args)}
     overrides = tuple(sorted((k, v) for k, v in overrides.items() if v is not None))
     controllers = tuple(dict.fromkeys(args.controller))
     spec = SweepSpec(args.scenario, controllers, grid, ranges, args.samples, args.seed, overrides,

@@ -80,7 +80,7 @@ __all__ = [
     "xml_header",
 ]
 
-BUILDER_VERSION = 6
+BUILDER_VERSION = 7
 ROADS = ("ellipse", "straight", "double-lane-change", "clothoid-highway")
 FILE_SUFFIXES = (".net.xml", ".rou.xml", ".sumocfg")  # named after the road: ellipse.net.xml, ...
 DLC_X_RANGE_M = (-100.0, 500.0)
@@ -372,8 +372,11 @@ def _routes_xml(config: NetworkConfig, ids: list[str], length: float) -> str:
         )
     if not config.closed and n:
         mean = 0.5 * (traffic.speed_min_kmh + traffic.speed_max_kmh) / config.speed_limit_kmh
-        lines.append(f'    <flow id="inflow" type="car" route="main" begin="0" end="36000" period="{120.0 / max(n, 1):.3f}" '
-                     f'departLane="random" departSpeed="max" speedFactor="norm({mean:.3f},0.1)"/>')
+        # the inflow's speeds spread about the mean speed: a vType distribution (speedFactor mean, speedDev)
+        lines.insert(3, f'    <vType id="inflow_car" length="4.6" width="1.8" minGap="2.5" accel="2.0" decel="4.5" '
+                        f'sigma="0" maxSpeed="50" speedFactor="{mean:.3f}" speedDev="0.1" lcStrategic="-1"/>')
+        lines.append(f'    <flow id="inflow" type="inflow_car" route="main" begin="0" end="36000" '
+                     f'period="{120.0 / max(n, 1):.3f}" departLane="random" departSpeed="max"/>')
     lines.append("</routes>")
     return "\n".join(lines) + "\n"
 

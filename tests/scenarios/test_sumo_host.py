@@ -193,3 +193,17 @@ def test_a_lane_dropout_at_a_junction_is_not_leaving_the_road():
     assert result.summary["lane_violations"] == 0 and result.summary["lane_dropouts"] >= 0
     without = run_case(scenario.with_overrides(host="none"), "pd")
     assert result.rms_lateral_m == pytest.approx(without.rms_lateral_m, rel=0.005)
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("name, duration_s, bound_m", [("double-lane-change", None, 0.5), ("clothoid-highway", 60.0, 0.1)])
+def test_the_built_in_open_roads_run_stable_in_sumo_with_pd_and_pd_dob(name, duration_s, bound_m):
+    """Issue 13: the double lane change (sublane model, traffic) and the clothoid highway (three lanes, traffic)."""
+    scenario = load_scenario(name).with_overrides(duration_s=duration_s)
+    assert scenario.host == "sumo" and scenario.traffic_vehicles > 0
+    for controller in ("pd", "pd+dob"):
+        result = run_case(scenario, controller)
+        summary = result.summary
+        assert summary["status"] == "ok" and summary["stable"], summary["event"]
+        assert summary["rms_lateral_m"] < bound_m
+        assert summary["collisions"] == 0 and summary["vehicles_seen"] > 0
