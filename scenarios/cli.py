@@ -306,15 +306,6 @@ def _build_parser() -> argparse.ArgumentParser:
     show.add_argument("--speed-kmh", type=_finite_float("speed_kmh"), help="speed for the yaw-rate gain (default: nominal)")
     show.add_argument("--json", action="store_true", help="print JSON")
 
-    dstudy = sub.add_parser("discretization-study", help="which discretisation for a discrete DOB: Table II per method, "
-                                                         "and the largest stable sampling time")
-    dstudy.add_argument("--methods", nargs="+", choices=("zoh", "tustin", "backward", "al-alaoui"),
-                        default=["zoh", "tustin", "backward", "al-alaoui"], help="methods (default: all four)")
-    dstudy.add_argument("--sample-times-ms", type=_finite_float("sample_times_ms"), nargs="+",
-                        default=[1.0, 2.0, 5.0, 10.0, 20.0, 50.0], help="sampling times to sweep [ms]")
-    dstudy.add_argument("--plot", metavar="FILE.png", help="draw both results")
-    dstudy.add_argument("--json", action="store_true", help="print JSON")
-    dstudy.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
     return parser
 
 
@@ -670,12 +661,6 @@ def cmd_delay_study(args) -> int:
     return run_delay_study_command(args, _progress(args))
 
 
-def cmd_discretization_study(args) -> int:
-    from scenarios.discretization_study import run_discretization_study_command
-
-    return run_discretization_study_command(args, _progress(args))
-
-
 def cmd_figures(args) -> int:
     from scenarios.figures import write_figures
     from scenarios.files import check_output_folder
@@ -713,8 +698,7 @@ def cmd_params(args) -> int:
 
 COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2,
             "discretize": cmd_discretize, "bench": cmd_bench, "delay-study": cmd_delay_study, "net": cmd_net,
-            "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params,
-            "discretization-study": cmd_discretization_study}
+            "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params}
 
 
 def _version() -> str:
