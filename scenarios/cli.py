@@ -550,7 +550,7 @@ def cmd_table2(args) -> int:
           f"params {scenario.params.name}, PD form {scenario.pd_form} (kp={scenario.kp:g}, kd={scenario.kd:g}), "
           f"nominal model {scenario.nominal_model}")
     paper = "paper_pd_rms_m" in first and first["paper_pd_rms_m"] is not None
-    width = max(12, *(len(n) + 2 for n in names))
+    width = max(12, *(len(n) + 2 for n in names), *(len(_cell(row['controllers'][n])) + 2 for row in rows for n in names))
     header = f"{'case':<16}{'V km/h':>7}{'m~ kg':>7}  " + "".join(f"{n:>{width}}" for n in names)
     if "ratio" in first:
         header += f"{'DOB/PD':>8}"

@@ -161,3 +161,23 @@ def test_figures_are_written(tmp_path):
     bad = run_dobdrive("figures", "--out", str(tmp_path / "a" / "b"))
     assert bad.returncode == 2 and "out" in bad.stderr
     assert "figures" in done.stderr  # progress on stderr
+
+
+def test_connect_streams_the_run_into_a_headless_receiver_sample_for_sample(tmp_path):
+    """Issue 14: ``--connect`` into a headless rerun receiver on 127.0.0.1; what it received is the run."""
+    from scenarios.recording import free_port, start_receiver, stop_receiver
+
+    port = free_port()
+    received = tmp_path / "received.rrd"
+    receiver = start_receiver(port, received)
+    try:
+        done = run_dobdrive("run", "--scenario", "paper-crosswind", "--duration-s", "10", "--controller", "pd+dob",
+                            "--connect", f"rerun+http://127.0.0.1:{port}/proxy", "--json", "--no-progress")
+    finally:
+        stop_receiver(receiver)
+    assert done.returncode == 0, done.stderr
+    reference = run_case(load_scenario("paper-crosswind").with_overrides(duration_s=10.0), "pd+dob")
+    t, y = read_signal(received, "lateral_deviation_m", "pd_dob")
+    assert len(y) == 1000
+    np.testing.assert_array_equal(y, reference.lateral_deviation_m)
+    np.testing.assert_allclose(t, reference.time_s, atol=1e-9)
