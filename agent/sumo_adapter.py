@@ -15,9 +15,12 @@ call below is the same for both.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
+import subprocess
+import sys
 import time
 import warnings
 
@@ -105,6 +108,7 @@ class SumoAdapter:
         self.gui = bool(gui)
         self._sumo = None
         self.departed = 0
+        self._k = None  # the module with the TraCI constants
         self._ego_vars = ()
         self._decel: dict[str, float] = {}
 
@@ -119,14 +123,20 @@ class SumoAdapter:
         args += list(self.extra_args)
         if self.gui:
             import traci
+            import traci.constants
 
             sumo = traci
+            self._k = traci.constants  # traci keeps its constants apart; libsumo has them on the module
             try:
-                traci.start([sumo_binary(gui=True), *args, "--start", "--quit-on-end"], label="dobdrive")
+                # sumo-gui's output and traci's connection notes would mix into ours (``--json`` on stdout)
+                with contextlib.redirect_stdout(sys.stderr):
+                    traci.start([sumo_binary(gui=True), *args, "--start", "--quit-on-end"], label="dobdrive",
+                                stdout=subprocess.DEVNULL)
             except Exception as exc:  # noqa: BLE001 - traci raises FatalTraCIError / OSError
                 raise SumoError(f"sumo-gui: cannot start with {self.config_file}: {_last_line(exc)}") from None
         else:
             sumo = _libsumo()
+            self._k = sumo
             try:
                 sumo.simulation.start(["sumo", *args])
             except Exception as exc:  # noqa: BLE001 - libsumo raises its own TraCIException / FatalError
@@ -192,7 +202,8 @@ class SumoAdapter:
             raise SumoError(f"route: cannot insert the ego on {edges[0]} lane {lane_index}: {_last_line(exc)}") from None
         sumo.vehicle.setSpeedMode(self.EGO, 0)
         sumo.vehicle.setLaneChangeMode(self.EGO, 0)
-        self._ego_vars = (sumo.VAR_POSITION, sumo.VAR_ANGLE, sumo.VAR_LANE_ID)
+        k = self._k
+        self._ego_vars = (k.VAR_POSITION, k.VAR_ANGLE, k.VAR_LANE_ID)
         for _ in range(INSERT_WAIT_STEPS):  # SUMO retries an insertion that is blocked (a car at the spot)
             self.step()
             if self.EGO in sumo.vehicle.getIDList():
@@ -206,14 +217,16 @@ class SumoAdapter:
     def subscribe_traffic(self, radius_m: float = 150.0) -> None:
         """Context subscription: position, speed and angle of every vehicle within ``radius_m`` of the ego."""
         sumo = self._sumo
-        sumo.vehicle.subscribeContext(self.EGO, sumo.CMD_GET_VEHICLE_VARIABLE, radius_m,
-                                      [sumo.VAR_POSITION, sumo.VAR_SPEED, sumo.VAR_ANGLE])
+        k = self._k
+        sumo.vehicle.subscribeContext(self.EGO, k.CMD_GET_VEHICLE_VARIABLE, radius_m,
+                                      [k.VAR_POSITION, k.VAR_SPEED, k.VAR_ANGLE])
 
     def traffic_poses(self) -> list[tuple[str, float, float, float]]:
         """(id, front x [m], front y [m], SUMO angle [deg]) of every other vehicle in the context subscription."""
         sumo = self._sumo
         results = sumo.vehicle.getContextSubscriptionResults(self.EGO)
-        return [(vid, v[sumo.VAR_POSITION][0], v[sumo.VAR_POSITION][1], v[sumo.VAR_ANGLE])
+        k = self._k
+        return [(vid, v[k.VAR_POSITION][0], v[k.VAR_POSITION][1], v[k.VAR_ANGLE])
                 for vid, v in results.items() if vid != self.EGO]
 
     def ego(self) -> tuple[float, float, float, str, tuple]:
@@ -222,8 +235,9 @@ class SumoAdapter:
         result = sumo.vehicle.getSubscriptionResults(self.EGO)
         if not result:
             raise SumoError("ego: it is no longer in the simulation")
-        position = result[sumo.VAR_POSITION]
-        return position[0], position[1], result[sumo.VAR_ANGLE], result[sumo.VAR_LANE_ID], result.get(sumo.VAR_LEADER, ("", -1.0))
+        k = self._k
+        position = result[k.VAR_POSITION]
+        return position[0], position[1], result[k.VAR_ANGLE], result[k.VAR_LANE_ID], result.get(k.VAR_LEADER) or ("", -1.0)
 
     def speed_of(self, vehicle_id: str) -> float:
         """Speed of another vehicle [m/s]."""
