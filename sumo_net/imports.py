@@ -33,6 +33,7 @@ from agent.road import CrosswindZone, PolylineRoad
 from sumo_net.builder import (
     BUILDER_VERSION,
     POLYGON_LAYER,
+    _file_digest,
     _fmt_shape,
     _usable_cache,
     find_netconvert,
@@ -112,14 +113,6 @@ def random_trips_script() -> str:
     return str(script)
 
 
-def _digest_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _zones_xml(road, zones) -> str:
     lines = [xml_header("additional", "additional_file.xsd")]
     for i, zone in enumerate(zones):
@@ -166,7 +159,7 @@ def scenario_sumocfg(scenario, route: ScenarioRoute, progress=None) -> Path:
     period = float(scenario.random_trips_period_s)
     end_s = scenario.duration_s + 120.0
     key = {
-        "version": BUILDER_VERSION, "net": _digest_file(net_file), "routes": [_digest_file(p) for p in route_files],
+        "version": BUILDER_VERSION, "net": _file_digest(net_file), "routes": [_file_digest(p) for p in route_files],
         "edges": list(route.geometry.edges), "lane": route.geometry.lane_index, "origin_m": route.road.origin_m,
         "zones": [(z.start_m, z.end_m, z.force_n, z.name) for z in zones],
         "random_trips": [period, int(scenario.traffic_seed), end_s] if period > 0 else None,
