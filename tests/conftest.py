@@ -70,6 +70,23 @@ def impulse(n: int) -> np.ndarray:
     return x
 
 
+def textbook_single_track_zoh(speed_mps, mass_kg, cf_npr, cr_npr, lf_m, lr_m, inertia_kgm2, preview_m, dt):
+    """Independent reference model: the textbook linear single-track car in the path frame, states
+    [beta, r, dpsi, y], inputs [steering, curvature], discretised with python-control's ``c2d`` (ZOH), written
+    here without dobdrive's model or discretisation.  Returns (Ad, Bd)."""
+    import control
+
+    v, m = speed_mps, mass_kg
+    cf, cr, lf, lr, inertia, ls = cf_npr, cr_npr, lf_m, lr_m, inertia_kgm2, preview_m
+    a = np.array([[-(cr + cf) / (m * v), -1 + (cr * lr - cf * lf) / (m * v * v), 0, 0],
+                  [(cr * lr - cf * lf) / inertia, -(cr * lr * lr + cf * lf * lf) / (inertia * v), 0, 0],
+                  [0, 1, 0, 0],
+                  [v, ls, v, 0]])
+    b = np.array([[cf / (m * v), 0], [cf * lf / inertia, 0], [0, -v], [0, -ls * v]])
+    sys_d = control.c2d(control.ss(a, b, np.eye(4), np.zeros((4, 2))), dt, "zoh")
+    return np.asarray(sys_d.A), np.asarray(sys_d.B)
+
+
 def dobdrive_command(*args) -> list[str]:
     """The installed ``dobdrive`` command (or ``python -m scenarios.cli`` beside this interpreter)."""
     exe = shutil.which("dobdrive")

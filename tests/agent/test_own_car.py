@@ -9,11 +9,11 @@ interpolation is exact to 1e-9 relative (``tests/agent/test_road.py``); that
 error passes linearly to y, hence rtol = 1e-7 on y (and its RMS).
 """
 
-import control
 import numpy as np
 import pytest
 import scipy.optimize
 import scipy.special
+from conftest import textbook_single_track_zoh
 from numpy.testing import assert_allclose
 
 from agent.params import EQ21
@@ -40,16 +40,9 @@ def _ellipse_curvature(arc_length_m, a=500.0, b=300.0):
 
 def _reference(speed_kmh: float, mass_kg: float, steps: int, dt: float = 0.01) -> np.ndarray:
     v = speed_kmh / 3.6
-    cf, cr = CAR["cornering_stiffness_front_npr"], CAR["cornering_stiffness_rear_npr"]
-    lf, lr, inertia, ls = CAR["cg_to_front_axle_m"], CAR["cg_to_rear_axle_m"], CAR["yaw_inertia_kgm2"], CAR["preview_distance_m"]
-    m = mass_kg
-    a = np.array([[-(cr + cf) / (m * v), -1 + (cr * lr - cf * lf) / (m * v * v), 0, 0],
-                  [(cr * lr - cf * lf) / inertia, -(cr * lr * lr + cf * lf * lf) / (inertia * v), 0, 0],
-                  [0, 1, 0, 0],
-                  [v, ls, v, 0]])
-    b = np.array([[cf / (m * v), 0], [cf * lf / inertia, 0], [0, -v], [0, -ls * v]])
-    sys_d = control.c2d(control.ss(a, b, np.eye(4), np.zeros((4, 2))), dt, "zoh")
-    ad, bd = np.asarray(sys_d.A), np.asarray(sys_d.B)
+    ad, bd = textbook_single_track_zoh(v, mass_kg, CAR["cornering_stiffness_front_npr"],
+                                       CAR["cornering_stiffness_rear_npr"], CAR["cg_to_front_axle_m"],
+                                       CAR["cg_to_rear_axle_m"], CAR["yaw_inertia_kgm2"], CAR["preview_distance_m"], dt)
     kappa = _ellipse_curvature(np.arange(steps) * v * dt)
     x = np.zeros(4)
     last_error = 0.0

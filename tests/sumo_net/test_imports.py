@@ -8,10 +8,10 @@ import json
 import math
 import subprocess
 
-import control
 import numpy as np
 import pytest
 from conftest import run_dobdrive as dobdrive
+from conftest import textbook_single_track_zoh
 
 from agent.params import EQ21
 from scenarios import load_scenario, run_case
@@ -48,16 +48,9 @@ def _reference_rms(curvature_1pm: float, speed_kmh: float, mass_kg: float, steps
     """Independent reference: the textbook single-track model (python-control c2d) and the paper's PD on a
     road of constant curvature, from rest (no dobdrive code)."""
     p = EQ21
-    v, m = speed_kmh / 3.6, mass_kg
-    cf, cr = p.cornering_stiffness_front_npr, p.cornering_stiffness_rear_npr
-    lf, lr, inertia, ls = p.cg_to_front_axle_m, p.cg_to_rear_axle_m, p.yaw_inertia_kgm2, p.preview_distance_m
-    a = np.array([[-(cr + cf) / (m * v), -1 + (cr * lr - cf * lf) / (m * v * v), 0, 0],
-                  [(cr * lr - cf * lf) / inertia, -(cr * lr * lr + cf * lf * lf) / (inertia * v), 0, 0],
-                  [0, 1, 0, 0],
-                  [v, ls, v, 0]])
-    b = np.array([[cf / (m * v), 0], [cf * lf / inertia, 0], [0, -v], [0, -ls * v]])
-    sys_d = control.c2d(control.ss(a, b, np.eye(4), np.zeros((4, 2))), dt, "zoh")
-    ad, bd = np.asarray(sys_d.A), np.asarray(sys_d.B)
+    ad, bd = textbook_single_track_zoh(speed_kmh / 3.6, mass_kg, p.cornering_stiffness_front_npr,
+                                       p.cornering_stiffness_rear_npr, p.cg_to_front_axle_m, p.cg_to_rear_axle_m,
+                                       p.yaw_inertia_kgm2, p.preview_distance_m, dt)
     x, last, total = np.zeros(4), 0.0, 0.0
     for _ in range(steps):
         total += x[3] ** 2
