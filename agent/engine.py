@@ -89,6 +89,9 @@ class Case:
         Pace the recorded samples to the wall clock (1.0: real time).
     traffic_every : int
         Record the other vehicles every this many samples (0: never).
+    start_offset_m : float
+        A lateral step at t = 0: the car starts this far to the left of where
+        ``start`` puts it [m] (the controller is not told).
     """
 
     controller: object
@@ -108,6 +111,7 @@ class Case:
     sink: object = None
     realtime_factor: float | None = None
     traffic_every: int = 0
+    start_offset_m: float = 0.0
 
     @property
     def dt(self) -> float:
@@ -330,6 +334,10 @@ def run(case: Case) -> tuple[Trace, Outcome, str]:
         if getattr(case.sensor_delay, "steps", 0):  # before t = 0 the sensor reported the car at rest at the start
             case.sensor_delay.reset(Measurement(0.0, 0.0, 0.0, 0.0, 0.0, case.speed_mps))
         path_state, start_note = (0.0, 0.0, 0.0, 0.0), "rest"
+    if case.start_offset_m:
+        beta, yaw_rate, dpsi, y = path_state
+        path_state = (beta, yaw_rate, dpsi, y + case.start_offset_m)
+        start_note += f", {case.start_offset_m:+g} m lateral offset step"
     track, origin = case.host.placement()
     case.plant.start_at(path_state, s_start, track, origin)
     if case.sink is not None:

@@ -195,7 +195,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
             raise ScenarioError(f"reference_m: needs {scenario.steps} samples (got {len(reference_m)})")
     case = Case(instance, spec.label, context, road, plant, host, scenario.steps, _actuator_delay(scenario),
                 DelayLine(scenario.sensor_delay_steps), scenario.divergence_limit_m, scenario.start, lead, warmup,
-                reference_m, sink, realtime_factor, traffic_every)
+                reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m)
     return _Built(case, spec, plant_kind, case_warnings(scenario, road), world)
 
 

@@ -214,9 +214,11 @@ def _build_parser() -> argparse.ArgumentParser:
                        help="the nominal point and the four box corners, or the nominal only")
     study.add_argument("--scenario", default="paper-delay", help="scenario (default: %(default)s)")
     study.add_argument("--controller", nargs="+", metavar="CONTROLLER",
-                       help="controllers (default: pd pd+cdob pd+pdob)")
+                       help="controllers (default: pd pd+cdob pd+pdob pd+smith lqr+predictor)")
     study.add_argument("--start", choices=("steady-state", "rest"), default=None,
                        help="start in steady-state cornering (the scenario's) or at rest (the blind bound is reported)")
+    study.add_argument("--offset-m", type=_finite_float("offset_m"), default=None, metavar="D",
+                       help="a lateral offset step: the car starts D m to the left, in [-5, 5] (default: none)")
     study.add_argument("--host", choices=("none", "sumo"), default="none", help="simulation host (default: none)")
     study.add_argument("--plant", choices=("linear", "nonlinear"), help="lateral plant with --host sumo (default: nonlinear)")
     _add_route_options(study)

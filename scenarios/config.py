@@ -100,6 +100,7 @@ _SCHEMA: dict[str, tuple] = {
     "duration_s": ("simulation", "float", 0.0, 36_000.0, True, "s"),
     "divergence_limit_m": ("simulation", "float", 0.0, 1e3, True, "m"),
     "start": ("simulation", "choice", START_MODES),
+    "start_offset_m": ("simulation", "float", -5.0, 5.0, False, "m"),
     "host": ("simulation", "choice", HOSTS),
     "plant": ("simulation", "choice", PLANTS),
     "longitudinal": ("simulation", "choice", LONGITUDINAL_MODELS),
@@ -250,6 +251,7 @@ class Scenario:
     duration_s: float = 60.0  # [s]
     divergence_limit_m: float = 10.0  # |y| beyond this ends the run as unstable [m]
     start: str = "rest"  # "rest" (zero state) or "steady-state" cornering
+    start_offset_m: float = 0.0  # a lateral step at t = 0: the car starts this far left of where `start` puts it [m]
     host: str = "none"  # "none": the loop without SUMO; "sumo": SUMO hosts the ego
     plant: str = "auto"  # "linear" path-frame, "nonlinear" global; auto: linear without SUMO, nonlinear with
     longitudinal: str = "sumo"  # SUMO host in traffic: SUMO's car-following for the ego's vType, or "idm" (ours)

@@ -10,7 +10,10 @@ seconds, and the car drifts by about the *blind bound*
 
 (the deviation at the preview distance of a car that keeps its heading while
 the road turns away with curvature kappa); the study reports it beside every
-rest-start case.
+rest-start case.  With ``--offset-m D`` the car also starts D metres to the
+side (a lateral step the controller is not told about); the bound is then
+|D| + y_blind from rest and |D| from the steady state (a settled car keeps
+its offset while it cannot steer).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ __all__ = ["DEFAULT_DELAYS_S", "STUDY_CONTROLLERS", "study_points", "blind_bound
            "format_table", "plot", "run_delay_study_command"]
 
 DEFAULT_DELAYS_S = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
-STUDY_CONTROLLERS = ("pd", "pd+cdob", "pd+pdob")
+STUDY_CONTROLLERS = ("pd", "pd+cdob", "pd+pdob", "pd+smith", "lqr+predictor")
 CDOB_REASON = (
     "the published CDOB feeds back y_fb = (1 - Q) y + Q G_n u: with Q -> 1 it passes disturbances "
     "through (eq. 20 -> 1), and the road curvature is such a disturbance, so the deviation drifts "
@@ -59,11 +62,12 @@ def delay_study(delays_s=DEFAULT_DELAYS_S, scenario: Scenario | None = None, poi
         for delay in delays_s:
             case = corner.with_overrides(actuator_delay_s=float(delay))
             bound = None
-            if case.start == "rest":
+            if case.start == "rest" or case.start_offset_m:
                 from scenarios.api import make_road
 
-                bound = blind_bound_m(case.speed_mps, make_road(case).curvature_at(0.0), case.actuator_delay_s
+                drift = blind_bound_m(case.speed_mps, make_road(case).curvature_at(0.0), case.actuator_delay_s
                                       + case.sensor_delay_s, case.params.preview_distance_m)
+                bound = abs(case.start_offset_m) + (drift if case.start == "rest" else 0.0)
             for controller in controllers:
                 result = run_case(case, controller)
                 s = result.summary
@@ -74,6 +78,7 @@ def delay_study(delays_s=DEFAULT_DELAYS_S, scenario: Scenario | None = None, poi
                     "speed_kmh": speed,
                     "mass_kg": mass,
                     "start": case.start,
+                    "start_offset_m": case.start_offset_m,
                     "status": s["status"],
                     "stable": s["stable"],
                     "event": s["event"],
@@ -162,7 +167,8 @@ def format_table(rows: list[dict]) -> str:
     for corner in dict.fromkeys(r["corner"] for r in rows):
         sub = [r for r in rows if r["corner"] == corner]
         first = sub[0]
-        lines.append(f"{corner}: {first['speed_kmh']:g} km/h, {first['mass_kg']:g} kg, {first['start']} start; "
+        offset = f" with a {first['start_offset_m']:+g} m offset step" if first.get("start_offset_m") else ""
+        lines.append(f"{corner}: {first['speed_kmh']:g} km/h, {first['mass_kg']:g} kg, {first['start']} start{offset}; "
                      f"undelayed PD reference RMS {fmt_m(first['reference_rms_m'])}; cells: RMS/max [m]")
         rest = first["blind_bound_m"] is not None or first["start"] == "rest"
         lines.append(f"  {'delay s':>8}" + "".join(f"{c:>22}" for c in controllers)
@@ -222,7 +228,7 @@ def run_delay_study_command(args, progress) -> int:
     from scenarios.config import route_overrides
 
     scenario = load_scenario(args.scenario).with_overrides(host=args.host, plant=args.plant, start=args.start,
-                                                           **route_overrides(args))
+                                                           start_offset_m=args.offset_m, **route_overrides(args))
     for delay in delays:
         scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
     controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))

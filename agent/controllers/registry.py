@@ -3,7 +3,7 @@
 A controller is named by
 
 - a built-in name (``pd``, ``pd+dob``, ``pd+cdob``, ``pd+pdob``, ``pd+smith``,
-  ``stanley``, ``lqr``), which is only a short name for a dotted path below;
+  ``stanley``, ``lqr``, ``lqr+predictor``), which is only a short name for a dotted path below;
 - ``package.module:ClassName`` (importable from ``sys.path``); or
 - ``path/to/file.py:ClassName`` (a file, loaded by path; a relative path is
   taken from the current folder).
@@ -69,6 +69,8 @@ BUILTINS: dict[str, Builtin] = {
                         "the paper's PD on a Smith predictor (told or identified delay)"),
     "stanley": Builtin("agent.controllers.baselines:Stanley", (), "Stanley (Hoffmann et al. 2007)"),
     "lqr": Builtin("agent.controllers.baselines:LQR", (), "discrete LQR with curvature feed-forward"),
+    "lqr+predictor": Builtin("agent.controllers.predictor:DelayPredictorLQR", (),
+                             "LQR on a delay predictor; delay and mass identified by banks of hypotheses"),
 }
 
 

@@ -8,14 +8,14 @@ from conftest import run_dobdrive
 
 from scenarios import load_scenario, run_case
 from scenarios.api import _actuator_delay
-from scenarios.delay_study import delay_study, findings
+from scenarios.delay_study import STUDY_CONTROLLERS, delay_study, findings
 
 DELAYS = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
 
 
 @pytest.fixture(scope="module")
 def nominal_rows():
-    return delay_study(DELAYS, points=[("nominal", 60.0, 2000.0)])
+    return delay_study(DELAYS, points=[("nominal", 60.0, 2000.0)], controllers=("pd", "pd+cdob", "pd+pdob"))
 
 
 def _row(rows, controller, delay):
@@ -109,7 +109,7 @@ def test_cli_delay_study_json(tmp_path):
     out = run_dobdrive("delay-study", "--corners", "nominal", "--delays", "0", "0.5", "--json", "--plot", str(plot),
                        check=True)
     rows = json.loads(out.stdout)
-    assert len(rows) == 6
+    assert len(rows) == 2 * len(STUDY_CONTROLLERS)
     for row in rows:
         assert {"delay_s", "controller", "speed_kmh", "mass_kg", "stable", "rms_lateral_m", "max_lateral_m",
                 "reference_rms_m"} <= set(row)
@@ -118,3 +118,66 @@ def test_cli_delay_study_json(tmp_path):
     assert bad.returncode == 2 and "actuator_delay_s" in bad.stderr and "Traceback" not in bad.stderr
     missing = run_dobdrive("delay-study", "--plot", str(tmp_path / "no" / "x.png"))
     assert missing.returncode == 2 and "plot" in missing.stderr
+
+
+# --- recovery from a disturbed state (lqr+predictor): within 2x what physics forces ---------------------------
+
+def _bound(scenario):
+    from scenarios.api import make_road
+    from scenarios.delay_study import blind_bound_m
+
+    drift = blind_bound_m(scenario.speed_mps, make_road(scenario).curvature_at(0.0), scenario.actuator_delay_s,
+                          scenario.params.preview_distance_m)
+    return abs(scenario.start_offset_m) + (drift if scenario.start == "rest" else 0.0)
+
+
+@pytest.mark.parametrize("corner", [(50, 1600), (50, 3200), (90, 1600), (90, 3200)])
+@pytest.mark.parametrize("delay", [0.1, 0.5, 1.0])
+def test_predictor_recovers_from_rest_within_twice_the_blind_bound(corner, delay):
+    """Zero state at the tightest point (R = 180 m): max |y| <= 2 y_blind, not told the delay or the mass."""
+    case = load_scenario("paper-delay").with_overrides(speed_kmh=corner[0], mass_kg=corner[1], start="rest",
+                                                       actuator_delay_s=delay)
+    result = run_case(case, "lqr+predictor")
+    assert result.stable, (corner, delay)
+    bound = _bound(case)
+    assert result.summary["max_lateral_m"] <= 2.0 * bound, (corner, delay, result.summary["max_lateral_m"], bound)
+    assert float(result.trace.delay_estimate_s[-1]) == pytest.approx(delay, abs=0.011)  # it found the delay
+
+
+@pytest.mark.parametrize("start, offset", [("steady-state", -1.0), ("rest", -1.0), ("rest", 1.0)])
+def test_predictor_recovers_from_a_lateral_offset_step(start, offset):
+    """A 1 m step the controller is not told about, at the hardest corner and 0.5 s of delay."""
+    case = load_scenario("paper-delay").with_overrides(speed_kmh=90, mass_kg=3200, start=start,
+                                                       start_offset_m=offset, actuator_delay_s=0.5)
+    result = run_case(case, "lqr+predictor")
+    assert result.stable
+    assert result.summary["max_lateral_m"] <= 2.0 * _bound(case)
+    assert abs(float(result.trace.lateral_deviation_m[-1])) < 0.05  # and it is back on the lane's centre
+
+
+@pytest.mark.parametrize("corner", [(60, 2000), (90, 3200)])
+def test_predictor_tracks_from_the_steady_state_start(corner):
+    """The settled start: centimetres at most, at the nominal point and the hardest corner, 0.5 s of delay."""
+    case = load_scenario("paper-delay").with_overrides(speed_kmh=corner[0], mass_kg=corner[1], actuator_delay_s=0.5)
+    result = run_case(case, "lqr+predictor")
+    assert result.stable
+    assert result.summary["max_lateral_m"] < 0.05
+    pdob = run_case(case, "pd+pdob")
+    assert result.rms_lateral_m <= 2.0 * pdob.rms_lateral_m  # no worse than twice the preview DOB here
+
+
+@pytest.mark.sumo
+def test_predictor_recovers_from_rest_in_sumo():
+    """The same rest start in SUMO (nonlinear single-track, libsumo, traffic): within 2x the blind bound."""
+    case = load_scenario("paper-delay").with_overrides(speed_kmh=90, mass_kg=3200, start="rest",
+                                                       actuator_delay_s=0.5, host="sumo")
+    result = run_case(case, "lqr+predictor")
+    assert result.stable
+    assert result.summary["max_lateral_m"] <= 2.0 * _bound(case)
+
+
+def test_cli_delay_study_rejects_a_bad_offset():
+    done = run_dobdrive("delay-study", "--offset-m", "9", "--corners", "nominal", "--delays", "0.1")
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "start_offset_m" in lines[0] and "[-5, 5]" in lines[0], done.stderr
