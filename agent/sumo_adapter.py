@@ -38,6 +38,9 @@ __all__ = [
 _ACTIVE = {"adapter": None}
 
 
+GUI_WINDOW_SIZE = "1600,1000"  # sumo-gui's window [px]: the view a --screenshot saves
+
+
 def heading_to_sumo_deg(heading_rad: float) -> float:
     """Mathematical heading [rad] -> SUMO angle [deg] in [0, 360)."""
     return (90.0 - math.degrees(heading_rad)) % 360.0
@@ -130,7 +133,8 @@ class SumoAdapter:
             try:
                 # sumo-gui's output and traci's connection notes would mix into ours (``--json`` on stdout)
                 with contextlib.redirect_stdout(sys.stderr):
-                    traci.start([sumo_binary(gui=True), *args, "--start", "--quit-on-end"], label="dobdrive",
+                    traci.start([sumo_binary(gui=True), *args, "--start", "--quit-on-end",
+                                 "--window-size", GUI_WINDOW_SIZE], label="dobdrive",
                                 stdout=subprocess.DEVNULL)
             except Exception as exc:  # noqa: BLE001 - traci raises FatalTraCIError / OSError
                 raise SumoError(f"sumo-gui: cannot start with {self.config_file}: {_last_line(exc)}") from None
@@ -325,14 +329,22 @@ class SumoAdapter:
         return self._sumo.vehicle.getIDCount()
 
     # -- sumo-gui -----------------------------------------------------------------
-    def gui_follow_ego(self, zoom: float = 800.0) -> None:
-        """sumo-gui: the view tracks the ego."""
+    def gui_follow_ego(self, zoom: float = 300.0, scheme: str = "real world") -> None:
+        """sumo-gui: the view tracks the ego, drawn with one of sumo-gui's colour schemes."""
         if not self.gui:
             return
         gui = self._sumo.gui
         view = gui.DEFAULT_VIEW
+        gui.setSchema(view, scheme)
         gui.trackVehicle(view, self.EGO)
         gui.setZoom(view, zoom)
+
+    def gui_screenshot(self, path) -> None:
+        """sumo-gui: save the view (the canvas as drawn, no window frame) to ``path`` (.png) when it next draws."""
+        if not self.gui:
+            raise SumoError("screenshot: only sumo-gui can take one (run with gui=True)")
+        gui = self._sumo.gui
+        gui.screenshot(gui.DEFAULT_VIEW, str(path))
 
 
 def _last_line(exc: BaseException) -> str:

@@ -20,6 +20,9 @@ collisions and teleports are counted; a one-step lane dropout at a junction
 from __future__ import annotations
 
 import math
+import os
+import time
+from pathlib import Path
 
 from agent.engine import Outcome
 from agent.errors import SumoError
@@ -82,7 +85,7 @@ class SumoHost:
                  dt: float, *, closed: bool = True, longitudinal: str = "sumo", zone_count: int | None = None,
                  lane_check: bool = True, route_length_m: float | None = None, gui: bool = False,
                  sublane_resolution_m: float | None = None, laps: int = 1, traffic_radius_m: float = 0.0,
-                 net_folder: str = "") -> None:
+                 net_folder: str = "", screenshot=None) -> None:
         self.adapter = SumoAdapter(config_file, sublane_resolution_m=sublane_resolution_m, gui=gui,
                                    extra_args=("--step-length", f"{dt:g}"))
         self.track = track
@@ -101,6 +104,13 @@ class SumoHost:
         self.end_m = float(route_length_m) if route_length_m is not None else math.inf
         self.traffic_radius_m = traffic_radius_m
         self.net_folder = net_folder
+        # sumo-gui: (path [.png], run time t [s]) of one shot of the view, written by sumo-gui under a temporary
+        # name and renamed when the run closes
+        self.screenshot = (Path(screenshot[0]), float(screenshot[1])) if screenshot else None
+        if self.screenshot and not gui:
+            raise SumoError("screenshot: needs sumo-gui (gui=True)")
+        self._shot_pending = False
+        self.summary_extra: dict = {}
         self.idm = IDM()
         self.event = None
         self._lap = track.length_m if closed else None
@@ -148,6 +158,7 @@ class SumoHost:
         except BaseException:
             adapter.close()
             raise
+        self._shot_pending = self.screenshot is not None
         self.event = None
         self._off_road_steps = 0
         self._off_road_since = None
@@ -156,6 +167,9 @@ class SumoHost:
         self._lane_suffix = f"_{self.lane_index}"
 
     def measure(self, plant, time_s: float):
+        if self._shot_pending and time_s >= self.screenshot[1] - 0.5 * self.dt:
+            self._shot_pending = False
+            self.adapter.gui_screenshot(self._shot_temporary())
         front_x, front_y, angle_deg, lane_id, leader = self.adapter.ego()
         heading = math.radians(90.0 - angle_deg)
         cg_x, cg_y = front_bumper_to_cg(front_x, front_y, heading, self.cg_to_front)
@@ -233,6 +247,24 @@ class SumoHost:
 
     def close(self) -> None:
         self.adapter.close()
+        if self.screenshot:
+            self._publish_shot()
+
+    def _shot_temporary(self) -> Path:
+        path = self.screenshot[0]
+        return path.with_name(f".{path.stem}.partial{path.suffix}")
+
+    def _publish_shot(self) -> None:
+        """Rename the shot sumo-gui wrote (it draws it shortly after the request)."""
+        temporary = self._shot_temporary()
+        deadline = time.monotonic() + 5.0
+        while not temporary.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if temporary.exists():
+            os.replace(temporary, self.screenshot[0])
+            self.summary_extra["screenshot"] = str(self.screenshot[0])
+        else:
+            self.summary_extra["screenshot"] = ""
 
     def time_libsumo(self, cg_poses, speeds, full: bool = False) -> float:
         """Benchmark (``dobdrive bench``): open the world, replay the libsumo calls of a hosted run along its
@@ -250,7 +282,8 @@ class SumoHost:
 
     def summary(self) -> dict:
         return {**self.counts, "longitudinal": self.longitudinal, "net_folder": self.net_folder,
-                "vehicles_seen": max(0, getattr(self.adapter, "departed", 1) - 1)}  # other vehicles inserted
+                "vehicles_seen": max(0, getattr(self.adapter, "departed", 1) - 1),  # other vehicles inserted
+                **self.summary_extra}
 
 
 class _Placed:

@@ -143,12 +143,18 @@ class _Built:
 
 def build_case(scenario: Scenario, controller: str | None = None, *, reference_m=None, net_dir=None,
                traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
-               progress=None, road=None) -> _Built:
+               progress=None, road=None, screenshot=None) -> _Built:
     """Assemble the engine's parts for one run (nothing runs yet)."""
     if scenario.host != "sumo" and net_dir:
         raise ScenarioError("net_dir: a prebuilt network is used by the SUMO host only (host = sumo)")
     if gui and scenario.host != "sumo":
         raise ScenarioError("gui: sumo-gui needs the SUMO host (host = sumo)")
+    if screenshot is not None:
+        if not gui:
+            raise ScenarioError("screenshot: needs sumo-gui (gui)")
+        if not 0.0 <= float(screenshot[1]) <= scenario.duration_s:
+            raise ScenarioError(f"screenshot_at_s: must be in [0, {scenario.duration_s:g}] s, the run's duration "
+                                f"(got {float(screenshot[1]):g})")
     road = road if road is not None else make_road(scenario)
     try:
         check_zones_on_road(scenario.crosswind, road)
@@ -186,7 +192,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
         from scenarios.worlds import sumo_host
 
         host, world = sumo_host(scenario, road, net_dir=net_dir, traffic_every=traffic_every, gui=gui,
-                                progress=progress)
+                                progress=progress, screenshot=screenshot)
     else:
         host = NoHost(road, scenario.crosswind, params.preview_distance_m)
     if reference_m is not None:
@@ -324,7 +330,7 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
 
 def run_case(scenario: Scenario, controller: str | None = None, reference_m=None, net_dir=None,
              traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
-             progress=None) -> CaseResult:
+             progress=None, screenshot=None) -> CaseResult:
     """Run one case and summarise it.
 
     Parameters
@@ -348,10 +354,14 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         SUMO host: run in sumo-gui.
     progress : callable, optional
         Hears one-line progress notes (a first network build).
+    screenshot : (path, float), optional
+        With ``gui``: save sumo-gui's view to this .png at run time t [s]
+        (``summary["screenshot"]`` says where it went, empty when sumo-gui
+        drew none).
     """
     wall0 = time.perf_counter()
     built = build_case(scenario, controller, reference_m=reference_m, net_dir=net_dir, traffic_every=traffic_every,
-                       sink=sink, realtime_factor=realtime_factor, gui=gui, progress=progress)
+                       sink=sink, realtime_factor=realtime_factor, gui=gui, progress=progress, screenshot=screenshot)
     case = built.case
     trace, outcome, start_note = run(case)
     extra = dict(case.host.summary())

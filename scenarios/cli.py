@@ -167,6 +167,10 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", type=_finite_float("realtime"), metavar="FACTOR",
                      help="pace the run to the wall clock (1.0 real time, 0.5 half speed)")
     run.add_argument("--gui", action="store_true", help="SUMO host: run in sumo-gui (TraCI), the view following the ego")
+    run.add_argument("--screenshot", metavar="FILE.png",
+                     help="with --gui: save sumo-gui's view (the ego in its traffic) to FILE.png at --screenshot-at")
+    run.add_argument("--screenshot-at", type=float, default=None, metavar="S",
+                     help="run time t [s] of the --screenshot (default: the middle of the run)")
     run.add_argument("--spatial-hz", type=_finite_float("spatial_hz"), default=20.0,
                      help="rate of the spatial data in a recording (default: %(default)s Hz)")
 
@@ -417,6 +421,17 @@ def cmd_run(args) -> int:
             raise ScenarioError("gui: sumo-gui needs the SUMO host (add --host sumo)")
         if not _has_display():
             raise ScenarioError("gui: no display (DISPLAY is not set); sumo-gui needs a screen (or run under Xvfb)")
+    screenshot = None
+    if args.screenshot or args.screenshot_at is not None:
+        if not args.screenshot:
+            raise ScenarioError("screenshot_at: give --screenshot FILE.png as well")
+        if not args.gui:
+            raise ScenarioError("screenshot: sumo-gui takes it; add --host sumo --gui")
+        if len(names) > 1:
+            raise ScenarioError("screenshot: one controller per shot (got several --controller)")
+        shot = check_writable(args.screenshot, "screenshot", suffixes=(".png",))
+        at = scenario.duration_s / 2 if args.screenshot_at is None else args.screenshot_at
+        screenshot = (shot.resolve(), at)
     live = _live_recording(args, scenario, record)
     progress = _progress(args)
     results = []
@@ -429,7 +444,7 @@ def cmd_run(args) -> int:
             sinks = Sinks([live.sink(name, scenario.actuator_delay_s) if live else None,
                            progress.run_sink(f"{name} {scenario.name}")])
             result = run_case(scenario, name, net_dir=args.net_dir, traffic_every=every, sink=sinks if sinks.sinks else None,
-                              realtime_factor=args.realtime, gui=args.gui, progress=progress)
+                              realtime_factor=args.realtime, gui=args.gui, progress=progress, screenshot=screenshot)
             results.append(result)
             if result.summary["status"] == "interrupted":
                 break
@@ -467,28 +482,22 @@ def cmd_run(args) -> int:
 def _live_recording(args, scenario, record):
     if not (args.view or args.connect):
         return None
-    from scenarios.recording import LiveRecording, spawn_viewer
+    from scenarios.recording import LiveRecording, free_port, spawn_viewer
 
     if args.view:
         if not _has_display():
             raise RecordingError("view: no display (DISPLAY is not set); stream to a viewer elsewhere with --connect URL, "
                                  "or write --rerun FILE.rrd and draw it with `dobdrive view FILE.rrd --png out.png`")
-        port = _free_port()
-        spawn_viewer(port)
+        port = free_port()
+        viewer = spawn_viewer(port)
         url = f"rerun+http://127.0.0.1:{port}/proxy"
+        print(f"view: streaming into the rerun viewer at {url} (pid {viewer.pid}; it stays open after the run)",
+              file=sys.stderr)
     else:
         url = args.connect
         if not url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
             raise ScenarioError(f"connect: {url!r} must be a rerun URL (rerun+http://HOST:PORT/proxy)")
     return LiveRecording(url, scenario, file_path=record, spatial_hz=args.spatial_hz)
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def _print_run(result) -> None:
@@ -498,6 +507,8 @@ def _print_run(result) -> None:
     if s["start"] != "rest":
         print(f"  start: {s['start']}")
     print(f"  {s['steps']} steps in {s['wall_s']:.3g} s (host {s['host']}, plant {s['plant']})")
+    if "screenshot" in s:
+        print(f"  screenshot: {s['screenshot']}" if s["screenshot"] else "  screenshot: sumo-gui drew none")
     if s.get("event") and s["status"] not in ("unstable", "left the road", "controller error"):
         print(f"  event: {s['event']}")
     if s.get("note"):
@@ -677,7 +688,12 @@ def cmd_view(args) -> int:
     import subprocess
 
     from scenarios.files import check_writable
-    from scenarios.recording import _viewer_binary, check_recording, render_preview
+    from scenarios.recording import (
+        _viewer_binary,
+        check_recording,
+        free_port,
+        render_preview,
+    )
 
     png = check_writable(args.png, "png", suffixes=(".png",)) if args.png else None
     check_recording(args.file)
@@ -687,7 +703,7 @@ def cmd_view(args) -> int:
     if not _has_display():
         raise RecordingError(f"view: no display (DISPLAY is not set); draw the recording instead: "
                              f"dobdrive view {args.file} --png out.png")
-    return subprocess.call([_viewer_binary(), "--bind", "127.0.0.1", "--port", str(_free_port()), str(args.file)])
+    return subprocess.call([_viewer_binary(), "--bind", "127.0.0.1", "--port", str(free_port()), str(args.file)])
 
 
 def cmd_params(args) -> int:

@@ -49,7 +49,8 @@ COLORS = {"pd": (230, 80, 60), "pd+dob": (40, 140, 230), "pd+cdob": (240, 170, 3
 EGO_LENGTH_M, EGO_WIDTH_M, CG_TO_REAR_M = 4.9, 1.9, 2.7
 TRAIL_S = 10.0  # the trail behind the ego [s]
 TRAIL_POINT_S = 0.25  # one trail point every this [s]
-LIVE_BLOCK_S = 2.0  # simulated time per streamed block (8 send_columns calls of ~0.3 ms each), as fast as it goes
+LIVE_BLOCK_S = 2.0  # simulated time per block the engine hands the live sink, as fast as it goes ...
+LIVE_SEND_WALL_S = 0.2  # ... which sends what it holds at most this often (wall time): 5 updates/s to the viewer
 LIVE_BLOCK_PACED_S = 0.25  # ... and with --realtime, where the loop waits anyway: smooth updates
 
 
@@ -337,12 +338,20 @@ class _LiveSink:
         self.controller = controller
         self.channels = None
         self.block = 1
+        self._paced = False
+        self._trace = None
+        self._pending = 0  # first sample not sent yet
+        self._held = 0  # samples [_pending, _held) handed over but not sent yet
+        self._last_send = 0.0
 
     def start(self, case) -> None:
         live = self.live
         dt = case.dt
-        block_s = LIVE_BLOCK_PACED_S if case.realtime_factor else LIVE_BLOCK_S
+        self._paced = bool(case.realtime_factor)
+        block_s = LIVE_BLOCK_PACED_S if self._paced else LIVE_BLOCK_S
         self.block = max(1, int(round(block_s / dt)))
+        self._trace, self._pending, self._held = None, 0, 0
+        self._last_send = time.perf_counter()
         if not live._static_done:
             net_file = None
             folder = getattr(case.host, "net_folder", "")
@@ -354,14 +363,34 @@ class _LiveSink:
                                     _spatial_every(live.spatial_hz, dt))
 
     def samples(self, trace, start: int, stop: int) -> None:
-        self.channels.block(trace, start, stop)
+        """Take samples [start, stop); send everything held when paced, or when ``LIVE_SEND_WALL_S`` has passed.
+
+        An unpaced run goes far faster than anyone can watch: sending its blocks
+        at most five times a second keeps the viewer current at a fraction of
+        the per-call cost of sending every block.
+        """
+        self._trace, self._held = trace, stop
+        now = time.perf_counter()
+        if self._paced or now - self._last_send >= LIVE_SEND_WALL_S:
+            self._send()
+            self._last_send = now
+
+    def finish(self) -> None:
+        """The run ended: send what is still held."""
+        self._send()
+
+    def _send(self) -> None:
+        if self._trace is not None and self._held > self._pending:
+            self.channels.block(self._trace, self._pending, self._held)
+            self._pending = self._held
 
 
 def spawn_viewer(port: int) -> subprocess.Popen:
-    """Start the native rerun viewer listening on 127.0.0.1:``port`` only (nothing on other addresses)."""
-    viewer = _viewer_binary()
-    return subprocess.Popen([viewer, "--port", str(port), "--bind", "127.0.0.1", "--hide-welcome-screen"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    """Start the native rerun viewer listening on 127.0.0.1:``port`` only (nothing on other addresses); return
+    once it accepts connections (so the first blocks of a short run are not sent into the void)."""
+    process = subprocess.Popen([_viewer_binary(), "--port", str(port), "--bind", "127.0.0.1", "--hide-welcome-screen"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    return _listening(process, port, "view: the rerun viewer")
 
 
 def free_port() -> int:
@@ -376,21 +405,26 @@ def free_port() -> int:
 def start_receiver(port: int, save_path) -> subprocess.Popen:
     """A headless rerun receiver on 127.0.0.1:``port`` that writes what it receives to ``save_path`` (.rrd);
     stream to it with ``rerun+http://127.0.0.1:PORT/proxy``.  Stop it with :func:`stop_receiver`."""
-    import socket
-
     process = subprocess.Popen([_viewer_binary(), "--port", str(port), "--bind", "127.0.0.1", "--save", str(save_path)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = time.monotonic() + 20.0
-    while time.monotonic() < deadline:  # until it accepts connections
+    return _listening(process, port, "receiver: rerun")
+
+
+def _listening(process: subprocess.Popen, port: int, what: str, timeout_s: float = 20.0) -> subprocess.Popen:
+    """Wait until ``process`` accepts connections on 127.0.0.1:``port``; a clear error if it exits or never does."""
+    import socket
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
         if process.poll() is not None:
-            raise RecordingError(f"receiver: rerun exited ({process.returncode}) before listening on port {port}")
+            raise RecordingError(f"{what} exited (status {process.returncode}) before listening on 127.0.0.1:{port}")
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
             probe.settimeout(0.2)
             if probe.connect_ex(("127.0.0.1", port)) == 0:
                 return process
         time.sleep(0.05)
-    stop_receiver(process)
-    raise RecordingError(f"receiver: rerun did not listen on 127.0.0.1:{port} within 20 s")
+    stop_receiver(process, settle_s=0.0)
+    raise RecordingError(f"{what} did not listen on 127.0.0.1:{port} within {timeout_s:g} s")
 
 
 def stop_receiver(process: subprocess.Popen, settle_s: float = 0.5) -> None:

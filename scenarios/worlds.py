@@ -64,7 +64,7 @@ def net_build_command(scenario: Scenario, out: str) -> str:
 
 
 def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gui: bool = False,
-              progress=None) -> tuple[SumoHost, dict]:
+              progress=None, screenshot=None) -> tuple[SumoHost, dict]:
     """The SUMO host for a scenario and what its summary reports about the world."""
     params = scenario.params
     dt = scenario.sample_time_s
@@ -107,5 +107,5 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
                     longitudinal=scenario.longitudinal, zone_count=len(scenario.crosswind), lane_check=lane_check,
                     route_length_m=None if closed else road.length_m - 10.0, gui=gui,
                     sublane_resolution_m=scenario.sublane_resolution_m or None, laps=laps,
-                    traffic_radius_m=10_000.0 if traffic_every else 0.0, net_folder=folder)
+                    traffic_radius_m=10_000.0 if traffic_every else 0.0, net_folder=folder, screenshot=screenshot)
     return host, world
