@@ -137,7 +137,20 @@ class DiscreteTF:
         )
 
     def __truediv__(self, other: "DiscreteTF") -> "DiscreteTF":
-        """self / other (the result must be proper, e.g. Q / G_n)."""
+        """self / other (the result must be proper, e.g. Q / G_n), with the factors both share cancelled.
+
+        Tustin, backward difference and Al-Alaoui map s = infinity to z = -1, 0
+        and -1/7: a filter of relative degree r gets r zeros there, so Q and G_n
+        of the same relative degree share them.  In Q / G_n they would become
+        poles cancelled by zeros only in exact arithmetic; with Tustin those
+        poles sit on the unit circle, and the observer would carry a marginally
+        stable mode.  They are removed (:func:`cancel_common_roots`).
+        """
+        return cancel_common_roots(np.polymul(self.num, other.den), np.polymul(self.den, other.num), self.dt)
+
+    def quotient_uncancelled(self, other: "DiscreteTF") -> "DiscreteTF":
+        """self / other as the plain product num1 den2 / (den1 num2): what a realisation without cancellation
+        carries (the discretisation study reports its poles)."""
         return DiscreteTF.from_coefficients(
             np.polymul(self.num, other.den), np.polymul(self.den, other.num), self.dt
         )
@@ -145,6 +158,36 @@ class DiscreteTF:
     def as_dict(self) -> dict[str, list[float]]:
         """JSON form: ``{"num": [...], "den": [...]}``, descending powers, den monic."""
         return {"num": self.trimmed_num(), "den": list(self.den)}
+
+
+CANCEL_TOLERANCE = 1e-6  # relative distance of a pole and a zero that cancel (a double root is found to ~sqrt(eps))
+
+
+def cancel_common_roots(num, den, dt: float) -> DiscreteTF:
+    """num / den with every pole that lies within ``CANCEL_TOLERANCE`` (relative) of a zero removed with it.
+
+    When nothing cancels, the coefficients are kept as given (no round trip
+    through the roots).
+    """
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+    if num.size < 2 or den.size < 2:
+        return DiscreteTF.from_coefficients(num, den, dt)
+    zeros = list(np.roots(num))
+    poles = list(np.roots(den))
+    kept_poles = []
+    for pole in poles:
+        distances = [abs(pole - zero) for zero in zeros]
+        nearest = int(np.argmin(distances)) if distances else -1
+        if nearest >= 0 and distances[nearest] <= CANCEL_TOLERANCE * max(1.0, abs(pole)):
+            zeros.pop(nearest)
+        else:
+            kept_poles.append(pole)
+    if len(kept_poles) == len(poles):
+        return DiscreteTF.from_coefficients(num, den, dt)
+    new_num = num[0] * np.real(np.poly(zeros)) if zeros else num[:1]
+    new_den = den[0] * np.real(np.poly(kept_poles)) if kept_poles else den[:1]
+    return DiscreteTF.from_coefficients(new_num, new_den, dt)
 
 
 def zoh_state_space(a_matrix: np.ndarray, b_matrix: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

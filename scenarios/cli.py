@@ -225,10 +225,29 @@ def _build_parser() -> argparse.ArgumentParser:
                        help="a lateral offset step: the car starts D m to the left, in [-5, 5] (default: none)")
     study.add_argument("--host", choices=("none", "sumo"), default="none", help="simulation host (default: none)")
     study.add_argument("--plant", choices=("linear", "nonlinear"), help="lateral plant with --host sumo (default: nonlinear)")
+    study.add_argument("--discretization", choices=("zoh", "tustin", "backward", "al-alaoui"),
+                       help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
     _add_route_options(study)
     study.add_argument("--plot", metavar="FILE.png", help="write a PNG of RMS against delay")
     study.add_argument("--json", action="store_true", help="print the rows as JSON")
     study.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
+
+    dstudy = sub.add_parser("discretization-study",
+                            help="Table II per discretisation of the observers' filters, and the DOB loop against Ts")
+    dstudy.add_argument("--methods", nargs="+", metavar="METHOD",
+                        help="discretisations to compare: zoh tustin backward al-alaoui (default: all four)")
+    dstudy.add_argument("--sample-times-ms", type=_finite_float("sample_times_ms"), nargs="+", metavar="MS",
+                        help="the sweep's sampling times [ms], each in [0.1, 100] (default: 1 2 5 10 20 50 70 100)")
+    dstudy.add_argument("--scenario", default="paper-ellipse", help="Table II's scenario, its cases the corners "
+                        "(default: %(default)s)")
+    dstudy.add_argument("--crosswind-scenario", default="paper-crosswind",
+                        help="the crosswind case, or 'none' (default: %(default)s)")
+    dstudy.add_argument("--params", metavar="NAME|FILE.toml", help="vehicle parameter set (default: the scenario's)")
+    dstudy.add_argument("--no-runs", action="store_true",
+                        help="the sweep from the eigenvalues only (no 60 s runs at each Ts)")
+    dstudy.add_argument("--plot", metavar="FILE.png", help="write a PNG of both results")
+    dstudy.add_argument("--json", action="store_true", help="print everything as JSON")
+    dstudy.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
 
     des = sub.add_parser("design", help="robust PD design in the (kd, kp) parameter space (Section V, Figs. 8-10)")
     des.add_argument("--params", metavar="NAME|FILE.toml",
@@ -674,6 +693,12 @@ def cmd_delay_study(args) -> int:
     return run_delay_study_command(args, _progress(args))
 
 
+def cmd_discretization_study(args) -> int:
+    from scenarios.discretization_study import run_command
+
+    return run_command(args, _progress(args))
+
+
 def cmd_figures(args) -> int:
     from scenarios.figures import write_figures
     from scenarios.files import check_output_folder
@@ -716,7 +741,8 @@ def cmd_params(args) -> int:
 
 COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2,
             "discretize": cmd_discretize, "bench": cmd_bench, "delay-study": cmd_delay_study, "net": cmd_net,
-            "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params}
+            "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params,
+            "discretization-study": cmd_discretization_study}
 
 
 def _version() -> str:

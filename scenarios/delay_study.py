@@ -228,7 +228,8 @@ def run_delay_study_command(args, progress) -> int:
     from scenarios.config import route_overrides
 
     scenario = load_scenario(args.scenario).with_overrides(host=args.host, plant=args.plant, start=args.start,
-                                                           start_offset_m=args.offset_m, **route_overrides(args))
+                                                           start_offset_m=args.offset_m,
+                                                           discretization=args.discretization, **route_overrides(args))
     for delay in delays:
         scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
     controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))
