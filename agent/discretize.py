@@ -164,30 +164,30 @@ CANCEL_TOLERANCE = 1e-6  # relative distance of a pole and a zero that cancel (a
 
 
 def cancel_common_roots(num, den, dt: float) -> DiscreteTF:
-    """num / den with every pole that lies within ``CANCEL_TOLERANCE`` (relative) of a zero removed with it.
+    """num / den with the factors both share divided out.
 
-    When nothing cancels, the coefficients are kept as given (no round trip
-    through the roots).
+    A pole within ``CANCEL_TOLERANCE`` (relative) of a zero is a common root;
+    the common factor (the product of z - r over them, r the mean of each
+    pair) is divided out of both polynomials by polynomial division, so every
+    other root stays where the coefficients put it (an exact double zero at
+    z = 1, say, is not moved by a round trip through computed roots).  When
+    nothing is shared the coefficients are kept as given.
     """
     num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
     den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
     if num.size < 2 or den.size < 2:
         return DiscreteTF.from_coefficients(num, den, dt)
     zeros = list(np.roots(num))
-    poles = list(np.roots(den))
-    kept_poles = []
-    for pole in poles:
+    common = []
+    for pole in np.roots(den):
         distances = [abs(pole - zero) for zero in zeros]
         nearest = int(np.argmin(distances)) if distances else -1
         if nearest >= 0 and distances[nearest] <= CANCEL_TOLERANCE * max(1.0, abs(pole)):
-            zeros.pop(nearest)
-        else:
-            kept_poles.append(pole)
-    if len(kept_poles) == len(poles):
+            common.append(0.5 * (pole + zeros.pop(nearest)))
+    if not common:
         return DiscreteTF.from_coefficients(num, den, dt)
-    new_num = num[0] * np.real(np.poly(zeros)) if zeros else num[:1]
-    new_den = den[0] * np.real(np.poly(kept_poles)) if kept_poles else den[:1]
-    return DiscreteTF.from_coefficients(new_num, new_den, dt)
+    factor = np.real(np.poly(common))
+    return DiscreteTF.from_coefficients(np.polydiv(num, factor)[0], np.polydiv(den, factor)[0], dt)
 
 
 def zoh_state_space(a_matrix: np.ndarray, b_matrix: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

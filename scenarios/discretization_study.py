@@ -57,14 +57,14 @@ def _verdict(radius: float) -> str:
     return "unstable" if radius > 1.0 + MARGIN else "marginal"
 
 
-def loop_radius(case, speed_mps: float) -> float:
-    """Spectral radius of the closed loop ``case`` is stepped in at ``speed_mps`` [m/s] (the linear plant, a
-    controller with ``state_space``).
+def loop_matrix(case, speed_mps: float) -> np.ndarray:
+    """The state matrix of the closed loop ``case`` is stepped in at ``speed_mps`` [m/s] (the linear plant, a
+    controller with ``state_space``): states [plant's beta, r, dpsi, y; the controller's].
 
     Plant ``x+ = A x + B_u u`` (the path-frame ZOH at the speed), ``y = x[3]``;
     controller ``x_c+ = A_c x_c + B_c y``, ``u = C_c x_c + D_c y`` (its own
     realisation, the one the batched sweep steps).  Road curvature and wind
-    are inputs and do not change it.
+    are inputs and do not enter it.
     """
     a_p, b_p = case.plant.matrices(speed_mps)
     realisation = case.controller.state_space()
@@ -81,6 +81,12 @@ def loop_radius(case, speed_mps: float) -> float:
     loop[:n_p, n_p:] = np.outer(b_u, c_c)
     loop[n_p:, :n_p] = np.outer(b_c, c_p)
     loop[n_p:, n_p:] = a_c
+    return loop
+
+
+def loop_radius(case, speed_mps: float) -> float:
+    """Spectral radius of :func:`loop_matrix` (< 1: the loop is stable; inf when it is not finite)."""
+    loop = loop_matrix(case, speed_mps)
     if not np.all(np.isfinite(loop)):
         return math.inf
     return float(np.max(np.abs(np.linalg.eigvals(loop))))
@@ -119,7 +125,7 @@ def _sweep_point(base, corners, method: str, sample_time_s: float, simulate: boo
     from scenarios.api import run_case
 
     row = {"method": method, "sample_time_s": sample_time_s, "radius": {}, "cdob_radius": {}, "pd_radius": {},
-           "dob_rms_m": {}, "dob_status": {}, "error": None}
+           "dob_rms_m": {}, "dob_status": {}, "dob_unstable_at_s": {}, "error": None}
     try:
         for name, corner in corners:
             scenario = _pd_at(corner, sample_time_s, method)
@@ -134,6 +140,7 @@ def _sweep_point(base, corners, method: str, sample_time_s: float, simulate: boo
                 result = run_case(scenario, "pd+dob")
                 row["dob_rms_m"][name] = result.rms_lateral_m if result.stable else None
                 row["dob_status"][name] = result.summary["status"]
+                row["dob_unstable_at_s"][name] = result.summary["unstable_at_s"]
     except InputError as exc:  # a filter that cannot be built at this Ts: a result
         row["error"] = str(exc)
     radii = list(row["radius"].values())

@@ -198,3 +198,32 @@ def test_sample_time_outside_the_documented_range_is_refused(value):
     with pytest.raises(InputError, match=r"sample_time_s: must be in \[0.0001, 0.1\] s"):
         check_sample_time(value)
     assert check_sample_time(0.01) == 0.01
+
+
+@pytest.mark.parametrize("method, image_of_infinity", [("tustin", -1.0), ("backward", 0.0), ("al-alaoui", -1.0 / 7.0)])
+def test_q_over_gn_cancels_the_factors_q_and_gn_share(method, image_of_infinity):
+    """The substitutions give Q_DOB and G_n (both of relative degree 2) a double zero at the image of
+    s = infinity; Q / G_n drops that pair of poles and zeros and keeps the frequency response of the plain
+    quotient (away from the cancelled point), and its poles are stable."""
+    dt = 0.01
+    q, gn = q_dob_z(dt, method), published_gn_z(dt, method)
+    ratio, plain = q / gn, q.quotient_uncancelled(gn)
+    assert plain.order == ratio.order + 2
+    assert np.sum(np.abs(plain.poles() - image_of_infinity) < 1e-6) == 2  # a double root: found to ~sqrt(eps)
+    assert not np.any(np.abs(ratio.poles() - image_of_infinity) < 1e-3)
+    assert ratio.is_stable()
+    # G_n's exact double integrator stays Q/G_n's exact double zero at z = 1 (to the rounding of the coefficients)
+    scale = np.sum(np.abs(ratio.num))
+    assert abs(np.polyval(ratio.num, 1.0)) <= 100 * EPS * scale
+    assert abs(np.polyval(np.polyder(ratio.num), 1.0)) <= 100 * EPS * scale * len(ratio.num)
+    # the cancelled pair moves the response by the rounding of a double root (~1e-8 relative), not more
+    assert_allclose(ratio.freqresp(OMEGA), plain.freqresp(OMEGA), rtol=1e-6)
+    if method == "tustin":
+        assert not plain.is_stable()  # the uncancelled quotient has its double pole on the unit circle
+
+
+def test_zoh_quotient_is_the_plain_product():
+    """ZOH gives Q and G_n no common factor: the quotient is the plain polynomial product, coefficient for
+    coefficient (no round trip through roots)."""
+    q, gn = q_dob_z(0.01), published_gn_z(0.01)
+    assert (q / gn) == q.quotient_uncancelled(gn)
