@@ -437,13 +437,15 @@ def format_report(report) -> str:
             row = next(r for r in report["sweep"] if r["method"] == m and r["sample_time_s"] == t)
             values = [v for v in row["dob_rms_m"].values() if v is not None]
             if row["dob_rms_m"] and len(values) == len(row["dob_rms_m"]):
-                rms.append(f"{max(values):>12.4g}")
+                text = f"{max(values):.4g}"
+                rms.append(f"{text if row['verdict'] == 'stable' else '(' + text + ')':>12s}")
             elif row["dob_rms_m"]:
                 rms.append(f"{'unstable':>12s}")
             else:
                 rms.append(f"{'-':>12s}")
         lines.append(f"{'  RMS':10s} " + "".join(rms))
-    lines.append("(* unstable, ~ marginal: a mode within 1e-6 of the unit circle)")
+    lines.append("(* unstable, ~ marginal: a mode within 1e-6 of the unit circle; (RMS): an unstable loop whose mode "
+                 "had not yet diverged within the run)")
     lines.append("")
     lines.append("Largest Ts with the loop stable at every corner (bisected between grid points):")
     lines.append(f"  {'method':10s} {'PD+DOB':>10s} {'PD+CDOB':>10s}  (PD+CDOB: not unstable; it is never better than "

@@ -59,8 +59,8 @@ def _dominant(loop):
     matrix (for the reference's polynomial realisation of an 8th-order controller the condition is up to ~1e8)."""
     values, left, right = scipy.linalg.eig(loop, left=True, right=True)
     dominant = int(np.argmax(np.abs(values)))
-    l, r = left[:, dominant], right[:, dominant]
-    condition = np.linalg.norm(l) * np.linalg.norm(r) / abs(l.conj() @ r)
+    left_vector, right_vector = left[:, dominant], right[:, dominant]
+    condition = np.linalg.norm(left_vector) * np.linalg.norm(right_vector) / abs(left_vector.conj() @ right_vector)
     return float(abs(values[dominant])), float(condition * EPS * np.linalg.norm(loop))
 
 
