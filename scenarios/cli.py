@@ -642,10 +642,14 @@ def cmd_sweep(args) -> int:
     return _interrupted_status() if code == EXIT_INTERRUPTED else code
 
 
-def cmd_bench(args) -> int:
-    from scenarios.bench import run_bench
+def _with_progress(module: str, function: str):
+    """A command that is ``module.function(args, progress)``, imported only when it runs."""
+    def command(args) -> int:
+        import importlib
 
-    return run_bench(args, _progress(args))
+        return getattr(importlib.import_module(module), function)(args, _progress(args))
+
+    return command
 
 
 def cmd_net(args) -> int:
@@ -685,18 +689,6 @@ def cmd_net(args) -> int:
         print(f"  watch it: dobdrive run --scenario {args.scenario} --host sumo --gui --net-dir {files.folder}"
               + (f" --vehicles {args.vehicles}" if args.vehicles is not None else ""))
     return 0
-
-
-def cmd_delay_study(args) -> int:
-    from scenarios.delay_study import run_delay_study_command
-
-    return run_delay_study_command(args, _progress(args))
-
-
-def cmd_discretization_study(args) -> int:
-    from scenarios.discretization_study import run_command
-
-    return run_command(args, _progress(args))
 
 
 def cmd_figures(args) -> int:
@@ -740,9 +732,10 @@ def cmd_params(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2,
-            "discretize": cmd_discretize, "bench": cmd_bench, "delay-study": cmd_delay_study, "net": cmd_net,
+            "discretize": cmd_discretize, "bench": _with_progress("scenarios.bench", "run_bench"),
+            "delay-study": _with_progress("scenarios.delay_study", "run_delay_study_command"), "net": cmd_net,
             "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params,
-            "discretization-study": cmd_discretization_study}
+            "discretization-study": _with_progress("scenarios.discretization_study", "run_command")}
 
 
 def _version() -> str:
