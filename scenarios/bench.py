@@ -24,7 +24,8 @@ project holds itself to:
     loop less a replay of every libsumo call it makes).
 ``stream``
     a run streamed live to a rerun viewer (a headless ``rerun`` server on
-    127.0.0.1) against the same run without a viewer.
+    127.0.0.1) against the same run without a viewer: CPU time of the running
+    process (all its threads, rerun's included), wall time beside it.
 ``sweep``
     an 81-case sweep on the per-case engine path (``--batch off``, two worker
     processes), with the worker start-up it pays.
@@ -59,7 +60,7 @@ BOUNDS = {
     "batch.mc10000_s": (10.0, "10,000-case Monte Carlo sweep, whole process [s] ('in seconds')"),
     "hosted.ratio": (1.15, "SUMO-hosted loop / bare libsumo stepping with one moveToXY (20 vehicles)"),
     "hosted.python_share": (0.25, "share of the SUMO-hosted loop that is the project's own Python"),
-    "stream.ratio": (1.2, "a SUMO-hosted run streamed live to rerun / the same run without (in process)"),
+    "stream.ratio": (1.2, "a SUMO-hosted run streamed live to rerun / the same run without (CPU time of the process)"),
 }
 
 MC_RANGES = ["speed_kmh=50:90", "mass_kg=1600:3200", "friction=0.5:1", "wind_n=0:1000"]
@@ -244,19 +245,25 @@ def _stream(repeat: int, quick: bool, work: str, progress) -> dict:
     try:
         for host, prefix in (("sumo", ""), ("none", "none_")):
             scenario = load_scenario("paper-crosswind").with_overrides(duration_s=duration, host=host)
-            plain, streamed = [], []
-            for _ in range(repeat + 1):  # the first round warms both up
-                started = time.perf_counter()  # wall time: rerun encodes and sends in its own threads
+            plain, streamed, plain_wall, streamed_wall = [], [], [], []
+            for _ in range((repeat if quick else max(repeat, 5)) + 1):  # the first round warms both up
+                # CPU time of this process, all its threads (rerun encodes and sends in its own): what the run
+                # costs, not inflated by the receiver's process or the neighbours; wall time beside it
+                cpu, wall = time.process_time(), time.perf_counter()
                 run(build_case(scenario, "pd+dob").case)
-                plain.append(time.perf_counter() - started)
-                started = time.perf_counter()
+                plain.append(time.process_time() - cpu)
+                plain_wall.append(time.perf_counter() - wall)
+                cpu, wall = time.process_time(), time.perf_counter()
                 live = LiveRecording(url, scenario)
                 run(build_case(scenario, "pd+dob", sink=live.sink("pd+dob")).case)
                 live.close()
-                streamed.append(time.perf_counter() - started)
-            plain, streamed = plain[1:], streamed[1:]
-            out.update({f"{prefix}plain_s": _median(plain), f"{prefix}streamed_s": _median(streamed),
+                streamed.append(time.process_time() - cpu)
+                streamed_wall.append(time.perf_counter() - wall)
+            plain, streamed, plain_wall, streamed_wall = plain[1:], streamed[1:], plain_wall[1:], streamed_wall[1:]
+            out.update({f"{prefix}plain_cpu_s": _median(plain), f"{prefix}streamed_cpu_s": _median(streamed),
                         f"{prefix}ratio": _median([s / p for s, p in zip(streamed, plain)]),
+                        f"{prefix}plain_wall_s": _median(plain_wall), f"{prefix}streamed_wall_s": _median(streamed_wall),
+                        f"{prefix}wall_ratio": _median([s / p for s, p in zip(streamed_wall, plain_wall)]),
                         f"{prefix}stream_ms_per_sim_s": 1e3 * _median([s - p for s, p in zip(streamed, plain)]) / duration})
     finally:
         stop_receiver(receiver)

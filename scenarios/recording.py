@@ -292,7 +292,12 @@ class LiveRecording:
         self.file_path = Path(file_path) if file_path else None
         self.spatial_hz = spatial_hz
         self._temporary = atomic_temporary(self.file_path, ".rrd.tmp") if self.file_path else None
-        self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-live-{time.time_ns()}")
+        from datetime import timedelta
+
+        # the batcher flushes at the pace the sinks send (a network sink's default tick is 8 ms: idle wake-ups)
+        batching = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=LIVE_SEND_WALL_S))
+        self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-live-{time.time_ns()}",
+                                      batcher_config=batching)
         sinks = [rr.GrpcSink(url)]
         if self._temporary:
             sinks.append(rr.FileSink(self._temporary))

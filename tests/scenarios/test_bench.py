@@ -25,7 +25,9 @@ def test_bench_json_gives_every_figure_with_its_bound_and_the_load():
     assert hosted["vehicles"] == 20 and hosted["steps"] == 1000
     assert hosted["bare_step_us"] > 0 and hosted["hosted_step_us"] > 0 and 0 <= hosted["python_share"] <= 1
     assert parts["loop"]["engine_steps_per_s"] > 0 and parts["loop"]["batch_case_steps_per_s"] > 0
-    assert parts["stream"]["streamed_s"] > 0 and parts["stream"]["none_streamed_s"] > 0
+    stream = parts["stream"]
+    assert stream["streamed_cpu_s"] > 0 and stream["none_streamed_cpu_s"] > 0
+    assert stream["streamed_wall_s"] > 0 and stream["wall_ratio"] > 0
     checks = {c["figure"]: c for c in report["checks"]}
     expected = {"startup.run_ratio", "startup.help_ratio", "hosted.ratio", "hosted.python_share", "stream.ratio"}
     assert set(checks) == expected
