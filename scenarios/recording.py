@@ -67,7 +67,9 @@ def blueprint(labels=()):
 
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(origin="/world", name="road (top-down)"),
+            # the space is the root, so that the y flip logged on /world (log_static) applies: rerun's 2D views draw
+            # y downwards (image convention) and ignore view coordinates; the road is drawn with y up
+            rrb.Spatial2DView(origin="/", contents="/world/**", name="road (top-down)"),
             rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{key}", name=title) for key, title in SIGNALS]),
             column_shares=[3, 2],
         ),
@@ -110,6 +112,7 @@ def log_static(rec, road, scenario, net_file: str | None) -> None:
     """Road, reference path and crosswind zones, once, as static data."""
     import rerun as rr
 
+    rec.log("world", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)  # y up on screen (see blueprint)
     s = _road_samples(road)
     x, y = road.point_at(s)
     if net_file:

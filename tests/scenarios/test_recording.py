@@ -39,6 +39,12 @@ def test_cli_run_records_both_controllers_side_by_side(tmp_path):
                      "/signals/lateral_deviation_m/pd_dob", "/signals/steering_rad/pd_dob", "/signals/yaw_rate_rps/pd",
                      "/signals/speed_kmh/pd", "/signals/wind_force_n/pd_dob", "/signals/observer_estimate/pd_dob"):
         assert expected in entities
+    # rerun's 2D views draw y downwards: /world carries a static y flip, so the road is drawn with y up
+    import rerun.chunk as rrc
+
+    flips = [chunk.to_record_batch().column("Transform3D:scale").to_pylist()
+             for chunk in rrc.RrdReader(str(path)).stream() if chunk.entity_path == "/world"]
+    assert flips == [[[[1.0, -1.0, 1.0]]]]
     reference = run_case(load_scenario("paper-crosswind"), "pd+dob")
     t, y = read_signal(path, "lateral_deviation_m", "pd_dob")
     assert len(t) == summaries[1]["steps"] == 6000
