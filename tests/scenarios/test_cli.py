@@ -223,3 +223,14 @@ def test_view_without_a_display_says_so(tmp_path):
     assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
     live = dobdrive("run", "--duration-s", "2", "--view", env=env)
     assert live.returncode == 2 and "no display" in live.stderr and len(live.stderr.strip().splitlines()) == 1
+
+
+def test_realtime_paces_the_loop_to_the_wall_clock_and_changes_nothing_else():
+    """``--realtime F`` runs t simulated seconds in no less than t / F of wall time (a lower bound: pacing only
+    waits), with the same result as the run at full speed."""
+    args = ("run", "--scenario", "paper-crosswind", "--duration-s", "2", "--json", "--no-progress")
+    free = json.loads(dobdrive(*args).stdout)
+    for factor, at_least_s in (("1", 2.0), ("4", 0.5)):
+        paced = json.loads(dobdrive(*args, "--realtime", factor).stdout)
+        assert paced["wall_s"] >= at_least_s - 0.02, (factor, paced["wall_s"])
+        assert paced["rms_lateral_m"] == free["rms_lateral_m"] and paced["steps"] == free["steps"] == 200
