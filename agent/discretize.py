@@ -9,7 +9,7 @@
 
 python-control is not imported here: it is the independent reference the tests
 compare against (``control.c2d``), and leaving it out keeps a run's start-up
-short.  scipy is imported inside the functions that need it.
+short.  No scipy: the matrix exponential is :func:`expm` (numpy only).
 """
 
 from __future__ import annotations
@@ -193,17 +193,52 @@ def cancel_common_roots(num, den, dt: float) -> DiscreteTF:
 def zoh_state_space(a_matrix: np.ndarray, b_matrix: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH of ``x' = A x + B w``: returns (Ad, Bd) with ``Ad = e^{A dt}``.
 
-    Uses the augmented matrix exponential ``expm([[A, B], [0, 0]] dt)``.
+    Uses the augmented matrix exponential ``expm([[A, B], [0, 0]] dt)``
+    (:func:`expm`, numpy only: a run imports no scipy).
     """
-    import scipy.linalg
-
     n_states = a_matrix.shape[0]
     n_inputs = b_matrix.shape[1]
     augmented = np.zeros((n_states + n_inputs, n_states + n_inputs))
     augmented[:n_states, :n_states] = a_matrix
     augmented[:n_states, n_states:] = b_matrix
-    phi = scipy.linalg.expm(augmented * dt)
+    phi = expm(augmented * dt)
     return phi[:n_states, :n_states].copy(), phi[:n_states, n_states:].copy()
+
+
+# Pade(13) coefficients and its scaling threshold theta_13 (Higham, "The scaling and squaring method for the matrix
+# exponential revisited", SIAM J. Matrix Anal. Appl. 26(4), 2005, Table 2.3 / eq. 2.1)
+_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0, 129060195264000.0,
+           10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+_THETA13 = 5.371920351148152
+
+
+def expm(a_matrix: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a small square matrix: scaling and squaring with the [13/13] Pade approximant.
+
+    The algorithm scipy's ``expm`` builds on (Higham 2005), without its
+    lower-degree shortcuts: for the 5x5 to 9x9 matrices of the plants and
+    filters it is accurate to a few units of roundoff in ``|e^A|`` (tested
+    against ``scipy.linalg.expm``), and it keeps scipy out of a run's imports.
+    """
+    a = np.asarray(a_matrix, dtype=float)
+    if a.ndim != 2 or a.shape[0] != a.shape[1]:
+        raise InputError(f"expm: needs a square matrix (got shape {a.shape})")
+    if not np.all(np.isfinite(a)):
+        raise InputError("expm: the matrix must be finite")
+    norm = float(np.linalg.norm(a, 1))
+    squarings = max(0, int(np.ceil(np.log2(norm / _THETA13)))) if norm > _THETA13 else 0
+    a = a / 2.0**squarings
+    b = _PADE13
+    identity = np.eye(a.shape[0])
+    a2 = a @ a
+    a4 = a2 @ a2
+    a6 = a4 @ a2
+    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * identity)
+    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * identity
+    result = np.linalg.solve(v - u, v + u)
+    for _ in range(squarings):
+        result = result @ result
+    return result
 
 
 def _monic(num_s, den_s) -> tuple[np.ndarray, np.ndarray]:

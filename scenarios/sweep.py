@@ -452,9 +452,7 @@ def _worker_main(connection, base: Scenario) -> None:  # pragma: no cover - runs
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
-        import scipy.linalg  # noqa: F401 - the set-up path's lazy imports, paid once before reporting ready
-
-        import scenarios.api  # noqa: F401
+        import scenarios.api  # noqa: F401 - the set-up path's imports, paid once before reporting ready
 
         connection.send(("ready", os.getpid()))
         while True:

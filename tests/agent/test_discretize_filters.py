@@ -22,6 +22,7 @@ from agent.discretize import (
     DiscreteTF,
     check_sample_time,
     discretize_tf,
+    expm,
     published_gn_z,
     q_cdob_z,
     q_dob_z,
@@ -227,3 +228,31 @@ def test_zoh_quotient_is_the_plain_product():
     coefficient (no round trip through roots)."""
     q, gn = q_dob_z(0.01), published_gn_z(0.01)
     assert (q / gn) == q.quotient_uncancelled(gn)
+
+
+def test_expm_matches_scipy_and_exact_cases():
+    """Our numpy-only matrix exponential (a run imports no scipy) against scipy.linalg.expm, on the plants'
+    augmented ZOH matrices over the speed and sample-time range and on random matrices up to a norm that needs
+    scaling; and exactly known cases.  Tolerance: the exponential's relative condition is about |A| for these
+    matrices, so the two agree to a few eps |A| |e^A|."""
+    import scipy.linalg
+
+    rng = np.random.default_rng(7)
+    matrices = []
+    for speed in (5.0, 50 / 3.6, 90 / 3.6, 40.0):
+        a, b = path_frame_matrices(EQ21, speed, EQ21.nominal_mass_kg)[:2]
+        for dt in (1e-4, 0.01, 0.1):
+            augmented = np.zeros((a.shape[0] + b.shape[1],) * 2)
+            augmented[:a.shape[0], :a.shape[0]] = a
+            augmented[:a.shape[0], a.shape[0]:] = b
+            matrices.append(augmented * dt)
+    matrices += [rng.normal(size=(n, n)) * scale for n in (2, 5, 9) for scale in (1e-3, 0.5, 3.0, 8.0)]
+    for m in matrices:
+        ours, reference = expm(m), scipy.linalg.expm(m)
+        scale = max(1.0, np.linalg.norm(m, 1)) * np.linalg.norm(reference, 1)
+        assert np.max(np.abs(ours - reference)) <= 100 * EPS * scale
+    nilpotent = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    assert_allclose(expm(nilpotent), np.eye(3) + nilpotent + nilpotent @ nilpotent / 2, rtol=0, atol=4 * EPS)
+    assert_allclose(expm(np.diag([-50.0, 0.0, 2.0])), np.diag(np.exp([-50.0, 0.0, 2.0])), rtol=20 * EPS, atol=0)
+    with pytest.raises(InputError, match="expm: needs a square matrix"):
+        expm(np.zeros((2, 3)))
