@@ -100,7 +100,7 @@ def _pd_at(scenario, sample_time_s: float, method: str):
     return scenario.with_overrides(**overrides)
 
 
-def _filters(case, method: str, sample_time_s: float) -> dict:
+def _filters(case) -> dict:
     """Q(z) and Q/G_n(z) of an observer case: stable?  (and the plain quotient a realisation without the
     cancellation of common factors would carry)."""
     controller = case.controller
@@ -120,7 +120,7 @@ def _build(scenario, controller: str):
     return build_case(scenario, controller).case
 
 
-def _sweep_point(base, corners, method: str, sample_time_s: float, simulate: bool) -> dict:
+def _sweep_point(corners, method: str, sample_time_s: float, simulate: bool) -> dict:
     """One (method, Ts): filters, the loops' radii at every corner, and (``simulate``) the runs' RMS."""
     from scenarios.api import run_case
 
@@ -131,7 +131,7 @@ def _sweep_point(base, corners, method: str, sample_time_s: float, simulate: boo
             scenario = _pd_at(corner, sample_time_s, method)
             case = _build(scenario, "pd+dob")
             if "q_stable" not in row:
-                row.update(_filters(case, method, sample_time_s))
+                row.update(_filters(case))
             speed = scenario.speed_mps
             row["radius"][name] = loop_radius(case, speed)
             row["cdob_radius"][name] = loop_radius(_build(scenario, "pd+cdob"), speed)
@@ -270,7 +270,7 @@ def run_study(scenario, crosswind_scenario, methods=DISCRETIZATIONS, sample_time
     sweep = []
     for method in methods:
         for ts in sample_times_s:
-            sweep.append(_sweep_point(scenario, corners, method, float(ts), simulate))
+            sweep.append(_sweep_point(corners, method, float(ts), simulate))
             tick()
     limits = {method: _limit(corners, method, sweep, "pd+dob") for method in methods}
     cdob_limits = {method: _limit(corners, method, sweep, "pd+cdob") for method in methods}
