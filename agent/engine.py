@@ -43,7 +43,7 @@ import numpy as np
 from agent.controllers.contract import ControllerContext, Measurement
 from agent.model import steady_cornering
 from agent.plants import PathFramePlant
-from agent.road import LeadInRoad, ZonesAlongRoad
+from agent.road import LeadInRoad, ZonesAlongRoad, zones_along
 
 __all__ = ["Case", "Trace", "Outcome", "NoHost", "Sinks", "run", "WARMUP_S", "STATUSES"]
 
@@ -206,7 +206,7 @@ class NoHost:
 
     def __init__(self, road, zones=(), preview_distance_m: float = 0.0) -> None:
         self.road = road
-        self._zones = ZonesAlongRoad(zones, road)
+        self._zones = zones_along(zones, road)
         self._preview_m = float(preview_distance_m)
         self._track = None
         self.event = None

@@ -410,6 +410,22 @@ def wind_force_along(zones, arc_length_m: np.ndarray, lap_length_m: float | None
     return force
 
 
+def zones_along(zones, road) -> "ZonesAlongRoad":
+    """The :class:`ZonesAlongRoad` of these zones on this road, shared between runs when both are hashable (the
+    frozen built-in roads and zones: a sweep builds thousands of runs on one road); never mutated after it is
+    built."""
+    zones = tuple(zones)
+    try:
+        return _shared_zones(zones, road)
+    except TypeError:  # a user's road that cannot be hashed
+        return ZonesAlongRoad(zones, road)
+
+
+@lru_cache(maxsize=64)
+def _shared_zones(zones: tuple, road) -> "ZonesAlongRoad":
+    return ZonesAlongRoad(zones, road)
+
+
 class ZonesAlongRoad:
     """Crosswind by arc length, one scalar lookup per step (zones repeat every lap on a loop)."""
 
