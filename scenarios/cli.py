@@ -169,7 +169,7 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--gui", action="store_true", help="SUMO host: run in sumo-gui (TraCI), the view following the ego")
     run.add_argument("--screenshot", metavar="FILE.png",
                      help="with --gui: save sumo-gui's view (the ego in its traffic) to FILE.png at --screenshot-at")
-    run.add_argument("--screenshot-at", type=float, default=None, metavar="S",
+    run.add_argument("--screenshot-at", type=_finite_float("screenshot_at_s"), default=None, metavar="S",
                      help="run time t [s] of the --screenshot (default: the middle of the run)")
     run.add_argument("--spatial-hz", type=_finite_float("spatial_hz"), default=20.0,
                      help="rate of the spatial data in a recording (default: %(default)s Hz)")
