@@ -98,3 +98,21 @@ def test_a_diverging_run_does_not_disturb_its_neighbours():
         if together.status == "ok":
             assert_allclose(together.rms_lateral_m, single.rms_lateral_m, rtol=RTOL)
     assert np.isfinite(rows[0].rms_lateral_m)
+
+
+@pytest.mark.parametrize("method", ["tustin", "backward", "al-alaoui"])
+def test_batch_equals_engine_with_every_discretisation(method):
+    """The observers' filters by Tustin (a feed-through in Q: the algebraic loop the realisation solves),
+    backward difference and Al-Alaoui (their cancelled common factors): the batch still equals the engine."""
+    base = load_scenario("paper-crosswind").with_overrides(duration_s=10.0, discretization=method)
+    grid = [(base.with_overrides(speed_kmh=speed, mass_kg=mass, actuator_delay_s=act), controller)
+            for controller in ("pd+dob", "pd+cdob") for speed, mass in ((50.0, 1600.0), (90.0, 3200.0))
+            for act in (0.0, 0.1)]
+    cases = [build_case(scenario, controller).case for scenario, controller in grid]
+    assert all(batchable(case) for case in cases)
+    for row, (scenario, controller) in zip(run_batch(cases), grid):
+        ref = run_case(scenario, controller).summary
+        assert (row.status, row.unstable_at_s) == (ref["status"], ref["unstable_at_s"]), (controller, scenario.speed_kmh)
+        if ref["status"] == "ok":
+            assert_allclose(row.rms_lateral_m, ref["rms_lateral_m"], rtol=RTOL)
+            assert_allclose(row.max_lateral_m, ref["max_lateral_m"], rtol=RTOL)
