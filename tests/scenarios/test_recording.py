@@ -187,3 +187,26 @@ def test_connect_streams_the_run_into_a_headless_receiver_sample_for_sample(tmp_
     assert len(y) == 1000
     np.testing.assert_array_equal(y, reference.lateral_deviation_m)
     np.testing.assert_allclose(t, reference.time_s, atol=1e-9)
+
+
+def test_connect_paced_with_a_file_delivers_both(tmp_path):
+    """``--connect`` with ``--realtime`` (every 0.25 s block sent as it fills) and ``--rerun FILE``: the receiver
+    and the file both hold the whole run."""
+    from scenarios.recording import free_port, start_receiver, stop_receiver
+
+    port = free_port()
+    received, written = tmp_path / "received.rrd", tmp_path / "written.rrd"
+    receiver = start_receiver(port, received)
+    try:
+        done = run_dobdrive("run", "--scenario", "paper-crosswind", "--duration-s", "5", "--controller", "pd+dob",
+                            "--connect", f"rerun+http://127.0.0.1:{port}/proxy", "--realtime", "20",
+                            "--rerun", str(written), "--json", "--no-progress")
+    finally:
+        stop_receiver(receiver)
+    assert done.returncode == 0, done.stderr
+    reference = run_case(load_scenario("paper-crosswind").with_overrides(duration_s=5.0), "pd+dob")
+    verify(written)
+    for path in (received, written):
+        t, y = read_signal(path, "lateral_deviation_m", "pd_dob")
+        np.testing.assert_array_equal(y, reference.lateral_deviation_m)
+        np.testing.assert_allclose(t, reference.time_s, atol=1e-9)
