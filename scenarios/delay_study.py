@@ -18,7 +18,6 @@ its offset while it cannot steer).
 
 from __future__ import annotations
 
-import json
 import time
 
 from agent.params import NOMINAL_POINT, PAPER_BOX
@@ -221,7 +220,7 @@ def plot(rows: list[dict], path) -> None:
 
 def run_delay_study_command(args, progress) -> int:
     """``dobdrive delay-study``."""
-    from scenarios.files import check_writable, write_atomically
+    from scenarios.files import check_writable, report_study
 
     delays = tuple(args.delays) if args.delays else DEFAULT_DELAYS_S
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
@@ -242,14 +241,5 @@ def run_delay_study_command(args, progress) -> int:
     with progress.bar(len(points) * len(delays) * len(controllers), "delay-study") as bar:
         rows = delay_study(delays, scenario, points, controllers, on_result=lambda row: bar.update(1))
     wall = time.perf_counter() - t0
-    if plot_path:
-        write_atomically(plot_path, lambda tmp: plot(rows, tmp))
-    if args.json:
-        print(json.dumps(rows))
-        return 0
-    print(format_table(rows))
-    print()
-    for line in findings(rows):
-        print(f"- {line}")
-    print(f"({len(rows)} runs in {wall:.3g} s{'; plot: ' + str(plot_path) if plot_path else ''})")
-    return 0
+    text, lines = ("", []) if args.json else (format_table(rows), findings(rows))
+    return report_study(rows, text, lines, f"{len(rows)} runs in {wall:.3g} s", plot_path, plot, args.json)

@@ -30,7 +30,6 @@ algebraic loop) is a result of the study, reported in its row, not a crash.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 
@@ -522,7 +521,7 @@ def plot(report, path) -> None:
 def run_command(args, progress) -> int:
     """``dobdrive discretization-study``."""
     from scenarios.config import load_scenario
-    from scenarios.files import check_writable, write_atomically
+    from scenarios.files import check_writable, report_study
 
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
     methods = tuple(dict.fromkeys(args.methods or DISCRETIZATIONS))
@@ -542,14 +541,5 @@ def run_command(args, progress) -> int:
     with progress.bar(len(methods) * (1 + len(times)), "discretization-study") as bar:
         report = run_study(scenario, wind, methods, times, simulate=not args.no_runs, on_step=lambda: bar.update(1))
     report["wall_s"] = time.perf_counter() - t0
-    if plot_path:
-        write_atomically(plot_path, lambda tmp: plot(report, tmp))
-    if args.json:
-        print(json.dumps(report))
-        return 0
-    print(format_report(report))
-    print()
-    for line in report["findings"]:
-        print(f"- {line}")
-    print(f"({report['wall_s']:.3g} s{'; plot: ' + str(plot_path) if plot_path else ''})")
-    return 0
+    text = "" if args.json else format_report(report)
+    return report_study(report, text, report["findings"], f"{report['wall_s']:.3g} s", plot_path, plot, args.json)

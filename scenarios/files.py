@@ -81,3 +81,22 @@ def write_atomically(path: Path, write, suffix: str = ".tmp") -> None:
         if os.path.exists(temporary):
             os.unlink(temporary)
         raise
+
+
+def report_study(data, text: str, findings, footer: str, plot_path: Path | None = None, draw=None,
+                 as_json: bool = False) -> int:
+    """How a study command ends: its plot written atomically (``draw(data, path)``), then ``data`` as JSON, or
+    the ``text`` table, the ``findings`` as bullets and the ``footer`` in parentheses; exit status 0."""
+    import json
+
+    if plot_path:
+        write_atomically(plot_path, lambda tmp: draw(data, tmp))
+    if as_json:
+        print(json.dumps(data))
+        return 0
+    print(text)
+    print()
+    for line in findings:
+        print(f"- {line}")
+    print(f"({footer}{'; plot: ' + str(plot_path) if plot_path else ''})")
+    return 0
