@@ -132,13 +132,18 @@ class _Drives:
             carry = (total - s) - increment
             s, total = total, s
         self.s, self._carry = s.copy(), carry
+        s_after = None  # each sample's end arc length, for roads with kinks (their turn over the sample)
         kappa = np.empty_like(s_chunk)
         wind = np.zeros_like(s_chunk)
         wrapped = {}  # road key -> s modulo its loop length, shared by its curvature and zone lookups
         for key, road, members in self.roads:
             table = getattr(road, "curvature_table", None)
             s = s_chunk[:, members]
-            if table is None:
+            if table is None and hasattr(road, "step_curvatures"):
+                if s_after is None:
+                    s_after = np.vstack([s_chunk[1:], self.s[None, :]])
+                kappa[:, members] = road.step_curvatures(s, s_after[:, members])
+            elif table is None:
                 kappa[:, members] = np.asarray(road.curvature_at(s), dtype=float)
             elif road.closed:
                 x = wrap_lap(s, float(road.length_m))

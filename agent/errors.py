@@ -24,7 +24,14 @@ __all__ = [
 
 
 class DobdriveError(Exception):
-    """Bad input: a one-line message naming the field (exit status 2 on the command line)."""
+    """Bad input: a one-line message naming the field (exit status 2 on the command line).
+
+    ``details``: more lines the command line prints after the message (what there is to choose from).
+    """
+
+    def __init__(self, message: str = "", details: str = "") -> None:
+        super().__init__(message)
+        self.details = details
 
 
 class InputError(DobdriveError):

@@ -1,15 +1,47 @@
 """Polylines as roads (a SUMO lane centre line, a sampled analytic curve): arc length, projection, pose.
 
-Each segment of a :class:`PolylineTrack` is read as the circular arc between
-its vertex tangents: the tangent heading varies linearly along the segment, the
-lateral offset is measured from the arc (not the chord), and the curvature is
-constant on the segment.  A vertex tangent is the direction of a local
-quadratic least-squares fit of x(s) and y(s) over the vertices within
-``TANGENT_WINDOW_M`` of it: exact to rounding on a circle, also where a long
-edge meets a short junction connector whose end points netconvert cut off the
-curve (by up to half a millimetre), which a three-point stencil turns into
-tenths of a milliradian of heading error and millimetres of y at the preview
-distance.
+The road of a :class:`PolylineTrack` is its polyline, bent between the vertices
+only as far as ``tolerance_m`` allows (1 cm by default): a polyline that
+samples a smooth curve is read as that curve, a polyline with long straight
+segments stays straight, and a vertex that cannot be smoothed within the
+tolerance stays a kink.
+
+- Each segment is the cubic (Hermite) curve through its two vertices with the
+  end tangents chosen there: its lateral offset from the chord is
+  w(f) = L f (1 - f) [a0 (1 - f) - a1 f] at the fraction f in [0, 1] along the
+  chord of length L, with a0 and a1 the end tangents' angles from the chord
+  [rad].  Arc length is measured along the chords (as SUMO measures lane
+  positions).
+- A vertex tangent is the direction of a local cubic least-squares fit of
+  x(s) and y(s) over the vertices within ``TANGENT_WINDOW_M`` of it (at most 8
+  a side; a quadratic with three vertices): within 0.1 mrad on SUMO's ellipse,
+  also where a long edge meets a short junction connector whose end points
+  netconvert cut off the curve, and within 0.02 mrad on the double lane change
+  sampled every 0.25 m, where a quadratic fit over 2 m was 2.4 mrad off (its
+  tangent is biased by the curvature's change along the window); clamped so that neither
+  adjacent segment leaves its chord by more than ``tolerance_m``
+  (|a| <= 27 tolerance / (8 L), since max |w| <= (4/27) L (|a0| + |a1|));
+  a segment that cannot follow the fitted tangent stays straight at that end
+  (a long straight beside a finely sampled curve) and its neighbour takes the
+  vertex's turn.
+- Where no tangent satisfies both segments, the vertex is a **kink**: both
+  segments end straight there and the heading jumps by the vertex's turn, as
+  SUMO's lane does.  Outside a kink the lateral offset is the distance to the
+  vertex.
+
+So the road is within ``tolerance_m`` of the polyline everywhere (Hausdorff
+distance), and a point's |lateral offset| equals its distance to the polyline
+(shapely's) within ``tolerance_m`` plus second-order terms in the bend angles.
+``tolerance_m = 0`` is the polyline itself, with a kink at every vertex that turns.
+
+A segment's curvature is its curve's turn over its length (a1 - a0) / L (the
+cubic's own curvature, linear along the segment, averaged: its slope only
+reflects the fitted tangents' error).  It has two readings:
+:meth:`PolylineTrack.step_curvature` is exact for a plant that holds the
+curvature over a step (a kink's turn appears as the turn over the step that
+crosses it); :meth:`PolylineTrack.curvature_at` is the smooth one a controller previews (each kink's turn spread over a window of
+half-width between 0.25 m and ``KINK_SPREAD_MAX_M`` around it; the road itself
+is not moved).
 
 Projection is incremental (it starts from the last segment), so a step costs a
 few segment tests on Python floats.
@@ -24,14 +56,22 @@ import numpy as np
 
 from agent.errors import InputError
 
-__all__ = ["PolylineTrack", "wrap_angle", "ZonePolygons", "TANGENT_WINDOW_M"]
+__all__ = ["PolylineTrack", "wrap_angle", "ZonePolygons", "LaneSurface", "TANGENT_WINDOW_M", "LANE_TOLERANCE_M",
+           "MAX_LANE_TOLERANCE_M", "KINK_SPREAD_MAX_M"]
 
-TANGENT_WINDOW_M = 2.0  # half-width of the vertex tangents' least-squares fit [m]
+TANGENT_WINDOW_M = 4.0  # half-width of the vertex tangents' least-squares fit [m]
 _TANGENT_MAX_NEIGHBOURS = 8  # per side, at most
+LANE_TOLERANCE_M = 0.01  # how far the road may leave its polyline to keep its heading continuous, by default [m]
+MAX_LANE_TOLERANCE_M = 0.05
+_MAX_BEND_RAD = 0.25  # an end tangent's angle from its chord, at most (the cubic's small-slope reading)
+KINK_SPREAD_MAX_M = 5.0  # the preview spreads a kink's turn over at most this half-width [m]
+_KINK_SPREAD_MIN_M = 0.25
+_KINK_MIN_RAD = 1e-12
 
 
 def _vertex_tangents(points: np.ndarray, s0: np.ndarray, length: float, closed: bool) -> np.ndarray:
-    """Heading of the local quadratic least-squares fit of (x(s), y(s)) at every vertex (vectorised)."""
+    """Heading of the local cubic (or, with three vertices, quadratic) least-squares fit of (x(s), y(s)) at every
+    vertex (vectorised)."""
     n = len(points)
     offsets = np.arange(-_TANGENT_MAX_NEIGHBOURS, _TANGENT_MAX_NEIGHBOURS + 1)
     index = np.arange(n)[:, None] + offsets[None, :]
@@ -50,18 +90,20 @@ def _vertex_tangents(points: np.ndarray, s0: np.ndarray, length: float, closed: 
     weight = np.maximum(weight, near.astype(float))
     dx = points[index, 0] - points[:, None, 0]
     dy = points[index, 1] - points[:, None, 1]
-    basis = np.stack([np.ones_like(ds), ds, ds * ds], axis=-1)  # (n, k, 3)
-    normal = np.einsum("nki,nk,nkj->nij", basis, weight, basis)
-    rhs_x = np.einsum("nki,nk,nk->ni", basis, weight, dx)
-    rhs_y = np.einsum("nki,nk,nk->ni", basis, weight, dy)
     count = weight.sum(axis=1)
-    solvable = count >= 3
     heading = np.empty(n)
-    if np.any(solvable):
-        normal_s = normal[solvable] + 1e-12 * np.eye(3)
-        cx = np.linalg.solve(normal_s, rhs_x[solvable][..., None])[..., 0]
-        cy = np.linalg.solve(normal_s, rhs_y[solvable][..., None])[..., 0]
-        heading[solvable] = np.arctan2(cy[:, 1], cx[:, 1])
+    # a cubic where four or more vertices are in the window (its tangent is not biased by the curvature's change
+    # along the window, as a quadratic's is: 2.4 mrad on the double lane change sampled every 0.25 m), else a quadratic
+    for degree, rows in ((3, count >= 4), (2, count == 3)):
+        if not np.any(rows):
+            continue
+        basis = np.stack([ds[rows] ** k for k in range(degree + 1)], axis=-1)  # (rows, k, degree + 1)
+        w = weight[rows]
+        normal = np.einsum("nki,nk,nkj->nij", basis, w, basis) + 1e-12 * np.eye(degree + 1)
+        cx = np.linalg.solve(normal, np.einsum("nki,nk,nk->ni", basis, w, dx[rows])[..., None])[..., 0]
+        cy = np.linalg.solve(normal, np.einsum("nki,nk,nk->ni", basis, w, dy[rows])[..., None])[..., 0]
+        heading[rows] = np.arctan2(cy[:, 1], cx[:, 1])
+    solvable = count >= 3
     return heading, solvable
 
 
@@ -71,7 +113,7 @@ def wrap_angle(angle_rad: float) -> float:
 
 
 class PolylineTrack:
-    """A polyline with arc length from its first vertex, closed (a loop) or open.
+    """A polyline as a road: arc length from its first vertex, closed (a loop) or open (module docstring).
 
     Parameters
     ----------
@@ -79,19 +121,25 @@ class PolylineTrack:
         Vertices [m].  A closed track joins the last vertex to the first.
     closed : bool
         True for a loop.
+    tolerance_m : float
+        How far the road may leave the polyline between vertices to keep its heading continuous [m],
+        in [0, ``MAX_LANE_TOLERANCE_M``]; 0 is the polyline itself.
     """
 
-    def __init__(self, points, closed: bool = True) -> None:
+    def __init__(self, points, closed: bool = True, tolerance_m: float = LANE_TOLERANCE_M) -> None:
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < (3 if closed else 2):
             raise InputError(f"track: need at least {3 if closed else 2} (x, y) points")
         if not np.all(np.isfinite(pts)):
             raise InputError("track: points must be finite")
+        if not 0.0 <= float(tolerance_m) <= MAX_LANE_TOLERANCE_M:
+            raise InputError(f"lane_tolerance_m: must be in [0, {MAX_LANE_TOLERANCE_M:g}] m (got {tolerance_m})")
         keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]
         pts = pts[keep]
         if closed and np.hypot(*(pts[-1] - pts[0])) < 1e-9:
             pts = pts[:-1]
         self.closed = bool(closed)
+        self.tolerance_m = float(tolerance_m)
         ends = np.vstack([pts, pts[:1]]) if closed else pts
         seg = np.diff(ends, axis=0)
         lengths = np.hypot(seg[:, 0], seg[:, 1])
@@ -105,32 +153,94 @@ class PolylineTrack:
         self._dy = [float(v) for v in seg[:, 1]]
         self._len = [float(v) for v in lengths]
         self._s0 = [0.0] + [float(v) for v in np.cumsum(lengths)[:-1]]
-        chord = [math.atan2(dy, dx) for dx, dy in zip(self._dx, self._dy)]
-        self._chord = chord
-        n = self.n
+        self._chord = [math.atan2(dy, dx) for dx, dy in zip(self._dx, self._dy)]
+        self.length_m = float(np.sum(lengths))
         vertex_points = ends[:-1] if closed else ends
         s_vertex = np.concatenate([[0.0], np.cumsum(lengths)])[: len(vertex_points)]
-        fitted, solvable = _vertex_tangents(vertex_points, s_vertex, float(np.sum(lengths)), closed)
-        vertex = []  # tangent heading at the start vertex of each segment (and one more at the end if open)
-        for i in range(n + (0 if closed else 1)):
-            if solvable[i]:
-                # the fitted direction, unwrapped next to the chord of the segment it starts (or ends)
-                near = chord[i % n] if (closed or i < n) else chord[n - 1]
-                vertex.append(near + math.atan2(math.sin(fitted[i] - near), math.cos(fitted[i] - near)))
-            elif not closed and i == n:
-                vertex.append(chord[n - 1])
-            else:
-                vertex.append(chord[min(i, n - 1)])
-        if closed:
-            vertex.append(vertex[0])
-        self._vertex_heading = vertex[:n]
-        self._turn = []
-        for i in range(n):
-            turn = vertex[i + 1] - vertex[i]
-            self._turn.append(math.atan2(math.sin(turn), math.cos(turn)))
-        self._curvature = [t / length for t, length in zip(self._turn, self._len)]
-        self.length_m = float(np.sum(lengths))
+        fitted, solvable = _vertex_tangents(vertex_points, s_vertex, self.length_m, closed)
+        self._bend(fitted, solvable)
         self._hint = 0
+
+    # -- set-up: end tangents and kinks ----------------------------------------------------
+    def _allowance(self, i: int) -> float:
+        """The largest end-tangent angle from segment i's chord that keeps it within the tolerance [rad]."""
+        return min(27.0 * self.tolerance_m / (8.0 * self._len[i]), _MAX_BEND_RAD)
+
+    def _bend(self, fitted: np.ndarray, solvable: np.ndarray) -> None:
+        """The end tangents of every segment (as angles from its chord) and the kinks between them."""
+        n, chord = self.n, self._chord
+        start = [0.0] * n  # a0: the tangent at the segment's first vertex, from its chord
+        end = [0.0] * n  # a1: at its last vertex
+        kinks = []  # (vertex index, turn [rad])
+        for v in range(n if self.closed else n + 1):
+            before = (v - 1) % n if (self.closed or v > 0) else None
+            after = v if v < n else None
+            fit = float(fitted[v]) if solvable[v] else None
+            if before is None or after is None:  # an open end: one segment to satisfy
+                i = after if after is not None else before
+                bent = 0.0 if fit is None else _clamp(wrap_angle(fit - chord[i]), self._allowance(i))
+                if after is not None:
+                    start[i] = bent
+                else:
+                    end[i] = bent
+                continue
+            turn = wrap_angle(chord[after] - chord[before])
+            a_before, a_after = self._allowance(before), self._allowance(after)
+            if abs(turn) > a_before + a_after:
+                if abs(turn) > _KINK_MIN_RAD:
+                    kinks.append((v, turn))
+                continue  # both segments end straight at a kink
+            low, high = max(-a_before, turn - a_after), min(a_before, turn + a_after)
+            relative = turn / 2.0 if fit is None else wrap_angle(fit - chord[before])
+            if not low <= relative <= high:
+                # a segment that cannot follow the fitted tangent stays straight at this end (a long straight
+                # beside a finely sampled curve), the other one takes the vertex's turn
+                binding_before = (relative > high and high == a_before) or (relative < low and low == -a_before)
+                relative = 0.0 if binding_before else turn
+            relative = min(max(relative, low), high)
+            end[before] = relative
+            start[after] = relative - turn
+        self._a0, self._a1 = start, end
+        self._curvature = [(a1 - a0) / length for a0, a1, length in zip(start, end, self._len)]
+        self._kink_vertex = [v for v, _ in kinks]
+        self._kink_turn = [t for _, t in kinks]
+        self._kink_s = [self._s0[v] if v < n else self.length_m for v, _ in kinks]
+        self._kink_at = {v: t for v, t in kinks}
+        half = []
+        for v, _ in kinks:
+            neighbours = [self._len[(v - 1) % n]] if (self.closed or v > 0) else []
+            neighbours += [self._len[v % n]] if (self.closed or v < n) else []
+            half.append(min(max(0.5 * min(neighbours), _KINK_SPREAD_MIN_M), KINK_SPREAD_MAX_M))
+        self._kink_half = half
+        events = []
+        for s_kink, turn, width in zip(self._kink_s, self._kink_turn, half):
+            value = turn / (2.0 * width)
+            for shift in ((0.0, self.length_m, -self.length_m) if self.closed else (0.0,)):
+                events += [(s_kink - width + shift, value), (s_kink + width + shift, -value)]
+        events.sort()
+        self._spread_edges = [e for e, _ in events]
+        running, values = 0.0, []
+        for _, delta in events:
+            running += delta
+            values.append(running if abs(running) > 1e-15 else 0.0)
+            running = values[-1]
+        self._spread_values = values
+        self._kink_cumulative = np.concatenate([[0.0], np.cumsum(self._kink_turn)])
+        self._kink_s_array = np.asarray(self._kink_s)
+
+    # -- the curve of one segment ----------------------------------------------------------
+    def _offset_and_slope(self, i: int, frac: float) -> tuple[float, float]:
+        """The curve's offset from segment i's chord [m] (left positive) and its tangent's angle from the chord."""
+        a0, a1 = self._a0[i], self._a1[i]
+        rest = 1.0 - frac
+        offset = self._len[i] * frac * rest * (a0 * rest - a1 * frac)
+        slope = a0 * rest * (1.0 - 3.0 * frac) + a1 * frac * (3.0 * frac - 2.0)
+        return offset, slope
+
+    def _curvature_of(self, i: int, frac: float) -> float:
+        """The curvature of segment i [1/m]: its curve's turn over its length (the cubic's curvature, linear along
+        the segment, averaged: its slope only reflects the vertex tangents' fitting error)."""
+        return self._curvature[i]
 
     # -- scalar, per step ---------------------------------------------------------------
     def _segment_projection(self, i: int, x: float, y: float) -> tuple[float, float, float]:
@@ -147,9 +257,10 @@ class PolylineTrack:
         """Project (x, y): (arc length s [m], signed lateral offset [m], tangent heading [rad]).
 
         The lateral offset is positive to the left of the direction of travel and
-        measured from the segment's arc (no saw-tooth at vertices).  On an open
-        track a point before the start or beyond the end projects onto the end
-        segment's extension (s < 0 or s > length).
+        measured from the road's curve (no saw-tooth at vertices); outside a kink
+        it is the distance to the vertex.  On an open track a point before the
+        start or beyond the end projects onto the end segment's extension
+        (s < 0 or s > length).
         """
         n = self.n
         closed = self.closed
@@ -173,7 +284,7 @@ class PolylineTrack:
             if moved:
                 break  # the other side is where we came from
         self._hint = i
-        frac, lateral, _ = best
+        frac, lateral, distance2 = best
         length = self._len[i]
         if not closed and (i == 0 or i == n - 1):
             # beyond an end: continue along the end segment's chord
@@ -181,10 +292,26 @@ class PolylineTrack:
             raw = ((x - self._x[i]) * dx + (y - self._y[i]) * dy) / (length * length)
             if (i == 0 and raw < 0.0) or (i == n - 1 and raw > 1.0):
                 return self._s0[i] + raw * length, lateral, self._chord[i]
-        turn = self._turn[i]
-        sagitta = 0.5 * frac * (1.0 - frac) * length * turn  # arc offset from the chord, to the right for turn > 0
-        tangent = self._vertex_heading[i] + frac * turn
-        return self._s0[i] + frac * length, lateral + sagitta, tangent
+        if self._kink_at and (frac == 0.0 or frac == 1.0):
+            vertex = (i + 1) % n if frac == 1.0 and closed else i + int(frac)
+            if vertex in self._kink_at:
+                return self._outside_kink(i, vertex, x, y, lateral, distance2)
+        offset, slope = self._offset_and_slope(i, frac)
+        return self._s0[i] + frac * length, lateral - offset, self._chord[i] + slope
+
+    def _outside_kink(self, i: int, vertex: int, x: float, y: float, lateral: float, distance2: float):
+        """A point beyond segment i's end at a kink: the distance to the vertex, the tangent of the circle round it."""
+        n = self.n
+        vx, vy = (float(v) for v in self.points[vertex])
+        side = 1.0 if lateral >= 0.0 else -1.0
+        before = self._chord[(vertex - 1) % n]
+        turn = self._kink_at[vertex]
+        normal = math.atan2(y - vy, x - vx)
+        tangent = before + wrap_angle(normal - side * 0.5 * math.pi - before)
+        low, high = (before, before + turn) if turn > 0.0 else (before + turn, before)
+        tangent = min(max(tangent, low), high)
+        s = self._s0[vertex] if vertex < n else self.length_m
+        return s, side * math.sqrt(distance2), tangent
 
     def _segment_of(self, s: float) -> tuple[int, float]:
         if self.closed:
@@ -194,57 +321,138 @@ class PolylineTrack:
         return i, (s - self._s0[i]) / self._len[i]
 
     def pose_at(self, arc_length_m: float, lateral_m: float = 0.0) -> tuple[float, float, float]:
-        """Point at arc length s (on the arc of its segment), offset ``lateral_m`` to the left, and the tangent heading."""
+        """Point at arc length s on the road, offset ``lateral_m`` to the left (along the chord's normal, so that
+        :meth:`project` returns (s, lateral) again), and the tangent heading."""
         i, frac = self._segment_of(arc_length_m)
-        length = self._len[i]
-        turn = self._turn[i]
         chord = self._chord[i]
         if not self.closed and (frac < 0.0 or frac > 1.0):
-            turn = 0.0  # beyond an open end: straight on
-        offset = lateral_m - 0.5 * frac * (1.0 - frac) * length * turn
-        x = self._x[i] + frac * self._dx[i] - math.sin(chord) * offset
-        y = self._y[i] + frac * self._dy[i] + math.cos(chord) * offset
-        return x, y, self._vertex_heading[i] + frac * turn
+            offset, slope = 0.0, 0.0  # beyond an open end: straight on
+        else:
+            offset, slope = self._offset_and_slope(i, frac)
+        total = lateral_m + offset
+        x = self._x[i] + frac * self._dx[i] - math.sin(chord) * total
+        y = self._y[i] + frac * self._dy[i] + math.cos(chord) * total
+        return x, y, chord + slope
 
     def curvature_at(self, arc_length_m: float) -> float:
-        """Curvature [1/m] of the segment at arc length s (constant along a segment; 0 beyond an open end)."""
+        """The previewed curvature [1/m]: the curve's, plus each kink's turn spread over its window (0 beyond an open
+        end).  Smooth for a controller; the road is not moved."""
         i, frac = self._segment_of(arc_length_m)
         if not self.closed and (frac < 0.0 or frac > 1.0):
             return 0.0
-        return self._curvature[i]
+        kappa = self._curvature_of(i, frac)
+        if self._kink_s:
+            kappa += self._spread_kinks(arc_length_m % self.length_m if self.closed else arc_length_m)
+        return kappa
 
-    # -- vectorised (set-up, recordings) -------------------------------------------------
-    def poses(self, arc_length_m, lateral_m=0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Vectorised :meth:`pose_at`: (x, y, heading) arrays."""
+    def _spread_kinks(self, s: float) -> float:
+        """The kinks' turns spread over their windows at arc length s (wrapped) [1/m]."""
+        j = bisect.bisect_right(self._spread_edges, s) - 1
+        return self._spread_values[j] if j >= 0 else 0.0
+
+    def turn_between(self, start_m: float, stop_m: float) -> float:
+        """The kinks' turns at arc lengths in (start, stop] [rad] (laps unrolled on a loop).
+
+        A kink at the start itself is behind: at a vertex the road's tangent is already the next segment's.
+        """
+        kinks = self._kink_s
+        if not kinks:
+            return 0.0
+        cumulative = self._kink_cumulative
+        if not self.closed:
+            return float(cumulative[bisect.bisect_right(kinks, stop_m)] - cumulative[bisect.bisect_right(kinks, start_m)])
+        lap = self.length_m
+        total = 0.0
+        for m in range(math.floor(start_m / lap), math.floor(stop_m / lap) + 1):
+            low, high = start_m - m * lap, stop_m - m * lap
+            total += float(cumulative[bisect.bisect_right(kinks, high)] - cumulative[bisect.bisect_right(kinks, low)])
+        return total
+
+    def step_curvature(self, start_m: float, stop_m: float) -> float:
+        """Curvature to hold over a step from arc length start to stop [1/m]: the curve's at the start, plus the kinks'
+        turns within the step over its length (so the heading a plant integrates turns as the road does)."""
+        i, frac = self._segment_of(start_m)
+        kappa = 0.0 if not self.closed and (frac < 0.0 or frac > 1.0) else self._curvature_of(i, frac)
+        if self._kink_s and stop_m > start_m:
+            kappa += self.turn_between(start_m, stop_m) / (stop_m - start_m)
+        return kappa
+
+    # -- vectorised (set-up, recordings, the batched sweep) ----------------------------------
+    def _segments(self, arc_length_m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(wrapped s, segment index, fraction along it) of each arc length."""
         s = np.asarray(arc_length_m, dtype=float)
-        lateral = np.broadcast_to(np.asarray(lateral_m, dtype=float), s.shape)
         s_wrapped = np.mod(s, self.length_m) if self.closed else s
         s0 = np.asarray(self._s0)
         i = np.clip(np.searchsorted(s0, s_wrapped, side="right") - 1, 0, self.n - 1)
-        length = np.asarray(self._len)[i]
-        frac = (s_wrapped - s0[i]) / length
-        turn = np.asarray(self._turn)[i]
+        return s_wrapped, i, (s_wrapped - s0[i]) / np.asarray(self._len)[i]
+
+    def poses(self, arc_length_m, lateral_m=0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vectorised :meth:`pose_at`: (x, y, heading) arrays."""
+        s_wrapped, i, frac = self._segments(arc_length_m)
+        lateral = np.broadcast_to(np.asarray(lateral_m, dtype=float), s_wrapped.shape)
+        a0, a1, length = np.asarray(self._a0)[i], np.asarray(self._a1)[i], np.asarray(self._len)[i]
         if not self.closed:
-            turn = np.where((frac < 0.0) | (frac > 1.0), 0.0, turn)
+            beyond = (frac < 0.0) | (frac > 1.0)
+            a0, a1 = np.where(beyond, 0.0, a0), np.where(beyond, 0.0, a1)
+        rest = 1.0 - frac
+        offset = length * frac * rest * (a0 * rest - a1 * frac)
+        slope = a0 * rest * (1.0 - 3.0 * frac) + a1 * frac * (3.0 * frac - 2.0)
         chord = np.asarray(self._chord)[i]
-        offset = lateral - 0.5 * frac * (1.0 - frac) * length * turn
-        x = np.asarray(self._x)[i] + frac * np.asarray(self._dx)[i] - np.sin(chord) * offset
-        y = np.asarray(self._y)[i] + frac * np.asarray(self._dy)[i] + np.cos(chord) * offset
-        return x, y, np.asarray(self._vertex_heading)[i] + frac * turn
+        total = lateral + offset
+        x = np.asarray(self._x)[i] + frac * np.asarray(self._dx)[i] - np.sin(chord) * total
+        y = np.asarray(self._y)[i] + frac * np.asarray(self._dy)[i] + np.cos(chord) * total
+        return x, y, chord + slope
 
     def curvatures(self, arc_length_m) -> np.ndarray:
-        """Vectorised :meth:`curvature_at`."""
-        s = np.asarray(arc_length_m, dtype=float)
-        s_wrapped = np.mod(s, self.length_m) if self.closed else s
-        i = np.clip(np.searchsorted(np.asarray(self._s0), s_wrapped, side="right") - 1, 0, self.n - 1)
+        """Vectorised :meth:`curvature_at` (the previewed curvature)."""
+        s_wrapped, i, frac = self._segments(arc_length_m)
         kappa = np.asarray(self._curvature)[i]
+        if self._spread_edges:
+            j = np.searchsorted(np.asarray(self._spread_edges), s_wrapped, side="right") - 1
+            kappa = kappa + np.where(j >= 0, np.asarray(self._spread_values)[np.maximum(j, 0)], 0.0)
         if not self.closed:
             kappa = np.where((s_wrapped < 0.0) | (s_wrapped > self.length_m), 0.0, kappa)
         return kappa
 
+    def step_curvatures(self, start_m, stop_m) -> np.ndarray:
+        """Vectorised :meth:`step_curvature` (arrays of step starts and ends, stop > start)."""
+        s_wrapped, i, frac = self._segments(start_m)
+        kappa = np.asarray(self._curvature)[i]
+        if not self.closed:
+            kappa = np.where((frac < 0.0) | (frac > 1.0), 0.0, kappa)
+        if not self._kink_s:
+            return kappa
+        start = np.asarray(start_m, dtype=float)
+        stop = np.asarray(stop_m, dtype=float)
+        turns = np.vectorize(self.turn_between, otypes=[float])(start, stop)
+        return kappa + turns / np.where(stop > start, stop - start, 1.0)
+
+    # -- what the road is ----------------------------------------------------------------
     def vertex_tangents(self) -> np.ndarray:
-        """Tangent heading at every vertex [rad] (for checks against an analytic curve)."""
-        return np.asarray(self._vertex_heading)
+        """Tangent heading at the start vertex of every segment [rad] (for checks against an analytic curve)."""
+        return np.asarray(self._chord) + np.asarray(self._a0)
+
+    @property
+    def kinks(self) -> list[tuple[float, float]]:
+        """The kinks: (arc length [m], turn [rad], positive left) of every vertex where the heading jumps."""
+        return list(zip(self._kink_s, self._kink_turn))
+
+    @property
+    def max_bend_rad(self) -> float:
+        """The largest end-tangent angle from its chord of any segment [rad] (how far the offset, measured along the
+        chord's normal, can differ from the distance to the curve: |e| (1 - cos of it))."""
+        return float(max(np.max(np.abs(self._a0)), np.max(np.abs(self._a1))))
+
+    def deviation_from_polyline_m(self) -> float:
+        """The largest distance between the road and its polyline [m] (max |w| over every segment, sampled)."""
+        f = np.linspace(0.0, 1.0, 65)
+        rest = 1.0 - f
+        a0, a1, length = (np.asarray(v)[:, None] for v in (self._a0, self._a1, self._len))
+        return float(np.max(np.abs(length * f * rest * (a0 * rest - a1 * f)))) if self.n else 0.0
+
+
+def _clamp(value: float, bound: float) -> float:
+    return min(max(value, -bound), bound)
 
 
 class ZonePolygons:
@@ -282,3 +490,27 @@ class ZonePolygons:
             if x0 <= x <= x1 and y0 <= y <= y1 and self._contains(polygon, x, y):
                 total += force
         return total
+
+
+class LaneSurface:
+    """Where a car is on the road, as SUMO judges a vehicle placed by ``moveToXY``: its front bumper within
+    half a lane width plus half the car's width of some lane's centre line (internal lanes included).
+
+    ``lanes``: (centre line [(x, y), ...] [m], width [m]) of every lane; ``car_width_m`` the car's width [m].
+    The union of the lanes' buffers is prepared once (shapely), so a test is one compiled point-in-polygon test.
+    """
+
+    def __init__(self, lanes, car_width_m: float) -> None:
+        import shapely
+
+        buffers = []
+        for shape, width in lanes:
+            line = shapely.LineString(np.asarray(shape, dtype=float)) if len(shape) > 1 else shapely.Point(shape[0])
+            buffers.append(line.buffer(0.5 * (float(width) + float(car_width_m)), quad_segs=8))
+        self.area = shapely.union_all(buffers)
+        shapely.prepare(self.area)
+        self._contains = shapely.contains_xy
+
+    def contains(self, x: float, y: float) -> bool:
+        """True when (x, y) [m] lies on the road."""
+        return bool(self._contains(self.area, x, y))

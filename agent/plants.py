@@ -155,22 +155,27 @@ class PathFramePlant:
         self._origin_m = float(origin_m)
 
     def step(self, steering_rad: float, wind_force_n: float, speed_mps: float, next_speed_mps: float) -> None:
-        """Advance one sample (curvature read at the arc length at the start of the sample)."""
+        """Advance one sample (the road's curvature at the start of the sample held over it; a kink within the
+        sample enters as its turn over the sample's length)."""
         if speed_mps != self._speed:
             self._flat = sum(self.cells(speed_mps), ())
             self._speed = speed_mps
         (a00, a01, a02, a03, b00, b01, b02, a10, a11, a12, a13, b10, b11, b12,
          a20, a21, a22, a23, b20, b21, b22, a30, a31, a32, a33, b30, b31, b32) = self._flat
         beta, r, dpsi, y = self.state
-        u, rho, w = steering_rad, self.road.curvature_at(self.arc_length_m), wind_force_n
+        # compensated (Kahan) sum: at constant speed s_k stays k * V * dt rounded once, not k times
+        increment = 0.5 * (speed_mps + next_speed_mps) * self.dt - self._arc_carry
+        road = self.road
+        step_curvature = getattr(road, "step_curvature", None)
+        s = self.arc_length_m
+        rho = step_curvature(s, s + increment) if step_curvature is not None else road.curvature_at(s)
+        u, w = steering_rad, wind_force_n
         self.state = [
             a00 * beta + a01 * r + a02 * dpsi + a03 * y + b00 * u + b01 * rho + b02 * w,
             a10 * beta + a11 * r + a12 * dpsi + a13 * y + b10 * u + b11 * rho + b12 * w,
             a20 * beta + a21 * r + a22 * dpsi + a23 * y + b20 * u + b21 * rho + b22 * w,
             a30 * beta + a31 * r + a32 * dpsi + a33 * y + b30 * u + b31 * rho + b32 * w,
         ]
-        # compensated (Kahan) sum: at constant speed s_k stays k * V * dt rounded once, not k times
-        increment = 0.5 * (speed_mps + next_speed_mps) * self.dt - self._arc_carry
         total = self.arc_length_m + increment
         self._arc_carry = (total - self.arc_length_m) - increment
         self.arc_length_m = total

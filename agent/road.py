@@ -9,7 +9,12 @@ plant's curvature input and by the recordings:
 ``curvature_at(s)``
     Curvature [1/m] at arc length s [m] (positive: turning left).  A float gives
     a float (a fast table lookup for analytic roads, interpolation error below
-    1e-9 relative); an array gives the exact values.
+    1e-9 relative); an array gives the exact values.  On a polyline road this is
+    the curvature a controller previews (a kink's turn spread over a window).
+``step_curvature(s0, s1)`` (optional)
+    The curvature a plant holds over a step from s0 to s1 [1/m], exact for a
+    road with kinks (their turn over the step); a road without it is read with
+    ``curvature_at(s0)``.
 ``point_at(s)``, ``heading_at(s)``
     Vectorised position [m] and tangent heading [rad, mathematical].
 ``track()``
@@ -33,7 +38,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from agent.errors import InputError
-from agent.geometry import PolylineTrack
+from agent.geometry import LANE_TOLERANCE_M, PolylineTrack
 
 __all__ = [
     "Road",
@@ -308,29 +313,42 @@ def _straight_track(length_m: float) -> PolylineTrack:
 class PolylineRoad:
     """A road given by its centre line as a polyline (a SUMO route's lanes, a sampled curve).
 
-    The geometry is the :class:`PolylineTrack`'s: arcs between vertex tangents,
-    curvature constant per segment.  ``origin_m`` shifts the arc length so that
-    s = 0 is where the run starts.
+    The geometry is the :class:`PolylineTrack`'s: the polyline, bent between its
+    vertices by at most ``tolerance_m`` to keep the heading continuous, kinks
+    where it cannot.  ``origin_m`` shifts the arc length so that s = 0 is where
+    the run starts.  ``lanes`` names what lies where: (lane id, s_begin, s_end)
+    in the polyline's own arc length (a SUMO route's lanes and junctions).
     """
 
-    def __init__(self, points, closed: bool, name: str = "polyline", origin_m: float = 0.0) -> None:
+    def __init__(self, points, closed: bool, name: str = "polyline", origin_m: float = 0.0,
+                 tolerance_m: float = LANE_TOLERANCE_M, lanes=()) -> None:
         self.name = name
-        self._polyline = PolylineTrack(points, closed=closed)
+        self._polyline = PolylineTrack(points, closed=closed, tolerance_m=tolerance_m)
         self.closed = self._polyline.closed
         self.origin_m = float(origin_m)
         self.length_m = self._polyline.length_m - (0.0 if self.closed else self.origin_m)
+        self.lanes = tuple(lanes)
 
     def track(self) -> PolylineTrack:
         """The polyline itself (arc length from its first vertex, not from ``origin_m``)."""
         return self._polyline
 
     def curvature_at(self, arc_length_m):
-        """Curvature [1/m] of the segment at arc length s (exact: constant per segment)."""
+        """The previewed curvature [1/m]: the road's, each kink's turn spread over a window (the road unmoved)."""
         if isinstance(arc_length_m, float):
             return self._polyline.curvature_at(arc_length_m + self.origin_m)
         return self._polyline.curvatures(np.asarray(arc_length_m, dtype=float) + self.origin_m)
 
     curvature_along = curvature_at
+
+    def step_curvature(self, start_m: float, stop_m: float) -> float:
+        """The curvature a plant holds over a step from s = start to stop [1/m] (kinks as their turn over the step)."""
+        return self._polyline.step_curvature(start_m + self.origin_m, stop_m + self.origin_m)
+
+    def step_curvatures(self, start_m, stop_m) -> np.ndarray:
+        """Vectorised :meth:`step_curvature`."""
+        return self._polyline.step_curvatures(np.asarray(start_m, dtype=float) + self.origin_m,
+                                              np.asarray(stop_m, dtype=float) + self.origin_m)
 
     def point_at(self, arc_length_m) -> tuple[np.ndarray, np.ndarray]:
         x, y, _ = self._polyline.poses(np.asarray(arc_length_m, dtype=float) + self.origin_m)
@@ -338,6 +356,36 @@ class PolylineRoad:
 
     def heading_at(self, arc_length_m) -> np.ndarray:
         return self._polyline.poses(np.asarray(arc_length_m, dtype=float) + self.origin_m)[2]
+
+    def _road_s(self, track_s: float) -> float:
+        s = track_s - self.origin_m
+        return s % self.length_m if self.closed else s
+
+    def lane_at(self, arc_length_m: float) -> str:
+        """The id of the lane at arc length s ("" when the road names none)."""
+        s = arc_length_m + self.origin_m
+        if self.closed:
+            s %= self._polyline.length_m
+        found = ""
+        for lane_id, begin, _ in self.lanes:
+            if begin <= s:
+                found = lane_id
+            else:
+                break
+        return found
+
+    def sharpest(self) -> dict:
+        """Where the road turns hardest: ``curvature_1pm`` and ``at_m`` of its tightest curve (kinks apart), and its
+        ``kinks`` as (s [m], turn [rad]), in this road's arc length."""
+        track = self._polyline
+        curvature = np.abs(np.asarray(track._curvature))
+        if not self.closed:  # only what the run drives: from the start on
+            ends = np.asarray(track._s0) + np.asarray(track._len)
+            curvature = np.where(ends > self.origin_m, curvature, 0.0)
+        i = int(np.argmax(curvature))
+        at = self._road_s(track._s0[i] + 0.5 * track._len[i])
+        kinks = [(self._road_s(s), turn) for s, turn in track.kinks if self.closed or s >= self.origin_m]
+        return {"curvature_1pm": float(curvature[i]), "at_m": float(at), "kinks": kinks}
 
 
 class LeadInRoad:
@@ -361,6 +409,13 @@ class LeadInRoad:
             return self.lead_in_curvature if arc_length_m < self.until_m else self.road.curvature_at(arc_length_m)
         s = np.asarray(arc_length_m, dtype=float)
         return np.where(s < self.until_m, self.lead_in_curvature, self.road.curvature_at(s))
+
+    def step_curvature(self, start_m: float, stop_m: float) -> float:
+        """The curvature a plant holds over a step [1/m]: the arc's before ``until_m``, the road's after."""
+        if start_m < self.until_m:
+            return self.lead_in_curvature
+        step = getattr(self.road, "step_curvature", None)
+        return step(start_m, stop_m) if step is not None else self.road.curvature_at(start_m)
 
     def point_at(self, arc_length_m):
         return self.road.point_at(arc_length_m)

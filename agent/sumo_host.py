@@ -24,7 +24,7 @@ import os
 import time
 from pathlib import Path
 
-from agent.engine import Outcome
+from agent.engine import OFF_ROAD_CONFIRM_STEPS, OffRoadWatch, Outcome, road_end_note
 from agent.errors import SumoError
 from agent.geometry import ZonePolygons
 from agent.longitudinal import IDM, idm_acceleration
@@ -39,7 +39,6 @@ __all__ = ["SumoHost", "FRONT_OVERHANG_M", "LEAD_IN_S"]
 
 FRONT_OVERHANG_M = 0.9  # front axle to front bumper (the ego vType is 4.9 m long)
 EGO_MIN_GAP_M = 2.0  # the ego vType's minGap (SUMO's leader gap excludes it)
-OFF_ROAD_CONFIRM_STEPS = 10  # samples without a lane (0.1 s) that count as leaving the road
 LEAD_IN_S = 20.0  # steady-state start: seconds driven in the world before the recording begins
 LEADER_RANGE_M = 150.0
 
@@ -57,8 +56,9 @@ class SumoHost:
         Arc length on ``track`` where the road's s = 0 lies.
     edges : sequence of (edge id, s_begin, s_end)
         The route's edges in driving order with their arc-length span on ``track``.
-    lane_index : int
-        The ego's lane on every edge.
+    lane_index : int or sequence of int
+        The ego's lane index: one for every edge, or one per edge of ``edges`` (a route whose lane index changes
+        along SUMO's connections).
     params : VehicleParams
         For the CG <-> front-bumper conversion and the preview distance.
     set_speed_mps : float
@@ -71,6 +71,9 @@ class SumoHost:
         Crosswind polygons the network must hold (a stale network otherwise).
     lane_check : bool
         Count samples outside the ego's lane (off for a road whose reference changes lanes).
+    lane_ids : collection of str, optional
+        The ids of the ego's lanes along the route, junctions' internal lanes included (default: every lane
+        whose id ends in ``_<lane_index>``).
     route_length_m : float or None
         An open route's length from the start: the run ends there, with a note.
     gui : bool
@@ -85,7 +88,7 @@ class SumoHost:
                  dt: float, *, closed: bool = True, longitudinal: str = "sumo", zone_count: int | None = None,
                  lane_check: bool = True, route_length_m: float | None = None, gui: bool = False,
                  sublane_resolution_m: float | None = None, laps: int = 1, traffic_radius_m: float = 0.0,
-                 net_folder: str = "", screenshot=None) -> None:
+                 net_folder: str = "", screenshot=None, lane_ids=None) -> None:
         self.adapter = SumoAdapter(config_file, sublane_resolution_m=sublane_resolution_m, gui=gui,
                                    extra_args=("--step-length", f"{dt:g}"))
         self.track = track
@@ -93,7 +96,12 @@ class SumoHost:
         self.edges = list(edges)
         self.closed = closed
         self.laps = max(1, int(laps))
-        self.lane_index = int(lane_index)
+        indices = [int(lane_index)] * len(self.edges) if isinstance(lane_index, int) else [int(v) for v in lane_index]
+        if len(indices) != len(self.edges):
+            raise SumoError(f"lane: {len(indices)} lane indices for {len(self.edges)} edges")
+        self.lane_indices = indices
+        self.lane_index = indices[0]
+        self.lane_ids = frozenset(lane_ids) if lane_ids is not None else None
         self.preview_m = params.preview_distance_m
         self.cg_to_front = params.cg_to_front_axle_m + FRONT_OVERHANG_M
         self.set_speed = float(set_speed_mps)
@@ -114,15 +122,17 @@ class SumoHost:
         self.idm = IDM()
         self.event = None
         self._lap = track.length_m if closed else None
-        self.counts = {"collisions": 0, "teleports": 0, "lane_violations": 0, "lane_dropouts": 0}
+        self.counts = {"collisions": 0, "teleports": 0, "lane_violations": 0}
+        self.watch = OffRoadWatch(OFF_ROAD_CONFIRM_STEPS)
 
     # -- protocol -----------------------------------------------------------------------
     def placement(self):
         return self.track, self.origin_m
 
-    def _route_from(self, s_on_track: float) -> tuple[list[str], float, float]:
+    def _route_from(self, s_on_track: float) -> tuple[list[str], float, float, int]:
         """The ego's route from the edge that holds ``s_on_track`` (laps repeated on a loop), the offset on
-        that edge and the edge's length.  An edge's span runs to the next edge (its junction included)."""
+        that edge, the edge's length and the ego's lane index there.  An edge's span runs to the next edge (its
+        junction included)."""
         ids = [e[0] for e in self.edges]
         s = s_on_track % self.track.length_m if self.closed else s_on_track
         index = 0
@@ -131,7 +141,7 @@ class SumoHost:
                 index = i
         _, begin, end = self.edges[index]
         route = ids[index:] + (ids * self.laps + ids[:index] if self.closed else [])
-        return route, s - begin, end - begin
+        return route, s - begin, end - begin, self.lane_indices[index]
 
     def open(self, plant) -> None:
         """Start SUMO, insert the ego on its route and place it where the plant is."""
@@ -140,9 +150,9 @@ class SumoHost:
         try:
             x, y, heading = plant.pose()
             s_track = self.track.project(x, y)[0]
-            route, offset, edge_length = self._route_from(s_track)
+            route, offset, edge_length, lane = self._route_from(s_track)
             depart = min(max(offset + self.cg_to_front, 1.0), max(edge_length - 1.0, 0.1))
-            adapter.add_ego(route, self.lane_index, depart, self.set_speed)
+            adapter.add_ego(route, lane, depart, self.set_speed)
             zones = [{"id": p["id"], "shape": p["shape"], "force_n": float(p["params"]["force_n"] or 0.0)}
                      for p in adapter.polygons("crosswind")]
             if self.zone_count is not None and len(zones) != self.zone_count:
@@ -160,8 +170,7 @@ class SumoHost:
             raise
         self._shot_pending = self.screenshot is not None
         self.event = None
-        self._off_road_steps = 0
-        self._off_road_since = None
+        self.watch.reset()
         self._leader = ("", -1.0)
         self._next_speed = self.set_speed
         self._lane_suffix = f"_{self.lane_index}"
@@ -180,31 +189,22 @@ class SumoHost:
         s = s_track - self.origin_m
         if self._lap is not None:
             s %= self._lap
-        counts = self.counts
-        if lane_id == "":
-            # SUMO maps a vehicle placed by moveToXY onto no lane for a single step when it passes from a
-            # continuation junction's (near zero-length) internal lane to the next edge (cf. SUMO issue #7459);
-            # only a lane-less stretch of OFF_ROAD_CONFIRM_STEPS samples is leaving the road
-            if self._off_road_steps == 0:
-                self._off_road_since = (time_s, cg_x, cg_y)
-            self._off_road_steps += 1
-            if self._off_road_steps >= OFF_ROAD_CONFIRM_STEPS:
-                t0, x0, y0 = self._off_road_since
-                where = " in the lead-in" if t0 < 0 else ""
-                self.event = Outcome("left the road", f"left the road{where} at t = {t0:.2f} s, (x, y) = ({x0:.1f}, {y0:.1f}) m",
-                                     t0)
-        else:
-            if self._off_road_steps:
-                counts["lane_dropouts"] += 1
-            self._off_road_steps = 0
-            if self.lane_check and time_s >= 0.0 and not lane_id.endswith(self._lane_suffix):
-                counts["lane_violations"] += 1
+        left = self.watch.update(lane_id != "", time_s, cg_x, cg_y)
+        if left is not None and self.event is None:
+            self.event = left
+        if lane_id and self.lane_check and time_s >= 0.0 and not self._on_own_lane(lane_id):
+            self.counts["lane_violations"] += 1
         if s >= self.end_m and self.event is None:
-            self.event = Outcome("ok", None, time_s, note=f"the route ended at t = {time_s:.2f} s (s = {self.end_m:.1f} m)")
+            self.event = Outcome("ok", None, time_s, note=road_end_note(time_s, self.end_m))
         self._leader = leader
         zones = self.zones
         wind = zones.force_at(cg_x, cg_y) if zones is not None else 0.0
         return s, lateral, dpsi, y, wind, (cg_x, cg_y, heading)
+
+    def _on_own_lane(self, lane_id: str) -> bool:
+        if self.lane_ids is not None:
+            return lane_id in self.lane_ids
+        return lane_id.endswith(self._lane_suffix)
 
     def next_speed(self, speed_mps: float) -> float:
         leader_id, gap = self._leader
@@ -281,7 +281,7 @@ class SumoHost:
             self.close()
 
     def summary(self) -> dict:
-        return {**self.counts, "longitudinal": self.longitudinal, "net_folder": self.net_folder,
+        return {**self.counts, "lane_dropouts": self.watch.dropouts, "longitudinal": self.longitudinal, "net_folder": self.net_folder,
                 "vehicles_seen": max(0, getattr(self.adapter, "departed", 1) - 1),  # other vehicles inserted
                 **self.summary_extra}
 

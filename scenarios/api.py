@@ -24,7 +24,7 @@ from agent.controllers.registry import (
     select_options,
 )
 from agent.delay import VariableDelayLine, delay_schedule
-from agent.engine import Case, NoHost, Outcome, Trace, run
+from agent.engine import Case, NoHost, Outcome, Trace, road_end_m, run
 from agent.errors import InputError, ScenarioError
 from agent.filters import DelayLine
 from agent.params import GRAVITY_MPS2, KMH_PER_MPS, PAPER_TABLE2_RMS_M
@@ -55,7 +55,7 @@ __all__ = [
 
 PAPER_CLAIM_RATIO = 0.55  # the paper's Table II: PD+DOB at about half of PD (0.51); checked as <= 0.55
 SLOWED_FRACTION_OF_SET_SPEED = 0.98
-OPEN_ROAD_END_MARGIN_M = 10.0  # an open SUMO route ends the run this far before its last edge ends
+KINK_WARNING_RAD = np.radians(1.0)  # a kink in the lane this sharp is a warning
 
 
 def make_road(scenario: Scenario):
@@ -95,14 +95,45 @@ def case_warnings(scenario: Scenario, road) -> list[str]:
         if scenario.speed_mps > critical:
             out.append(f"params {params.name} oversteers: {scenario.speed_kmh:g} km/h is above its critical speed "
                        f"{critical * KMH_PER_MPS:.1f} km/h at {scenario.mass_kg:g} kg (the car is open-loop unstable)")
-    kappa = _tightest_curvature(road)
-    need = kappa * scenario.speed_mps**2
+    out += _grip_warnings(scenario, road)
+    return out
+
+
+def _grip_warnings(scenario: Scenario, road) -> list[str]:
+    """A curve that needs more grip than mu g, named where it is; a kink in the lane, always (no car follows it)."""
     grip = scenario.friction * GRAVITY_MPS2
+    sharpest = getattr(road, "sharpest", None)
+    if sharpest is None:
+        kappa, where, kinks = _tightest_curvature(road), "", []
+    else:
+        found = sharpest()
+        kappa, kinks = found["curvature_1pm"], found["kinks"]
+        where = f" at s = {found['at_m']:.0f} m{_place(road, found['at_m'])}"
+    out = []
+    need = kappa * scenario.speed_mps**2
     if need > grip:
-        out.append(f"road {road.name}: its tightest curve (R = {1 / kappa:.0f} m) needs {need:.1f} m/s^2 of lateral "
+        out.append(f"road {road.name}: its tightest curve R = {1 / kappa:.3g} m{where} needs {need:.1f} m/s^2 of lateral "
                    f"acceleration at {scenario.speed_kmh:g} km/h, more than friction allows (mu g = {grip:.1f} m/s^2); "
                    "the linear tyres do not saturate")
+    sharp = [(s, turn) for s, turn in kinks if abs(turn) >= KINK_WARNING_RAD]
+    if sharp:
+        s, turn = max(sharp, key=lambda k: abs(k[1]))
+        more = f", the largest of {len(sharp)} kinks over {np.degrees(KINK_WARNING_RAD):g} deg" if len(sharp) > 1 else ""
+        out.append(f"road {road.name}: the lane has a kink of {np.degrees(abs(turn)):.1f} deg at s = {s:.0f} m"
+                   f"{_place(road, s)}{more}: its heading jumps there, no car follows it exactly")
     return out
+
+
+def _place(road, arc_length_m: float) -> str:
+    """" (edge E)" or " (junction J)" for a road that names its lanes."""
+    lane_at = getattr(road, "lane_at", None)
+    lane = lane_at(arc_length_m) if lane_at is not None else ""
+    if not lane:
+        return ""
+    owner = lane.rpartition("_")[0] or lane
+    if owner.startswith(":"):
+        return f" (junction {owner[1:].rpartition('_')[0] or owner[1:]})"
+    return f" (edge {owner})"
 
 
 _TIGHTEST: dict = {}
@@ -120,6 +151,19 @@ def _tightest_curvature(road) -> float:
         s = np.linspace(0.0, road.length_m, max(2, int(road.length_m / 0.5)))
         value = _TIGHTEST[key] = float(np.max(np.abs(road.curvature_at(s))))
     return value
+
+
+def _no_host(scenario: Scenario, road) -> NoHost:
+    """The host without a world; on a SUMO route it judges leaving the road on the network's lanes, as SUMO does."""
+    surface, cg_to_front = None, 0.0
+    if scenario.path_kind == "sumo":
+        from agent.sumo_host import FRONT_OVERHANG_M
+        from sumo_net.imports import scenario_route
+
+        surface = scenario_route(scenario).surface
+        cg_to_front = scenario.params.cg_to_front_axle_m + FRONT_OVERHANG_M
+    return NoHost(road, scenario.crosswind, scenario.params.preview_distance_m, end_m=road_end_m(road),
+                  surface=surface, cg_to_front_m=cg_to_front)
 
 
 def _actuator_delay(scenario: Scenario):
@@ -194,7 +238,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
         host, world = sumo_host(scenario, road, net_dir=net_dir, traffic_every=traffic_every, gui=gui,
                                 progress=progress, screenshot=screenshot)
     else:
-        host = NoHost(road, scenario.crosswind, params.preview_distance_m)
+        host = _no_host(scenario, road)
     if reference_m is not None:
         reference_m = [float(v) for v in np.asarray(reference_m, dtype=float)]
         if len(reference_m) < scenario.steps:

@@ -16,7 +16,6 @@ import signal
 import sys
 
 from agent.errors import (
-    ControllerBuildError,
     DobdriveError,
     RecordingError,
     ScenarioError,
@@ -203,6 +202,8 @@ def _build_parser() -> argparse.ArgumentParser:
     net_import.add_argument("file", help="the .xodr file")
     net_import.add_argument("--out", required=True, help="folder for the network")
     net_import.add_argument("--json", action="store_true", help="print the result as JSON")
+    net_show = net_sub.add_parser("show", help="list a network's edges, their lanes and where they lead")
+    net_show.add_argument("file", help="a .net.xml")
 
     disc = sub.add_parser("discretize", help="print the discretised nominal plant and Q filters")
     disc.add_argument("--sample-time-s", type=_sample_time(), default=0.01,
@@ -652,45 +653,6 @@ def _with_progress(module: str, function: str):
     return command
 
 
-def cmd_net(args) -> int:
-    if args.net_command == "import":
-        from sumo_net.imports import import_opendrive
-
-        report = import_opendrive(args.file, args.out)
-        if args.json:
-            print(json.dumps(report))
-        else:
-            print(f"wrote {report['net_file']}: {report['edges']} edges, {report['lanes']} lanes "
-                  f"(drive it: dobdrive run --net {report['net_file']} --route EDGE,EDGE,... --host sumo)")
-        return 0
-    from scenarios.config import load_scenario
-    from scenarios.files import check_writable
-    from scenarios.worlds import network_config
-    from sumo_net.builder import build_network
-
-    scenario = load_scenario(args.scenario)
-    if args.vehicles is not None:
-        scenario = scenario.with_overrides(traffic_vehicles=args.vehicles)
-    out = args.out
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise ScenarioError(f"out: {out!r} exists and is not a folder")
-    check_writable(os.path.join(out, "x") if os.path.isdir(out) else out, "out")
-    files = build_network(out, network_config(scenario))
-    report = dict(files.report, folder=str(files.folder), config=str(files.config))
-    if args.json:
-        print(json.dumps(report))
-    else:
-        print(f"wrote {files.folder}: {files.net.name}, {files.routes.name}, {files.additional.name}, {files.config.name}")
-        print(f"  {report['road']} road {report['road_length_m']:.2f} m, {len(report['zones'])} crosswind zone(s), "
-              f"{report['traffic']['vehicles']} background vehicles")
-        print(f"  ego lane centre line vs the designed road: max {1000 * report['ego_lane_max_error_m']:.3f} mm")
-        print(f"  drive it: dobdrive run --scenario {args.scenario} --host sumo --net-dir {files.folder}"
-              + (f" --vehicles {args.vehicles}" if args.vehicles is not None else ""))
-        print(f"  watch it: dobdrive run --scenario {args.scenario} --host sumo --gui --net-dir {files.folder}"
-              + (f" --vehicles {args.vehicles}" if args.vehicles is not None else ""))
-    return 0
-
-
 def cmd_figures(args) -> int:
     from scenarios.figures import write_figures
     from scenarios.files import check_output_folder
@@ -733,7 +695,7 @@ def cmd_params(args) -> int:
 
 COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2,
             "discretize": cmd_discretize, "bench": _with_progress("scenarios.bench", "run_bench"),
-            "delay-study": _with_progress("scenarios.delay_study", "run_delay_study_command"), "net": cmd_net,
+            "delay-study": _with_progress("scenarios.delay_study", "run_delay_study_command"), "net": _with_progress("scenarios.net_command", "run_net_command"),
             "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params,
             "discretization-study": _with_progress("scenarios.discretization_study", "run_command")}
 
@@ -755,7 +717,7 @@ def main(argv=None) -> int:
         signal.signal(signal.SIGTERM, _on_sigterm)
     parser = _build_parser()
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_dash_values(sys.argv[1:] if argv is None else list(argv)))
         if args.version:
             print(f"dobdrive {_version()}")
             return 0
@@ -765,8 +727,8 @@ def main(argv=None) -> int:
     except (UsageError, DobdriveError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
         print(f"dobdrive: error: {message}", file=sys.stderr)
-        if isinstance(exc, ControllerBuildError) and exc.details:
-            print(exc.details.rstrip(), file=sys.stderr)  # the user's own code: its traceback helps
+        if getattr(exc, "details", ""):  # the user's own code's traceback; the edges a route may use
+            print(exc.details.rstrip(), file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("dobdrive: interrupted", file=sys.stderr)
@@ -781,6 +743,24 @@ def main(argv=None) -> int:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"dobdrive: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+
+
+_DASH_VALUE_OPTIONS = ("--route",)  # their value may start with "-" (netconvert's edge ids: -0#1)
+
+
+def _dash_values(argv: list[str]) -> list[str]:
+    """``--route -0#0,-0#1`` as ``--route=-0#0,-0#1``: argparse would take the value for an option."""
+    out = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in _DASH_VALUE_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and not argv[i + 1].startswith("--"):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
 
 
 def threading_is_main() -> bool:

@@ -22,6 +22,7 @@ from agent.controllers.registry import resolve_controller
 from agent.delay import DELAY_PROFILES
 from agent.discretize import DISCRETIZATIONS, SAMPLE_TIME_RANGE_S
 from agent.errors import DobdriveError, ScenarioError
+from agent.geometry import LANE_TOLERANCE_M, MAX_LANE_TOLERANCE_M
 from agent.params import MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
 from agent.road import CrosswindZone, EllipseRoad, check_zones_on_road
 
@@ -75,6 +76,7 @@ _SCHEMA: dict[str, tuple] = {
     "route_file": ("path", "path"),
     "route_lane": ("path", "int", 0, 31),
     "start_m": ("path", "float", 0.0, 1e7, False, "m"),
+    "lane_tolerance_m": ("path", "float", 0.0, MAX_LANE_TOLERANCE_M, False, "m"),
     "speed_kmh": ("vehicle", "float", 0.0, 300.0, True, "km/h"),
     "mass_kg": ("vehicle", "float", 0.0, 1e5, True, "kg"),
     "friction": ("vehicle", "float", 0.0, 2.0, True, ""),
@@ -221,8 +223,9 @@ class Scenario:
     net_file: str = ""  # kind = "sumo": the .net.xml
     route: tuple[str, ...] = ()  # kind = "sumo": edge ids in driving order, or one route id
     route_file: str = ""  # kind = "sumo": the .rou.xml that defines a route id (default: the route files)
-    route_lane: int = 0  # kind = "sumo": the ego's lane index on every edge of the route
+    route_lane: int = 0  # kind = "sumo": the ego's start lane (its index on the first edge; SUMO's connections the rest)
     start_m: float = 0.0  # kind = "sumo": where the run starts, along the route [m]
+    lane_tolerance_m: float = LANE_TOLERANCE_M  # kind = "sumo": how far the road may leave SUMO's lane polyline [m]
     params: VehicleParams | str = "eq21"  # a shipped name, a TOML parameter file, or a VehicleParams
     speed_kmh: float = 60.0  # V [km/h]
     mass_kg: float = 2000.0  # virtual mass m~ [kg]

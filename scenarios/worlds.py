@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+from agent.engine import road_end_m
 from agent.errors import ScenarioError
 from agent.geometry import PolylineTrack
 from agent.sumo_host import SumoHost
@@ -77,7 +78,8 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
         origin = route.road.origin_m
         spans = route.geometry.spans
         closed = route.geometry.closed
-        lane = scenario.route_lane
+        lane = route.geometry.lane_indices
+        lane_ids = [lane_id for lane_id, _, _ in route.geometry.lanes]
         lane_check = True
         world = {"net_file": scenario.net_file, "route": list(route.geometry.edges)}
         folder = str(config_file.parent)
@@ -91,6 +93,7 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
         closed = geometry.closed
         spans = geometry.spans
         lane = scenario.ego_lane
+        lane_ids = None
         config_file = files.config
         if scenario.path_kind == "double-lane-change":
             track, origin, lane_check = road.track(), 0.0, False  # measured against the reference, across lanes
@@ -105,7 +108,8 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
     laps = int(math.ceil(distance / track.length_m)) + 2 if closed else 1
     host = SumoHost(config_file, track, origin, spans, lane, params, scenario.speed_mps, dt, closed=closed,
                     longitudinal=scenario.longitudinal, zone_count=len(scenario.crosswind), lane_check=lane_check,
-                    route_length_m=None if closed else road.length_m - 10.0, gui=gui,
+                    route_length_m=road_end_m(road), gui=gui,
                     sublane_resolution_m=scenario.sublane_resolution_m or None, laps=laps,
-                    traffic_radius_m=10_000.0 if traffic_every else 0.0, net_folder=folder, screenshot=screenshot)
+                    traffic_radius_m=10_000.0 if traffic_every else 0.0, net_folder=folder, screenshot=screenshot,
+                    lane_ids=lane_ids)
     return host, world

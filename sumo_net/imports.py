@@ -24,11 +24,12 @@ import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from agent.errors import NetworkError
+from agent.geometry import LANE_TOLERANCE_M, LaneSurface
 from agent.road import CrosswindZone, PolylineRoad
 from sumo_net.builder import (
     BUILDER_VERSION,
@@ -41,10 +42,14 @@ from sumo_net.builder import (
     zone_polygon,
 )
 from sumo_net.routes import (
+    EGO_WIDTH_M,
     RouteGeometry,
+    describe_network,
+    lane_outlines,
     read_net,
     route_edges_from_file,
     route_geometry,
+    with_network_listing,
 )
 
 __all__ = ["ScenarioRoute", "scenario_route", "scenario_sumocfg", "import_opendrive", "random_trips_script"]
@@ -60,6 +65,12 @@ class ScenarioRoute:
 
     geometry: RouteGeometry
     road: PolylineRoad
+    net_file: str = ""
+
+    @cached_property
+    def surface(self) -> LaneSurface:
+        """The network's lanes as the area the ego's front bumper must stay on (as SUMO judges it)."""
+        return LaneSurface(lane_outlines(self.net_file), EGO_WIDTH_M)
 
 
 def _edges_of(scenario) -> tuple[str, ...]:
@@ -69,26 +80,29 @@ def _edges_of(scenario) -> tuple[str, ...]:
     if len(route) == 1 and not net.hasEdge(route[0]):
         files = [scenario.route_file] if scenario.route_file else list(scenario.route_files)
         if not files:
-            raise NetworkError(f"route: {route[0]!r} is no edge of {Path(scenario.net_file).name}, and no route file "
-                               "defines it (give route_file, or edge ids)")
+            raise with_network_listing(NetworkError(f"route: {route[0]!r} is no edge of {Path(scenario.net_file).name}, "
+                                                    "and no route file defines it (give route_file, or edge ids)"),
+                                       scenario.net_file)
         for name in files:
             try:
                 return route_edges_from_file(name, route[0])
             except NetworkError:
                 continue
-        raise NetworkError(f"route: no edge and no route {route[0]!r} in {', '.join(Path(f).name for f in files)}")
+        raise with_network_listing(NetworkError(f"route: no edge and no route {route[0]!r} in "
+                                                f"{', '.join(Path(f).name for f in files)}"), scenario.net_file)
     return route
 
 
 @lru_cache(maxsize=16)
-def _route(net_file: str, mtime_ns: int, edges: tuple[str, ...], lane: int, start_m: float, name: str) -> ScenarioRoute:
+def _route(net_file: str, mtime_ns: int, edges: tuple[str, ...], lane: int, start_m: float, name: str,
+           tolerance_m: float) -> ScenarioRoute:
     geometry = route_geometry(net_file, edges, lane)
     length = geometry.length_m
     if not geometry.closed and start_m >= length - 20.0:
         raise NetworkError(f"start_m: {start_m:g} m leaves less than 20 m of the route ({length:.1f} m long)")
     road = PolylineRoad(geometry.points, geometry.closed, name=name, origin_m=start_m % length if geometry.closed
-                        else start_m)
-    return ScenarioRoute(geometry, road)
+                        else start_m, tolerance_m=tolerance_m, lanes=geometry.lanes)
+    return ScenarioRoute(geometry, road, net_file)
 
 
 def scenario_route(scenario) -> ScenarioRoute:
@@ -98,7 +112,7 @@ def scenario_route(scenario) -> ScenarioRoute:
     edges = _edges_of(scenario)
     name = f"{path.name.removesuffix('.net.xml')}:{edges[0]}..{edges[-1]}"
     return _route(str(path.resolve()), path.stat().st_mtime_ns, edges, int(scenario.route_lane),
-                  float(scenario.start_m), name)
+                  float(scenario.start_m), name, float(getattr(scenario, "lane_tolerance_m", LANE_TOLERANCE_M)))
 
 
 def random_trips_script() -> str:
@@ -203,6 +217,20 @@ def _random_trips(net_file: Path, out: Path, period_s: float, seed: int, end_s: 
         raise NetworkError(f"random_trips_period_s: randomTrips.py failed on {net_file.name} ({tail[0]})")
 
 
+def _sumo_environment() -> dict:
+    """The environment for SUMO's tools: SUMO_HOME set to the eclipse-sumo wheel when it is not set (so netconvert
+    validates its input and finds its type maps, and warns only about the file)."""
+    env = dict(os.environ)
+    if not env.get("SUMO_HOME"):
+        try:
+            import sumo
+
+            env["SUMO_HOME"] = str(sumo.SUMO_HOME)
+        except (ImportError, AttributeError):  # pragma: no cover - eclipse-sumo is a dependency
+            pass
+    return env
+
+
 def import_opendrive(xodr, out) -> dict:
     """Convert an OpenDRIVE file into a SUMO network in folder ``out`` (netconvert ``--opendrive-files``)."""
     source = Path(xodr)
@@ -221,9 +249,9 @@ def import_opendrive(xodr, out) -> dict:
     os.close(handle)
     try:
         done = subprocess.run([find_netconvert(), "--opendrive-files", str(source), "-o", temporary,
-                               "--precision", "4", "--offset.disable-normalization", "true", "--no-warnings",
+                               "--precision", "4", "--offset.disable-normalization", "true",
                                "--opendrive.curve-resolution", "1.0"],
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, env=_sumo_environment())
         if done.returncode != 0:
             tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
             raise NetworkError(f"file: netconvert could not convert {source.name} ({tail[0]})")
@@ -233,5 +261,7 @@ def import_opendrive(xodr, out) -> dict:
             os.unlink(temporary)
     net = read_net(target)
     edges = [e for e in net.getEdges() if e.getFunction() != "internal"]
+    warnings = [line.strip() for line in (done.stderr or "").splitlines() if line.strip().startswith("Warning")]
     return {"net_file": str(target), "edges": len(edges), "lanes": sum(len(e.getLanes()) for e in edges),
-            "edge_ids": [e.getID() for e in edges]}
+            "edge_ids": [e.getID() for e in edges], "netconvert_warnings": warnings,
+            "network": describe_network(target)}

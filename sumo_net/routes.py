@@ -18,7 +18,8 @@ import numpy as np
 
 from agent.errors import NetworkError
 
-__all__ = ["RouteGeometry", "read_net", "route_geometry", "route_edges_from_file"]
+__all__ = ["RouteGeometry", "read_net", "route_geometry", "route_edges_from_file", "lane_outlines", "describe_network",
+           "EGO_VEHICLE_CLASS", "EGO_WIDTH_M", "with_network_listing"]
 
 
 @dataclass(frozen=True)
@@ -26,15 +27,33 @@ class RouteGeometry:
     """The ego lane's centre line along a route."""
 
     edges: tuple[str, ...]  # edge ids in driving order (one lap for a closed route)
-    lane_index: int
-    closed: bool  # the last edge leads to the first
+    lane_index: int  # the start lane's index on the first edge
+    closed: bool  # the last edge's lane leads to the first edge's start lane
     points: np.ndarray  # (n, 2) [m]
     spans: tuple[tuple[str, float, float], ...]  # (edge id, s_begin, s_end) of each edge's lane along ``points``
+    lanes: tuple[tuple[str, float, float], ...] = ()  # (lane id, s_begin, s_end) of every lane, internal ones too
+    lane_indices: tuple[int, ...] = ()  # the ego's lane index on each edge (SUMO's connections decide)
 
     @property
     def length_m(self) -> float:
         d = np.diff(self.points if not self.closed else np.vstack([self.points, self.points[:1]]), axis=0)
         return float(np.hypot(d[:, 0], d[:, 1]).sum())
+
+    def lane_at(self, arc_length_m: float) -> str:
+        """The id of the lane (an edge's or a junction's internal one) at arc length s along the centre line."""
+        s = arc_length_m % self.length_m if self.closed else arc_length_m
+        found = self.lanes[0][0] if self.lanes else ""
+        for lane_id, begin, _ in self.lanes:
+            if begin <= s:
+                found = lane_id
+            else:
+                break
+        return found
+
+    def edge_at(self, arc_length_m: float) -> str:
+        """The edge (or the junction, ``:id``) at arc length s."""
+        lane = self.lane_at(arc_length_m)
+        return lane.rpartition("_")[0] or lane
 
 
 @lru_cache(maxsize=4)
@@ -77,32 +96,40 @@ def route_edges_from_file(route_file, route_id: str) -> tuple[str, ...]:
     raise NetworkError(f"route: no route {route_id!r} in {path.name}")
 
 
-def _internal_chain(net, from_lane, to_lane) -> list:
-    """The internal lanes between two normal lanes (a connection's via chain)."""
-    for connection in from_lane.getOutgoing():
-        if connection.getToLane() is not to_lane:
-            continue
-        chain = []
-        via = connection.getViaLaneID()
-        while via:
-            lane = net.getLane(via)
-            chain.append(lane)
-            nxt = [c.getViaLaneID() for c in lane.getOutgoing()]
-            via = nxt[0] if nxt and nxt[0] else ""
-        return chain
-    return None
+EGO_VEHICLE_CLASS = "passenger"  # the ego vType's SUMO vehicle class (SUMO's default)
+EGO_WIDTH_M = 1.9  # the ego vType's width [m]
 
 
-def route_geometry(net_file, edges, lane_index: int = 0) -> RouteGeometry:
-    """The lane centre line along ``edges`` (checked: every edge exists, has the lane, and leads to the next).
+def _internal_chain(net, connection) -> list:
+    """The internal lanes of a connection (its via chain through the junction)."""
+    chain = []
+    via = connection.getViaLaneID()
+    while via:
+        lane = net.getLane(via)
+        chain.append(lane)
+        nxt = [c.getViaLaneID() for c in lane.getOutgoing()]
+        via = nxt[0] if nxt and nxt[0] else ""
+    return chain
 
-    A route whose last edge leads to its first is closed (a loop).  Raises
-    :class:`NetworkError` with one line naming the edge or lane at fault.
-    """
-    net = read_net(net_file)
-    edges = tuple(edges)
-    if not edges:
-        raise NetworkError("route: needs at least one edge")
+
+def _connection_to(lane, following):
+    """The connection that takes ``lane`` onto edge ``following``: the same lane index when SUMO has it, else the
+    nearest index; None when the lane does not lead there."""
+    candidates = [c for c in lane.getOutgoing() if c.getTo() is following]
+    if not candidates:
+        return None
+    return min(candidates, key=lambda c: (abs(c.getToLane().getIndex() - lane.getIndex()), c.getToLane().getIndex()))
+
+
+def _check_vehicle_class(lane) -> None:
+    if not lane.allows(EGO_VEHICLE_CLASS):
+        allowed = sorted(lane.getPermissions())
+        shown = ", ".join(allowed[:6]) + (", ..." if len(allowed) > 6 else "") if allowed else "none"
+        raise NetworkError(f"lane: lane {lane.getID()!r} does not allow the ego's vehicle class {EGO_VEHICLE_CLASS} "
+                           f"(it allows {shown})")
+
+
+def _edge_objects(net, net_file, edges, lane_index: int) -> list:
     objects = []
     for edge_id in edges:
         if not net.hasEdge(edge_id):
@@ -110,39 +137,76 @@ def route_geometry(net_file, edges, lane_index: int = 0) -> RouteGeometry:
         edge = net.getEdge(edge_id)
         if edge.getFunction() == "internal":
             raise NetworkError(f"route: {edge_id!r} is a junction's internal edge; give normal edges only")
-        lanes = edge.getLanes()
-        if not 0 <= lane_index < len(lanes):
-            raise NetworkError(f"lane: edge {edge_id!r} has no lane {lane_index} (it has {len(lanes)}: 0..{len(lanes) - 1})")
         objects.append(edge)
-    pieces = []
-    spans = []
-    s = 0.0
-    closed = len(edges) > 1 and objects[0] in objects[-1].getOutgoing()
-    pairs = list(zip(objects, objects[1:] + [objects[0] if closed else None]))
-    for edge, following in pairs:
-        lane = edge.getLanes()[lane_index]
-        shape = np.asarray(lane.getShape(), dtype=float)
-        begin = s
-        s += _length(shape, pieces)
-        pieces.append(shape)
-        spans.append((edge.getID(), begin, s))
+    lanes = objects[0].getLanes()
+    if not 0 <= lane_index < len(lanes):
+        raise NetworkError(f"lane: edge {edges[0]!r} has no lane {lane_index} (it has {len(lanes)}: 0..{len(lanes) - 1})")
+    return objects
+
+
+def _lane_chain(net, objects, lane_index: int) -> tuple[list, bool]:
+    """The ego's lanes along the edges, by SUMO's connections: [(lane, [internal lanes to the next])], closed."""
+    lane = objects[0].getLanes()[lane_index]
+    chain = []
+    for position, edge in enumerate(objects):
+        _check_vehicle_class(lane)
+        following = objects[position + 1] if position + 1 < len(objects) else None
         if following is None:
-            continue
+            back = _connection_to(lane, objects[0]) if len(objects) > 1 else None
+            closed = back is not None and back.getToLane() is objects[0].getLanes()[lane_index]
+            chain.append((lane, _internal_chain(net, back) if closed else []))
+            return chain, closed
         if following not in edge.getOutgoing():
             raise NetworkError(f"route: edge {edge.getID()!r} does not lead to {following.getID()!r} (not connected)")
-        chain = _internal_chain(net, lane, following.getLanes()[lane_index])
-        if chain is None:
-            raise NetworkError(f"lane: no connection from lane {lane.getID()!r} to lane {following.getLanes()[lane_index].getID()!r}")
-        for internal in chain:
-            shape = np.asarray(internal.getShape(), dtype=float)
+        connection = _connection_to(lane, following)
+        if connection is None:
+            leading = sorted(str(c.getFromLane().getIndex()) for c in edge.getOutgoing()[following])
+            raise NetworkError(f"lane: lane {lane.getID()!r} does not lead to edge {following.getID()!r} (the lanes of "
+                               f"{edge.getID()!r} that do: {', '.join(dict.fromkeys(leading))})")
+        internal = _internal_chain(net, connection)
+        for via in internal:
+            _check_vehicle_class(via)
+        chain.append((lane, internal))
+        lane = connection.getToLane()
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def route_geometry(net_file, edges, lane_index: int = 0) -> RouteGeometry:
+    """The ego's lane centre line along ``edges``, from lane ``lane_index`` of the first edge along SUMO's lane
+    connections (the lane index may change from edge to edge), through the junctions' internal lanes.
+
+    Checked: every edge exists and leads to the next, the start lane exists, the lane has a connection onto the
+    next edge, and the ego's vehicle class may use every lane.  A route whose last edge's lane leads back to the
+    start lane is closed (a loop).  Raises :class:`NetworkError` with one line naming the edge or lane at fault.
+    """
+    net = read_net(net_file)
+    edges = tuple(edges)
+    try:
+        if not edges:
+            raise NetworkError("route: needs at least one edge")
+        objects = _edge_objects(net, net_file, edges, lane_index)
+        chain, closed = _lane_chain(net, objects, int(lane_index))
+    except NetworkError as exc:
+        raise with_network_listing(exc, net_file) from None
+    pieces, spans, lanes = [], [], []
+    s = 0.0
+    for lane, internal in chain:
+        begin = s
+        for piece in [lane, *internal]:
+            shape = np.asarray(piece.getShape(), dtype=float)
+            start = s
             s += _length(shape, pieces)
             pieces.append(shape)
+            lanes.append((piece.getID(), start, s))
+            if piece is lane:
+                spans.append((lane.getEdge().getID(), begin, s))
     points = np.vstack(pieces)
     keep = np.r_[True, np.hypot(*np.diff(points, axis=0).T) > 1e-6]
     points = points[keep]
     if closed and np.hypot(*(points[-1] - points[0])) < 1e-6:
         points = points[:-1]
-    return RouteGeometry(edges, int(lane_index), bool(closed), points, tuple(spans))
+    return RouteGeometry(edges, int(lane_index), bool(closed), points, tuple(spans), tuple(lanes),
+                         tuple(lane.getIndex() for lane, _ in chain))
 
 
 def _length(shape: np.ndarray, pieces: list) -> float:
@@ -151,3 +215,39 @@ def _length(shape: np.ndarray, pieces: list) -> float:
         shape = np.vstack([pieces[-1][-1:], shape])
     d = np.diff(shape, axis=0)
     return float(np.hypot(d[:, 0], d[:, 1]).sum())
+
+
+def with_network_listing(error: NetworkError, net_file) -> NetworkError:
+    """The same error, with the network's edges (their lanes, where they lead) as its details."""
+    if error.details:
+        return error
+    lines = describe_network(net_file, limit=40)
+    details = f"  edges of {Path(net_file).name} (lane indices; where they lead [from lane>to lane]):\n" + \
+        "\n".join(f"    {line}" for line in lines)
+    return NetworkError(str(error), details=details)
+
+
+def lane_outlines(net_file) -> list[tuple[np.ndarray, float]]:
+    """(centre line (n, 2) [m], width [m]) of every lane of the network, junctions' internal lanes included."""
+    net = read_net(net_file)
+    return [(np.asarray(lane.getShape(), dtype=float), float(lane.getWidth()))
+            for edge in net.getEdges(withInternal=True) for lane in edge.getLanes()]
+
+
+def describe_network(net_file, limit: int = 60) -> list[str]:
+    """One line per normal edge: its lanes (index, length, whether the ego may use it) and the edges it leads to."""
+    net = read_net(net_file)
+    edges = [e for e in net.getEdges() if e.getFunction() != "internal"]
+    lines = []
+    for edge in edges[:limit]:
+        lanes = ", ".join(f"{lane.getIndex()}{'' if lane.allows(EGO_VEHICLE_CLASS) else ' (no ' + EGO_VEHICLE_CLASS + ')'}"
+                          for lane in edge.getLanes())
+        following = []
+        for target, connections in edge.getOutgoing().items():
+            pairs = sorted({(c.getFromLane().getIndex(), c.getToLane().getIndex()) for c in connections})
+            following.append(f"{target.getID()} [{' '.join(f'{a}>{b}' for a, b in pairs)}]")
+        leads = ", ".join(following) if following else "nowhere"
+        lines.append(f"{edge.getID()}: {len(edge.getLanes())} lane(s) ({lanes}), {edge.getLength():.1f} m -> {leads}")
+    if len(edges) > limit:
+        lines.append(f"... and {len(edges) - limit} more edges")
+    return lines

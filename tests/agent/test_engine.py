@@ -96,11 +96,13 @@ def test_the_nonlinear_plant_runs_without_sumo_and_agrees_with_the_linear_one():
 
 
 def test_an_open_road_ends_the_run_with_a_note():
+    """Every host ends an open road's run 10 m before its end (SUMO needs route ahead of the front bumper):
+    at 60 km/h on a 100 m road, after 90 m = 5.40 s."""
     case = load_scenario("paper-ellipse").with_overrides(path_kind="straight", straight_length_m=100.0, cases=())
     result = run_case(case, "pd+dob")
     s = result.summary
     assert s["status"] == "ok" and s["stable"] is True and s["steps"] < case.steps
-    assert s["note"].startswith("the road ended at t = 6.0")
+    assert s["note"] == "the road ended at t = 5.40 s (s = 90.0 m)"
 
 
 def test_sensor_delay_from_rest_and_from_steady_state():

@@ -99,7 +99,7 @@ def test_a_netconvert_circle_agrees_with_an_independent_reference_on_both_hosts(
 def test_an_open_route_ends_the_run_with_a_note(circle):
     result = run_case(_scenario(circle, "sumo", route=("north",), duration_s=120.0), "pd+dob")
     assert result.summary["status"] == "ok" and result.summary["stable"]
-    assert "the route ended at t = " in (result.summary.get("note") or "")
+    assert "the road ended at t = " in (result.summary.get("note") or "")
     assert result.summary["steps"] < 12000
 
 
@@ -110,11 +110,15 @@ def test_an_open_route_ends_the_run_with_a_note(circle):
     (["--route", "myroute"], "route: 'myroute' is no edge of circle.net.xml"),
 ])
 def test_route_errors_exit_2_with_one_line(circle, args, message):
+    """One line naming the fault, then (in text) the network's edges with their lanes and where they lead."""
     for host in ("none", "sumo"):
         done = dobdrive("run", "--net", str(circle), *args, "--host", host, "--no-progress")
         assert done.returncode == 2, done.stderr
-        assert message in done.stderr and "Traceback" not in done.stderr
-        assert len(done.stderr.strip().splitlines()) == 1
+        lines = done.stderr.strip().splitlines()
+        assert message in lines[0] and "Traceback" not in done.stderr
+        assert lines[1].strip().startswith("edges of circle.net.xml")
+        assert {line.split(":")[0].strip() for line in lines[2:]} == {"north", "south"}
+        assert any(line.strip().startswith("north: 1 lane(s) (0)") and "-> south [0>0]" in line for line in lines)
 
 
 def test_a_file_that_is_not_a_network(tmp_path):

@@ -1,0 +1,69 @@
+"""``dobdrive net``: build a built-in road's network, import OpenDRIVE, show a network's edges (the CLI layer)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+from agent.errors import ScenarioError
+
+__all__ = ["run_net_command"]
+
+
+def run_net_command(args, progress=None) -> int:
+    """``net build``, ``net import`` or ``net show``: print what was written (or what the network holds)."""
+    if args.net_command == "import":
+        return _import(args)
+    if args.net_command == "show":
+        from sumo_net.routes import describe_network
+
+        for line in describe_network(args.file, limit=10_000):
+            print(line)
+        return 0
+    return _build(args)
+
+
+def _import(args) -> int:
+    from sumo_net.imports import import_opendrive
+
+    report = import_opendrive(args.file, args.out)
+    for warning in report["netconvert_warnings"]:
+        print(f"netconvert: {warning}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    print(f"wrote {report['net_file']}: {report['edges']} edges, {report['lanes']} lanes")
+    print("  edges (lane indices; where they lead [from lane>to lane]):")
+    for line in report["network"]:
+        print(f"    {line}")
+    print(f"  drive it: dobdrive run --net {report['net_file']} --route EDGE,EDGE,... [--lane START_LANE] --host sumo")
+    return 0
+
+
+def _build(args) -> int:
+    from scenarios.config import load_scenario
+    from scenarios.files import check_writable
+    from scenarios.worlds import network_config
+    from sumo_net.builder import build_network
+
+    scenario = load_scenario(args.scenario)
+    if args.vehicles is not None:
+        scenario = scenario.with_overrides(traffic_vehicles=args.vehicles)
+    out = args.out
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ScenarioError(f"out: {out!r} exists and is not a folder")
+    check_writable(os.path.join(out, "x") if os.path.isdir(out) else out, "out")
+    files = build_network(out, network_config(scenario))
+    report = dict(files.report, folder=str(files.folder), config=str(files.config))
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    vehicles = f" --vehicles {args.vehicles}" if args.vehicles is not None else ""
+    print(f"wrote {files.folder}: {files.net.name}, {files.routes.name}, {files.additional.name}, {files.config.name}")
+    print(f"  {report['road']} road {report['road_length_m']:.2f} m, {len(report['zones'])} crosswind zone(s), "
+          f"{report['traffic']['vehicles']} background vehicles")
+    print(f"  ego lane centre line vs the designed road: max {1000 * report['ego_lane_max_error_m']:.3f} mm")
+    print(f"  drive it: dobdrive run --scenario {args.scenario} --host sumo --net-dir {files.folder}{vehicles}")
+    print(f"  watch it: dobdrive run --scenario {args.scenario} --host sumo --gui --net-dir {files.folder}{vehicles}")
+    return 0
