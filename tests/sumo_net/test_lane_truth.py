@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -268,3 +269,51 @@ def test_the_grip_warning_names_where_and_a_kink_is_a_kink(roads):
     done = dobdrive("run", "--net", str(net_file), "--route", route, "--host", "none", "--no-progress",
                     "--duration-s", "2")
     assert "the lane has a kink of 26.6 deg at s = 150 m (edge E), the largest of 2" in done.stderr
+
+
+@pytest.mark.parametrize("scenario, overrides", [
+    ("paper-ellipse", {"speed_kmh": 90.0, "mass_kg": 3200.0}),
+    ("paper-crosswind", {"speed_kmh": 90.0, "mass_kg": 3200.0}),
+    ("clothoid-highway", {"speed_kmh": 120.0, "mass_kg": 3200.0, "duration_s": 30.0}),
+    ("traffic-loop", {"duration_s": 30.0}),
+])
+def test_the_built_in_roads_offset_is_the_distance_from_their_sumo_lane(scenario, overrides):
+    """The built-in roads in SUMO: |e| against shapely's distance from every lane of the network (internal lanes
+    included; the car stays far nearer its own lane than any other)."""
+    result = run_case(load_scenario(scenario).with_overrides(cases=(), host="sumo", **overrides), "pd+dob")
+    assert result.summary["stable"] and result.summary["host"] == "sumo"
+    (net_file,) = Path(result.summary["net_folder"]).glob("*.net.xml")
+    net = sumolib.net.readNet(str(net_file), withInternal=True)
+    lanes = shapely.MultiLineString([lane.getShape() for edge in net.getEdges(withInternal=True)
+                                     for lane in edge.getLanes()])
+    x, y, _ = result.trace.world_pose(result.road)
+    distance = shapely.distance(lanes, shapely.points(x, y))
+    reported = np.abs(result.trace.lateral_offset_m)
+    assert np.max(reported) < 0.5
+    # the road is within the chords' sagitta of SUMO's polyline (1 m shape points on R >= 180 m: 0.7 mm)
+    assert np.max(np.abs(distance - reported)) <= 0.75e-3
+
+
+def test_the_double_lane_change_is_measured_against_its_curve():
+    """The double lane change in SUMO is measured against its reference, y_ref(X) sampled every 0.25 m: the
+    reported y equals y = e + l_s sin(dpsi) computed from the analytic curve (Newton foot points), within 0.1 mm.
+    (A quadratic tangent fit over 2 m was 2.4 mrad off there: 4.9 mm of y.)"""
+    from agent.road import DLC_CENTRING_M, double_lane_change_offset_m
+
+    scenario = load_scenario("double-lane-change").with_overrides(cases=(), duration_s=15.0)
+    result = run_case(scenario, "lqr")
+    px, py, heading = result.trace.world_pose(result.road)
+
+    def curve(x):
+        return double_lane_change_offset_m(x) + DLC_CENTRING_M
+
+    foot, h = px.copy(), 1e-5
+    for _ in range(20):  # the foot point: (X - px) + (f(X) - py) f'(X) = 0
+        f0, f1 = curve(foot), (curve(foot + h) - curve(foot - h)) / (2 * h)
+        f2 = (curve(foot + h) - 2 * f0 + curve(foot - h)) / h**2
+        foot -= ((foot - px) + (f0 - py) * f1) / (1 + f1**2 + (f0 - py) * f2)
+    slope = (curve(foot + h) - curve(foot - h)) / (2 * h)
+    tangent = np.arctan(slope)
+    e = (py - curve(foot)) * np.cos(tangent) - (px - foot) * np.sin(tangent)
+    y_true = e + scenario.params.preview_distance_m * np.sin(np.angle(np.exp(1j * (heading - tangent))))
+    assert np.max(np.abs(result.trace.lateral_deviation_m - y_true)) < 1e-4
