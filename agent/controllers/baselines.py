@@ -111,6 +111,7 @@ class LQR:
         self._x = np.zeros(4)
         self._last_u = 0.0
         self._last_rho = 0.0
+        self._last_measured = np.zeros(2)
         self._started = False
         self.estimate = 0.0
 
@@ -120,6 +121,7 @@ class LQR:
         self._x = self._x1 * curvature_1pm
         self._last_u = steering_rad
         self._last_rho = curvature_1pm
+        self._last_measured = self._c @ self._x  # what the steady car showed: no innovation at the first step
         self._started = True
 
     def step(self, m) -> float:

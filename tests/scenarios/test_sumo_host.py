@@ -207,3 +207,19 @@ def test_the_built_in_open_roads_run_stable_in_sumo_with_pd_and_pd_dob(name, dur
         assert summary["status"] == "ok" and summary["stable"], summary["event"]
         assert summary["rms_lateral_m"] < bound_m
         assert summary["collisions"] == 0 and summary["vehicles_seen"] > 0
+
+
+@pytest.mark.parametrize("host", ["none", "sumo"])
+@pytest.mark.parametrize("start", ["rest", "steady-state"])
+def test_every_builtin_controller_runs_from_every_start_on_every_host(host, start):
+    """Issue 23: the built-in ``lqr`` crashed on a steady-state start (its predictor had no last measurement).
+    Every built-in, every start, every host: a result (ok, unstable or off the road), never a controller error."""
+    from agent.controllers.registry import controller_names
+
+    scenario = load_scenario("paper-ellipse").with_overrides(cases=(), duration_s=1.0, host=host, start=start)
+    for name in controller_names():
+        summary = run_case(scenario, name).summary
+        assert summary["status"] in ("ok", "unstable", "left the road"), (name, summary["event"])
+        assert summary["error"] is None and "error_traceback" not in summary, name
+        if summary["status"] == "ok":
+            assert summary["steps"] == 100 and summary["rms_lateral_m"] is not None, name
