@@ -20,6 +20,7 @@ __all__ = [
     "NetworkError",
     "SumoError",
     "RecordingError",
+    "given",
 ]
 
 
@@ -65,3 +66,13 @@ class SumoError(DobdriveError):
 
 class RecordingError(DobdriveError):
     """A file that is not a readable rerun recording, or a viewer that cannot be shown."""
+
+
+def given(value) -> str:
+    """A value in a message as the user gave it: the shortest text that reads back as the same number
+    (``100000.01``, not ``100000``; ``1e-100``; ``5`` for 5.0), anything else as ``str``."""
+    if isinstance(value, float):
+        if value.is_integer() and abs(value) < 1e16:
+            return str(int(value))
+        return repr(value)
+    return str(value)

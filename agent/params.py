@@ -23,9 +23,14 @@ import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from agent.errors import ParamsError
+from agent.errors import ParamsError, given
 
 __all__ = [
+    "MIN_SPEED_KMH",
+    "MIN_MASS_KG",
+    "MIN_FRICTION",
+    "MIN_YAW_INERTIA_KGM2",
+    "MIN_AXLE_DISTANCE_M",
     "KMH_PER_MPS",
     "MPS_PER_KMH",
     "GRAVITY_MPS2",
@@ -45,6 +50,14 @@ __all__ = [
 KMH_PER_MPS = 3.6
 MPS_PER_KMH = 1.0 / KMH_PER_MPS
 GRAVITY_MPS2 = 9.81
+
+# Physical minimums (the scenario's speed, mass and friction and a parameter set's fields): below them the
+# single-track model is no car (a 1e-100 kg car follows any road perfectly; at 1e-300 km/h m V^2 underflows).
+MIN_SPEED_KMH = 1.0  # the lateral model at walking pace and below is not what this simulator is for [km/h]
+MIN_MASS_KG = 100.0  # a go-kart with its driver [kg]
+MIN_FRICTION = 0.05  # wet ice [-]
+MIN_YAW_INERTIA_KGM2 = 10.0  # a 100 kg vehicle with a 0.3 m radius of gyration [kg m^2]
+MIN_AXLE_DISTANCE_M = 0.1  # CG to an axle [m]
 
 
 @dataclass(frozen=True)
@@ -124,15 +137,15 @@ PARAM_SETS: dict[str, VehicleParams] = {"eq21": EQ21, "table1": TABLE1}
 
 # field -> (low, high, low_open, unit)
 _FIELD_RANGES = {
-    "yaw_inertia_kgm2": (0.0, 1e6, True, "kg m^2"),
+    "yaw_inertia_kgm2": (MIN_YAW_INERTIA_KGM2, 1e6, False, "kg m^2"),
     "cornering_stiffness_front_npr": (0.0, 1e7, True, "N/rad"),
     "cornering_stiffness_rear_npr": (0.0, 1e7, True, "N/rad"),
-    "cg_to_front_axle_m": (0.0, 20.0, True, "m"),
-    "cg_to_rear_axle_m": (0.0, 20.0, True, "m"),
+    "cg_to_front_axle_m": (MIN_AXLE_DISTANCE_M, 20.0, False, "m"),
+    "cg_to_rear_axle_m": (MIN_AXLE_DISTANCE_M, 20.0, False, "m"),
     "preview_distance_m": (0.0, 100.0, False, "m"),
-    "nominal_mass_kg": (0.0, 1e5, True, "kg"),
-    "nominal_speed_kmh": (0.0, 300.0, True, "km/h"),
-    "nominal_friction": (0.0, 2.0, True, ""),
+    "nominal_mass_kg": (MIN_MASS_KG, 1e5, False, "kg"),
+    "nominal_speed_kmh": (MIN_SPEED_KMH, 300.0, False, "km/h"),
+    "nominal_friction": (MIN_FRICTION, 2.0, False, ""),
 }
 
 
@@ -164,7 +177,7 @@ def params_from_mapping(data, prefix: str = "params.", name: str | None = None) 
         if not ok:
             bracket = "(" if low_open else "["
             unit_text = f" {unit}" if unit else ""
-            raise ParamsError(f"{prefix}{key}: must be in {bracket}{low:g}, {high:g}]{unit_text} (got {value:g})")
+            raise ParamsError(f"{prefix}{key}: must be in {bracket}{low:g}, {high:g}]{unit_text} (got {given(value)})")
         values[key] = value
     return VehicleParams(**values)
 

@@ -25,7 +25,7 @@ from agent.controllers.registry import (
 )
 from agent.delay import VariableDelayLine, delay_schedule
 from agent.engine import Case, NoHost, Outcome, Trace, run
-from agent.errors import InputError, ScenarioError
+from agent.errors import InputError, ScenarioError, given
 from agent.filters import DelayLine
 from agent.params import GRAVITY_MPS2, KMH_PER_MPS, PAPER_TABLE2_RMS_M
 from agent.plants import GlobalSingleTrack, PathFramePlant
@@ -154,7 +154,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
             raise ScenarioError("screenshot: needs sumo-gui (gui)")
         if not 0.0 <= float(screenshot[1]) <= scenario.duration_s:
             raise ScenarioError(f"screenshot_at_s: must be in [0, {scenario.duration_s:g}] s, the run's duration "
-                                f"(got {float(screenshot[1]):g})")
+                                f"(got {given(float(screenshot[1]))})")
     road = road if road is not None else make_road(scenario)
     try:
         check_zones_on_road(scenario.crosswind, road)

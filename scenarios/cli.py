@@ -20,6 +20,7 @@ from agent.errors import (
     DobdriveError,
     RecordingError,
     ScenarioError,
+    given,
 )
 
 EXIT_FAILED = 1
@@ -428,9 +429,9 @@ def cmd_run(args) -> int:
 
     record = check_writable(args.rerun, "rerun", suffixes=(".rrd",)) if args.rerun else None
     if not 0 < args.spatial_hz <= 100:
-        raise ScenarioError(f"spatial_hz: must be in (0, 100] Hz (got {args.spatial_hz:g})")
+        raise ScenarioError(f"spatial_hz: must be in (0, 100] Hz (got {given(args.spatial_hz)})")
     if args.realtime is not None and not 0.01 <= args.realtime <= 100:
-        raise ScenarioError(f"realtime: must be in [0.01, 100] (got {args.realtime:g})")
+        raise ScenarioError(f"realtime: must be in [0.01, 100] (got {given(args.realtime)})")
     if args.view and args.connect:
         raise ScenarioError("view: --view spawns a viewer, --connect streams to one that runs; give one of them")
     scenario = _scenario_from_args(args)

@@ -21,8 +21,8 @@ from pathlib import Path
 from agent.controllers.registry import resolve_controller
 from agent.delay import DELAY_PROFILES
 from agent.discretize import DISCRETIZATIONS, SAMPLE_TIME_RANGE_S
-from agent.errors import DobdriveError, ScenarioError
-from agent.params import MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
+from agent.errors import DobdriveError, ScenarioError, given
+from agent.params import MIN_FRICTION, MIN_MASS_KG, MIN_SPEED_KMH, MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
 from agent.road import CrosswindZone, EllipseRoad, check_zones_on_road
 
 __all__ = [
@@ -75,9 +75,9 @@ _SCHEMA: dict[str, tuple] = {
     "route_file": ("path", "path"),
     "route_lane": ("path", "int", 0, 31),
     "start_m": ("path", "float", 0.0, 1e7, False, "m"),
-    "speed_kmh": ("vehicle", "float", 0.0, 300.0, True, "km/h"),
-    "mass_kg": ("vehicle", "float", 0.0, 1e5, True, "kg"),
-    "friction": ("vehicle", "float", 0.0, 2.0, True, ""),
+    "speed_kmh": ("vehicle", "float", MIN_SPEED_KMH, 300.0, False, "km/h"),
+    "mass_kg": ("vehicle", "float", MIN_MASS_KG, 1e5, False, "kg"),
+    "friction": ("vehicle", "float", MIN_FRICTION, 2.0, False, ""),
     "wind_arm_m": ("vehicle", "float", -10.0, 10.0, False, "m"),
     "pd_form": ("controller", "choice", PD_FORMS),
     "kp": ("controller", "float", -1e3, 1e3, False, "rad/m"),
@@ -134,7 +134,7 @@ def _check_float(name: str, value, low: float, high: float, low_open: bool, unit
     unit_txt = f" {unit}" if unit else ""
     if not (math.isfinite(value) and lo_ok and value <= high):
         bracket = "(" if low_open else "["
-        raise ScenarioError(f"{name}: must be in {bracket}{low:g}, {high:g}]{unit_txt} (got {value:g})")
+        raise ScenarioError(f"{name}: must be in {bracket}{low:g}, {high:g}]{unit_txt} (got {given(value)})")
     return value
 
 
@@ -152,7 +152,7 @@ def _check_field(name: str, value, prefix: str = ""):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value != int(value):
             raise ScenarioError(f"{label}: must be a whole number (got {value!r})")
         if not spec[2] <= value <= spec[3]:
-            raise ScenarioError(f"{label}: must be in [{spec[2]}, {spec[3]}] (got {value:g})")
+            raise ScenarioError(f"{label}: must be in [{spec[2]}, {spec[3]}] (got {given(value)})")
         return int(value)
     if kind == "path":
         if value is None or value == "":
@@ -181,7 +181,7 @@ def _whole_samples(name: str, delay_s: float, sample_time_s: float) -> int:
     rounded = round(samples)
     if abs(samples - rounded) > 1e-9 * max(1.0, samples):
         raise ScenarioError(
-            f"{name}: must be a whole number of samples of {sample_time_s:g} s (got {delay_s:g} s)"
+            f"{name}: must be a whole number of samples of {sample_time_s:g} s (got {given(delay_s)} s)"
         )
     return int(rounded)
 
@@ -299,10 +299,10 @@ class Scenario:
         """The checks that involve several fields."""
         if self.duration_s < self.sample_time_s:
             raise ScenarioError(f"duration_s: must be at least one sample (>= sample_time_s = {self.sample_time_s:g} s; "
-                                f"got {self.duration_s:g} s)")
+                                f"got {given(self.duration_s)} s)")
         if self.steps > MAX_SAMPLES:
             raise ScenarioError(f"duration_s: at most {MAX_SAMPLES:,} samples, i.e. {MAX_SAMPLES * self.sample_time_s:g} s "
-                                f"at sample_time_s = {self.sample_time_s:g} s (got {self.duration_s:g} s)")
+                                f"at sample_time_s = {self.sample_time_s:g} s (got {given(self.duration_s)} s)")
         _whole_samples("actuator_delay_s", self.actuator_delay_s, self.sample_time_s)
         _whole_samples("sensor_delay_s", self.sensor_delay_s, self.sample_time_s)
         if self.delay_profile != "constant":
@@ -310,7 +310,7 @@ class Scenario:
             if not self.actuator_delay_max_s >= self.actuator_delay_s:
                 raise ScenarioError(
                     f"actuator_delay_max_s: must be >= actuator_delay_s = {self.actuator_delay_s:g} s "
-                    f"for a varying delay (got {self.actuator_delay_max_s:g})"
+                    f"for a varying delay (got {given(self.actuator_delay_max_s)})"
                 )
         if self.traffic_speed_min_kmh > self.traffic_speed_max_kmh:
             raise ScenarioError(f"traffic_speed_min_kmh: must be <= traffic_speed_max_kmh = {self.traffic_speed_max_kmh:g}")
@@ -488,7 +488,7 @@ def _zone_from_dict(index: int, zone: dict) -> CrosswindZone:
     end = _check_float(f"crosswind[{index}].end_m", zone["end_m"], 0.0, 1e7, False, "m")
     force = _check_float(f"crosswind[{index}].force_n", zone["force_n"], -1e5, 1e5, False, "N")
     if not end > start:
-        raise ScenarioError(f"crosswind[{index}].end_m: must be > start_m = {start:g} m (got {end:g})")
+        raise ScenarioError(f"crosswind[{index}].end_m: must be > start_m = {start:g} m (got {given(end)})")
     return CrosswindZone(start, end, force, str(zone.get("name", f"zone{index}")))
 
 

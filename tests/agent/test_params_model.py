@@ -103,7 +103,7 @@ def test_a_parameter_file_is_checked_field_by_field(tmp_path):
     car = load_params(good)
     assert car.name == "mycar" and car.yaw_inertia_kgm2 == 2500.0
     for text, message in [
-        ("yaw_inertia_kgm2 = -1.0", "yaw_inertia_kgm2: must be in (0, 1e+06] kg m^2"),
+        ("yaw_inertia_kgm2 = -1.0", "yaw_inertia_kgm2: must be in [10, 1e+06] kg m^2 (got -1)"),
         ("colour = 3", "colour: unknown key"),
         ("cornering_stiffness_front_npr = \"soft\"", "cornering_stiffness_front_npr: must be a number"),
     ]:

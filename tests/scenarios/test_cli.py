@@ -145,6 +145,10 @@ def test_version_and_help_for_every_option():
         (("design", "--frequencies", "100000000000"), "frequencies: must be [50, 200000]"),
         (("params", "show", "table9"), "params: unknown parameter set 'table9'"),
         (("frobnicate",), "COMMAND: invalid choice"),
+        # issue 23: a ZeroDivisionError, and 1e-100 kg / friction that scored a perfect 0.0 m
+        (("run", "--host", "none", "--speed-kmh", "1e-300"), "speed_kmh: must be in [1, 300] km/h (got 1e-300)"),
+        (("run", "--host", "none", "--mass-kg", "1e-100"), "mass_kg: must be in [100, 100000] kg (got 1e-100)"),
+        (("run", "--host", "none", "--friction", "1e-100"), "friction: must be in [0.05, 2] (got 1e-100)"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, field, tmp_path):
@@ -162,7 +166,7 @@ def test_bad_input_is_one_line_exit_2(args, field, tmp_path):
     (b'name = "x"\n[vehicle]\nspeed_kmh = 60\n', "has no [path] section"),
     (bytes(range(256)) * 4, "is not a text file"),
     (b'name = "x"\n[path]\nkind = "ellipse"\n[vehicle]\ncolour = "red"\n', "vehicle.colour: unknown key"),
-    (b'[path]\nkind = "ellipse"\n[[cases]]\nspeed_kmh = -1\n', "cases[0].speed_kmh: must be in (0, 300] km/h"),
+    (b'[path]\nkind = "ellipse"\n[[cases]]\nspeed_kmh = -1\n', "cases[0].speed_kmh: must be in [1, 300] km/h (got -1)"),
     (b'[path]\nkind = "ellipse"\n[[crosswind]]\nstart_m = 900000\nend_m = 900100\nforce_n = 500\n',
      "crosswind[0] (zone0).start_m: 900000 m lies beyond the loop length"),
     (b'[path]\nkind = "ellipse"\n[simulation]\nsample_time_s = 1e-9\n', "sample_time_s: must be in [0.0001, 0.1] s"),

@@ -34,8 +34,8 @@ def test_shipped_scenarios_load():
 @pytest.mark.parametrize(
     "document, message",
     [
-        ({"vehicle": {"speed_kmh": 0}}, "speed_kmh: must be in (0, 300] km/h"),
-        ({"vehicle": {"mass_kg": -5}}, "mass_kg: must be in (0, 100000] kg"),
+        ({"vehicle": {"speed_kmh": 0}}, "speed_kmh: must be in [1, 300] km/h (got 0)"),
+        ({"vehicle": {"mass_kg": -5}}, "mass_kg: must be in [100, 100000] kg (got -5)"),
         ({"vehicle": {"colour": "red"}}, "vehicle.colour: unknown key"),
         ({"wheels": 4}, "wheels: unknown key"),
         ({"vehicle": {"params": "table3"}}, "params: unknown parameter set 'table3' (allowed: eq21, table1"),
@@ -50,7 +50,7 @@ def test_shipped_scenarios_load():
          "crosswind[0] (far).start_m: 900000 m lies beyond the loop length (2552.7 m)"),
         ({"crosswind": [{"start_m": 2500, "end_m": 2600, "force_n": 500}]}, "crosswind[0] (zone0).end_m: 2600 m lies beyond"),
         ({"cases": [{"speed_kmh": 50, "mass": 1}]}, "cases[0].mass: unknown key"),
-        ({"cases": [{"speed_kmh": 50}, {"speed_kmh": -3}]}, "cases[1].speed_kmh: must be in (0, 300] km/h"),
+        ({"cases": [{"speed_kmh": 50}, {"speed_kmh": -3}]}, "cases[1].speed_kmh: must be in [1, 300] km/h (got -3)"),
         ({"vehicle": {"speed_kmh": "fast"}}, "speed_kmh: must be a number"),
         ({"simulation": {"duration_s": 0.004}}, "duration_s: must be at least one sample (>= sample_time_s = 0.01 s"),
         ({"simulation": {"sample_time_s": 1e-9}}, "sample_time_s: must be in [0.0001, 0.1] s"),
@@ -58,6 +58,18 @@ def test_shipped_scenarios_load():
         ({"traffic": {"lanes": 2, "ego_lane": 9}}, "ego_lane: must be in [0, 5]"),
         ({"traffic": {"lanes": 2, "ego_lane": 2}}, "ego_lane: no lane 2 on a 2-lane road"),
         ({"path": {"kind": "sumo"}}, "net_file: path.kind = 'sumo' needs net_file"),
+        # issue 23: physical minimums (a 1e-100 kg car was a perfect score), the value printed as it was given
+        ({"vehicle": {"mass_kg": 1e-100}}, "mass_kg: must be in [100, 100000] kg (got 1e-100)"),
+        ({"vehicle": {"mass_kg": 100000.01}}, "mass_kg: must be in [100, 100000] kg (got 100000.01)"),
+        ({"vehicle": {"friction": 1e-100}}, "friction: must be in [0.05, 2] (got 1e-100)"),
+        ({"vehicle": {"speed_kmh": 1e-300}}, "speed_kmh: must be in [1, 300] km/h (got 1e-300)"),
+        ({"cases": [{"speed_kmh": 50, "mass_kg": 99.5}]}, "cases[0].mass_kg: must be in [100, 100000] kg (got 99.5)"),
+        ({"vehicle": {"params": {**EQ21.as_dict(), "yaw_inertia_kgm2": 1e-100}}},
+         "vehicle.params.yaw_inertia_kgm2: must be in [10, 1e+06] kg m^2 (got 1e-100)"),
+        ({"vehicle": {"params": {**EQ21.as_dict(), "nominal_mass_kg": 1.0}}},
+         "vehicle.params.nominal_mass_kg: must be in [100, 100000] kg (got 1)"),
+        ({"vehicle": {"params": {**EQ21.as_dict(), "cg_to_front_axle_m": 1e-9}}},
+         "vehicle.params.cg_to_front_axle_m: must be in [0.1, 20] m (got 1e-09)"),
     ],
 )
 def test_bad_content_is_rejected_with_the_field(document, message):
