@@ -46,7 +46,12 @@ def _on_sigterm(signum, frame):  # noqa: ARG001 - signal handler signature
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse, but errors are one line and raise instead of printing usage."""
+    """argparse, but errors are one line and raise instead of printing usage, and no option may be abbreviated
+    (``--dur 5`` is not ``--duration-s 5``): every parser and sub-parser is one of these."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs["allow_abbrev"] = False
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D401 - argparse API
         raise UsageError(message)

@@ -149,6 +149,9 @@ def test_version_and_help_for_every_option():
         (("run", "--host", "none", "--speed-kmh", "1e-300"), "speed_kmh: must be in [1, 300] km/h (got 1e-300)"),
         (("run", "--host", "none", "--mass-kg", "1e-100"), "mass_kg: must be in [100, 100000] kg (got 1e-100)"),
         (("run", "--host", "none", "--friction", "1e-100"), "friction: must be in [0.05, 2] (got 1e-100)"),
+        # issue 23: no abbreviated options (`--dur 5` ran 5 s, `--net-d` was --net-dir)
+        (("run", "--host", "none", "--dur", "5"), "unrecognized arguments: --dur 5"),
+        (("sweep", "--grid", "speed_kmh=50:90:2", "--work", "1"), "unrecognized arguments: --work 1"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, field, tmp_path):
@@ -238,3 +241,21 @@ def test_realtime_paces_the_loop_to_the_wall_clock_and_changes_nothing_else():
         paced = json.loads(dobdrive(*args, "--realtime", factor).stdout)
         assert paced["wall_s"] >= at_least_s - 0.02, (factor, paced["wall_s"])
         assert paced["rms_lateral_m"] == free["rms_lateral_m"] and paced["steps"] == free["steps"] == 200
+
+
+def test_no_parser_takes_abbreviated_options():
+    """Every parser, sub-parsers included (``net import``, ``params show``), refuses abbreviations."""
+    from scenarios.cli import _build_parser
+
+    seen = []
+
+    def walk(parser, where):
+        seen.append(where)
+        assert parser.allow_abbrev is False, where
+        for action in parser._actions:
+            if action.__class__.__name__ == "_SubParsersAction":
+                for name, sub in action.choices.items():
+                    walk(sub, f"{where} {name}")
+
+    walk(_build_parser(), "dobdrive")
+    assert {"dobdrive run", "dobdrive net import", "dobdrive params show", "dobdrive sweep"} <= set(seen)
