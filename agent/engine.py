@@ -440,7 +440,8 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                 scheduled_speed = speed
             try:
                 command = ctrl_step(m)
-            except Exception as exc:  # the controller is the user's code: its failure ends the run, as a result
+            except (Exception, SystemExit) as exc:  # the controller is the user's code: its failure (sys.exit too)
+                # ends the run, as a result
                 outcome = Outcome("controller error", f"controller {_controller_name(controller)} raised at "
                                   f"t = {t:.2f} s: {type(exc).__name__}: {exc}", t, traceback.format_exc())
                 break

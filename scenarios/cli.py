@@ -464,15 +464,19 @@ def cmd_run(args) -> int:
     from agent.engine import Sinks
     from scenarios.api import run_case
 
+    from scenarios.progress import stdout_to_stderr
+
     try:
-        for name in names:
-            sinks = Sinks([live.sink(name, scenario.actuator_delay_s) if live else None,
-                           progress.run_sink(f"{name} {scenario.name}")])
-            result = run_case(scenario, name, net_dir=args.net_dir, traffic_every=every, sink=sinks if sinks.sinks else None,
-                              realtime_factor=args.realtime, gui=args.gui, progress=progress, screenshot=screenshot)
-            results.append(result)
-            if result.summary["status"] == "interrupted":
-                break
+        with stdout_to_stderr(args.json):  # what a controller prints must not break the JSON on stdout
+            for name in names:
+                sinks = Sinks([live.sink(name, scenario.actuator_delay_s) if live else None,
+                               progress.run_sink(f"{name} {scenario.name}")])
+                result = run_case(scenario, name, net_dir=args.net_dir, traffic_every=every,
+                                  sink=sinks if sinks.sinks else None, realtime_factor=args.realtime, gui=args.gui,
+                                  progress=progress, screenshot=screenshot)
+                results.append(result)
+                if result.summary["status"] == "interrupted":
+                    break
         if live:
             live.close()
         elif record and results:
@@ -576,7 +580,9 @@ def cmd_table2(args) -> int:
     progress = _progress(args)
     total = len(scenario.case_names()) * len(names)
     t0 = time.perf_counter()
-    with progress.bar(total, "table2") as bar:
+    from scenarios.progress import stdout_to_stderr
+
+    with progress.bar(total, "table2") as bar, stdout_to_stderr(args.json):
         rows = table_rows(scenario, names, net_dir=args.net_dir, record_dir=record_dir, progress=progress,
                           on_result=lambda corner, result: bar.update(1))
     wall = time.perf_counter() - t0

@@ -238,7 +238,9 @@ def run_delay_study_command(args, progress) -> int:
         controller_class(scenario, name)
     points = study_points()[:1] if args.corners == "nominal" else study_points()
     t0 = time.perf_counter()
-    with progress.bar(len(points) * len(delays) * len(controllers), "delay-study") as bar:
+    from scenarios.progress import stdout_to_stderr
+
+    with progress.bar(len(points) * len(delays) * len(controllers), "delay-study") as bar, stdout_to_stderr(args.json):
         rows = delay_study(delays, scenario, points, controllers, on_result=lambda row: bar.update(1))
     wall = time.perf_counter() - t0
     text, lines = ("", []) if args.json else (format_table(rows), findings(rows))

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 
-__all__ = ["Progress", "RunProgressSink"]
+__all__ = ["Progress", "RunProgressSink", "stdout_to_stderr"]
 
 RUN_BAR_AFTER_S = 2.0  # a run shows a progress bar once it has taken this long
+
+
+def stdout_to_stderr(enabled: bool = True):
+    """A context in which what Python code prints goes to stderr (``--json``: a controller that prints must not
+    break the JSON on stdout); a no-op context when not ``enabled``."""
+    return contextlib.redirect_stdout(sys.stderr) if enabled else contextlib.nullcontext()
 
 
 class Progress:

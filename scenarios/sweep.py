@@ -451,6 +451,7 @@ class ResultStore:
 def _worker_main(connection, base: Scenario) -> None:  # pragma: no cover - runs in the worker process
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    sys.stdout = sys.stderr  # a worker's own output (a controller that prints) never mixes into the parent's stdout
     try:
         import scenarios.api  # noqa: F401 - the set-up path's imports, paid once before reporting ready
 
@@ -884,8 +885,11 @@ def run_sweep_command(args, options: dict) -> int:
         connect_cluster(args.cluster).close()  # fail early, before anything is written, if it is unreachable
     if args.out:
         store = ResultStore(args.out, spec, spec.parameters, resume=args.resume, force=args.force)
-    outcome = run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress,
-                        validated_cases=cases, batch=args.batch, case_scenarios=case_scenarios)
+    from scenarios.progress import stdout_to_stderr
+
+    with stdout_to_stderr(args.json):  # what a controller prints must not break the JSON on stdout
+        outcome = run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress,
+                            validated_cases=cases, batch=args.batch, case_scenarios=case_scenarios)
     rows = outcome.rows
     worst = worst_cases(rows, spec.controllers)
     ratio = dob_ratio_check(rows)

@@ -133,7 +133,7 @@ def _import_file(path: Path):
     sys.modules[name] = module  # dataclasses and pickling look the module up by name
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:  # a sys.exit() in the user's module is its failure, not dobdrive's end
         del sys.modules[name]
         raise ControllerBuildError(f"controller: importing {path.name} raised {type(exc).__name__}: {exc}",
                                    traceback.format_exc()) from None
@@ -151,7 +151,7 @@ def load_controller_class(spec: ControllerSpec) -> type:
             module = importlib.import_module(module_part)
         except ModuleNotFoundError as exc:
             raise ControllerSpecError(f"controller: cannot import {module_part!r} ({exc})") from None
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:
             raise ControllerBuildError(f"controller: importing {module_part} raised {type(exc).__name__}: {exc}",
                                        traceback.format_exc()) from None
     cls = getattr(module, class_name, None)
@@ -234,7 +234,7 @@ def build_controller(spec: ControllerSpec, cls: type, context, options: dict):
             raise ControllerSpecError(f"controller {spec.label}: {exc}") from None
         raise ControllerBuildError(f"controller {spec.label} could not be built: TypeError: {exc}",
                                    traceback.format_exc()) from None
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         if spec.builtin:
             raise
         raise ControllerBuildError(f"controller {spec.label} could not be built: {type(exc).__name__}: {exc}",

@@ -1,5 +1,6 @@
 """Tier 2: the one engine without SUMO: your own controller, outcomes as results, plants, starts, hooks."""
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -154,3 +155,38 @@ def test_lqr_feedforward_and_stanley_kinematics():
     stanley = run_case(case, "stanley")
     assert lqr.rms_lateral_m < 0.005 < stanley.rms_lateral_m
     assert math.isfinite(lqr.trace.observer_estimate[-1])  # its side-slip estimate is recorded
+
+
+@pytest.mark.parametrize("body, raised", [("        import sys\n        sys.exit(0)\n", "SystemExit: 0"),
+                                          ("        raise SystemExit('bye')\n", "SystemExit: bye")])
+def test_a_controller_that_exits_is_a_controller_error(tmp_path, body, raised):
+    """Issue 23: ``sys.exit(0)`` in ``step()`` ended dobdrive with status 0 and no output."""
+    spec = _controller_file(tmp_path, "        if self.k > 50:\n" + body.replace("        ", "            ") +
+                            "        return 0.0\n", "Quitter")
+    result = run_case(load_scenario("paper-ellipse").with_overrides(cases=(), duration_s=2.0), spec)
+    s = result.summary
+    assert s["status"] == "controller error" and s["event"] == f"controller Quitter raised at t = 0.50 s: {raised}"
+    assert result.trace.steps == 50
+
+
+def test_on_the_command_line_an_exiting_controller_fails_and_a_printing_one_keeps_json_clean(tmp_path):
+    from conftest import run_dobdrive
+
+    quitter = _controller_file(tmp_path, "        if self.k > 50:\n            import sys\n            sys.exit(0)\n"
+                                         "        return 0.0\n", "Quitter")
+    out = run_dobdrive("run", "--host", "none", "--duration-s", "2", "--controller", quitter, "--no-progress")
+    assert out.returncode == 1 and "controller Quitter raised at t = 0.50 s: SystemExit: 0" in out.stderr
+    assert "Quitter" in out.stdout  # the run's line is printed
+    talker = _controller_file(tmp_path, "        print('step', self.k)\n        return -0.2 * m.lateral_deviation_m\n",
+                              "Talker")
+    for command in (("run", "--duration-s", "1"), ("table2", "--duration-s", "1")):
+        out = run_dobdrive(*command, "--host", "none", "--controller", talker, "--json", "--no-progress")
+        assert out.returncode == 0, out.stderr
+        json.loads(out.stdout)  # nothing but the JSON on stdout
+        assert "step 100" in out.stderr
+    build_exit = _controller_file(tmp_path, "        return 0.0\n", "Builder").replace(":Builder", ":Builder")
+    path = Path(build_exit.rpartition(":")[0])
+    path.write_text(path.read_text().replace("        self.dt = context.sample_time_s\n",
+                                             "        raise SystemExit(3)\n"))
+    out = run_dobdrive("run", "--host", "none", "--duration-s", "1", "--controller", build_exit)
+    assert out.returncode == 2 and "controller Builder could not be built: SystemExit: 3" in out.stderr
