@@ -20,6 +20,8 @@ __all__ = [
     "NetworkError",
     "SumoError",
     "RecordingError",
+    "OutputError",
+    "RunInterrupted",
     "given",
 ]
 
@@ -66,6 +68,22 @@ class SumoError(DobdriveError):
 
 class RecordingError(DobdriveError):
     """A file that is not a readable rerun recording, or a viewer that cannot be shown."""
+
+
+class OutputError(Exception):
+    """An output that failed *after* the runs started (a full disk, a viewer that stopped taking the stream):
+    not bad input; the results are kept and printed, the command ends with its own status."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped a command of several runs: ``partial`` holds what finished (rows, results).
+
+    A ``KeyboardInterrupt``, so that whatever does not catch it still stops as Ctrl-C stops it.
+    """
+
+    def __init__(self, partial=None) -> None:
+        super().__init__()
+        self.partial = partial
 
 
 def given(value) -> str:

@@ -363,11 +363,11 @@ def _text(report: dict) -> str:
         "hosted": lambda r: [f"hosted   {r['hosted_step_us']:.0f} us/step hosted, {r['bare_step_us']:.0f} us bare "
                              f"(step + moveToXY), {r['libsumo_calls_step_us']:.0f} us all libsumo calls, "
                              f"{r['python_step_us']:.0f} us the project's Python ({r['vehicles']} vehicles)"],
-        "stream": lambda r: [f"stream   SUMO-hosted {r['duration_s']:g} s run: {r['streamed_s']:.2f} s streamed live, "
-                             f"{r['plain_s']:.2f} s without; without SUMO {r['none_streamed_s']:.2f} s vs "
-                             f"{r['none_plain_s']:.2f} s ({r['none_ratio']:.1f}x); streaming costs "
-                             f"{r['stream_ms_per_sim_s']:.1f} ms per simulated second; import rerun once "
-                             f"{r['import_rerun_s']:.2f} s"],
+        "stream": lambda r: [f"stream   SUMO-hosted {r['duration_s']:g} s run: {r['streamed_cpu_s']:.2f} s of CPU streamed "
+                             f"live, {r['plain_cpu_s']:.2f} s without ({r['ratio']:.2f}x; wall {r['wall_ratio']:.2f}x); "
+                             f"without SUMO {r['none_streamed_cpu_s']:.2f} s vs {r['none_plain_cpu_s']:.2f} s "
+                             f"({r['none_ratio']:.1f}x); streaming costs {r['stream_ms_per_sim_s']:.1f} ms of CPU per "
+                             f"simulated second; import rerun once {r['import_rerun_s']:.2f} s"],
         "sweep": lambda r: [f"sweep    {r['cases']} cases, engine path, 2 workers: {r['wall_s']:.2f} s"
                             + (f" (worker start {r['worker_start_s']:.2f} s, {r['worker_start_share']:.0%})"
                                if "worker_start_s" in r else "")],

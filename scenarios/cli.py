@@ -553,73 +553,39 @@ def _print_run(result) -> None:
 
 # -- table2 -------------------------------------------------------------------------------------------------
 
-def _cell(entry) -> str:
-    from scenarios.api import fmt_m
-
-    status = entry["status"]
-    if status in ("unstable", "left the road"):
-        return f"{status} t={entry['unstable_at_s']:.1f}s"
-    if status == "controller error":
-        return "controller error"
-    return fmt_m(entry["rms_lateral_m"]).removesuffix(" m")
-
-
-def _ratio(value) -> str:
-    return "-" if value is None else f"{value:.2f}"
-
-
 def cmd_table2(args) -> int:
     import time
 
-    from scenarios.api import ratio_text, table_rows
+    from agent.errors import RunInterrupted
+    from scenarios.api import controller_class, format_table2, table_rows
     from scenarios.files import check_output_folder
+    from scenarios.progress import stdout_to_stderr
 
     record_dir = check_output_folder(args.rerun, "rerun") if args.rerun else None
     scenario = _scenario_from_args(args)
     names = _check_controllers(scenario, _unique(args.controller))
+    labels = [controller_class(scenario, name)[0].label for name in names]  # the rows' keys (a file's class name)
     progress = _progress(args)
     total = len(scenario.case_names()) * len(names)
     t0 = time.perf_counter()
-    from scenarios.progress import stdout_to_stderr
-
+    interrupted = None
     with progress.bar(total, "table2") as bar, stdout_to_stderr(args.json):
-        rows = table_rows(scenario, names, net_dir=args.net_dir, record_dir=record_dir, progress=progress,
-                          on_result=lambda corner, result: bar.update(1))
+        try:
+            rows = table_rows(scenario, names, net_dir=args.net_dir, record_dir=record_dir, progress=progress,
+                              on_result=lambda corner, result: bar.update(1))
+        except RunInterrupted as stop:  # Ctrl-C or SIGTERM: what finished is printed, then the status says so
+            rows, interrupted = stop.partial or [], stop
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps(rows))
-        return 0
-    first = rows[0]
-    print(f"RMS lateral deviation [m] on {scenario.name}, host {first['host']} ({first['plant']} plant), "
-          f"params {scenario.params.name}, PD form {scenario.pd_form} (kp={scenario.kp:g}, kd={scenario.kd:g}), "
-          f"nominal model {scenario.nominal_model}")
-    paper = "paper_pd_rms_m" in first and first["paper_pd_rms_m"] is not None
-    width = max(12, *(len(n) + 2 for n in names), *(len(_cell(row['controllers'][n])) + 2 for row in rows for n in names))
-    header = f"{'case':<16}{'V km/h':>7}{'m~ kg':>7}  " + "".join(f"{n:>{width}}" for n in names)
-    if "ratio" in first:
-        header += f"{'DOB/PD':>8}"
-    if paper:
-        header += f"   {'paper PD':>9}{'paper DOB':>10}{'ratio':>7}"
-    print(header)
-    print("-" * len(header))
-    for row in rows:
-        line = f"{row['corner']:<16}{row['speed_kmh']:>7g}{row['mass_kg']:>7g}  "
-        line += "".join(f"{_cell(row['controllers'][n]):>{width}}" for n in names)
-        if "ratio" in row:
-            line += f"{_ratio(row['ratio']):>8}"
-        if paper:
-            line += f"   {row['paper_pd_rms_m']:>9.4g}{row['paper_pd_dob_rms_m']:>10.4g}{row['paper_ratio']:>7.2f}"
-        print(line)
-    zones = [(row["corner"], n, row["controllers"][n]["zone_rms_lateral_m"]) for row in rows for n in names
-             if row["controllers"][n]["zone_rms_lateral_m"] is not None]
-    if zones:
-        from scenarios.api import fmt_m
-
-        print("inside the crosswind zones (RMS): " + "; ".join(f"{c} {n} {fmt_m(v)}" for c, n, v in zones))
-    sentence = ratio_text(rows)
-    if sentence:
-        print(sentence)
-    print(f"({total} runs in {wall:.3g} s)")
+    elif rows:
+        print(format_table2(scenario, rows, labels))
+        print(f"({sum(len(r['controllers']) for r in rows)} runs in {wall:.3g} s)")
+    if interrupted is not None:
+        done = sum(len(r["controllers"]) for r in rows)
+        print(f"dobdrive: interrupted: {done} of {total} runs finished" + (" (printed above)" if done else ""),
+              file=sys.stderr)
+        return _interrupted_status()
     return 0
 
 

@@ -122,7 +122,7 @@ def findings(rows: list[dict]) -> list[str]:
         mine = [r for r in rows if r["controller"] == controller]
         bad = [r for r in mine if r["stable"] is not True]
         out.append(f"{controller}: stable in every case." if not bad else
-                   f"{controller}: NOT stable in {len(bad)} cases: " + ", ".join(f"{r['corner']}@{r['delay_s']:g}s" for r in bad))
+                   f"{controller}: NOT stable in {len(bad)} case{'' if len(bad) == 1 else 's'}: " + ", ".join(f"{r['corner']}@{r['delay_s']:g}s" for r in bad))
         for corner in corners:
             ok = [r for r in mine if r["corner"] == corner and r["stable"]]
             if not ok:

@@ -14,7 +14,28 @@ from pathlib import Path
 
 from agent.errors import ScenarioError
 
-__all__ = ["check_writable", "check_output_folder", "write_atomically", "atomic_temporary", "publish"]
+__all__ = ["check_writable", "check_output_folder", "write_atomically", "atomic_temporary", "publish",
+           "safe_file_names", "shell_quote", "report_study"]
+
+
+def safe_file_names(names) -> list[str]:
+    """File-name parts made from free text (case names such as "80 km/h, 1600 kg"): letters, digits, ``.``,
+    ``-`` and ``_`` only (so never a ``/`` or a ``..`` that leaves the folder), unique, never empty or hidden."""
+    import re
+
+    out, seen = [], {}
+    for name in names:
+        safe = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).strip("._") or "case"
+        seen[safe] = seen.get(safe, 0) + 1
+        out.append(safe if seen[safe] == 1 else f"{safe}_{seen[safe]}")
+    return out
+
+
+def shell_quote(path) -> str:
+    """A path as it must be typed in a shell (quoted when it holds spaces or other special characters)."""
+    import shlex
+
+    return shlex.quote(str(path))
 
 
 def check_writable(path_text: str, field: str, suffixes: tuple[str, ...] = ()) -> Path:

@@ -34,6 +34,13 @@ def test_bench_json_gives_every_figure_with_its_bound_and_the_load():
     for name, check in checks.items():
         assert check["bound"] == BOUNDS[name][0]
         assert check["ok"] == (check["value"] <= check["bound"])
+    # issue 23: the text report of these very figures (`bench --quick` crashed there: KeyError 'streamed_s')
+    from scenarios.bench import _text
+
+    text = _text(report)
+    for start in ("startup  run", "loop     engine", "hosted   ", "stream   SUMO-hosted"):
+        assert any(line.startswith(start) for line in text.splitlines()), (start, text)
+    assert all(check["figure"] in text for check in report["checks"])
 
 
 def test_bench_text_and_bad_input():

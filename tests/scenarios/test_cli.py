@@ -259,3 +259,24 @@ def test_no_parser_takes_abbreviated_options():
 
     walk(_build_parser(), "dobdrive")
     assert {"dobdrive run", "dobdrive net import", "dobdrive params show", "dobdrive sweep"} <= set(seen)
+
+
+def test_table2_with_a_file_controller_and_a_road_the_paper_does_not_have(tmp_path):
+    """Issue 23: the command in my_pd.py's docstring crashed in the text table (KeyError); the clothoid
+    highway's footer cited the paper's 0.51; its case names ("80 km/h, ...") made --rerun fail."""
+    text = dobdrive("table2", "--controller", "pd", MY_PD, "--host", "none", "--duration-s", "2", check=True).stdout
+    header = next(line for line in text.splitlines() if line.startswith("case"))
+    assert header.split()[-1] == "MyPD" and "Traceback" not in text
+    folder = tmp_path / "records"
+    folder.mkdir()
+    out = dobdrive("table2", "--scenario", "clothoid-highway", "--host", "none",
+                   "--rerun", str(folder), "--no-progress", check=True)
+    assert "paper: 0.51" not in out.stdout and "the paper has no figure for this road" in out.stdout
+    names = sorted(p.name for p in folder.iterdir())
+    assert len(names) == 4 and all(n.startswith("table2_") and n.endswith(".rrd") and "/" not in n for n in names)
+    assert names == sorted(set(names)) and "table2_80_km_h_1600_kg.rrd" in names, names
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["records"]  # nothing outside the folder
+    from scenarios.recording import check_recording
+
+    for name in names:
+        check_recording(folder / name)

@@ -181,3 +181,12 @@ def test_cli_delay_study_rejects_a_bad_offset():
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "start_offset_m" in lines[0] and "[-5, 5]" in lines[0], done.stderr
+
+
+def test_one_unstable_case_is_one_case():
+    """Issue 23: "NOT stable in 1 cases"."""
+    rows = delay_study((0.2,), load_scenario("paper-delay").with_overrides(start="rest"),
+                       points=[("nominal", 60.0, 2000.0)], controllers=("pd", "pd+smith"))
+    assert [r["stable"] for r in rows if r["controller"] == "pd+smith"] == [False]
+    lines = findings(rows)
+    assert "pd+smith: NOT stable in 1 case: nominal@0.2s" in lines, lines
