@@ -295,7 +295,8 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
                     help="an option for the controllers (VALUE a TOML scalar; repeatable)")
     sw.add_argument("--grid", nargs="+", metavar="NAME=MIN:MAX:N", help="grid axes, e.g. speed_kmh=50:90:9 mass_kg=1600:3200:9")
-    sw.add_argument("--samples", type=_int_at_least("samples", 0, 10_000_000), default=0, help="Monte Carlo: number of cases")
+    sw.add_argument("--samples", type=_int_at_least("samples", 0), default=0,
+                    help="Monte Carlo: number of cases (a sweep holds at most 100,000)")
     sw.add_argument("--seed", type=_int_at_least("seed", 0), default=0, help="Monte Carlo seed (default: %(default)s)")
     sw.add_argument("--ranges", nargs="+", metavar="NAME=MIN:MAX", help="Monte Carlo: uniform ranges")
     sw.add_argument("--params", metavar="NAME|FILE.toml", help="vehicle parameter set (default: the scenario's)")

@@ -47,6 +47,8 @@ EXTRA_PARAMETERS = {"wind_n": "crosswind force in every zone of the scenario [N]
 ALIASES = {"delay_s": "actuator_delay_s", "mu": "friction", "speed": "speed_kmh", "mass": "mass_kg"}
 DELAY_FIELDS = ("actuator_delay_s", "sensor_delay_s", "actuator_delay_max_s")
 MAX_WORKERS_PER_CORE = 4  # --workers above 4 x the cores is refused
+MAX_CASES = 100_000  # cases per sweep (each holds its validated scenario, about 2 kB, and a row per controller)
+BATCH_MODES = ("auto", "off")
 
 
 def max_workers() -> int:
@@ -157,10 +159,18 @@ class SweepSpec:
     overrides: tuple[tuple[str, object], ...] = ()  # fixed scenario fields (host, plant, ...)
     base_digest: str = field(default="", compare=False)
     controller_options: tuple[tuple[str, object], ...] = ()  # --controller-option KEY=VALUE
+    batch: str = "auto"  # the path the rows take (a batched row equals the engine's to 1e-9, not to the bit)
 
     def __post_init__(self) -> None:
         if not self.controllers:
             raise ScenarioError("controller: at least one controller")
+        if self.batch not in BATCH_MODES:
+            raise ScenarioError(f"batch: unknown value {self.batch!r} (allowed: {', '.join(BATCH_MODES)})")
+        count = math.prod(a.points for a in self.grid) if self.grid else self.samples
+        if count > MAX_CASES:  # counted before a single case is built
+            what = (" x ".join(f"{a.name} {a.points:,}" for a in self.grid) if self.grid else "--samples")
+            raise ScenarioError(f"{'grid' if self.grid else 'samples'}: {count:,} cases ({what}) is more than a sweep "
+                                f"may hold, {MAX_CASES:,} cases")
         for name in self.controllers:
             resolve_controller(name)
         if self.grid and (self.ranges or self.samples):
@@ -213,6 +223,7 @@ class SweepSpec:
             "grid": [asdict(a) for a in self.grid], "ranges": [asdict(r) for r in self.ranges],
             "samples": self.samples, "seed": self.seed, "overrides": [list(o) for o in self.overrides],
             "base_digest": self.base_digest, "controller_options": [list(o) for o in self.controller_options],
+            "batch": self.batch,
         }
 
     def digest(self) -> str:
@@ -390,7 +401,8 @@ class ResultStore:
                                 "belongs to this sweep (use --force to replace it)") from None
         if meta.get("digest") != self.digest:
             raise ScenarioError(f"resume: {str(self.out)!r} was written by a different sweep "
-                                "(other scenario, controllers, grid, ranges or seed); use --force to replace it")
+                                "(other scenario, parameters, controllers, grid, ranges, seed or --batch); "
+                                "use --force to replace it")
         rows = []
         if self.out.exists():
             rows.extend(read_results(self.out))
@@ -692,7 +704,7 @@ def check_controllers(spec: SweepSpec, base: Scenario) -> None:
 
 def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | None = None,
               cluster: str | None = None, progress: bool = True, validated_cases: list[dict] | None = None,
-              batch: str = "auto", case_scenarios: list[Scenario] | None = None) -> SweepOutcome:
+              batch: str | None = None, case_scenarios: list[Scenario] | None = None) -> SweepOutcome:
     """Run every missing (case, controller) of ``spec``; rows go to ``store`` as they finish.
 
     ``validated_cases``: ``spec.cases()`` already checked with :func:`validate_cases` (the command
@@ -701,6 +713,10 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
     the engine.
     """
     base = spec.base()
+    if batch is None:
+        batch = spec.batch
+    elif batch != spec.batch and store is not None:
+        raise ScenarioError(f"batch: {batch!r} is not the sweep's own {spec.batch!r} (its record says how rows were made)")
     cases = validated_cases
     if cases is None:
         cases = spec.cases()
@@ -857,8 +873,9 @@ def sweep_spec_from_args(args, options: dict) -> SweepSpec:
                  "plant": args.plant, **route_overrides(args)}
     overrides = tuple(sorted((k, v) for k, v in overrides.items() if v is not None))
     controllers = tuple(dict.fromkeys(args.controller))
+    # the path every row takes is part of the sweep: a Dask cluster runs every case on the engine
     spec = SweepSpec(args.scenario, controllers, grid, ranges, args.samples, args.seed, overrides,
-                     controller_options=tuple(sorted(options.items())))
+                     controller_options=tuple(sorted(options.items())), batch="off" if args.cluster else args.batch)
     return replace(spec, base_digest=scenario_digest(spec.base()))
 
 
@@ -889,7 +906,7 @@ def run_sweep_command(args, options: dict) -> int:
 
     with stdout_to_stderr(args.json):  # what a controller prints must not break the JSON on stdout
         outcome = run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress,
-                            validated_cases=cases, batch=args.batch, case_scenarios=case_scenarios)
+                            validated_cases=cases, batch=spec.batch, case_scenarios=case_scenarios)
     rows = outcome.rows
     worst = worst_cases(rows, spec.controllers)
     ratio = dob_ratio_check(rows)

@@ -216,6 +216,11 @@ def test_dask_local_cluster_gives_the_local_results(tmp_path):
     (["--grid", "speed_kmh=50:90:3", "--cluster", "tcp://127.0.0.1:9"], "cluster: cannot reach a Dask scheduler"),
     (["--grid", "speed_kmh=50:90:3", "--out", "/no/such/dir/x.parquet"], "out: folder"),
     (["--grid", "speed_kmh=50:90:3", "--out", "results.txt"], "out: 'results.txt' must end in .parquet or .csv"),
+    # issue 23: 2.3 GB and a MemoryError before; the cases are counted before one is built
+    (["--grid", "speed_kmh=50:90:1000000", "mass_kg=1600:3200:1000000"],
+     "grid: 1,000,000,000,000 cases (speed_kmh 1,000,000 x mass_kg 1,000,000) is more than a sweep may hold, "
+     "100,000 cases"),
+    (["--samples", "10000000", "--ranges", "speed_kmh=50:90"], "samples: 10,000,000 cases (--samples) is more than"),
 ])
 def test_sweep_bad_input(args, message, tmp_path):
     done = subprocess.run(_command("sweep", "--no-progress", *args), capture_output=True, text=True, timeout=120,
@@ -272,3 +277,16 @@ def test_batched_rows_equal_the_engine_rows_and_say_which_path_they_took(tmp_pat
                 assert abs(a[key] - b[key]) <= 1e-9 * abs(b[key]), (key, a, b)
         assert {k: v for k, v in a.items() if k not in ("rms_lateral_m", "max_lateral_m")} == \
             {k: v for k, v in b.items() if k not in ("rms_lateral_m", "max_lateral_m")}
+
+
+def test_a_resume_with_another_batch_path_is_refused(tmp_path):
+    """Issue 23: a batched row equals the engine's to 1e-9, not to the bit; a resume that would mix them is refused."""
+    out = tmp_path / "grid.parquet"
+    args = ["sweep", "--grid", "speed_kmh=50:90:3", "--controller", "pd", "--out", str(out), "--no-progress"]
+    dobdrive(*args, "--batch", "off", "--workers", "1", check=True)
+    before = out.read_bytes()
+    other = dobdrive(*args, "--batch", "auto", "--resume")
+    assert other.returncode == 2 and "different sweep" in other.stderr and "--batch" in other.stderr, other.stderr
+    assert out.read_bytes() == before
+    same = dobdrive(*args, "--batch", "off", "--workers", "1", "--resume", check=True)
+    assert "3 already done" in same.stdout
