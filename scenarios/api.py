@@ -55,6 +55,7 @@ __all__ = [
     "record_files",
 ]
 
+DEFAULT_PARAMS = "eq21"  # the parameter set a run line does not name
 PAPER_CLAIM_RATIO = 0.55  # the paper's Table II: PD+DOB at about half of PD (0.51); checked as <= 0.55
 SLOWED_FRACTION_OF_SET_SPEED = 0.98
 OPEN_ROAD_END_MARGIN_M = 10.0  # an open SUMO route ends the run this far before its last edge ends
@@ -258,6 +259,8 @@ class CaseResult:
         """One line for humans (significant digits, not fixed decimals)."""
         s = self.summary
         head = f"{self.scenario.name} {self.controller} V={s['speed_kmh']:g} km/h m={s['mass_kg']:g} kg"
+        if s["params"] != DEFAULT_PARAMS:  # your own car: m is the run's mass, not the set's nominal one
+            head += f" (params {s['params']})"
         if s["status"] in ("unstable", "left the road", "controller error"):
             return f"{head}: {s['event']}"
         text = f"{head}: RMS {fmt_m(s['rms_lateral_m'])}, max {fmt_m(s['max_lateral_m'])}"

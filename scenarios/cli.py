@@ -420,6 +420,13 @@ def _warn(lines) -> None:
         print(f"dobdrive: warning: {line}", file=sys.stderr)
 
 
+def shell_quote(path) -> str:
+    """A path as a shell wants it in a printed hint (``dobdrive view 'my runs/x.rrd'``)."""
+    import shlex
+
+    return shlex.quote(str(path))
+
+
 def _has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
@@ -496,7 +503,7 @@ def cmd_run(args) -> int:
         for result in results:
             _print_run(result)
         if record:
-            print(f"recording: {record} (open it: dobdrive view {record})")
+            print(f"recording: {record} (open it: dobdrive view {shell_quote(record)})")
     failed = [r for r in results if r.summary["status"] == "controller error"]
     for result in failed:
         print(f"dobdrive: {result.summary['event']}", file=sys.stderr)
@@ -640,7 +647,7 @@ def cmd_net(args) -> int:
             print(json.dumps(report))
         else:
             print(f"wrote {report['net_file']}: {report['edges']} edges, {report['lanes']} lanes "
-                  f"(drive it: dobdrive run --net {report['net_file']} --route EDGE,EDGE,... --host sumo)")
+                  f"(drive it: dobdrive run --net {shell_quote(report['net_file'])} --route EDGE,EDGE,... --host sumo)")
         return 0
     from scenarios.config import load_scenario
     from scenarios.files import check_writable
@@ -663,9 +670,10 @@ def cmd_net(args) -> int:
         print(f"  {report['road']} road {report['road_length_m']:.2f} m, {len(report['zones'])} crosswind zone(s), "
               f"{report['traffic']['vehicles']} background vehicles")
         print(f"  ego lane centre line vs the designed road: max {1000 * report['ego_lane_max_error_m']:.3f} mm")
-        print(f"  drive it: dobdrive run --scenario {args.scenario} --host sumo --net-dir {files.folder}"
+        print(f"  drive it: dobdrive run --scenario {shell_quote(args.scenario)} --host sumo --net-dir {shell_quote(files.folder)}"
               + (f" --vehicles {args.vehicles}" if args.vehicles is not None else ""))
-        print(f"  watch it: dobdrive run --scenario {args.scenario} --host sumo --gui --net-dir {files.folder}"
+        print(f"  watch it: dobdrive run --scenario {shell_quote(args.scenario)} --host sumo --gui "
+              f"--net-dir {shell_quote(files.folder)}"
               + (f" --vehicles {args.vehicles}" if args.vehicles is not None else ""))
     return 0
 
@@ -698,7 +706,7 @@ def cmd_view(args) -> int:
         return 0
     if not _has_display():
         raise RecordingError(f"view: no display (DISPLAY is not set); draw the recording instead: "
-                             f"dobdrive view {args.file} --png out.png")
+                             f"dobdrive view {shell_quote(args.file)} --png out.png")
     return subprocess.call([_viewer_binary(), "--bind", "127.0.0.1", "--port", str(free_port()), str(args.file)])
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 from agent.errors import ScenarioError
 
 __all__ = ["check_writable", "check_output_folder", "write_atomically", "atomic_temporary", "publish",
-           "safe_file_names", "shell_quote", "report_study"]
+           "safe_file_names", "report_study"]
 
 
 def safe_file_names(names) -> list[str]:
@@ -29,13 +29,6 @@ def safe_file_names(names) -> list[str]:
         seen[safe] = seen.get(safe, 0) + 1
         out.append(safe if seen[safe] == 1 else f"{safe}_{seen[safe]}")
     return out
-
-
-def shell_quote(path) -> str:
-    """A path as it must be typed in a shell (quoted when it holds spaces or other special characters)."""
-    import shlex
-
-    return shlex.quote(str(path))
 
 
 def check_writable(path_text: str, field: str, suffixes: tuple[str, ...] = ()) -> Path:

@@ -50,7 +50,9 @@ def network_config(scenario: Scenario) -> NetworkConfig:
 
 def net_build_command(scenario: Scenario, out: str) -> str:
     """The ``dobdrive net build`` command that builds the network this scenario expects into ``out``."""
-    parts = ["dobdrive net build", f"--scenario {scenario.source or scenario.name}"]
+    import shlex
+
+    parts = ["dobdrive net build", f"--scenario {shlex.quote(scenario.source or scenario.name)}"]
     from scenarios.config import load_scenario
 
     try:
@@ -59,7 +61,7 @@ def net_build_command(scenario: Scenario, out: str) -> str:
         shipped = None
     if shipped is None or shipped.traffic_vehicles != scenario.traffic_vehicles:
         parts.append(f"--vehicles {int(scenario.traffic_vehicles)}")
-    parts.append(f"--out {out}")
+    parts.append(f"--out {shlex.quote(str(out))}")
     return " ".join(parts)
 
 

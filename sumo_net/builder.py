@@ -42,6 +42,7 @@ import hashlib
 import json
 import math
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -480,7 +481,8 @@ def read_network(folder: str | os.PathLike, expect: NetworkConfig | None = None,
         (a ``dobdrive net build ...`` command) is named in the message.
     """
     folder = Path(folder)
-    hint = f"; rebuild it with: {rebuild_hint}" if rebuild_hint else f" (rebuild with: dobdrive net build --out {folder})"
+    hint = (f"; rebuild it with: {rebuild_hint}" if rebuild_hint
+            else f" (rebuild with: dobdrive net build --out {shlex.quote(str(folder))})")
     build_json = folder / "build.json"
     if not build_json.is_file():
         raise NetworkError(f"network: {build_json} is missing{hint}")
@@ -544,15 +546,19 @@ def cached_network(config: NetworkConfig | None = None, progress=None, note=_std
     build; ``note`` about a damaged network being rebuilt (a one-line note).
     """
     config = config or NetworkConfig()
-    folder = _usable_cache() / f"net-{config.digest()}"
-    if not folder.exists():
+    folder = cache_dir() / f"net-{config.digest()}"
+    damaged = None
+    if folder.is_dir():  # a valid network is used where it is, also from a cache that cannot be written
+        try:
+            return read_network(folder, expect=config)
+        except NetworkError as exc:
+            damaged = exc
+    folder = _usable_cache() / folder.name  # building needs a writable cache
+    if damaged is None:
         if progress:
             progress(f"building the SUMO network ({config.road}, first use) into {folder} ...")
-        return build_network(folder, config)
-    try:
-        return read_network(folder, expect=config)
-    except NetworkError as exc:
+    else:
         if note:
-            note(f"note: the cached network was unusable ({str(exc).removeprefix('network: ')}); rebuilding it")
+            note(f"note: the cached network was unusable ({str(damaged).removeprefix('network: ')}); rebuilding it")
         shutil.rmtree(folder, ignore_errors=True)
-        return build_network(folder, config)
+    return build_network(folder, config)

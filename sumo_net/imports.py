@@ -36,6 +36,7 @@ from sumo_net.builder import (
     _file_digest,
     _fmt_shape,
     _usable_cache,
+    cache_dir,
     find_netconvert,
     xml_header,
     zone_polygon,
@@ -165,10 +166,10 @@ def scenario_sumocfg(scenario, route: ScenarioRoute, progress=None) -> Path:
         "random_trips": [period, int(scenario.traffic_seed), end_s] if period > 0 else None,
     }
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    folder = _usable_cache() / f"route-{digest}"
-    config = folder / "run.sumocfg"
-    if config.is_file():
+    config = cache_dir() / f"route-{digest}" / "run.sumocfg"
+    if config.is_file():  # made before: used where it is, also from a cache that cannot be written
         return config
+    folder = _usable_cache() / f"route-{digest}"
     if progress:
         progress(f"preparing SUMO files for {net_file.name} into {folder} ...")
     staging = Path(tempfile.mkdtemp(prefix=".route-", dir=folder.parent))
@@ -203,6 +204,15 @@ def _random_trips(net_file: Path, out: Path, period_s: float, seed: int, end_s: 
         raise NetworkError(f"random_trips_period_s: randomTrips.py failed on {net_file.name} ({tail[0]})")
 
 
+def _remove_empty(folders) -> None:
+    """Remove the folders an import created (innermost first), if they are still empty."""
+    for path in folders:
+        try:
+            path.rmdir()
+        except OSError:
+            pass
+
+
 def import_opendrive(xodr, out) -> dict:
     """Convert an OpenDRIVE file into a SUMO network in folder ``out`` (netconvert ``--opendrive-files``)."""
     source = Path(xodr)
@@ -215,10 +225,15 @@ def import_opendrive(xodr, out) -> dict:
     folder = Path(out)
     if folder.exists() and not folder.is_dir():
         raise NetworkError(f"out: {str(folder)!r} is a file, not a folder")
-    folder.mkdir(parents=True, exist_ok=True)
-    target = folder / (source.name.removesuffix(".xodr") + ".net.xml")
-    handle, temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".net.xml", dir=folder)
+    created = [p for p in (folder, *folder.parents) if not p.exists()]  # removed again if the import fails
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(prefix=".import.", suffix=".net.xml", dir=folder)
+    except OSError as exc:
+        _remove_empty(created)
+        raise NetworkError(f"out: cannot write in {str(folder)!r} ({exc.strerror or exc})") from None
     os.close(handle)
+    target = folder / (source.name.removesuffix(".xodr") + ".net.xml")
     try:
         done = subprocess.run([find_netconvert(), "--opendrive-files", str(source), "-o", temporary,
                                "--precision", "4", "--offset.disable-normalization", "true", "--no-warnings",
@@ -227,10 +242,15 @@ def import_opendrive(xodr, out) -> dict:
         if done.returncode != 0:
             tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
             raise NetworkError(f"file: netconvert could not convert {source.name} ({tail[0]})")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # the usual mode of a written file, not mkstemp's 0600
         os.replace(temporary, target)
-    finally:
+    except BaseException:  # a failed or interrupted import leaves no folder it made
         if os.path.exists(temporary):
             os.unlink(temporary)
+        _remove_empty(created)
+        raise
     net = read_net(target)
     edges = [e for e in net.getEdges() if e.getFunction() != "internal"]
     return {"net_file": str(target), "edges": len(edges), "lanes": sum(len(e.getLanes()) for e in edges),

@@ -3,6 +3,7 @@ and a session that leaves nothing outside its temporary folders."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
@@ -97,3 +98,66 @@ def run_dobdrive(*args, check=False, timeout=600, cwd=None, env=None):
     """Run ``dobdrive`` as a user runs it (a subprocess)."""
     return subprocess.run(dobdrive_command(*args), capture_output=True, text=True, timeout=timeout, check=check,
                           cwd=cwd, env=env)
+
+
+def _mount(*args) -> bool:
+    return subprocess.run(["mount", *args], capture_output=True).returncode == 0
+
+
+@contextlib.contextmanager
+def read_only_folder(path):
+    """``path`` read-only for this machine's processes, root included: a read-only bind mount when root can
+    mount, else the permission bits (which bind everyone but root).  Restored on exit."""
+    path = str(path)
+    if os.geteuid() == 0 and _mount("--bind", path, path):
+        try:
+            if not _mount("-o", "remount,bind,ro", path, path):
+                pytest.skip("cannot remount a bind mount read-only here")
+            yield
+        finally:
+            subprocess.run(["umount", path], capture_output=True)
+        return
+    modes = {}
+    for folder, _, files in os.walk(path):
+        for name in [folder, *(os.path.join(folder, f) for f in files)]:
+            modes[name] = os.stat(name).st_mode
+            os.chmod(name, modes[name] & ~0o222)
+    try:
+        yield
+    finally:
+        for name, mode in modes.items():
+            os.chmod(name, mode)
+
+
+def small_tmpfs_command(folder, size: str, command: list[str], files: dict | None = None) -> list[str] | None:
+    """``command`` run with a tmpfs of ``size`` mounted on ``folder`` (a real full disk: ENOSPC) that holds
+    ``files`` ({name: bytes}) when the command starts, or None where no tmpfs can be mounted.  Root mounts it
+    directly (the caller unmounts: :func:`unmount`); anyone else runs the command in a user and mount namespace
+    of its own (``unshare -rm``), where the mount dies with the command."""
+    import shlex
+    import tempfile
+
+    folder = str(folder)
+    files = files or {}
+    if os.geteuid() == 0:
+        if not _mount("-t", "tmpfs", "-o", f"size={size}", "tmpfs", folder):
+            return None
+        for name, data in files.items():
+            with open(os.path.join(folder, name), "wb") as handle:
+                handle.write(data)
+        return command
+    if subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode != 0:
+        return None
+    staging = tempfile.mkdtemp(prefix="dobdrive-tmpfs-files-")
+    for name, data in files.items():
+        with open(os.path.join(staging, name), "wb") as handle:
+            handle.write(data)
+    copy = f" && cp -p {shlex.quote(staging)}/. {shlex.quote(folder)}/ -r" if files else ""
+    return ["unshare", "-rm", "sh", "-c",
+            f"mount -t tmpfs -o size={size} tmpfs {shlex.quote(folder)}{copy} && exec {shlex.join(command)}"]
+
+
+def unmount(folder) -> None:
+    """Undo :func:`small_tmpfs_command`'s mount (root only; a namespace's mount is gone with its process)."""
+    if os.geteuid() == 0:
+        subprocess.run(["umount", str(folder)], capture_output=True)

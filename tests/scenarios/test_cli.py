@@ -280,3 +280,25 @@ def test_table2_with_a_file_controller_and_a_road_the_paper_does_not_have(tmp_pa
 
     for name in names:
         check_recording(folder / name)
+
+
+def test_printed_hints_quote_paths_and_a_run_names_its_own_car(tmp_path):
+    """Issue 23: ``dobdrive view my runs/x.rrd`` could not be pasted; ``--params my-car.toml`` printed
+    "m=2000 kg" without saying whose car it was."""
+    import shlex
+
+    folder = tmp_path / "my runs"
+    folder.mkdir()
+    record = folder / "x.rrd"
+    out = dobdrive("run", "--host", "none", "--duration-s", "1", "--rerun", str(record), "--no-progress", check=True)
+    hint = next(line for line in out.stdout.splitlines() if line.startswith("recording:"))
+    assert f"dobdrive view {shlex.quote(str(record))})" in hint and "'" in hint
+    from agent.params import EQ21
+
+    car = tmp_path / "my-car.toml"
+    fields = {**EQ21.as_dict(), "name": "my-car", "nominal_mass_kg": 1500.0}
+    car.write_text("\n".join(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v}" for k, v in fields.items()))
+    line = dobdrive("run", "--host", "none", "--duration-s", "1", "--params", str(car), check=True).stdout.splitlines()[0]
+    assert "m=2000 kg (params my-car):" in line, line
+    plain = dobdrive("run", "--host", "none", "--duration-s", "1", check=True).stdout.splitlines()[0]
+    assert "params" not in plain  # the default set is not named

@@ -223,3 +223,21 @@ def test_every_builtin_controller_runs_from_every_start_on_every_host(host, star
         assert summary["error"] is None and "error_traceback" not in summary, name
         if summary["status"] == "ok":
             assert summary["steps"] == 100 and summary["rms_lateral_m"] is not None, name
+
+
+def test_a_read_only_cache_with_a_valid_network_is_used(tmp_path):
+    """Issue 23: a cache that holds a valid network was refused because it could not be written."""
+    from conftest import read_only_folder
+
+    cache = tmp_path / "cache"
+    env = {**os.environ, "DOBDRIVE_CACHE": str(cache)}
+    args = ("run", "--host", "sumo", "--duration-s", "1", "--json", "--no-progress")
+    first = json.loads(run_dobdrive(*args, env=env, check=True).stdout)
+    with read_only_folder(cache):
+        with pytest.raises(OSError):
+            (cache / "probe").write_text("x")  # it really is read-only
+        again = run_dobdrive(*args, env=env)
+        assert again.returncode == 0, again.stderr
+        assert json.loads(again.stdout)["rms_lateral_m"] == first["rms_lateral_m"]
+        other = run_dobdrive("run", "--host", "sumo", "--duration-s", "1", "--vehicles", "3", env=env)
+        assert other.returncode == 2 and "DOBDRIVE_CACHE: cannot write" in other.stderr  # a build still needs it

@@ -199,3 +199,42 @@ def test_traffic_on_any_network_own_routes_and_random_trips(circle, tmp_path):
     a, b = run_case(trips, "pd+dob"), run_case(trips, "pd+dob")
     assert a.summary["vehicles_seen"] >= 2
     assert a.rms_lateral_m == b.rms_lateral_m  # seeded: the same traffic every time
+
+
+@pytest.mark.sumo
+def test_net_import_writes_a_readable_file_and_an_interrupt_or_a_bad_out_leaves_nothing(tmp_path):
+    """Issue 23: the .net.xml was written with mode 0600; an interrupted import left an empty folder behind;
+    ``--out /proc/x`` named no field."""
+    import os
+    import signal
+    import stat
+    import subprocess
+    import time
+
+    from conftest import dobdrive_command
+
+    x2, y2, h2 = _spiral_end()
+    small = tmp_path / "three.xodr"
+    small.write_text(ODR.format(length=310.0, x2=x2, y2=y2, h2=h2))
+    done = dobdrive("net", "import", str(small), "--out", str(tmp_path / "a" / "net"), "--json", check=True)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(os.stat(json.loads(done.stdout)["net_file"]).st_mode) == 0o666 & ~umask
+    bad = dobdrive("net", "import", str(small), "--out", "/proc/dobdrive-net-import")
+    assert bad.returncode == 2 and bad.stderr.startswith("dobdrive: error: out: cannot write in '/proc/dobdrive-net-import'")
+    assert len(bad.stderr.strip().splitlines()) == 1
+    # 400 roads: netconvert takes long enough for the interrupt to land while it runs
+    road = ODR[ODR.index("  <road"):ODR.index("</OpenDRIVE>")]
+    roads = "".join(road.replace('id="1"', f'id="{i}"').replace('y="0"', f'y="{50 * i}"', 1) for i in range(1, 400))
+    big = tmp_path / "big.xodr"
+    big.write_text((ODR[:ODR.index("  <road")] + roads + "</OpenDRIVE>\n").format(length=310.0, x2=x2, y2=y2, h2=h2))
+    out = tmp_path / "b" / "net"
+    proc = subprocess.Popen(dobdrive_command("net", "import", str(big), "--out", str(out)), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (out.is_dir() and any(out.glob(".import.*"))) and time.monotonic() < deadline:
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
+    assert not (tmp_path / "b").exists()  # the folders it made are gone
