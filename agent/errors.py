@@ -81,9 +81,10 @@ class RunInterrupted(KeyboardInterrupt):
     A ``KeyboardInterrupt``, so that whatever does not catch it still stops as Ctrl-C stops it.
     """
 
-    def __init__(self, partial=None) -> None:
+    def __init__(self, partial=None, note: str = "") -> None:
         super().__init__()
         self.partial = partial
+        self.note = note  # what the command line adds to its "interrupted" line ("3 of 8 runs finished ...")
 
 
 def given(value) -> str:

@@ -111,6 +111,7 @@ class SumoAdapter:
         self.gui = bool(gui)
         self._sumo = None
         self.departed = 0
+        self._moved = False  # a moveToXY waits for the next step
         self._k = None  # the module with the TraCI constants
         self._ego_vars = ()
         self._decel: dict[str, float] = {}
@@ -146,13 +147,24 @@ class SumoAdapter:
             except Exception as exc:  # noqa: BLE001 - libsumo raises its own TraCIException / FatalError
                 raise SumoError(f"sumo: cannot start with {self.config_file}: {_last_line(exc)}") from None
         self._sumo = sumo
+        self._moved = False
         self.departed = 0  # vehicles inserted so far (the ego included)
         _ACTIVE["adapter"] = self
         return self
 
     def close(self) -> None:
-        """Close the simulation (safe to call twice)."""
+        """Close the simulation (safe to call twice).
+
+        libsumo keeps a vehicle's pending ``moveToXY`` in a table that outlives the simulation: closed with one
+        pending (a run stopped between the move and the step, by Ctrl-C), the next simulation in this process
+        cannot insert its ego.  So a pending move is stepped through first.
+        """
         if self._sumo is not None:
+            try:
+                if self._moved and not self.gui:
+                    self._sumo.simulation.step()
+            except Exception:  # noqa: BLE001 - closing anyway
+                pass
             try:
                 self._sumo.close() if self.gui else self._sumo.simulation.close()
             except Exception:  # noqa: BLE001 - closing a dead connection
@@ -267,6 +279,7 @@ class SumoAdapter:
         """Place the ego exactly (front bumper, SUMO angle); takes effect at the next step."""
         self._sumo.vehicle.moveToXY(vehID=self.EGO, edgeID="", laneIndex=-1, x=front_x_m, y=front_y_m,
                                     angle=sumo_angle_deg, keepRoute=2)
+        self._moved = True
 
     def set_ego_speed(self, speed_mps: float) -> None:
         """Tell SUMO the ego's true speed (others' car-following reads it)."""
@@ -276,6 +289,7 @@ class SumoAdapter:
         """One simulation step (and the count of vehicles inserted in it)."""
         simulation = self._sumo.simulation
         simulation.step()
+        self._moved = False
         self.departed += simulation.getDepartedNumber()
 
     def time_stepping(self, front_poses, speeds=None, full: bool = False) -> float:

@@ -53,6 +53,7 @@ __all__ = [
     "PAPER_CLAIM_RATIO",
     "format_table2",
     "record_files",
+    "finished",
 ]
 
 DEFAULT_PARAMS = "eq21"  # the parameter set a run line does not name
@@ -381,9 +382,18 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
     return result
 
 
+def finished(result: CaseResult) -> CaseResult:
+    """``result``, unless Ctrl-C or SIGTERM interrupted it: then :class:`agent.errors.RunInterrupted` (a loop
+    of runs stops where the interrupt came, as a single run does)."""
+    if result.summary["status"] == "interrupted":
+        raise RunInterrupted()
+    return result
+
+
 def run_cases(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None) -> list[CaseResult]:
-    """Run every operating point of ``scenario.cases`` with each controller."""
-    return [run_case(case, name, net_dir=net_dir) for case in scenario.case_scenarios() for name in controllers]
+    """Run every operating point of ``scenario.cases`` with each controller (an interrupt stops them all)."""
+    return [finished(run_case(case, name, net_dir=net_dir)) for case in scenario.case_scenarios()
+            for name in controllers]
 
 
 def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, record_dir=None, progress=None,
@@ -410,10 +420,8 @@ def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, r
             results = []
             try:
                 for controller in controllers:
-                    result = run_case(case, controller, net_dir=net_dir, traffic_every=5 if record_dir else 0,
-                                      progress=progress)
-                    if result.summary["status"] == "interrupted":
-                        raise KeyboardInterrupt
+                    result = finished(run_case(case, controller, net_dir=net_dir,
+                                               traffic_every=5 if record_dir else 0, progress=progress))
                     results.append(result)
                     if on_result:
                         on_result(name, result)

@@ -591,9 +591,7 @@ def cmd_table2(args) -> int:
         print(f"({sum(len(r['controllers']) for r in rows)} runs in {wall:.3g} s)")
     if interrupted is not None:
         done = sum(len(r["controllers"]) for r in rows)
-        print(f"dobdrive: interrupted: {done} of {total} runs finished" + (" (printed above)" if done else ""),
-              file=sys.stderr)
-        return _interrupted_status()
+        raise RunInterrupted(note=f"{done} of {total} runs finished" + (" (printed above)" if done else ""))
     return 0
 
 
@@ -740,6 +738,8 @@ def main(argv=None) -> int:
         os.environ.setdefault(key, "1")
     if threading_is_main():
         signal.signal(signal.SIGTERM, _on_sigterm)
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # a shell's background job: an interrupt is still one
+            signal.signal(signal.SIGINT, signal.default_int_handler)
     parser = _build_parser()
     try:
         args = parser.parse_args(argv)
@@ -755,8 +755,9 @@ def main(argv=None) -> int:
         if isinstance(exc, ControllerBuildError) and exc.details:
             print(exc.details.rstrip(), file=sys.stderr)  # the user's own code: its traceback helps
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("dobdrive: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM (Terminated) or a command's RunInterrupted with its note
+        note = getattr(exc, "note", "")
+        print(f"dobdrive: interrupted{': ' + note if note else ''}", file=sys.stderr)
         return _interrupted_status()
     except BrokenPipeError:  # the reader went away (| head): not an error
         try:

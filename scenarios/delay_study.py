@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import time
 
+from agent.errors import RunInterrupted
 from agent.params import NOMINAL_POINT, PAPER_BOX
-from scenarios.api import fmt_m, run_case
+from scenarios.api import finished, fmt_m, run_case
 from scenarios.config import Scenario, load_scenario
 
 __all__ = ["DEFAULT_DELAYS_S", "STUDY_CONTROLLERS", "study_points", "blind_bound_m", "delay_study", "findings",
@@ -52,12 +53,23 @@ def blind_bound_m(speed_mps: float, curvature_1pm: float, delay_s: float, previe
 def delay_study(delays_s=DEFAULT_DELAYS_S, scenario: Scenario | None = None, points=None,
                 controllers=STUDY_CONTROLLERS, on_result=None) -> list[dict]:
     """Rows with delay_s, controller, corner, speed_kmh, mass_kg, status, stable, rms/max, reference_rms_m
-    (and, from a rest start, blind_bound_m and max_over_bound)."""
-    base = scenario or load_scenario("paper-delay")
+    (and, from a rest start, blind_bound_m and max_over_bound).
+
+    Ctrl-C or SIGTERM raises :class:`agent.errors.RunInterrupted` with the rows that finished.
+    """
     rows = []
-    for name, speed, mass in points or study_points():
+    try:
+        _study(rows, delays_s, scenario or load_scenario("paper-delay"), points or study_points(), controllers,
+               on_result)
+    except KeyboardInterrupt as stop:
+        raise RunInterrupted(rows) from stop
+    return rows
+
+
+def _study(rows, delays_s, base, points, controllers, on_result) -> None:
+    for name, speed, mass in points:
         corner = base.with_overrides(speed_kmh=speed, mass_kg=mass, cases=())
-        reference = run_case(corner.with_overrides(actuator_delay_s=0.0), "pd")
+        reference = finished(run_case(corner.with_overrides(actuator_delay_s=0.0), "pd"))
         for delay in delays_s:
             case = corner.with_overrides(actuator_delay_s=float(delay))
             bound = None
@@ -68,7 +80,7 @@ def delay_study(delays_s=DEFAULT_DELAYS_S, scenario: Scenario | None = None, poi
                                       + case.sensor_delay_s, case.params.preview_distance_m)
                 bound = abs(case.start_offset_m) + (drift if case.start == "rest" else 0.0)
             for controller in controllers:
-                result = run_case(case, controller)
+                result = finished(run_case(case, controller))
                 s = result.summary
                 rows.append({
                     "delay_s": float(delay),
@@ -93,7 +105,6 @@ def delay_study(delays_s=DEFAULT_DELAYS_S, scenario: Scenario | None = None, poi
                 })
                 if on_result:
                     on_result(rows[-1])
-    return rows
 
 
 def findings(rows: list[dict]) -> list[str]:
@@ -240,8 +251,19 @@ def run_delay_study_command(args, progress) -> int:
     t0 = time.perf_counter()
     from scenarios.progress import stdout_to_stderr
 
-    with progress.bar(len(points) * len(delays) * len(controllers), "delay-study") as bar, stdout_to_stderr(args.json):
-        rows = delay_study(delays, scenario, points, controllers, on_result=lambda row: bar.update(1))
+    total = len(points) * len(delays) * len(controllers)
+    interrupted = False
+    with progress.bar(total, "delay-study") as bar, stdout_to_stderr(args.json):
+        try:
+            rows = delay_study(delays, scenario, points, controllers, on_result=lambda row: bar.update(1))
+        except RunInterrupted as stop:
+            rows, interrupted = stop.partial or [], True
+    if interrupted:  # what finished is printed, then the command line says "interrupted"
+        if rows:
+            import json
+
+            print(json.dumps(rows) if args.json else format_table(rows))
+        raise RunInterrupted(note=f"{len(rows)} of {total} runs finished" + (" (printed above)" if rows else ""))
     wall = time.perf_counter() - t0
     text, lines = ("", []) if args.json else (format_table(rows), findings(rows))
     return report_study(rows, text, lines, f"{len(rows)} runs in {wall:.3g} s", plot_path, plot, args.json)

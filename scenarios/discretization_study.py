@@ -121,7 +121,7 @@ def _build(scenario, controller: str):
 
 def _sweep_point(corners, method: str, sample_time_s: float, simulate: bool) -> dict:
     """One (method, Ts): filters, the loops' radii at every corner, and (``simulate``) the runs' RMS."""
-    from scenarios.api import run_case
+    from scenarios.api import finished, run_case
 
     row = {"method": method, "sample_time_s": sample_time_s, "radius": {}, "cdob_radius": {}, "pd_radius": {},
            "dob_rms_m": {}, "dob_status": {}, "dob_unstable_at_s": {}, "error": None}
@@ -136,7 +136,7 @@ def _sweep_point(corners, method: str, sample_time_s: float, simulate: bool) -> 
             row["cdob_radius"][name] = loop_radius(_build(scenario, "pd+cdob"), speed)
             row["pd_radius"][name] = loop_radius(_build(scenario, "pd"), speed)
             if simulate:
-                result = run_case(scenario, "pd+dob")
+                result = finished(run_case(scenario, "pd+dob"))
                 row["dob_rms_m"][name] = result.rms_lateral_m if result.stable else None
                 row["dob_status"][name] = result.summary["status"]
                 row["dob_unstable_at_s"][name] = result.summary["unstable_at_s"]
@@ -245,7 +245,7 @@ def run_study(scenario, crosswind_scenario, methods=DISCRETIZATIONS, sample_time
     on_step : callable, optional
         Called once per finished unit of work (progress).
     """
-    from scenarios.api import run_case, table_rows
+    from scenarios.api import finished, run_case, table_rows
 
     tick = on_step or (lambda: None)
     corners = list(zip(scenario.case_names(), scenario.case_scenarios()))
@@ -259,7 +259,7 @@ def run_study(scenario, crosswind_scenario, methods=DISCRETIZATIONS, sample_time
                           "ratio": row.get("ratio")})
         if crosswind_scenario is not None:
             wind = crosswind_scenario.with_overrides(discretization=method)
-            pd, dob = run_case(wind, "pd"), run_case(wind, "pd+dob")
+            pd, dob = finished(run_case(wind, "pd")), finished(run_case(wind, "pd+dob"))
             table.append({"method": method, "corner": "crosswind", "speed_kmh": wind.speed_kmh, "mass_kg": wind.mass_kg,
                           "pd_rms_m": pd.summary["zone_rms_lateral_m"], "dob_rms_m": dob.summary["zone_rms_lateral_m"],
                           "dob_status": dob.summary["status"],

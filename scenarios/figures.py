@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.params import PAPER_BOX, PAPER_TABLE2_RMS_M
-from scenarios.api import make_road, run_case, table_rows
+from scenarios.api import finished, make_road, run_case, table_rows
 from scenarios.config import load_scenario
 from scenarios.files import write_atomically
 
@@ -86,7 +86,7 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     _tick(bar)
 
     # Figure 12: crosswind profile along the route
-    result_wind_pd = run_case(wind, "pd")
+    result_wind_pd = finished(run_case(wind, "pd"))
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 4.4))
     a1.plot(result_wind_pd.arc_length_m, result_wind_pd.trace.wind_force_n, color="tab:blue")
     a1.set_xlabel("arc length s [m]")
@@ -105,14 +105,14 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     # Figures 13-16: the four corners
     for corner, name in zip(PAPER_BOX.corners(), FIGURE_NAMES[2:6]):
         case = ellipse.with_overrides(speed_kmh=corner.speed_kmh, mass_kg=corner.mass_kg)
-        results = [("PD", run_case(case, "pd")), ("PD+DOB", run_case(case, "pd+dob"))]
+        results = [("PD", finished(run_case(case, "pd"))), ("PD+DOB", finished(run_case(case, "pd+dob")))]
         _deviation_plot(results, f"Fig. {13 + 'abcd'.index(corner.name)} equivalent: corner {corner.name} "
                         f"({corner.speed_kmh:g} km/h, {corner.mass_kg:g} kg)", out / name)
         written.append(out / name)
         _tick(bar)
 
     # Figure 17: crosswind
-    _deviation_plot([("PD", result_wind_pd), ("PD+DOB", run_case(wind, "pd+dob"))],
+    _deviation_plot([("PD", result_wind_pd), ("PD+DOB", finished(run_case(wind, "pd+dob")))],
                     "Fig. 17 equivalent: 500 N crosswind on s in [400, 700) m, 60 km/h, 2000 kg", out / FIGURE_NAMES[6])
     written.append(out / FIGURE_NAMES[6])
     _tick(bar)
@@ -120,10 +120,10 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     # Figure 18: 1 s delay
     delay = load_scenario("paper-delay").with_overrides(host=host)
     results = [
-        ("PD, no delay (reference)", run_case(delay.with_overrides(actuator_delay_s=0.0), "pd")),
-        ("PD, 1 s delay", run_case(delay, "pd")),
-        ("PD+CDOB as published, 1 s delay", run_case(delay, "pd+cdob")),
-        ("pd+pdob (dobdrive), 1 s delay", run_case(delay, "pd+pdob")),
+        ("PD, no delay (reference)", finished(run_case(delay.with_overrides(actuator_delay_s=0.0), "pd"))),
+        ("PD, 1 s delay", finished(run_case(delay, "pd"))),
+        ("PD+CDOB as published, 1 s delay", finished(run_case(delay, "pd+cdob"))),
+        ("pd+pdob (dobdrive), 1 s delay", finished(run_case(delay, "pd+pdob"))),
     ]
     _deviation_plot(results, "Fig. 18 equivalent: 1 s CAN delay, steady-state start (y clipped to +-0.5 m)",
                     out / FIGURE_NAMES[7], ylim=(-0.5, 0.5))
@@ -131,7 +131,7 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     _tick(bar)
 
     # Figure 19: several delays, dobdrive's design
-    results = [(f"pd+pdob, {d:g} s", run_case(delay.with_overrides(actuator_delay_s=d), "pd+pdob"))
+    results = [(f"pd+pdob, {d:g} s", finished(run_case(delay.with_overrides(actuator_delay_s=d), "pd+pdob")))
                for d in (0.1, 0.3, 0.5, 0.7, 1.0)]
     _deviation_plot(results, "Fig. 19 equivalent: pd+pdob for several delays (the published CDOB drifts off: see Fig. 18)",
                     out / FIGURE_NAMES[8])

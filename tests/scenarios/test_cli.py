@@ -302,3 +302,24 @@ def test_printed_hints_quote_paths_and_a_run_names_its_own_car(tmp_path):
     assert "m=2000 kg (params my-car):" in line, line
     plain = dobdrive("run", "--host", "none", "--duration-s", "1", check=True).stdout.splitlines()[0]
     assert "params" not in plain  # the default set is not named
+
+
+def test_ctrl_c_reaches_dobdrive_started_as_a_background_job():
+    """Issue 23: a shell starts a background job with SIGINT ignored, and `kill -INT` was then ignored entirely
+    (the run went to its end, exit 0). An interrupt is an interrupt."""
+    import signal
+    import time
+
+    from conftest import dobdrive_command
+
+    proc = subprocess.Popen(dobdrive_command("run", "--host", "none", "--duration-s", "30", "--realtime", "1", "--json",
+                                             "--no-progress"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    summary = json.loads(out)
+    assert summary["status"] == "interrupted" and summary["steps"] < 3000
+    assert err.strip().splitlines() == ["dobdrive: interrupted"]

@@ -241,3 +241,68 @@ def test_a_read_only_cache_with_a_valid_network_is_used(tmp_path):
         assert json.loads(again.stdout)["rms_lateral_m"] == first["rms_lateral_m"]
         other = run_dobdrive("run", "--host", "sumo", "--duration-s", "1", "--vehicles", "3", env=env)
         assert other.returncode == 2 and "DOBDRIVE_CACHE: cannot write" in other.stderr  # a build still needs it
+
+
+def test_a_run_closed_between_its_move_and_its_step_leaves_libsumo_usable():
+    """Found with issue 23: Ctrl-C between ``moveToXY`` and the step left libsumo's table of pending moves
+    holding the old ego, and the next simulation in the process could not insert its own ("the ego could
+    not be inserted ... within 500 steps"), so table2 reported an interrupt as a route error."""
+    from scenarios.api import build_case
+
+    scenario = load_scenario("paper-ellipse").with_overrides(cases=(), host="sumo", duration_s=1.0)
+    case = build_case(scenario, "pd").case
+    track, origin = case.host.placement()
+    case.plant.start_at((0.0, 0.0, 0.0, 0.0), 0.0, track, origin)
+    case.host.open(case.plant)
+    for k in range(10):
+        case.host.measure(case.plant, k * 0.01)
+        case.host.move(case.plant)
+        case.host.step()
+    case.host.move(case.plant)  # the move of a step that never came
+    case.host.close()
+    result = run_case(scenario, "pd")
+    assert result.summary["status"] == "ok" and result.summary["steps"] == 100
+
+
+def _signal_after_progress(command, marker: str, sig, timeout_s: float = 120.0):
+    """Start ``command``, send ``sig`` once its progress bar on stderr shows ``marker``; (status, stdout, stderr)."""
+    import threading
+
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    seen, err = threading.Event(), bytearray()
+
+    def read():
+        while chunk := proc.stderr.read1(4096):
+            err.extend(chunk)
+            if marker.encode() in err:
+                seen.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    assert seen.wait(timeout_s), err.decode(errors="replace")
+    proc.send_signal(sig)
+    out = proc.stdout.read()
+    proc.wait(timeout=60)
+    reader.join(timeout=10)
+    return proc.returncode, out.decode(), err.decode(errors="replace")
+
+
+@pytest.mark.parametrize("command, marker, sig, status", [
+    (("table2", "--host", "sumo"), "| 3/8", signal.SIGINT, 130),
+    (("delay-study", "--host", "sumo", "--corners", "nominal", "--delays", "0", "0.1", "0.2"), "| 4/15",
+     signal.SIGTERM, 143),
+])
+def test_an_interrupted_study_in_sumo_stops_and_prints_what_finished(command, marker, sig, status):
+    """Issue 23: Ctrl-C or SIGTERM during table2 or delay-study with SUMO was reported as a route error (libsumo
+    kept the interrupted run's pending move), or ignored (the interrupted run became a cell, exit 0)."""
+    code, out, err = _signal_after_progress(dobdrive_command(*command), marker, sig)
+    assert code == status, err
+    lines = [line for line in err.replace("\r", "\n").splitlines() if line.startswith("dobdrive:")]
+    assert len(lines) == 1 and lines[0].startswith("dobdrive: interrupted: ") and "runs finished" in lines[0], err
+    assert "Traceback" not in err and "route" not in err
+    finished = int(lines[0].split("interrupted: ")[1].split(" of ")[0])
+    assert finished >= int(marker.split()[-1].split("/")[0])  # at least what the bar had shown
+    if command[0] == "table2":
+        assert out.startswith("RMS lateral deviation [m] on paper-ellipse, host sumo") and "\na " in out
+    else:
+        assert out.startswith("nominal: 60 km/h") and "pd+pdob" in out
