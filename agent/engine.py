@@ -12,7 +12,9 @@ Every sample k:
 3. integrate -- the plant advances one sample at the host's speed (constant, or
    the ACC's in traffic).
 4. move, 5. step -- the host places the ego where the plant is and advances its world.
-6. record    -- plain preallocated lists; a live sink sees them in blocks.
+6. record    -- plain lists of a block of samples, then numpy blocks: a run's summary is accumulated
+   online (exact RMS and maximum), live sinks (a recording, a trace file) see every sample in blocks, and
+   memory holds only the last ``trace_tail`` samples (:class:`Trace`), so a run of a day fits.
 
 A host is any object with this protocol (both shipped hosts are)::
 
@@ -44,12 +46,17 @@ from agent.controllers.contract import ControllerContext, Measurement
 from agent.model import steady_cornering
 from agent.plants import PathFramePlant
 from agent.road import LeadInRoad, ZonesAlongRoad, zones_along
+from agent.stats import RunStatistics
 
-__all__ = ["Case", "Trace", "Outcome", "NoHost", "Sinks", "run", "WARMUP_S", "STATUSES"]
+__all__ = ["Case", "Trace", "Outcome", "NoHost", "Sinks", "run", "pose_on_road", "WARMUP_S", "STATUSES",
+           "TRACE_TAIL_SAMPLES", "TRACE_BLOCK_SAMPLES"]
 
 WARMUP_S = 60.0  # constant-curvature warm-up of a steady-state start [s]
 WARMUP_SETTLED_M = 1e-5  # change of the 1 s mean of y between the last two seconds that counts as settled [m]
 STATUSES = ("ok", "unstable", "left the road", "interrupted", "controller error")
+TRACE_TAIL_SAMPLES = 60_000  # samples a run keeps in memory by default: 10 min at 10 ms (every sample streams on)
+TRACE_BLOCK_SAMPLES = 8192  # samples the loop writes into plain lists before they become arrays (a run of up to
+#                             82 s at 10 ms is one block: converted once, after the loop, as it always was)
 _FINITE = 1e300
 
 
@@ -92,6 +99,11 @@ class Case:
     start_offset_m : float
         A lateral step at t = 0: the car starts this far to the left of where
         ``start`` puts it [m] (the controller is not told).
+    trace_tail : int or None
+        Samples the trace keeps in memory (the last ones; None: all).  The
+        summary is computed over every sample either way.
+    slow_speed_mps : float
+        Samples below this speed count as slowed by traffic [m/s].
     """
 
     controller: object
@@ -112,6 +124,8 @@ class Case:
     realtime_factor: float | None = None
     traffic_every: int = 0
     start_offset_m: float = 0.0
+    trace_tail: int | None = TRACE_TAIL_SAMPLES
+    slow_speed_mps: float = 0.0
 
     @property
     def dt(self) -> float:
@@ -144,22 +158,43 @@ class Outcome:
 
 
 class Trace:
-    """The recorded samples of one run (preallocated lists while running, numpy arrays after)."""
+    """The recorded samples of one run: every sample passes through, the last ``tail`` stay in memory.
+
+    While the run goes, the loop writes each channel into a Python list of
+    ``block_len`` samples; a full block becomes numpy arrays (:meth:`seal`),
+    joins the run's online statistics (:attr:`stats`: RMS and maximum, exact)
+    and is kept while it is within the last ``tail`` samples, or while a live
+    sink still needs it (``keep_from``).  Sinks read any retained span with
+    :meth:`window` (absolute sample numbers).  :meth:`finish` leaves numpy
+    arrays of the retained tail on the channel attributes: samples
+    ``first .. steps - 1`` (everything, ``first == 0``, when the run had at
+    most ``tail`` samples or ``tail`` is None).
+    """
 
     CHANNELS = ("lateral_deviation_m", "lateral_offset_m", "heading_error_rad", "arc_length_m", "steering_rad",
                 "command_rad", "observer_estimate", "delay_estimate_s", "speed_mps", "wind_force_n",
                 "yaw_rate_rps")
+    POSE = ("pose_x", "pose_y", "pose_heading")
 
-    def __init__(self, steps: int, dt: float, world_pose: bool) -> None:
+    def __init__(self, steps: int, dt: float, world_pose: bool, tail: int | None = None,
+                 slow_speed_mps: float = 0.0) -> None:
         self.dt = dt
         self.planned = steps
         self.n = 0
-        for name in self.CHANNELS:
-            setattr(self, name, [0.0] * steps)
-        self.pose_x = [0.0] * steps if world_pose else None
-        self.pose_y = [0.0] * steps if world_pose else None
-        self.pose_heading = [0.0] * steps if world_pose else None
-        self.traffic: list = []
+        self.tail = None if tail is None else max(1, int(tail))
+        self.block_len = max(1, min(int(steps), TRACE_BLOCK_SAMPLES))
+        self.names = self.CHANNELS + (self.POSE if world_pose else ())
+        for name in self.names:
+            setattr(self, name, [0.0] * self.block_len)
+        if not world_pose:
+            self.pose_x = self.pose_y = self.pose_heading = None
+        self.base = 0  # the sample at position 0 of the lists
+        self.first = 0  # the first sample kept
+        self._blocks: list[tuple[int, dict]] = []  # sealed blocks still kept: (first sample, {channel: array})
+        self.traffic: list = []  # (sample, other vehicles) snapshots, kept like the samples
+        self.stats = RunStatistics(slow_speed_mps)
+        self.keep_from = None  # callable: the first sample a sink has not taken yet (kept until it has)
+        self.finished = False
         self.curvature_1pm = None
         self.extra: dict = {}
 
@@ -169,29 +204,91 @@ class Trace:
         return self.n
 
     @property
-    def time_s(self) -> np.ndarray:
-        return np.arange(self.n) * self.dt
+    def kept(self) -> int:
+        """Samples held in memory after :meth:`finish` (``steps - first``)."""
+        return self.n - self.first
 
-    def finish(self, road) -> None:
-        """Trim to the simulated samples and turn the lists into arrays."""
-        n = self.n
-        for name in self.CHANNELS:
-            setattr(self, name, np.asarray(getattr(self, name)[:n], dtype=float))
-        if self.pose_x is not None:
-            self.pose_x = np.asarray(self.pose_x[:n])
-            self.pose_y = np.asarray(self.pose_y[:n])
-            self.pose_heading = np.asarray(self.pose_heading[:n])
-        self.curvature_1pm = np.asarray(road.curvature_at(self.arc_length_m), dtype=float) if n else np.zeros(0)
+    @property
+    def time_s(self) -> np.ndarray:
+        return (self.first + np.arange(self.kept)) * self.dt
+
+    def seal(self) -> None:
+        """Samples ``base .. n - 1`` (in the lists) become a block: arrays, statistics; old blocks are dropped."""
+        count = self.n - self.base
+        if count <= 0:
+            return
+        arrays = {name: np.fromiter(getattr(self, name), float, count) for name in self.names}
+        self.stats.add(arrays["lateral_deviation_m"], arrays["wind_force_n"], arrays["speed_mps"])
+        self._blocks.append((self.base, arrays))
+        self.base = self.n
+        self._drop()
+
+    def _drop(self) -> None:
+        if self.tail is None:
+            return
+        keep = self.n - self.tail
+        if self.keep_from is not None:
+            keep = min(keep, self.keep_from())
+        while self._blocks and self._blocks[0][0] + len(self._blocks[0][1]["lateral_deviation_m"]) <= keep:
+            self._blocks.pop(0)
+        if self.traffic and self.traffic[0][0] < keep:
+            self.traffic = [entry for entry in self.traffic if entry[0] >= keep]
+        self.first = max(self.first, self._blocks[0][0] if self._blocks else self.base)
+
+    def window(self, name: str, start: int, stop: int) -> np.ndarray:
+        """Samples ``start .. stop - 1`` of a channel (absolute numbers; they must still be kept)."""
+        if start < self.first or stop > self.n:
+            raise IndexError(f"trace: samples {start}..{stop - 1} of {name} are not kept "
+                             f"(kept: {self.first}..{self.n - 1})")
+        if self.finished:
+            return getattr(self, name)[start - self.first:stop - self.first]
+        parts = []
+        for begin, arrays in self._blocks:
+            values = arrays[name]
+            if begin < stop and begin + len(values) > start:
+                parts.append(values[max(start, begin) - begin:min(stop, begin + len(values)) - begin])
+        if stop > self.base:
+            parts.append(np.array(getattr(self, name)[max(start, self.base) - self.base:stop - self.base], dtype=float))
+        if not parts:
+            return np.zeros(0)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def finish(self, road=None) -> None:
+        """Seal what is left; the channels become arrays of the kept tail (``road``: its curvature beside them)."""
+        if self.finished:
+            return
+        self.n = max(self.n, self.base)  # an interrupt between a block's seal and the loop's count
+        self.seal()
+        first = self.n - self.tail if self.tail is not None and self.n > self.tail else 0
+        for name in self.names:
+            parts = [arrays[name] for _, arrays in self._blocks]
+            values = np.concatenate(parts) if parts else np.zeros(0)
+            begin = self._blocks[0][0] if self._blocks else self.n
+            setattr(self, name, values[first - begin:] if first > begin else values)
+        self.first = first
+        self._blocks = []
+        self.keep_from = None
+        self.traffic = [entry for entry in self.traffic if entry[0] >= first]
+        self.finished = True
+        if road is not None:
+            arc = self.arc_length_m
+            self.curvature_1pm = np.asarray(road.curvature_at(arc), dtype=float) if arc.size else np.zeros(0)
 
     def world_pose(self, road) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """CG position and heading per sample: logged when the host has a world, else from (s, e, dpsi) on the road."""
+        """CG position and heading per kept sample: logged when the host has a world, else from (s, e, dpsi)
+        on the road."""
         if self.pose_x is not None:
             return self.pose_x, self.pose_y, self.pose_heading
-        s = self.arc_length_m
-        e = self.lateral_offset_m
-        px, py = road.point_at(s)
-        tangent = road.heading_at(s)
-        return px - np.sin(tangent) * e, py + np.cos(tangent) * e, tangent + self.heading_error_rad
+        return pose_on_road(road, self.arc_length_m, self.lateral_offset_m, self.heading_error_rad)
+
+
+def pose_on_road(road, arc_length_m, lateral_offset_m, heading_error_rad):
+    """CG position [m] and heading [rad] of path-frame samples (s, e, dpsi) on ``road``."""
+    s = np.asarray(arc_length_m, dtype=float)
+    px, py = road.point_at(s)
+    tangent = road.heading_at(s)
+    e = np.asarray(lateral_offset_m, dtype=float)
+    return px - np.sin(tangent) * e, py + np.cos(tangent) * e, tangent + np.asarray(heading_error_rad, dtype=float)
 
 
 class NoHost:
@@ -299,6 +396,7 @@ def _warm_start(case: Case, s_start: float) -> tuple[tuple, str]:
                 steps, actuator, sensor, case.divergence_limit_m)
     warm.host.open(plant)
     trace, outcome = _loop(warm, steps, 0, time_offset_s=-WARMUP_S - case.lead_in_steps * dt)
+    trace.finish()
     if outcome.status == "ok":
         second = int(round(1.0 / dt))
         y = trace.lateral_deviation_m
@@ -382,6 +480,11 @@ class Sinks:
             if hasattr(sink, "finish"):
                 sink.finish()
 
+    def unsent_from(self) -> int:
+        """The first sample some sink has not taken yet (the trace keeps it until then)."""
+        return min((min(sent, sink.unsent_from()) if hasattr(sink, "unsent_from") else sent
+                    for sink, sent in zip(self.sinks, self._sent)), default=2**62)
+
 
 def _controller_name(controller) -> str:
     return type(controller).__name__
@@ -403,7 +506,8 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     limit = float(case.divergence_limit_m)
     reference = case.reference_m
     world = not isinstance(host, NoHost) or not isinstance(plant, PathFramePlant)
-    trace = Trace(steps, dt, world)
+    trace = Trace(steps, dt, world, case.trace_tail, case.slow_speed_mps)
+    block_len, base = trace.block_len, 0
     y_log, e_log, dpsi_log, s_log = (trace.lateral_deviation_m, trace.lateral_offset_m, trace.heading_error_rad,
                                      trace.arc_length_m)
     u_log, cmd_log, est_log, dly_log = trace.steering_rad, trace.command_rad, trace.observer_estimate, trace.delay_estimate_s
@@ -412,6 +516,9 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     sink = case.sink
     block = int(getattr(sink, "block", 0)) if sink is not None else 0
     flushed = 0
+    if sink is not None:  # what a sink has not taken yet stays in memory until it has
+        sink_unsent = getattr(sink, "unsent_from", None)
+        trace.keep_from = ((lambda: min(flushed, sink_unsent())) if sink_unsent is not None else (lambda: flushed))
     traffic_every = case.traffic_every
     pace = case.realtime_factor
     outcome = Outcome()
@@ -461,27 +568,32 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
             host_move(plant)
             host_step()
             if k >= 0:
-                y_log[k] = y
-                e_log[k] = e
-                dpsi_log[k] = dpsi
-                s_log[k] = s
-                u_log[k] = steering
-                cmd_log[k] = command
-                v_log[k] = speed
-                w_log[k] = wind
-                r_log[k] = plant.yaw_rate_rps
+                j = k - base
+                y_log[j] = y
+                e_log[j] = e
+                dpsi_log[j] = dpsi
+                s_log[j] = s
+                u_log[j] = steering
+                cmd_log[j] = command
+                v_log[j] = speed
+                w_log[j] = wind
+                r_log[j] = plant.yaw_rate_rps
                 if has_estimate:
-                    est_log[k] = controller.estimate
+                    est_log[j] = controller.estimate
                 if has_delay:
-                    dly_log[k] = controller.delay_estimate_s
+                    dly_log[j] = controller.delay_estimate_s
                 if pose is not None and px_log is not None:
-                    px_log[k], py_log[k], ph_log[k] = pose
+                    px_log[j], py_log[j], ph_log[j] = pose
                 if traffic_every and k % traffic_every == 0:
                     trace.traffic.append((k, host.traffic_snapshot()))
                 if block and k + 1 - flushed >= block:
                     trace.n = k + 1
                     sink.samples(trace, flushed, k + 1)
                     flushed = k + 1
+                if j + 1 == block_len and k + 1 < steps:  # the lists are full, more follow: a block of arrays
+                    trace.n = k + 1
+                    trace.seal()
+                    base = k + 1
                 if pace:
                     ahead = (k + 1) * dt / pace - (time.perf_counter() - pace_origin)
                     if ahead > 0.002:
@@ -494,7 +606,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was simulated
         t = max(k, 0) * dt
         outcome = Outcome("interrupted", f"interrupted at t = {t:.2f} s", t)
-    trace.n = max(k, 0)  # samples 0 .. k-1 were recorded (k = steps when the run went to its end)
+    trace.n = max(k, 0, trace.base)  # samples 0 .. k-1 were recorded (k = steps when the run went to its end)
     trace.extra["loop_wall_s"] = time.perf_counter() - wall0
     trace.extra["loop_cpu_s"] = time.process_time() - cpu0  # (benchmarks: not inflated by other processes)
     trace.extra["has_estimate"] = has_estimate

@@ -24,7 +24,7 @@ from agent.controllers.registry import (
     select_options,
 )
 from agent.delay import VariableDelayLine, delay_schedule
-from agent.engine import Case, NoHost, Outcome, Trace, run
+from agent.engine import TRACE_TAIL_SAMPLES, Case, NoHost, Outcome, Trace, run
 from agent.errors import InputError, RunInterrupted, ScenarioError, given
 from agent.filters import DelayLine
 from agent.params import GRAVITY_MPS2, KMH_PER_MPS, PAPER_TABLE2_RMS_M
@@ -147,8 +147,8 @@ class _Built:
 
 def build_case(scenario: Scenario, controller: str | None = None, *, reference_m=None, net_dir=None,
                traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
-               progress=None, road=None, screenshot=None) -> _Built:
-    """Assemble the engine's parts for one run (nothing runs yet)."""
+               progress=None, road=None, screenshot=None, trace_tail: int | None = TRACE_TAIL_SAMPLES) -> _Built:
+    """Assemble the engine's parts for one run (nothing runs yet); ``trace_tail``: see :func:`run_case`."""
     if scenario.host != "sumo" and net_dir:
         raise ScenarioError("net_dir: a prebuilt network is used by the SUMO host only (host = sumo)")
     if gui and scenario.host != "sumo":
@@ -205,7 +205,8 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
             raise ScenarioError(f"reference_m: needs {scenario.steps} samples (got {len(reference_m)})")
     case = Case(instance, spec.label, context, road, plant, host, scenario.steps, _actuator_delay(scenario),
                 DelayLine(scenario.sensor_delay_steps), scenario.divergence_limit_m, scenario.start, lead, warmup,
-                reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m)
+                reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m, trace_tail,
+                SLOWED_FRACTION_OF_SET_SPEED * speed)
     return _Built(case, spec, plant_kind, case_warnings(scenario, road), world)
 
 
@@ -289,12 +290,9 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
     table never shows a NaN.  An interrupted run reports them over the samples
     it simulated.
     """
-    y = trace.lateral_deviation_m
-    wind = trace.wind_force_n
-    measured = outcome.status in ("ok", "interrupted") and y.size > 0
-    zones = wind != 0.0
-    in_zone = measured and bool(scenario.crosswind) and bool(np.any(zones))
-    speed = trace.speed_mps
+    stats = trace.stats  # over every sample simulated, exactly (the trace itself may hold only the last ones)
+    measured = outcome.status in ("ok", "interrupted") and stats.samples > 0
+    in_zone = measured and bool(scenario.crosswind) and stats.zone_samples > 0
     summary = {
         "scenario": scenario.name,
         "controller": controller_label,
@@ -317,26 +315,26 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
         "event": outcome.event,
         "note": outcome.note,
         "error": outcome.event if outcome.status == "controller error" else None,
-        "rms_lateral_m": float(np.sqrt(np.mean(y * y))) if measured else None,
-        "max_lateral_m": float(np.max(np.abs(y))) if measured else None,
-        "zone_rms_lateral_m": float(np.sqrt(np.mean(y[zones] ** 2))) if in_zone else None,
-        "zone_max_lateral_m": float(np.max(np.abs(y[zones]))) if in_zone else None,
-        "zone_samples": int(np.count_nonzero(zones)),
+        "rms_lateral_m": stats.rms_m if measured else None,
+        "max_lateral_m": stats.max_abs_m if measured else None,
+        "zone_rms_lateral_m": stats.zone_rms_m if in_zone else None,
+        "zone_max_lateral_m": stats.zone_max_abs_m if in_zone else None,
+        "zone_samples": stats.zone_samples,
         "steps": trace.steps,
         "steps_planned": trace.planned,
         "loop_wall_s": trace.extra.get("loop_wall_s"),
         "wall_s": wall_s,
     }
-    if host == "sumo" and speed.size:
-        summary["slowed_fraction"] = float(np.mean(speed < SLOWED_FRACTION_OF_SET_SPEED * scenario.speed_mps))
-        summary["min_speed_kmh"] = float(np.min(speed) * KMH_PER_MPS)
+    if host == "sumo" and stats.samples:  # slowed: below SLOWED_FRACTION_OF_SET_SPEED of the set speed (build_case)
+        summary["slowed_fraction"] = stats.slowed_samples / stats.samples
+        summary["min_speed_kmh"] = stats.min_speed_mps * KMH_PER_MPS
     summary.update(extra or {})
     return summary
 
 
 def run_case(scenario: Scenario, controller: str | None = None, reference_m=None, net_dir=None,
              traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
-             progress=None, screenshot=None) -> CaseResult:
+             progress=None, screenshot=None, trace_tail: int | None = TRACE_TAIL_SAMPLES) -> CaseResult:
     """Run one case and summarise it.
 
     Parameters
@@ -364,10 +362,16 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         With ``gui``: save sumo-gui's view to this .png at run time t [s]
         (``summary["screenshot"]`` says where it went, empty when sumo-gui
         drew none).
+    trace_tail : int or None
+        Samples the result's trace keeps in memory: the last ``trace_tail``
+        (default :data:`agent.engine.TRACE_TAIL_SAMPLES`, 10 min at 10 ms);
+        ``None`` keeps every sample.  The summary is over every sample either
+        way, and a ``sink`` (a recording, a trace file) sees every sample.
     """
     wall0 = time.perf_counter()
     built = build_case(scenario, controller, reference_m=reference_m, net_dir=net_dir, traffic_every=traffic_every,
-                       sink=sink, realtime_factor=realtime_factor, gui=gui, progress=progress, screenshot=screenshot)
+                       sink=sink, realtime_factor=realtime_factor, gui=gui, progress=progress, screenshot=screenshot,
+                       trace_tail=trace_tail)
     case = built.case
     trace, outcome, start_note = run(case)
     extra = dict(case.host.summary())
@@ -407,33 +411,46 @@ def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, r
     also ``ratio`` (PD+DOB / PD) and the paper's values (``paper_pd_rms_m``,
     ``paper_pd_dob_rms_m``, ``paper_ratio``) where the point is one of Table II's.
     With ``record_dir`` each point is also written to ``record_dir/table2_<corner>.rrd`` (the corner's name
-    made safe for a file name).
+    made safe for a file name) while its runs go; the row says where (``recording``) or, when the file could
+    not be written (a full disk), why (``recording_error``, one line; the runs' results stand).
 
     Ctrl-C or SIGTERM raises :class:`agent.errors.RunInterrupted` whose ``partial`` holds the rows of what
     finished (the point being run with the controllers that finished there).
     """
     rows = []
     names = scenario.case_names()
-    files = record_files(names, record_dir) if record_dir else None
+    files = record_files(names, record_dir) if record_dir else {}
     try:
         for name, case in zip(names, scenario.case_scenarios()):
             results = []
+            recording = None
+            if name in files:  # written while the runs go (a trace keeps only its tail)
+                from scenarios.recording import LiveRecording
+
+                recording = LiveRecording(None, case, file_path=files[name])
             try:
                 for controller in controllers:
-                    result = finished(run_case(case, controller, net_dir=net_dir,
-                                               traffic_every=5 if record_dir else 0, progress=progress))
+                    sink = recording.sink(controller, case.actuator_delay_s) if recording else None
+                    result = finished(run_case(case, controller, net_dir=net_dir, traffic_every=5 if recording else 0,
+                                               progress=progress, sink=sink))
                     results.append(result)
                     if on_result:
                         on_result(name, result)
             except KeyboardInterrupt:
+                if recording:
+                    recording.close()  # what was simulated
                 if results:
                     rows.append(_table_row(name, case, results))
                 raise
-            if files:
-                from scenarios.recording import write_recording
-
-                write_recording(results, files[name])
+            except BaseException:
+                if recording:
+                    recording.abort()
+                raise
             rows.append(_table_row(name, case, results))
+            if recording:
+                failures = recording.close()
+                rows[-1]["recording"] = None if failures else str(files[name])
+                rows[-1]["recording_error"] = failures[0] if failures else None
     except KeyboardInterrupt as stop:
         raise RunInterrupted(rows) from stop
     return rows

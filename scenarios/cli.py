@@ -4,7 +4,9 @@ Bad input ends with one line ``dobdrive: error: FIELD: ...`` on stderr and exit
 status 2, never a traceback.  Ctrl-C ends with status 130 and SIGTERM with 143,
 both leaving every output intact and no temporary file behind.  A run that
 diverges is a result (status 0); one whose controller raised ends with status 1.
-Nothing heavy is imported before the subcommand needs it.
+An output that fails once the runs went (a full disk under a recording or a
+trace file, a viewer that cannot be reached) is one line after the printed
+results, and status 3.  Nothing heavy is imported before the subcommand needs it.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import sys
 from agent.errors import (
     ControllerBuildError,
     DobdriveError,
+    OutputError,
     RecordingError,
     ScenarioError,
     given,
@@ -25,6 +28,7 @@ from agent.errors import (
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
+EXIT_OUTPUT_FAILED = 3  # the results are printed, but an output failed (a full disk, a viewer not reached)
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 _TERMINATED = {"flag": False}
@@ -166,7 +170,9 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_point_options(run)
     run.add_argument("--controller", nargs="+", metavar="CONTROLLER",
                      help=f"controller(s) (default: the scenario's); built-ins: {_controller_names()}")
-    run.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording of the run(s)")
+    run.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording of the run(s) (while they run)")
+    run.add_argument("--trace", metavar="FILE.parquet",
+                     help="write every sample of the run(s) to a Parquet file (while they run)")
     run.add_argument("--view", action="store_true", help="spawn the rerun viewer and stream the run into it as it goes")
     run.add_argument("--connect", metavar="URL",
                      help="stream the run into a running viewer or server (e.g. rerun+http://127.0.0.1:9876/proxy)")
@@ -441,6 +447,7 @@ def cmd_run(args) -> int:
     from scenarios.files import check_writable
 
     record = check_writable(args.rerun, "rerun", suffixes=(".rrd",)) if args.rerun else None
+    trace_path = check_writable(args.trace, "trace", suffixes=(".parquet",)) if args.trace else None
     if not 0 < args.spatial_hz <= 100:
         raise ScenarioError(f"spatial_hz: must be in (0, 100] Hz (got {given(args.spatial_hz)})")
     if args.realtime is not None and not 0.01 <= args.realtime <= 100:
@@ -465,36 +472,29 @@ def cmd_run(args) -> int:
         shot = check_writable(args.screenshot, "screenshot", suffixes=(".png",))
         at = scenario.duration_s / 2 if args.screenshot_at is None else args.screenshot_at
         screenshot = (shot.resolve(), at)
-    live = _live_recording(args, scenario, record)
-    progress = _progress(args)
-    results = []
-    every = max(1, int(round(1.0 / (args.spatial_hz * scenario.sample_time_s)))) if (record or live) else 0
     from agent.engine import Sinks
     from scenarios.api import run_case
-
+    from scenarios.outputs import RunOutputs
     from scenarios.progress import stdout_to_stderr
 
+    outputs = RunOutputs(args, scenario, record, trace_path)  # written while the runs go (never held in memory)
+    progress = _progress(args)
+    results = []
+    every = max(1, int(round(1.0 / (args.spatial_hz * scenario.sample_time_s)))) if outputs.records else 0
     try:
         with stdout_to_stderr(args.json):  # what a controller prints must not break the JSON on stdout
             for name in names:
-                sinks = Sinks([live.sink(name, scenario.actuator_delay_s) if live else None,
-                               progress.run_sink(f"{name} {scenario.name}")])
+                sinks = Sinks(outputs.sinks(name, scenario.actuator_delay_s) + [progress.run_sink(f"{name} {scenario.name}")])
                 result = run_case(scenario, name, net_dir=args.net_dir, traffic_every=every,
                                   sink=sinks if sinks.sinks else None, realtime_factor=args.realtime, gui=args.gui,
                                   progress=progress, screenshot=screenshot)
                 results.append(result)
                 if result.summary["status"] == "interrupted":
                     break
-        if live:
-            live.close()
-        elif record and results:
-            from scenarios.recording import write_recording
-
-            write_recording(results, record, spatial_hz=args.spatial_hz)
     except BaseException:
-        if live:
-            live.abort()
+        outputs.abort()
         raise
+    failures = outputs.close()
     _warn(w for r in results for w in r.warnings)
     if args.json:
         summaries = [{k: v for k, v in r.summary.items() if k != "error_traceback"} for r in results]
@@ -502,39 +502,24 @@ def cmd_run(args) -> int:
     else:
         for result in results:
             _print_run(result)
-        if record:
+        if outputs.recording_written:
             print(f"recording: {record} (open it: dobdrive view {shell_quote(record)})")
+        if outputs.trace_written:
+            print(f"trace: {trace_path} ({outputs.trace.rows:,} rows)")
+    for line in failures:  # the results are printed; each output that failed is one line
+        print(f"dobdrive: {line}", file=sys.stderr)
     failed = [r for r in results if r.summary["status"] == "controller error"]
     for result in failed:
         print(f"dobdrive: {result.summary['event']}", file=sys.stderr)
         if result.summary.get("error_traceback"):
             print(result.summary["error_traceback"].rstrip(), file=sys.stderr)
     if any(r.summary["status"] == "interrupted" for r in results):
-        where = " (the recording holds what was simulated)" if (record or live) else ""
+        where = " (the recording holds what was simulated)" if outputs.recording_written else ""
         print(f"dobdrive: interrupted{where}", file=sys.stderr)
         return _interrupted_status()
-    return EXIT_FAILED if failed else 0
-
-
-def _live_recording(args, scenario, record):
-    if not (args.view or args.connect):
-        return None
-    from scenarios.recording import LiveRecording, free_port, spawn_viewer
-
-    if args.view:
-        if not _has_display():
-            raise RecordingError("view: no display (DISPLAY is not set); stream to a viewer elsewhere with --connect URL, "
-                                 "or write --rerun FILE.rrd and draw it with `dobdrive view FILE.rrd --png out.png`")
-        port = free_port()
-        viewer = spawn_viewer(port)
-        url = f"rerun+http://127.0.0.1:{port}/proxy"
-        print(f"view: streaming into the rerun viewer at {url} (pid {viewer.pid}; it stays open after the run)",
-              file=sys.stderr)
-    else:
-        url = args.connect
-        if not url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
-            raise ScenarioError(f"connect: {url!r} must be a rerun URL (rerun+http://HOST:PORT/proxy)")
-    return LiveRecording(url, scenario, file_path=record, spatial_hz=args.spatial_hz)
+    if failed:
+        return EXIT_FAILED
+    return EXIT_OUTPUT_FAILED if failures or outputs.live and outputs.live.failures else 0
 
 
 def _print_run(result) -> None:
@@ -589,10 +574,13 @@ def cmd_table2(args) -> int:
     elif rows:
         print(format_table2(scenario, rows, labels))
         print(f"({sum(len(r['controllers']) for r in rows)} runs in {wall:.3g} s)")
+    failures = [row["recording_error"] for row in rows if row.get("recording_error")]
+    for line in failures:
+        print(f"dobdrive: {line}", file=sys.stderr)
     if interrupted is not None:
         done = sum(len(r["controllers"]) for r in rows)
         raise RunInterrupted(note=f"{done} of {total} runs finished" + (" (printed above)" if done else ""))
-    return 0
+    return EXIT_OUTPUT_FAILED if failures else 0
 
 
 # -- the other commands ---------------------------------------------------------------------------------------
@@ -734,8 +722,19 @@ def _version() -> str:
 
 def main(argv=None) -> int:
     """Entry point of the ``dobdrive`` console script."""
+    status = _main(argv)
+    recording = sys.modules.get("scenarios.recording")
+    if recording is not None and recording.abandoned_streams():  # rerun would wait at exit for a server that
+        sys.stdout.flush()  # stopped answering, as long as it lives: everything is written, so end now
+        sys.stderr.flush()
+        os._exit(status)
+    return status
+
+
+def _main(argv=None) -> int:
     for key in _BLAS_THREADS:  # small linear algebra: threads cost more than they bring (set before numpy loads)
         os.environ.setdefault(key, "1")
+    os.environ.setdefault("RUST_LOG", "off")  # rerun's own log lines (a full disk, a lost viewer): ours say it once
     if threading_is_main():
         signal.signal(signal.SIGTERM, _on_sigterm)
         if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # a shell's background job: an interrupt is still one
@@ -765,6 +764,9 @@ def main(argv=None) -> int:
         except OSError:
             pass
         return 0
+    except OutputError as exc:  # an output failed after the runs (their results are printed): not bad input
+        print(f"dobdrive: {exc}", file=sys.stderr)
+        return EXIT_OUTPUT_FAILED
     except OSError as exc:  # an output that cannot be written, a file that cannot be read
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"dobdrive: error: {where}{exc.strerror or exc}", file=sys.stderr)

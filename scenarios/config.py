@@ -35,6 +35,7 @@ __all__ = [
     "PLANTS",
     "LONGITUDINAL_MODELS",
     "MAX_SAMPLES",
+    "MAX_DURATION_S",
     "Case",
     "Scenario",
     "scenario_from_dict",
@@ -51,7 +52,8 @@ START_MODES = ("rest", "steady-state")
 HOSTS = ("none", "sumo")
 PLANTS = ("auto", "linear", "nonlinear")
 LONGITUDINAL_MODELS = ("sumo", "idm")
-MAX_SAMPLES = 3_600_000  # longest run: 10 h at 10 ms (the trace holds a dozen channels per sample)
+MAX_DURATION_S = 604_800.0  # longest run: a week (memory is bounded: the trace keeps a tail, the summary is online)
+MAX_SAMPLES = 60_480_000  # ... and at most a week's samples at 10 ms (a run's time grows with its samples)
 
 
 @dataclass(frozen=True)
@@ -97,7 +99,7 @@ _SCHEMA: dict[str, tuple] = {
     "pdob_learn_rate": ("controller", "float", 0.0, 10.0, False, "1/s"),
     "identification_max_s": ("controller", "float", 0.0, 5.0, True, "s"),
     "sample_time_s": ("simulation", "float", SAMPLE_TIME_RANGE_S[0], SAMPLE_TIME_RANGE_S[1], False, "s"),
-    "duration_s": ("simulation", "float", 0.0, 36_000.0, True, "s"),
+    "duration_s": ("simulation", "float", 0.0, MAX_DURATION_S, True, "s"),
     "divergence_limit_m": ("simulation", "float", 0.0, 1e3, True, "m"),
     "start": ("simulation", "choice", START_MODES),
     "start_offset_m": ("simulation", "float", -5.0, 5.0, False, "m"),

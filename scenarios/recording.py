@@ -28,13 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.errors import RecordingError
+from agent.errors import OutputError, RecordingError
 from agent.params import KMH_PER_MPS
 from scenarios.files import atomic_temporary, publish, write_atomically
 
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
            "check_recording", "render_preview", "spawn_viewer", "blueprint", "free_port", "start_receiver",
-           "stop_receiver"]
+           "stop_receiver", "probe_server", "abandoned_streams"]
 
 SIGNALS = (
     ("lateral_deviation_m", "lateral deviation [m]"),
@@ -52,6 +52,10 @@ TRAIL_POINT_S = 0.25  # one trail point every this [s]
 LIVE_BLOCK_S = 2.0  # simulated time per block the engine hands the live sink, as fast as it goes ...
 LIVE_SEND_WALL_S = 0.2  # ... which sends what it holds at most this often (wall time): 5 updates/s to the viewer
 LIVE_BLOCK_PACED_S = 0.25  # ... and with --realtime, where the loop waits anyway: smooth updates
+FILE_BLOCK_S = 60.0  # simulated time per chunk of a recording written only to a file (an hour: 60 chunks a signal)
+PROBE_TIMEOUT_S = 2.0  # a --connect server must accept and answer within this [s], or the stream is dropped
+LIVE_FLUSH_TIMEOUT_S = 5.0  # the live stream's last data must be taken within this at the end [s]
+FILE_FLUSH_TIMEOUT_S = 120.0  # a recording file's last data must be written within this [s]
 
 
 def run_label(controller: str, delay_s: float = 0.0) -> str:
@@ -153,21 +157,22 @@ class RunChannels:
         frame_s = self.every * dt
         self.trail_stride = max(1, int(round(TRAIL_POINT_S / frame_s)))  # frames between trail points
         self.trail_points = max(1, int(round(TRAIL_S / (self.trail_stride * frame_s))))
-        self._frames_xy = np.zeros((0, 2))  # the ego's position at every frame so far
-        self._traffic_index = 0
+        self._frames_xy = np.zeros((0, 2))  # the ego's position at the last frames (as many as a trail reaches)
+        self._frames_before = 0  # frames before the first one held
+        self._traffic_sent = 0  # the sample up to which the other vehicles were sent
         for key, _ in SIGNALS:
             rec.log(f"signals/{key}/{label}", rr.SeriesLines(names=label, colors=[color]), static=True)
         for part, radius in (("ego", 0.12), ("trail", 0.25)):  # style once; the blocks carry geometry only
             rec.log(f"world/{label}/{part}", rr.LineStrips2D.from_fields(colors=[color], radii=[radius]), static=True)
 
-    def _pose(self, trace, samples: np.ndarray):
-        """CG x, y [m] and heading [rad] at the given samples."""
+    def _pose(self, trace, frames: np.ndarray, start: int, stop: int):
+        """CG x, y [m] and heading [rad] at the frames (absolute sample numbers in ``start .. stop - 1``)."""
+        pick = frames - start
         if trace.pose_x is not None:
-            pick = lambda values: np.asarray([values[k] for k in samples], dtype=float)  # noqa: E731
-            return pick(trace.pose_x), pick(trace.pose_y), pick(trace.pose_heading)
-        s = np.asarray([trace.arc_length_m[k] for k in samples], dtype=float)
-        e = np.asarray([trace.lateral_offset_m[k] for k in samples], dtype=float)
-        dpsi = np.asarray([trace.heading_error_rad[k] for k in samples], dtype=float)
+            return tuple(trace.window(name, start, stop)[pick] for name in ("pose_x", "pose_y", "pose_heading"))
+        s = trace.window("arc_length_m", start, stop)[pick]
+        e = trace.window("lateral_offset_m", start, stop)[pick]
+        dpsi = trace.window("heading_error_rad", start, stop)[pick]
         frame = getattr(self.road, "frame_along", None)
         if frame is not None:
             px, py, tangent = frame(s)
@@ -182,36 +187,36 @@ class RunChannels:
         rr, rec = self.rr, self.rec
         time_s = np.arange(start, stop) * self.dt
         index = [rr.TimeColumn("sim_time", duration=time_s)]
-        signals = {
-            "lateral_deviation_m": trace.lateral_deviation_m, "steering_rad": trace.steering_rad,
-            "yaw_rate_rps": trace.yaw_rate_rps, "speed_kmh": trace.speed_mps, "wind_force_n": trace.wind_force_n,
-            "observer_estimate": trace.observer_estimate,
-        }
-        for key, values in signals.items():
-            data = np.asarray(values[start:stop], dtype=float)
+        channels = {"lateral_deviation_m": "lateral_deviation_m", "steering_rad": "steering_rad",
+                    "yaw_rate_rps": "yaw_rate_rps", "speed_kmh": "speed_mps", "wind_force_n": "wind_force_n",
+                    "observer_estimate": "observer_estimate"}
+        for key, channel in channels.items():
+            data = trace.window(channel, start, stop)
             if key == "speed_kmh":
                 data = data * KMH_PER_MPS
             rec.send_columns(f"signals/{key}/{self.label}", indexes=index, columns=rr.Scalars.columns(scalars=data))
         frames = np.arange(start + (-start) % self.every, stop, self.every)
         if frames.size:
-            x, y, heading = self._pose(trace, frames)
-            first_frame = len(self._frames_xy)
-            self._frames_xy = np.vstack([self._frames_xy, np.column_stack([x, y])])
+            x, y, heading = self._pose(trace, frames, start, stop)
+            first_frame = self._frames_before + len(self._frames_xy)
+            held = np.vstack([self._frames_xy, np.column_stack([x, y])])
             # trail of frame f: frames f - m stride, ..., f - stride (clipped at the first frame), then f itself
             numbers = first_frame + np.arange(len(frames))
             back = self.trail_stride * np.arange(self.trail_points, 0, -1)
-            picks = np.maximum(numbers[:, None] - back[None, :], 0)
-            trails = np.concatenate([self._frames_xy[picks], self._frames_xy[numbers][:, None, :]], axis=1)
+            picks = np.maximum(numbers[:, None] - back[None, :], 0) - self._frames_before
+            trails = np.concatenate([held[np.maximum(picks, 0)], held[numbers - self._frames_before][:, None, :]], axis=1)
+            reach = self.trail_stride * self.trail_points  # frames a later trail can still reach back to
+            drop = max(0, len(held) - reach)
+            self._frames_xy, self._frames_before = held[drop:], self._frames_before + drop
             times = [rr.TimeColumn("sim_time", duration=frames * self.dt)]
             ones = [1] * len(frames)
             rec.send_columns(f"world/{self.label}/ego", indexes=times,
                              columns=rr.LineStrips2D.columns(strips=_box(x, y, heading)).partition(ones))
             rec.send_columns(f"world/{self.label}/trail", indexes=times,
                              columns=rr.LineStrips2D.columns(strips=trails).partition(ones))
-        traffic = trace.traffic[self._traffic_index:]
-        traffic = [(k, v) for k, v in traffic if k < stop]
+        traffic = [(k, v) for k, v in trace.traffic if self._traffic_sent <= k < stop]
+        self._traffic_sent = stop
         if traffic:
-            self._traffic_index += len(traffic)
             ks = np.asarray([k for k, _ in traffic])
             counts = [len(v) for _, v in traffic]
             flat = np.asarray([(px, py) for _, v in traffic for (_, px, py, _) in v], dtype=float).reshape(-1, 2)
@@ -224,16 +229,23 @@ def _spatial_every(spatial_hz: float, dt: float) -> int:
 
 
 def write_recording(results, path, spatial_hz: float = 20.0, application_id: str = "dobdrive") -> Path:
-    """Write one .rrd with every run in ``results`` (same case, different controllers).
+    """Write one .rrd with every run in ``results`` (same case, different controllers), after the runs.
 
     Written to a temporary file and renamed: an existing recording is never
-    truncated, and an interrupted write leaves nothing behind.
+    truncated, and an interrupted write leaves nothing behind.  Each trace must
+    hold its whole run (a longer run keeps only its tail: record it while it
+    runs, :class:`LiveRecording` with ``url=None``).  A write that fails (a full
+    disk) raises :class:`agent.errors.OutputError` with one line naming the file.
     """
     import rerun as rr
 
     results = list(results)
     if not results:
         raise RecordingError("rerun: nothing to record")
+    for result in results:
+        if result.trace.first:
+            raise RecordingError(f"rerun: the trace of {result.controller} holds only its last {result.trace.kept:,} "
+                                 f"of {result.trace.steps:,} samples; record the run while it goes (a sink)")
     path = Path(path)
     first = results[0]
     dt = first.scenario.sample_time_s
@@ -247,7 +259,10 @@ def write_recording(results, path, spatial_hz: float = 20.0, application_id: str
         for result, label in zip(results, labels):
             if result.trace.steps:
                 RunChannels(rec, label, result.controller, result.road, dt, every).block(result.trace, 0, result.trace.steps)
-        rec.flush()
+        try:
+            rec.flush(timeout_sec=FILE_FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            raise OutputError(_file_failure(path, exc)) from None
         rec.disconnect()
         publish(temporary, path)
     except BaseException:
@@ -256,6 +271,20 @@ def write_recording(results, path, spatial_hz: float = 20.0, application_id: str
             os.unlink(temporary)
         raise
     return path
+
+
+def _file_failure(path: Path, exc: BaseException) -> str:
+    """One line for a recording that could not be written (rerun's file writer says only that it stopped)."""
+    import shutil
+
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        full = shutil.disk_usage(folder).free < 1 << 20
+    except OSError:
+        full = False
+    reason = "No space left on device" if full else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    kept = "; the older file is intact" if path.exists() else "; no file written"
+    return f"rerun: cannot write {str(path)!r} ({reason}){kept}"
 
 
 def _unique_labels(results) -> list[str]:
@@ -278,14 +307,24 @@ def _net_file(summary: dict) -> str | None:
 
 
 class LiveRecording:
-    """A recording streamed while the runs go: into a viewer (``--view``, spawned) or a server (``--connect URL``).
+    """A recording written while the runs go: into a viewer (``--view``, spawned) or a server (``--connect URL``),
+    into a file (``file_path``), or both.
 
-    Each run gets a sink (:meth:`sink`) that the engine feeds every
-    ``LIVE_BLOCK_S`` of simulated time; ``file_path`` also writes the same data to
-    a file (temporary name, renamed by :meth:`close`).
+    Each run gets a sink (:meth:`sink`) that the engine feeds in blocks of
+    simulated time, so a run of any length is recorded without its trace in
+    memory, in chunks of bounded size.  The file is written under a temporary
+    name and renamed by :meth:`close`.  The live stream and the file are two
+    rerun streams, so a viewer that stops taking data never holds up the file.
+
+    Neither is the run: a server that cannot be reached (checked in
+    ``PROBE_TIMEOUT_S`` before anything is sent: a TCP connection and the HTTP/2
+    greeting every gRPC server answers) drops the stream at once, and a file
+    that cannot be written (a full disk) is found when it is closed; each such
+    failure is one line in :attr:`failures` (the stream's also in
+    :attr:`stream_error` as soon as it is known), and the runs go on.
     """
 
-    def __init__(self, url: str, scenario, file_path: Path | None = None, spatial_hz: float = 20.0,
+    def __init__(self, url: str | None, scenario, file_path: Path | None = None, spatial_hz: float = 20.0,
                  application_id: str = "dobdrive") -> None:
         import rerun as rr
 
@@ -294,21 +333,35 @@ class LiveRecording:
         self.scenario = scenario
         self.file_path = Path(file_path) if file_path else None
         self.spatial_hz = spatial_hz
+        self.failures: list[str] = []
+        self.stream_error: str | None = None
+        self._streams = []  # (kind, RecordingStream): "stream" and/or "file"
         self._temporary = atomic_temporary(self.file_path, ".rrd.tmp") if self.file_path else None
-        from datetime import timedelta
-
-        # the batcher flushes at the pace the sinks send (a network sink's default tick is 8 ms: idle wake-ups)
-        batching = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=LIVE_SEND_WALL_S))
-        self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-live-{time.time_ns()}",
-                                      batcher_config=batching)
-        sinks = [rr.GrpcSink(url)]
-        if self._temporary:
-            sinks.append(rr.FileSink(self._temporary))
+        recording_id = f"{scenario.name}-live-{time.time_ns()}"
         try:
-            self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+            if url:
+                reason = probe_server(url)
+                if reason is None:
+                    from datetime import timedelta
+
+                    # the batcher flushes at the pace the sinks send (a network sink's default tick is 8 ms: idle
+                    # wake-ups)
+                    batching = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=LIVE_SEND_WALL_S))
+                    stream = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batching)
+                    stream.set_sinks(rr.GrpcSink(url), default_blueprint=blueprint())
+                    self._streams.append(("stream", stream))
+                else:
+                    self.stream_error = f"connect: cannot stream to {url} ({reason}); the runs go on without it"
+                    self.failures.append(self.stream_error)
+            if self._temporary:
+                file_stream = rr.RecordingStream(application_id, recording_id=recording_id)
+                file_stream.set_sinks(rr.FileSink(self._temporary), default_blueprint=blueprint())
+                self._streams.append(("file", file_stream))
         except Exception as exc:  # noqa: BLE001 - a malformed URL
             self.abort()
             raise RecordingError(f"connect: cannot stream to {url!r} ({exc})") from None
+        self.rec = _Tee([stream for _, stream in self._streams])
+        self.paced_stream = any(kind == "stream" for kind, _ in self._streams)
         self._static_done = False
         self._labels: dict[str, int] = {}
 
@@ -319,22 +372,104 @@ class LiveRecording:
             label = f"{label}_{self._labels[label]}"
         return _LiveSink(self, label, controller)
 
-    def close(self) -> None:
-        """Flush the stream; publish the file copy."""
-        self.rec.flush()
-        self.rec.disconnect()
-        if self._temporary:
-            publish(self._temporary, self.file_path)
-            self._temporary = None
+    def close(self) -> list[str]:
+        """Flush the stream, publish the file; returns :attr:`failures` (one line each, empty when all went)."""
+        for kind, stream in self._streams:
+            try:
+                stream.flush(timeout_sec=LIVE_FLUSH_TIMEOUT_S if kind == "stream" else FILE_FLUSH_TIMEOUT_S)
+            except RuntimeError as exc:
+                if kind == "stream":  # a server that stopped answering: rerun cannot let go of it (see abandon)
+                    self.failures.append(f"connect: {self.url} did not take the stream within "
+                                         f"{LIVE_FLUSH_TIMEOUT_S:g} s; the rest of it is lost")
+                    _ABANDONED.append(stream)
+                    continue
+                self.failures.append(_file_failure(self.file_path, exc))
+                stream.disconnect()
+                self._drop_temporary()
+                continue
+            stream.disconnect()
+            if kind == "file" and self._temporary:
+                publish(self._temporary, self.file_path)
+                self._temporary = None
+        self._streams = []
+        return self.failures
 
     def abort(self) -> None:
         """Drop the stream and the unfinished file copy."""
         try:
-            self.rec.disconnect()
+            for _, stream in self._streams:
+                stream.disconnect()
         finally:
-            if self._temporary and os.path.exists(self._temporary):
-                os.unlink(self._temporary)
-            self._temporary = None
+            self._streams = []
+            self._drop_temporary()
+
+    def _drop_temporary(self) -> None:
+        if self._temporary and os.path.exists(self._temporary):
+            os.unlink(self._temporary)
+        self._temporary = None
+
+
+class _Tee:
+    """One ``log`` / ``send_columns`` to several rerun streams (none: nothing is sent)."""
+
+    def __init__(self, streams) -> None:
+        self.streams = list(streams)
+
+    def log(self, *args, **kwargs) -> None:
+        for stream in self.streams:
+            stream.log(*args, **kwargs)
+
+    def send_columns(self, *args, **kwargs) -> None:
+        for stream in self.streams:
+            stream.send_columns(*args, **kwargs)
+
+
+_ABANDONED: list = []  # live streams a server stopped taking: rerun blocks for ever when they are let go
+
+
+def abandoned_streams() -> bool:
+    """True when a live stream had to be abandoned: the process must end without waiting for it
+    (``os._exit`` after its output; rerun would wait for the server at exit, as long as it lives)."""
+    return bool(_ABANDONED)
+
+
+_HTTP2_GREETING = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"  # preface + SETTINGS
+
+
+def probe_server(url: str, timeout_s: float = None) -> str | None:
+    """Why ``url`` cannot take a rerun stream, or None when it can: within ``timeout_s`` (default
+    ``PROBE_TIMEOUT_S``) a TCP connection to it, and for ``rerun+http`` the HTTP/2 greeting every gRPC server
+    answers with its settings (a port that accepts and never answers is no viewer)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    timeout_s = PROBE_TIMEOUT_S if timeout_s is None else timeout_s
+    scheme, _, rest = url.partition("://")
+    tls = scheme.endswith("https")
+    parts = urlsplit(f"{'https' if tls else 'http'}://{rest}")
+    host, port = parts.hostname or "127.0.0.1", parts.port or (443 if tls else 9876)
+    deadline = time.monotonic() + timeout_s
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s) as connection:
+            if tls:
+                return None  # a TLS server answers only a TLS client: the connection is what can be checked
+            connection.settimeout(max(0.05, deadline - time.monotonic()))
+            connection.sendall(_HTTP2_GREETING)
+            answer = b""
+            while len(answer) < 9:
+                part = connection.recv(9 - len(answer))
+                if not part:
+                    return f"{host}:{port} closed the connection without answering"
+                answer += part
+            if answer[3] != 0x04:  # the server's first frame is its SETTINGS
+                return f"{host}:{port} does not speak gRPC"
+            return None
+    except ConnectionRefusedError:
+        return f"nothing listens on {host}:{port}"
+    except TimeoutError:
+        return f"{host}:{port} did not answer within {timeout_s:g} s"
+    except OSError as exc:
+        return f"{host}:{port}: {exc.strerror or exc}"
 
 
 class _LiveSink:
@@ -356,7 +491,7 @@ class _LiveSink:
         live = self.live
         dt = case.dt
         self._paced = bool(case.realtime_factor)
-        block_s = LIVE_BLOCK_PACED_S if self._paced else LIVE_BLOCK_S
+        block_s = LIVE_BLOCK_PACED_S if self._paced else (LIVE_BLOCK_S if live.paced_stream else FILE_BLOCK_S)
         self.block = max(1, int(round(block_s / dt)))
         self._trace, self._pending, self._held = None, 0, 0
         self._last_send = time.perf_counter()
@@ -371,17 +506,23 @@ class _LiveSink:
                                     _spatial_every(live.spatial_hz, dt))
 
     def samples(self, trace, start: int, stop: int) -> None:
-        """Take samples [start, stop); send everything held when paced, or when ``LIVE_SEND_WALL_S`` has passed.
+        """Take samples [start, stop); send everything held when paced or recording only to a file, or when
+        ``LIVE_SEND_WALL_S`` has passed.
 
         An unpaced run goes far faster than anyone can watch: sending its blocks
         at most five times a second keeps the viewer current at a fraction of
-        the per-call cost of sending every block.
+        the per-call cost of sending every block.  A file takes each block of
+        ``FILE_BLOCK_S`` as it comes (one chunk per signal and block).
         """
         self._trace, self._held = trace, stop
         now = time.perf_counter()
-        if self._paced or now - self._last_send >= LIVE_SEND_WALL_S:
+        if self._paced or not self.live.paced_stream or now - self._last_send >= LIVE_SEND_WALL_S:
             self._send()
             self._last_send = now
+
+    def unsent_from(self) -> int:
+        """The first sample not sent yet (the trace keeps it until it is)."""
+        return self._pending
 
     def finish(self) -> None:
         """The run ended: send what is still held."""

@@ -54,7 +54,7 @@ def test_shipped_scenarios_load():
         ({"vehicle": {"speed_kmh": "fast"}}, "speed_kmh: must be a number"),
         ({"simulation": {"duration_s": 0.004}}, "duration_s: must be at least one sample (>= sample_time_s = 0.01 s"),
         ({"simulation": {"sample_time_s": 1e-9}}, "sample_time_s: must be in [0.0001, 0.1] s"),
-        ({"simulation": {"sample_time_s": 0.0001, "duration_s": 36000}}, "duration_s: at most 3,600,000 samples"),
+        ({"simulation": {"sample_time_s": 0.0001, "duration_s": 36000}}, "duration_s: at most 60,480,000 samples"),
         ({"traffic": {"lanes": 2, "ego_lane": 9}}, "ego_lane: must be in [0, 5]"),
         ({"traffic": {"lanes": 2, "ego_lane": 2}}, "ego_lane: no lane 2 on a 2-lane road"),
         ({"path": {"kind": "sumo"}}, "net_file: path.kind = 'sumo' needs net_file"),
