@@ -20,6 +20,9 @@ __all__ = [
     "NetworkError",
     "SumoError",
     "RecordingError",
+    "OutputError",
+    "RunInterrupted",
+    "given",
 ]
 
 
@@ -72,3 +75,30 @@ class SumoError(DobdriveError):
 
 class RecordingError(DobdriveError):
     """A file that is not a readable rerun recording, or a viewer that cannot be shown."""
+
+
+class OutputError(Exception):
+    """An output that failed *after* the runs started (a full disk, a viewer that stopped taking the stream):
+    not bad input; the results are kept and printed, the command ends with its own status."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped a command of several runs: ``partial`` holds what finished (rows, results).
+
+    A ``KeyboardInterrupt``, so that whatever does not catch it still stops as Ctrl-C stops it.
+    """
+
+    def __init__(self, partial=None, note: str = "") -> None:
+        super().__init__()
+        self.partial = partial
+        self.note = note  # what the command line adds to its "interrupted" line ("3 of 8 runs finished ...")
+
+
+def given(value) -> str:
+    """A value in a message as the user gave it: the shortest text that reads back as the same number
+    (``100000.01``, not ``100000``; ``1e-100``; ``5`` for 5.0), anything else as ``str``."""
+    if isinstance(value, float):
+        if value.is_integer() and abs(value) < 1e16:
+            return str(int(value))
+        return repr(value)
+    return str(value)

@@ -24,8 +24,8 @@ from agent.controllers.registry import (
     select_options,
 )
 from agent.delay import VariableDelayLine, delay_schedule
-from agent.engine import Case, NoHost, Outcome, Trace, road_end_m, run
-from agent.errors import InputError, ScenarioError
+from agent.engine import TRACE_TAIL_SAMPLES, Case, NoHost, Outcome, Trace, road_end_m, run
+from agent.errors import InputError, RunInterrupted, ScenarioError, given
 from agent.filters import DelayLine
 from agent.params import GRAVITY_MPS2, KMH_PER_MPS, PAPER_TABLE2_RMS_M
 from agent.plants import GlobalSingleTrack, PathFramePlant
@@ -51,8 +51,12 @@ __all__ = [
     "run_table2",
     "case_warnings",
     "PAPER_CLAIM_RATIO",
+    "format_table2",
+    "record_files",
+    "finished",
 ]
 
+DEFAULT_PARAMS = "eq21"  # the parameter set a run line does not name
 PAPER_CLAIM_RATIO = 0.55  # the paper's Table II: PD+DOB at about half of PD (0.51); checked as <= 0.55
 SLOWED_FRACTION_OF_SET_SPEED = 0.98
 KINK_WARNING_RAD = np.radians(1.0)  # a kink in the lane this sharp is a warning
@@ -187,8 +191,8 @@ class _Built:
 
 def build_case(scenario: Scenario, controller: str | None = None, *, reference_m=None, net_dir=None,
                traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
-               progress=None, road=None, screenshot=None) -> _Built:
-    """Assemble the engine's parts for one run (nothing runs yet)."""
+               progress=None, road=None, screenshot=None, trace_tail: int | None = TRACE_TAIL_SAMPLES) -> _Built:
+    """Assemble the engine's parts for one run (nothing runs yet); ``trace_tail``: see :func:`run_case`."""
     if scenario.host != "sumo" and net_dir:
         raise ScenarioError("net_dir: a prebuilt network is used by the SUMO host only (host = sumo)")
     if gui and scenario.host != "sumo":
@@ -198,7 +202,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
             raise ScenarioError("screenshot: needs sumo-gui (gui)")
         if not 0.0 <= float(screenshot[1]) <= scenario.duration_s:
             raise ScenarioError(f"screenshot_at_s: must be in [0, {scenario.duration_s:g}] s, the run's duration "
-                                f"(got {float(screenshot[1]):g})")
+                                f"(got {given(float(screenshot[1]))})")
     road = road if road is not None else make_road(scenario)
     try:
         check_zones_on_road(scenario.crosswind, road)
@@ -245,7 +249,8 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
             raise ScenarioError(f"reference_m: needs {scenario.steps} samples (got {len(reference_m)})")
     case = Case(instance, spec.label, context, road, plant, host, scenario.steps, _actuator_delay(scenario),
                 DelayLine(scenario.sensor_delay_steps), scenario.divergence_limit_m, scenario.start, lead, warmup,
-                reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m)
+                reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m, trace_tail,
+                SLOWED_FRACTION_OF_SET_SPEED * speed)
     return _Built(case, spec, plant_kind, case_warnings(scenario, road), world)
 
 
@@ -300,6 +305,8 @@ class CaseResult:
         """One line for humans (significant digits, not fixed decimals)."""
         s = self.summary
         head = f"{self.scenario.name} {self.controller} V={s['speed_kmh']:g} km/h m={s['mass_kg']:g} kg"
+        if s["params"] != DEFAULT_PARAMS:  # your own car: m is the run's mass, not the set's nominal one
+            head += f" (params {s['params']})"
         if s["status"] in ("unstable", "left the road", "controller error"):
             return f"{head}: {s['event']}"
         text = f"{head}: RMS {fmt_m(s['rms_lateral_m'])}, max {fmt_m(s['max_lateral_m'])}"
@@ -327,12 +334,9 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
     table never shows a NaN.  An interrupted run reports them over the samples
     it simulated.
     """
-    y = trace.lateral_deviation_m
-    wind = trace.wind_force_n
-    measured = outcome.status in ("ok", "interrupted") and y.size > 0
-    zones = wind != 0.0
-    in_zone = measured and bool(scenario.crosswind) and bool(np.any(zones))
-    speed = trace.speed_mps
+    stats = trace.stats  # over every sample simulated, exactly (the trace itself may hold only the last ones)
+    measured = outcome.status in ("ok", "interrupted") and stats.samples > 0
+    in_zone = measured and bool(scenario.crosswind) and stats.zone_samples > 0
     summary = {
         "scenario": scenario.name,
         "controller": controller_label,
@@ -355,26 +359,26 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
         "event": outcome.event,
         "note": outcome.note,
         "error": outcome.event if outcome.status == "controller error" else None,
-        "rms_lateral_m": float(np.sqrt(np.mean(y * y))) if measured else None,
-        "max_lateral_m": float(np.max(np.abs(y))) if measured else None,
-        "zone_rms_lateral_m": float(np.sqrt(np.mean(y[zones] ** 2))) if in_zone else None,
-        "zone_max_lateral_m": float(np.max(np.abs(y[zones]))) if in_zone else None,
-        "zone_samples": int(np.count_nonzero(zones)),
+        "rms_lateral_m": stats.rms_m if measured else None,
+        "max_lateral_m": stats.max_abs_m if measured else None,
+        "zone_rms_lateral_m": stats.zone_rms_m if in_zone else None,
+        "zone_max_lateral_m": stats.zone_max_abs_m if in_zone else None,
+        "zone_samples": stats.zone_samples,
         "steps": trace.steps,
         "steps_planned": trace.planned,
         "loop_wall_s": trace.extra.get("loop_wall_s"),
         "wall_s": wall_s,
     }
-    if host == "sumo" and speed.size:
-        summary["slowed_fraction"] = float(np.mean(speed < SLOWED_FRACTION_OF_SET_SPEED * scenario.speed_mps))
-        summary["min_speed_kmh"] = float(np.min(speed) * KMH_PER_MPS)
+    if host == "sumo" and stats.samples:  # slowed: below SLOWED_FRACTION_OF_SET_SPEED of the set speed (build_case)
+        summary["slowed_fraction"] = stats.slowed_samples / stats.samples
+        summary["min_speed_kmh"] = stats.min_speed_mps * KMH_PER_MPS
     summary.update(extra or {})
     return summary
 
 
 def run_case(scenario: Scenario, controller: str | None = None, reference_m=None, net_dir=None,
              traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
-             progress=None, screenshot=None) -> CaseResult:
+             progress=None, screenshot=None, trace_tail: int | None = TRACE_TAIL_SAMPLES) -> CaseResult:
     """Run one case and summarise it.
 
     Parameters
@@ -402,10 +406,16 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         With ``gui``: save sumo-gui's view to this .png at run time t [s]
         (``summary["screenshot"]`` says where it went, empty when sumo-gui
         drew none).
+    trace_tail : int or None
+        Samples the result's trace keeps in memory: the last ``trace_tail``
+        (default :data:`agent.engine.TRACE_TAIL_SAMPLES`, 10 min at 10 ms);
+        ``None`` keeps every sample.  The summary is over every sample either
+        way, and a ``sink`` (a recording, a trace file) sees every sample.
     """
     wall0 = time.perf_counter()
     built = build_case(scenario, controller, reference_m=reference_m, net_dir=net_dir, traffic_every=traffic_every,
-                       sink=sink, realtime_factor=realtime_factor, gui=gui, progress=progress, screenshot=screenshot)
+                       sink=sink, realtime_factor=realtime_factor, gui=gui, progress=progress, screenshot=screenshot,
+                       trace_tail=trace_tail)
     case = built.case
     trace, outcome, start_note = run(case)
     extra = dict(case.host.summary())
@@ -420,9 +430,18 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
     return result
 
 
+def finished(result: CaseResult) -> CaseResult:
+    """``result``, unless Ctrl-C or SIGTERM interrupted it: then :class:`agent.errors.RunInterrupted` (a loop
+    of runs stops where the interrupt came, as a single run does)."""
+    if result.summary["status"] == "interrupted":
+        raise RunInterrupted()
+    return result
+
+
 def run_cases(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None) -> list[CaseResult]:
-    """Run every operating point of ``scenario.cases`` with each controller."""
-    return [run_case(case, name, net_dir=net_dir) for case in scenario.case_scenarios() for name in controllers]
+    """Run every operating point of ``scenario.cases`` with each controller (an interrupt stops them all)."""
+    return [finished(run_case(case, name, net_dir=net_dir)) for case in scenario.case_scenarios()
+            for name in controllers]
 
 
 def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, record_dir=None, progress=None,
@@ -435,45 +454,129 @@ def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, r
     ``zone_rms_lateral_m``, ``ratio_to_pd``}}; with both ``pd`` and ``pd+dob``
     also ``ratio`` (PD+DOB / PD) and the paper's values (``paper_pd_rms_m``,
     ``paper_pd_dob_rms_m``, ``paper_ratio``) where the point is one of Table II's.
-    With ``record_dir`` each point is also written to ``record_dir/table2_<corner>.rrd``.
+    With ``record_dir`` each point is also written to ``record_dir/table2_<corner>.rrd`` (the corner's name
+    made safe for a file name) while its runs go; the row says where (``recording``) or, when the file could
+    not be written (a full disk), why (``recording_error``, one line; the runs' results stand).
+
+    Ctrl-C or SIGTERM raises :class:`agent.errors.RunInterrupted` whose ``partial`` holds the rows of what
+    finished (the point being run with the controllers that finished there).
     """
     rows = []
     names = scenario.case_names()
-    for name, case in zip(names, scenario.case_scenarios()):
-        results = []
-        for controller in controllers:
-            result = run_case(case, controller, net_dir=net_dir, traffic_every=5 if record_dir else 0, progress=progress)
-            results.append(result)
-            if on_result:
-                on_result(name, result)
-        if record_dir:
-            from pathlib import Path
+    files = record_files(names, record_dir) if record_dir else {}
+    try:
+        for name, case in zip(names, scenario.case_scenarios()):
+            results = []
+            recording = None
+            if name in files:  # written while the runs go (a trace keeps only its tail)
+                from scenarios.recording import LiveRecording
 
-            from scenarios.recording import write_recording
-
-            write_recording(results, Path(record_dir) / f"table2_{name}.rrd")
-        per = {}
-        pd = next((r for r in results if r.controller == "pd"), None)
-        pd_rms = pd.rms_lateral_m if pd is not None and pd.stable else None
-        for result in results:
-            s = result.summary
-            per[result.controller] = {
-                "rms_lateral_m": s["rms_lateral_m"], "max_lateral_m": s["max_lateral_m"], "status": s["status"],
-                "stable": s["stable"], "event": s["event"], "unstable_at_s": s["unstable_at_s"],
-                "zone_rms_lateral_m": s["zone_rms_lateral_m"], "zone_max_lateral_m": s["zone_max_lateral_m"],
-                "ratio_to_pd": (s["rms_lateral_m"] / pd_rms if pd_rms and s["rms_lateral_m"] is not None
-                                and result.stable else None),
-            }
-        row = {"corner": name, "speed_kmh": case.speed_kmh, "mass_kg": case.mass_kg,
-               "host": results[0].summary["host"], "plant": results[0].summary["plant"], "controllers": per}
-        if "pd" in per and "pd+dob" in per:
-            paper = PAPER_TABLE2_RMS_M.get((case.speed_kmh, case.mass_kg)) if case.path_kind == "ellipse" else None
-            row["ratio"] = per["pd+dob"]["ratio_to_pd"]
-            row["paper_pd_rms_m"] = paper[0] if paper else None
-            row["paper_pd_dob_rms_m"] = paper[1] if paper else None
-            row["paper_ratio"] = paper[1] / paper[0] if paper else None
-        rows.append(row)
+                recording = LiveRecording(None, case, file_path=files[name])
+            try:
+                for controller in controllers:
+                    sink = recording.sink(controller, case.actuator_delay_s) if recording else None
+                    result = finished(run_case(case, controller, net_dir=net_dir, traffic_every=5 if recording else 0,
+                                               progress=progress, sink=sink))
+                    results.append(result)
+                    if on_result:
+                        on_result(name, result)
+            except KeyboardInterrupt:
+                if recording:
+                    recording.close()  # what was simulated
+                if results:
+                    rows.append(_table_row(name, case, results))
+                raise
+            except BaseException:
+                if recording:
+                    recording.abort()
+                raise
+            rows.append(_table_row(name, case, results))
+            if recording:
+                failures = recording.close()
+                rows[-1]["recording"] = None if failures else str(files[name])
+                rows[-1]["recording_error"] = failures[0] if failures else None
+    except KeyboardInterrupt as stop:
+        raise RunInterrupted(rows) from stop
     return rows
+
+
+def record_files(names, folder) -> dict:
+    """One recording per operating point inside ``folder``: ``table2_<name>.rrd`` with the name made safe."""
+    from pathlib import Path
+
+    from scenarios.files import safe_file_names
+
+    return {name: Path(folder) / f"table2_{safe}.rrd" for name, safe in zip(names, safe_file_names(names))}
+
+
+def _table_row(name: str, case: Scenario, results) -> dict:
+    """The row of one operating point from its finished results."""
+    per = {}
+    pd = next((r for r in results if r.controller == "pd"), None)
+    pd_rms = pd.rms_lateral_m if pd is not None and pd.stable else None
+    for result in results:
+        s = result.summary
+        per[result.controller] = {
+            "rms_lateral_m": s["rms_lateral_m"], "max_lateral_m": s["max_lateral_m"], "status": s["status"],
+            "stable": s["stable"], "event": s["event"], "unstable_at_s": s["unstable_at_s"],
+            "zone_rms_lateral_m": s["zone_rms_lateral_m"], "zone_max_lateral_m": s["zone_max_lateral_m"],
+            "ratio_to_pd": (s["rms_lateral_m"] / pd_rms if pd_rms and s["rms_lateral_m"] is not None
+                            and result.stable else None),
+        }
+    row = {"corner": name, "speed_kmh": case.speed_kmh, "mass_kg": case.mass_kg,
+           "host": results[0].summary["host"], "plant": results[0].summary["plant"], "controllers": per}
+    if "pd" in per and "pd+dob" in per:
+        paper = PAPER_TABLE2_RMS_M.get((case.speed_kmh, case.mass_kg)) if case.path_kind == "ellipse" else None
+        row["ratio"] = per["pd+dob"]["ratio_to_pd"]
+        row["paper_pd_rms_m"] = paper[0] if paper else None
+        row["paper_pd_dob_rms_m"] = paper[1] if paper else None
+        row["paper_ratio"] = paper[1] / paper[0] if paper else None
+    return row
+
+
+def _table_cell(entry) -> str:
+    if entry is None:
+        return "-"  # not run (interrupted before)
+    status = entry["status"]
+    if status in ("unstable", "left the road"):
+        return f"{status} t={entry['unstable_at_s']:.1f}s"
+    if status == "controller error":
+        return "controller error"
+    return fmt_m(entry["rms_lateral_m"]).removesuffix(" m")
+
+
+def format_table2(scenario: Scenario, rows, labels) -> str:
+    """The text table of :func:`table_rows` (one column per controller label), its zone RMS and the ratio sentence."""
+    first = rows[0]
+    lines = [f"RMS lateral deviation [m] on {scenario.name}, host {first['host']} ({first['plant']} plant), "
+             f"params {scenario.params.name}, PD form {scenario.pd_form} (kp={scenario.kp:g}, kd={scenario.kd:g}), "
+             f"nominal model {scenario.nominal_model}"]
+    paper = any(r.get("paper_pd_rms_m") is not None for r in rows)
+    ratio = any("ratio" in r for r in rows)
+    width = max(12, *(len(n) + 2 for n in labels),
+                *(len(_table_cell(row["controllers"].get(n))) + 2 for row in rows for n in labels))
+    header = f"{'case':<16}{'V km/h':>7}{'m~ kg':>7}  " + "".join(f"{n:>{width}}" for n in labels)
+    if ratio:
+        header += f"{'DOB/PD':>8}"
+    if paper:
+        header += f"   {'paper PD':>9}{'paper DOB':>10}{'ratio':>7}"
+    lines += [header, "-" * len(header)]
+    for row in rows:
+        line = f"{row['corner']:<16}{row['speed_kmh']:>7g}{row['mass_kg']:>7g}  "
+        line += "".join(f"{_table_cell(row['controllers'].get(n)):>{width}}" for n in labels)
+        if ratio:
+            line += f"{'-' if row.get('ratio') is None else format(row['ratio'], '.2f'):>8}"
+        if paper and row.get("paper_pd_rms_m") is not None:
+            line += f"   {row['paper_pd_rms_m']:>9.4g}{row['paper_pd_dob_rms_m']:>10.4g}{row['paper_ratio']:>7.2f}"
+        lines.append(line)
+    zones = [(row["corner"], n, row["controllers"][n]["zone_rms_lateral_m"]) for row in rows for n in labels
+             if n in row["controllers"] and row["controllers"][n]["zone_rms_lateral_m"] is not None]
+    if zones:
+        lines.append("inside the crosswind zones (RMS): " + "; ".join(f"{c} {n} {fmt_m(v)}" for c, n, v in zones))
+    sentence = ratio_text(rows)
+    if sentence:
+        lines.append(sentence)
+    return "\n".join(lines)
 
 
 def run_table2(scenario: Scenario | None = None, controllers=("pd", "pd+dob")) -> list[dict]:
@@ -491,5 +594,10 @@ def ratio_text(rows) -> str | None:
     if all(v is not None for v in ratios):
         worst = max(ratios)
         verdict = "holds" if worst <= PAPER_CLAIM_RATIO else "does NOT hold"
-        return f"PD+DOB / PD at most {worst:.2f} (paper: 0.51; claim 'PD+DOB <= {PAPER_CLAIM_RATIO} PD' {verdict})."
+        papers = [r.get("paper_ratio") for r in rows if "ratio" in r]
+        if all(p is not None for p in papers):  # the paper's Table II points on its ellipse: cite its figure
+            cited = ", ".join(f"{p:.2f}" for p in dict.fromkeys(round(p, 2) for p in papers))
+            return f"PD+DOB / PD at most {worst:.2f} (paper: {cited}; claim 'PD+DOB <= {PAPER_CLAIM_RATIO} PD' {verdict})."
+        return (f"PD+DOB / PD at most {worst:.2f} (the paper has no figure for this road or these points; its claim "
+                f"'PD+DOB <= {PAPER_CLAIM_RATIO} PD' {verdict} here).")
     return "Some cases are unstable: the paper's claim cannot be checked there (see the cells)."

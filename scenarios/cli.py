@@ -4,7 +4,9 @@ Bad input ends with one line ``dobdrive: error: FIELD: ...`` on stderr and exit
 status 2, never a traceback.  Ctrl-C ends with status 130 and SIGTERM with 143,
 both leaving every output intact and no temporary file behind.  A run that
 diverges is a result (status 0); one whose controller raised ends with status 1.
-Nothing heavy is imported before the subcommand needs it.
+An output that fails once the runs went (a full disk under a recording or a
+trace file, a viewer that cannot be reached) is one line after the printed
+results, and status 3.  Nothing heavy is imported before the subcommand needs it.
 """
 
 from __future__ import annotations
@@ -17,12 +19,15 @@ import sys
 
 from agent.errors import (
     DobdriveError,
+    OutputError,
     RecordingError,
     ScenarioError,
+    given,
 )
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
+EXIT_OUTPUT_FAILED = 3  # the results are printed, but an output failed (a full disk, a viewer not reached)
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 _TERMINATED = {"flag": False}
@@ -44,7 +49,12 @@ def _on_sigterm(signum, frame):  # noqa: ARG001 - signal handler signature
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse, but errors are one line and raise instead of printing usage."""
+    """argparse, but errors are one line and raise instead of printing usage, and no option may be abbreviated
+    (``--dur 5`` is not ``--duration-s 5``): every parser and sub-parser is one of these."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs["allow_abbrev"] = False
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D401 - argparse API
         raise UsageError(message)
@@ -159,7 +169,9 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_point_options(run)
     run.add_argument("--controller", nargs="+", metavar="CONTROLLER",
                      help=f"controller(s) (default: the scenario's); built-ins: {_controller_names()}")
-    run.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording of the run(s)")
+    run.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording of the run(s) (while they run)")
+    run.add_argument("--trace", metavar="FILE.parquet",
+                     help="write every sample of the run(s) to a Parquet file (while they run)")
     run.add_argument("--view", action="store_true", help="spawn the rerun viewer and stream the run into it as it goes")
     run.add_argument("--connect", metavar="URL",
                      help="stream the run into a running viewer or server (e.g. rerun+http://127.0.0.1:9876/proxy)")
@@ -290,7 +302,8 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
                     help="an option for the controllers (VALUE a TOML scalar; repeatable)")
     sw.add_argument("--grid", nargs="+", metavar="NAME=MIN:MAX:N", help="grid axes, e.g. speed_kmh=50:90:9 mass_kg=1600:3200:9")
-    sw.add_argument("--samples", type=_int_at_least("samples", 0, 10_000_000), default=0, help="Monte Carlo: number of cases")
+    sw.add_argument("--samples", type=_int_at_least("samples", 0), default=0,
+                    help="Monte Carlo: number of cases (a sweep holds at most 100,000)")
     sw.add_argument("--seed", type=_int_at_least("seed", 0), default=0, help="Monte Carlo seed (default: %(default)s)")
     sw.add_argument("--ranges", nargs="+", metavar="NAME=MIN:MAX", help="Monte Carlo: uniform ranges")
     sw.add_argument("--params", metavar="NAME|FILE.toml", help="vehicle parameter set (default: the scenario's)")
@@ -414,6 +427,13 @@ def _warn(lines) -> None:
         print(f"dobdrive: warning: {line}", file=sys.stderr)
 
 
+def shell_quote(path) -> str:
+    """A path as a shell wants it in a printed hint (``dobdrive view 'my runs/x.rrd'``)."""
+    import shlex
+
+    return shlex.quote(str(path))
+
+
 def _has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
@@ -428,10 +448,11 @@ def cmd_run(args) -> int:
     from scenarios.files import check_writable
 
     record = check_writable(args.rerun, "rerun", suffixes=(".rrd",)) if args.rerun else None
+    trace_path = check_writable(args.trace, "trace", suffixes=(".parquet",)) if args.trace else None
     if not 0 < args.spatial_hz <= 100:
-        raise ScenarioError(f"spatial_hz: must be in (0, 100] Hz (got {args.spatial_hz:g})")
+        raise ScenarioError(f"spatial_hz: must be in (0, 100] Hz (got {given(args.spatial_hz)})")
     if args.realtime is not None and not 0.01 <= args.realtime <= 100:
-        raise ScenarioError(f"realtime: must be in [0.01, 100] (got {args.realtime:g})")
+        raise ScenarioError(f"realtime: must be in [0.01, 100] (got {given(args.realtime)})")
     if args.view and args.connect:
         raise ScenarioError("view: --view spawns a viewer, --connect streams to one that runs; give one of them")
     scenario = _scenario_from_args(args)
@@ -452,32 +473,29 @@ def cmd_run(args) -> int:
         shot = check_writable(args.screenshot, "screenshot", suffixes=(".png",))
         at = scenario.duration_s / 2 if args.screenshot_at is None else args.screenshot_at
         screenshot = (shot.resolve(), at)
-    live = _live_recording(args, scenario, record)
-    progress = _progress(args)
-    results = []
-    every = max(1, int(round(1.0 / (args.spatial_hz * scenario.sample_time_s)))) if (record or live) else 0
     from agent.engine import Sinks
     from scenarios.api import run_case
+    from scenarios.outputs import RunOutputs
+    from scenarios.progress import stdout_to_stderr
 
+    outputs = RunOutputs(args, scenario, record, trace_path)  # written while the runs go (never held in memory)
+    progress = _progress(args)
+    results = []
+    every = max(1, int(round(1.0 / (args.spatial_hz * scenario.sample_time_s)))) if outputs.records else 0
     try:
-        for name in names:
-            sinks = Sinks([live.sink(name, scenario.actuator_delay_s) if live else None,
-                           progress.run_sink(f"{name} {scenario.name}")])
-            result = run_case(scenario, name, net_dir=args.net_dir, traffic_every=every, sink=sinks if sinks.sinks else None,
-                              realtime_factor=args.realtime, gui=args.gui, progress=progress, screenshot=screenshot)
-            results.append(result)
-            if result.summary["status"] == "interrupted":
-                break
-        if live:
-            live.close()
-        elif record and results:
-            from scenarios.recording import write_recording
-
-            write_recording(results, record, spatial_hz=args.spatial_hz)
+        with stdout_to_stderr(args.json):  # what a controller prints must not break the JSON on stdout
+            for name in names:
+                sinks = Sinks(outputs.sinks(name, scenario.actuator_delay_s) + [progress.run_sink(f"{name} {scenario.name}")])
+                result = run_case(scenario, name, net_dir=args.net_dir, traffic_every=every,
+                                  sink=sinks if sinks.sinks else None, realtime_factor=args.realtime, gui=args.gui,
+                                  progress=progress, screenshot=screenshot)
+                results.append(result)
+                if result.summary["status"] == "interrupted":
+                    break
     except BaseException:
-        if live:
-            live.abort()
+        outputs.abort()
         raise
+    failures = outputs.close()
     _warn(w for r in results for w in r.warnings)
     if args.json:
         summaries = [{k: v for k, v in r.summary.items() if k != "error_traceback"} for r in results]
@@ -485,39 +503,24 @@ def cmd_run(args) -> int:
     else:
         for result in results:
             _print_run(result)
-        if record:
-            print(f"recording: {record} (open it: dobdrive view {record})")
+        if outputs.recording_written:
+            print(f"recording: {record} (open it: dobdrive view {shell_quote(record)})")
+        if outputs.trace_written:
+            print(f"trace: {trace_path} ({outputs.trace.rows:,} rows)")
+    for line in failures:  # the results are printed; each output that failed is one line
+        print(f"dobdrive: {line}", file=sys.stderr)
     failed = [r for r in results if r.summary["status"] == "controller error"]
     for result in failed:
         print(f"dobdrive: {result.summary['event']}", file=sys.stderr)
         if result.summary.get("error_traceback"):
             print(result.summary["error_traceback"].rstrip(), file=sys.stderr)
     if any(r.summary["status"] == "interrupted" for r in results):
-        where = " (the recording holds what was simulated)" if (record or live) else ""
+        where = " (the recording holds what was simulated)" if outputs.recording_written else ""
         print(f"dobdrive: interrupted{where}", file=sys.stderr)
         return _interrupted_status()
-    return EXIT_FAILED if failed else 0
-
-
-def _live_recording(args, scenario, record):
-    if not (args.view or args.connect):
-        return None
-    from scenarios.recording import LiveRecording, free_port, spawn_viewer
-
-    if args.view:
-        if not _has_display():
-            raise RecordingError("view: no display (DISPLAY is not set); stream to a viewer elsewhere with --connect URL, "
-                                 "or write --rerun FILE.rrd and draw it with `dobdrive view FILE.rrd --png out.png`")
-        port = free_port()
-        viewer = spawn_viewer(port)
-        url = f"rerun+http://127.0.0.1:{port}/proxy"
-        print(f"view: streaming into the rerun viewer at {url} (pid {viewer.pid}; it stays open after the run)",
-              file=sys.stderr)
-    else:
-        url = args.connect
-        if not url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
-            raise ScenarioError(f"connect: {url!r} must be a rerun URL (rerun+http://HOST:PORT/proxy)")
-    return LiveRecording(url, scenario, file_path=record, spatial_hz=args.spatial_hz)
+    if failed:
+        return EXIT_FAILED
+    return EXIT_OUTPUT_FAILED if failures or outputs.live and outputs.live.failures else 0
 
 
 def _print_run(result) -> None:
@@ -544,72 +547,41 @@ def _print_run(result) -> None:
 
 # -- table2 -------------------------------------------------------------------------------------------------
 
-def _cell(entry) -> str:
-    from scenarios.api import fmt_m
-
-    status = entry["status"]
-    if status in ("unstable", "left the road"):
-        return f"{status} t={entry['unstable_at_s']:.1f}s"
-    if status == "controller error":
-        return "controller error"
-    return fmt_m(entry["rms_lateral_m"]).removesuffix(" m")
-
-
-def _ratio(value) -> str:
-    return "-" if value is None else f"{value:.2f}"
-
-
 def cmd_table2(args) -> int:
     import time
 
-    from scenarios.api import ratio_text, table_rows
+    from agent.errors import RunInterrupted
+    from scenarios.api import controller_class, format_table2, table_rows
     from scenarios.files import check_output_folder
+    from scenarios.progress import stdout_to_stderr
 
     record_dir = check_output_folder(args.rerun, "rerun") if args.rerun else None
     scenario = _scenario_from_args(args)
     names = _check_controllers(scenario, _unique(args.controller))
+    labels = [controller_class(scenario, name)[0].label for name in names]  # the rows' keys (a file's class name)
     progress = _progress(args)
     total = len(scenario.case_names()) * len(names)
     t0 = time.perf_counter()
-    with progress.bar(total, "table2") as bar:
-        rows = table_rows(scenario, names, net_dir=args.net_dir, record_dir=record_dir, progress=progress,
-                          on_result=lambda corner, result: bar.update(1))
+    interrupted = None
+    with progress.bar(total, "table2") as bar, stdout_to_stderr(args.json):
+        try:
+            rows = table_rows(scenario, names, net_dir=args.net_dir, record_dir=record_dir, progress=progress,
+                              on_result=lambda corner, result: bar.update(1))
+        except RunInterrupted as stop:  # Ctrl-C or SIGTERM: what finished is printed, then the status says so
+            rows, interrupted = stop.partial or [], stop
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps(rows))
-        return 0
-    first = rows[0]
-    print(f"RMS lateral deviation [m] on {scenario.name}, host {first['host']} ({first['plant']} plant), "
-          f"params {scenario.params.name}, PD form {scenario.pd_form} (kp={scenario.kp:g}, kd={scenario.kd:g}), "
-          f"nominal model {scenario.nominal_model}")
-    paper = "paper_pd_rms_m" in first and first["paper_pd_rms_m"] is not None
-    width = max(12, *(len(n) + 2 for n in names), *(len(_cell(row['controllers'][n])) + 2 for row in rows for n in names))
-    header = f"{'case':<16}{'V km/h':>7}{'m~ kg':>7}  " + "".join(f"{n:>{width}}" for n in names)
-    if "ratio" in first:
-        header += f"{'DOB/PD':>8}"
-    if paper:
-        header += f"   {'paper PD':>9}{'paper DOB':>10}{'ratio':>7}"
-    print(header)
-    print("-" * len(header))
-    for row in rows:
-        line = f"{row['corner']:<16}{row['speed_kmh']:>7g}{row['mass_kg']:>7g}  "
-        line += "".join(f"{_cell(row['controllers'][n]):>{width}}" for n in names)
-        if "ratio" in row:
-            line += f"{_ratio(row['ratio']):>8}"
-        if paper:
-            line += f"   {row['paper_pd_rms_m']:>9.4g}{row['paper_pd_dob_rms_m']:>10.4g}{row['paper_ratio']:>7.2f}"
-        print(line)
-    zones = [(row["corner"], n, row["controllers"][n]["zone_rms_lateral_m"]) for row in rows for n in names
-             if row["controllers"][n]["zone_rms_lateral_m"] is not None]
-    if zones:
-        from scenarios.api import fmt_m
-
-        print("inside the crosswind zones (RMS): " + "; ".join(f"{c} {n} {fmt_m(v)}" for c, n, v in zones))
-    sentence = ratio_text(rows)
-    if sentence:
-        print(sentence)
-    print(f"({total} runs in {wall:.3g} s)")
-    return 0
+    elif rows:
+        print(format_table2(scenario, rows, labels))
+        print(f"({sum(len(r['controllers']) for r in rows)} runs in {wall:.3g} s)")
+    failures = [row["recording_error"] for row in rows if row.get("recording_error")]
+    for line in failures:
+        print(f"dobdrive: {line}", file=sys.stderr)
+    if interrupted is not None:
+        done = sum(len(r["controllers"]) for r in rows)
+        raise RunInterrupted(note=f"{done} of {total} runs finished" + (" (printed above)" if done else ""))
+    return EXIT_OUTPUT_FAILED if failures else 0
 
 
 # -- the other commands ---------------------------------------------------------------------------------------
@@ -681,7 +653,7 @@ def cmd_view(args) -> int:
         return 0
     if not _has_display():
         raise RecordingError(f"view: no display (DISPLAY is not set); draw the recording instead: "
-                             f"dobdrive view {args.file} --png out.png")
+                             f"dobdrive view {shell_quote(args.file)} --png out.png")
     return subprocess.call([_viewer_binary(), "--bind", "127.0.0.1", "--port", str(free_port()), str(args.file)])
 
 
@@ -711,10 +683,23 @@ def _version() -> str:
 
 def main(argv=None) -> int:
     """Entry point of the ``dobdrive`` console script."""
+    status = _main(argv)
+    recording = sys.modules.get("scenarios.recording")
+    if recording is not None and recording.abandoned_streams():  # rerun would wait at exit for a server that
+        sys.stdout.flush()  # stopped answering, as long as it lives: everything is written, so end now
+        sys.stderr.flush()
+        os._exit(status)
+    return status
+
+
+def _main(argv=None) -> int:
     for key in _BLAS_THREADS:  # small linear algebra: threads cost more than they bring (set before numpy loads)
         os.environ.setdefault(key, "1")
+    os.environ.setdefault("RUST_LOG", "off")  # rerun's own log lines (a full disk, a lost viewer): ours say it once
     if threading_is_main():
         signal.signal(signal.SIGTERM, _on_sigterm)
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # a shell's background job: an interrupt is still one
+            signal.signal(signal.SIGINT, signal.default_int_handler)
     parser = _build_parser()
     try:
         args = parser.parse_args(_dash_values(sys.argv[1:] if argv is None else list(argv)))
@@ -730,8 +715,9 @@ def main(argv=None) -> int:
         if getattr(exc, "details", ""):  # the user's own code's traceback; the edges a route may use
             print(exc.details.rstrip(), file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("dobdrive: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM (Terminated) or a command's RunInterrupted with its note
+        note = getattr(exc, "note", "")
+        print(f"dobdrive: interrupted{': ' + note if note else ''}", file=sys.stderr)
         return _interrupted_status()
     except BrokenPipeError:  # the reader went away (| head): not an error
         try:
@@ -739,6 +725,9 @@ def main(argv=None) -> int:
         except OSError:
             pass
         return 0
+    except OutputError as exc:  # an output failed after the runs (their results are printed): not bad input
+        print(f"dobdrive: {exc}", file=sys.stderr)
+        return EXIT_OUTPUT_FAILED
     except OSError as exc:  # an output that cannot be written, a file that cannot be read
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"dobdrive: error: {where}{exc.strerror or exc}", file=sys.stderr)

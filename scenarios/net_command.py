@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import sys
 
 from agent.errors import ScenarioError
@@ -37,7 +38,8 @@ def _import(args) -> int:
     print("  edges (lane indices; where they lead [from lane>to lane]):")
     for line in report["network"]:
         print(f"    {line}")
-    print(f"  drive it: dobdrive run --net {report['net_file']} --route EDGE,EDGE,... [--lane START_LANE] --host sumo")
+    print(f"  drive it: dobdrive run --net {shlex.quote(report['net_file'])} --route EDGE,EDGE,... [--lane START_LANE] "
+          "--host sumo")
     return 0
 
 
@@ -64,6 +66,7 @@ def _build(args) -> int:
     print(f"  {report['road']} road {report['road_length_m']:.2f} m, {len(report['zones'])} crosswind zone(s), "
           f"{report['traffic']['vehicles']} background vehicles")
     print(f"  ego lane centre line vs the designed road: max {1000 * report['ego_lane_max_error_m']:.3f} mm")
-    print(f"  drive it: dobdrive run --scenario {args.scenario} --host sumo --net-dir {files.folder}{vehicles}")
-    print(f"  watch it: dobdrive run --scenario {args.scenario} --host sumo --gui --net-dir {files.folder}{vehicles}")
+    scenario_word, folder = shlex.quote(args.scenario), shlex.quote(str(files.folder))
+    print(f"  drive it: dobdrive run --scenario {scenario_word} --host sumo --net-dir {folder}{vehicles}")
+    print(f"  watch it: dobdrive run --scenario {scenario_word} --host sumo --gui --net-dir {folder}{vehicles}")
     return 0

@@ -145,6 +145,13 @@ def test_version_and_help_for_every_option():
         (("design", "--frequencies", "100000000000"), "frequencies: must be [50, 200000]"),
         (("params", "show", "table9"), "params: unknown parameter set 'table9'"),
         (("frobnicate",), "COMMAND: invalid choice"),
+        # issue 23: a ZeroDivisionError, and 1e-100 kg / friction that scored a perfect 0.0 m
+        (("run", "--host", "none", "--speed-kmh", "1e-300"), "speed_kmh: must be in [1, 300] km/h (got 1e-300)"),
+        (("run", "--host", "none", "--mass-kg", "1e-100"), "mass_kg: must be in [100, 100000] kg (got 1e-100)"),
+        (("run", "--host", "none", "--friction", "1e-100"), "friction: must be in [0.05, 2] (got 1e-100)"),
+        # issue 23: no abbreviated options (`--dur 5` ran 5 s, `--net-d` was --net-dir)
+        (("run", "--host", "none", "--dur", "5"), "unrecognized arguments: --dur 5"),
+        (("sweep", "--grid", "speed_kmh=50:90:2", "--work", "1"), "unrecognized arguments: --work 1"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, field, tmp_path):
@@ -162,7 +169,7 @@ def test_bad_input_is_one_line_exit_2(args, field, tmp_path):
     (b'name = "x"\n[vehicle]\nspeed_kmh = 60\n', "has no [path] section"),
     (bytes(range(256)) * 4, "is not a text file"),
     (b'name = "x"\n[path]\nkind = "ellipse"\n[vehicle]\ncolour = "red"\n', "vehicle.colour: unknown key"),
-    (b'[path]\nkind = "ellipse"\n[[cases]]\nspeed_kmh = -1\n', "cases[0].speed_kmh: must be in (0, 300] km/h"),
+    (b'[path]\nkind = "ellipse"\n[[cases]]\nspeed_kmh = -1\n', "cases[0].speed_kmh: must be in [1, 300] km/h (got -1)"),
     (b'[path]\nkind = "ellipse"\n[[crosswind]]\nstart_m = 900000\nend_m = 900100\nforce_n = 500\n',
      "crosswind[0] (zone0).start_m: 900000 m lies beyond the loop length"),
     (b'[path]\nkind = "ellipse"\n[simulation]\nsample_time_s = 1e-9\n', "sample_time_s: must be in [0.0001, 0.1] s"),
@@ -234,3 +241,85 @@ def test_realtime_paces_the_loop_to_the_wall_clock_and_changes_nothing_else():
         paced = json.loads(dobdrive(*args, "--realtime", factor).stdout)
         assert paced["wall_s"] >= at_least_s - 0.02, (factor, paced["wall_s"])
         assert paced["rms_lateral_m"] == free["rms_lateral_m"] and paced["steps"] == free["steps"] == 200
+
+
+def test_no_parser_takes_abbreviated_options():
+    """Every parser, sub-parsers included (``net import``, ``params show``), refuses abbreviations."""
+    from scenarios.cli import _build_parser
+
+    seen = []
+
+    def walk(parser, where):
+        seen.append(where)
+        assert parser.allow_abbrev is False, where
+        for action in parser._actions:
+            if action.__class__.__name__ == "_SubParsersAction":
+                for name, sub in action.choices.items():
+                    walk(sub, f"{where} {name}")
+
+    walk(_build_parser(), "dobdrive")
+    assert {"dobdrive run", "dobdrive net import", "dobdrive params show", "dobdrive sweep"} <= set(seen)
+
+
+def test_table2_with_a_file_controller_and_a_road_the_paper_does_not_have(tmp_path):
+    """Issue 23: the command in my_pd.py's docstring crashed in the text table (KeyError); the clothoid
+    highway's footer cited the paper's 0.51; its case names ("80 km/h, ...") made --rerun fail."""
+    text = dobdrive("table2", "--controller", "pd", MY_PD, "--host", "none", "--duration-s", "2", check=True).stdout
+    header = next(line for line in text.splitlines() if line.startswith("case"))
+    assert header.split()[-1] == "MyPD" and "Traceback" not in text
+    folder = tmp_path / "records"
+    folder.mkdir()
+    out = dobdrive("table2", "--scenario", "clothoid-highway", "--host", "none",
+                   "--rerun", str(folder), "--no-progress", check=True)
+    assert "paper: 0.51" not in out.stdout and "the paper has no figure for this road" in out.stdout
+    names = sorted(p.name for p in folder.iterdir())
+    assert len(names) == 4 and all(n.startswith("table2_") and n.endswith(".rrd") and "/" not in n for n in names)
+    assert names == sorted(set(names)) and "table2_80_km_h_1600_kg.rrd" in names, names
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["records"]  # nothing outside the folder
+    from scenarios.recording import check_recording
+
+    for name in names:
+        check_recording(folder / name)
+
+
+def test_printed_hints_quote_paths_and_a_run_names_its_own_car(tmp_path):
+    """Issue 23: ``dobdrive view my runs/x.rrd`` could not be pasted; ``--params my-car.toml`` printed
+    "m=2000 kg" without saying whose car it was."""
+    import shlex
+
+    folder = tmp_path / "my runs"
+    folder.mkdir()
+    record = folder / "x.rrd"
+    out = dobdrive("run", "--host", "none", "--duration-s", "1", "--rerun", str(record), "--no-progress", check=True)
+    hint = next(line for line in out.stdout.splitlines() if line.startswith("recording:"))
+    assert f"dobdrive view {shlex.quote(str(record))})" in hint and "'" in hint
+    from agent.params import EQ21
+
+    car = tmp_path / "my-car.toml"
+    fields = {**EQ21.as_dict(), "name": "my-car", "nominal_mass_kg": 1500.0}
+    car.write_text("\n".join(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v}" for k, v in fields.items()))
+    line = dobdrive("run", "--host", "none", "--duration-s", "1", "--params", str(car), check=True).stdout.splitlines()[0]
+    assert "m=2000 kg (params my-car):" in line, line
+    plain = dobdrive("run", "--host", "none", "--duration-s", "1", check=True).stdout.splitlines()[0]
+    assert "params" not in plain  # the default set is not named
+
+
+def test_ctrl_c_reaches_dobdrive_started_as_a_background_job():
+    """Issue 23: a shell starts a background job with SIGINT ignored, and `kill -INT` was then ignored entirely
+    (the run went to its end, exit 0). An interrupt is an interrupt."""
+    import signal
+    import time
+
+    from conftest import dobdrive_command
+
+    proc = subprocess.Popen(dobdrive_command("run", "--host", "none", "--duration-s", "30", "--realtime", "1", "--json",
+                                             "--no-progress"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    summary = json.loads(out)
+    assert summary["status"] == "interrupted" and summary["steps"] < 3000
+    assert err.strip().splitlines() == ["dobdrive: interrupted"]
