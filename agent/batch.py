@@ -1,8 +1,10 @@
 """Many linear time-invariant cases stepped together: the sweep's fast path.
 
 A case is batchable when everything in its loop is linear and time-invariant:
-no world (host none), the linear path-frame plant, a rest start, no lateral
-reference, constant CAN delays, and a controller that gives its own state
+no world (host none), the linear path-frame plant (with a steering actuator:
+dead time and lag only; its front-wheel angle is then a fifth plant state), the
+ideal sensor, a rest start, no lateral reference, constant CAN delays, and a
+controller that gives its own state
 space (``state_space()``: the paper's ``pd``, ``pd+dob`` and ``pd+cdob`` with a
 fixed nominal model).  The batch takes each case's closed loop from the very
 objects the engine would step: the plant's ZOH matrices
@@ -57,8 +59,17 @@ def batchable(case) -> bool:
         return False
     if not (isinstance(case.actuator_delay, DelayLine) and isinstance(case.sensor_delay, DelayLine)):
         return False
+    if not case.plant.actuator.linear:
+        return False  # an angle or rate limit, a dead band: the engine's path
+    if case.sensor is not None:
+        return False  # noise, a held or lost update: the engine's path
     realise = getattr(case.controller, "state_space", None)
     return realise is not None and realise() is not None
+
+
+def _plant_states(case) -> int:
+    """4, or 5 when the actuator's lag makes the front-wheel angle a state."""
+    return 5 if case.plant.steering is not None and case.plant.actuator.time_constant_s > 0.0 else 4
 
 
 @dataclass
@@ -204,10 +215,11 @@ class _Group:
         n_c = realisations[0][0].shape[0]
         self.n_c = n_c
         self.delayed = delayed
-        plant = np.empty((4, 7, count))  # [A_p | B_u B_rho B_w]
+        n_p = self.n_p = _plant_states(cases[0])  # 4, or 5 with the actuator's lag (the front-wheel angle)
+        plant = np.empty((n_p, n_p + 3, count))  # [A_p | B_u B_rho B_w]
         for j, case in enumerate(cases):
             ad, bd = case.plant.matrices(case.speed_mps)  # the engine's own plant object
-            plant[:, :4, j], plant[:, 4:, j] = ad, bd
+            plant[:, :n_p, j], plant[:, n_p:, j] = ad, bd
         self.plant = plant
 
         def stacked(realisation):
@@ -230,7 +242,7 @@ class _Group:
         self.ended = np.full(count, -1)
         self.sum_y2 = np.zeros(count)
         self.max_y = np.zeros(count)
-        self.p, self.p_next = np.zeros((7, count)), np.zeros((7, count))
+        self.p, self.p_next = np.zeros((n_p + 3, count)), np.zeros((n_p + 3, count))
         self.z, self.w = np.zeros((n_c + 1, count)), np.zeros((n_c + 1, count))
         self.y = np.empty((chunk_steps, count))
         if delayed:
@@ -256,7 +268,7 @@ class _Group:
 
     def run_chunk(self, k0: int, kappa: np.ndarray, wind: np.ndarray) -> None:
         """Step ``len(kappa)`` samples from sample ``k0``."""
-        n_c = self.n_c
+        n_c, n_p = self.n_c, self.n_p
         p, p_next, z, w, y_chunk = self.p, self.p_next, self.z, self.w, self.y
         plant, m, shared = self.plant, self.m, self.shared
         einsum, matmul, copyto = np.einsum, np.matmul, np.copyto
@@ -282,12 +294,12 @@ class _Group:
             if delayed:
                 ring_u[slot:slot + count] = w[n_c]
                 np.remainder(self._act_base + k * count, span, out=index)
-                np.take(ring_u, index, out=p[4])
+                np.take(ring_u, index, out=p[n_p])
             else:
-                copyto(p[4], w[n_c])
-            copyto(p[5], kappa[i])
-            copyto(p[6], wind[i])
-            einsum("ijn,jn->in", plant, p, out=p_next[:4])
+                copyto(p[n_p], w[n_c])
+            copyto(p[n_p + 1], kappa[i])
+            copyto(p[n_p + 2], wind[i])
+            einsum("ijn,jn->in", plant, p, out=p_next[:n_p])
             p, p_next = p_next, p
             z, w = w, z
         self.p, self.p_next, self.z, self.w = p, p_next, z, w
@@ -416,11 +428,11 @@ def _run_same_dt(cases, dt: float) -> list[BatchRow]:
     layout: dict[tuple, list[int]] = {}
     for j, (case, realisation) in enumerate(zip(cases, realisations)):
         delayed = case.actuator_delay.steps > 0 or case.sensor_delay.steps > 0
-        layout.setdefault((realisation[0].shape[0], delayed), []).append(j)
+        layout.setdefault((realisation[0].shape[0], delayed, _plant_states(case)), []).append(j)
     horizon = max(case.steps for case in cases)
     chunk_steps = min(CHUNK_STEPS, horizon)
     groups = []
-    for (_, delayed), index in layout.items():
+    for (_, delayed, _), index in layout.items():
         distinct: dict[tuple, list[int]] = {}
         for j in index:
             distinct.setdefault(_realisation_key(realisations[j]), []).append(j)

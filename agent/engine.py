@@ -100,6 +100,8 @@ class Case:
     start_offset_m : float
         A lateral step at t = 0: the car starts this far to the left of where
         ``start`` puts it [m] (the controller is not told).
+    sensor : agent.sensors.Sensor or None
+        What the controller measures (noise, bias, update rate, dropouts); None: the truth.
     trace_tail : int or None
         Samples the trace keeps in memory (the last ones; None: all).  The
         summary is computed over every sample either way.
@@ -127,6 +129,7 @@ class Case:
     start_offset_m: float = 0.0
     trace_tail: int | None = TRACE_TAIL_SAMPLES
     slow_speed_mps: float = 0.0
+    sensor: object = None
 
     @property
     def dt(self) -> float:
@@ -174,7 +177,7 @@ class Trace:
 
     CHANNELS = ("lateral_deviation_m", "lateral_offset_m", "heading_error_rad", "arc_length_m", "steering_rad",
                 "command_rad", "observer_estimate", "delay_estimate_s", "speed_mps", "wind_force_n",
-                "yaw_rate_rps")
+                "yaw_rate_rps", "front_wheel_angle_rad", "measured_lateral_deviation_m")
     POSE = ("pose_x", "pose_y", "pose_heading")
 
     def __init__(self, steps: int, dt: float, world_pose: bool, tail: int | None = None,
@@ -219,7 +222,8 @@ class Trace:
         if count <= 0:
             return
         arrays = {name: np.fromiter(getattr(self, name), float, count) for name in self.names}
-        self.stats.add(arrays["lateral_deviation_m"], arrays["wind_force_n"], arrays["speed_mps"])
+        self.stats.add(arrays["lateral_deviation_m"], arrays["wind_force_n"], arrays["speed_mps"],
+                       arrays["measured_lateral_deviation_m"])
         self._blocks.append((self.base, arrays))
         self.base = self.n
         self._drop()
@@ -440,7 +444,8 @@ class NoHost:
 
 
 def _warm_start(case: Case, s_start: float) -> tuple[tuple, str]:
-    """Warm the loop up on a constant-curvature arc ending at ``s_start``; the path-frame state to start from.
+    """Warm the loop up on a constant-curvature arc ending at ``s_start``; ((the path-frame state, the front-wheel
+    angle) to start from, how it started).
 
     The car starts in steady cornering for the curvature at ``s_start`` (on the
     path), the actuator delay line full of the steady steering angle; the whole
@@ -475,9 +480,10 @@ def _warm_start(case: Case, s_start: float) -> tuple[tuple, str]:
 
     fresh()
     plant.road = LeadInRoad(case.road, s_start, rho0)
-    plant.start_at(state, s_begin)
+    plant.start_at(state, s_begin, steering_rad=steering)
     warm = Case(controller, case.controller_label, case.context, plant.road, plant, NoHost(plant.road),
-                steps, actuator, sensor, case.divergence_limit_m)
+                steps, actuator, sensor, case.divergence_limit_m,
+                sensor=case.sensor.for_stream("warm-up") if case.sensor is not None else None)
     warm.host.open(plant)
     trace, outcome = _loop(warm, steps, 0, time_offset_s=-WARMUP_S - case.lead_in_steps * dt)
     trace.finish()
@@ -485,14 +491,14 @@ def _warm_start(case: Case, s_start: float) -> tuple[tuple, str]:
         second = int(round(1.0 / dt))
         y = trace.lateral_deviation_m
         settled = abs(np.mean(y[-second:]) - np.mean(y[-2 * second:-second])) < WARMUP_SETTLED_M
-        start = tuple(plant.state), ("steady state (settled)" if settled
-                                     else f"after a {WARMUP_S:g} s warm-up (still settling)")
+        start = (tuple(plant.state), plant.steering_angle_rad), ("steady state (settled)" if settled
+                                                                 else f"after a {WARMUP_S:g} s warm-up (still settling)")
     elif outcome.status == "interrupted":
         raise KeyboardInterrupt
     else:
         fresh()
         reason = outcome.event or outcome.status
-        start = tuple(state), f"open-loop steady state (the warm-up ended: {reason})"
+        start = (tuple(state), steering), f"open-loop steady state (the warm-up ended: {reason})"
     if hasattr(actuator, "rewind"):
         actuator.rewind()
     return start
@@ -507,8 +513,11 @@ def run(case: Case) -> tuple[Trace, Outcome, str]:
     dt = case.dt
     lead = case.lead_in_steps
     s_start = -lead * dt * case.speed_mps
+    angle = 0.0
+    if case.sensor is not None:
+        case.sensor.reset()
     if case.start == "steady-state":
-        path_state, start_note = _warm_start(case, s_start)
+        (path_state, angle), start_note = _warm_start(case, s_start)
         if lead:
             start_note += f", then {lead * dt:g} s in the world before t = 0"
     else:
@@ -521,7 +530,7 @@ def run(case: Case) -> tuple[Trace, Outcome, str]:
         path_state = (beta, yaw_rate, dpsi, y + case.start_offset_m)
         start_note += f", {case.start_offset_m:+g} m lateral offset step"
     track, origin = case.host.placement()
-    case.plant.start_at(path_state, s_start, track, origin)
+    case.plant.start_at(path_state, s_start, track, origin, steering_rad=angle)
     if case.sink is not None:
         case.sink.start(case)
     case.host.open(case.plant)
@@ -589,6 +598,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     sen_step = sensor.step if getattr(sensor, "steps", 0) else None
     limit = float(case.divergence_limit_m)
     reference = case.reference_m
+    sensed = case.sensor.measure if case.sensor is not None else None
     world = not isinstance(host, NoHost) or not isinstance(plant, PathFramePlant)
     trace = Trace(steps, dt, world, case.trace_tail, case.slow_speed_mps)
     block_len, base = trace.block_len, 0
@@ -596,6 +606,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                                      trace.arc_length_m)
     u_log, cmd_log, est_log, dly_log = trace.steering_rad, trace.command_rad, trace.observer_estimate, trace.delay_estimate_s
     v_log, w_log, r_log = trace.speed_mps, trace.wind_force_n, trace.yaw_rate_rps
+    angle_log, measured_log = trace.front_wheel_angle_rad, trace.measured_lateral_deviation_m
     px_log, py_log, ph_log = trace.pose_x, trace.pose_y, trace.pose_heading
     sink = case.sink
     block = int(getattr(sink, "block", 0)) if sink is not None else 0
@@ -623,7 +634,12 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                 outcome = host.event
                 break
             ref = reference[k] if reference is not None and k >= 0 else 0.0
-            m = Measurement(t + time_offset_s, y, e, dpsi, s, speed, ref)
+            if sensed is not None:  # the controller sees the sensor's values; the trace keeps the truth
+                e_m, dpsi_m, y_m, valid = sensed(k, e, dpsi)
+                m = Measurement(t + time_offset_s, y_m, e_m, dpsi_m, s, speed, ref, valid)
+            else:
+                y_m = y
+                m = Measurement(t + time_offset_s, y, e, dpsi, s, speed, ref)
             if sen_step is not None:
                 m = sen_step(m)
             if schedule is not None and speed != scheduled_speed:
@@ -662,6 +678,8 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                 v_log[j] = speed
                 w_log[j] = wind
                 r_log[j] = plant.yaw_rate_rps
+                angle_log[j] = plant.steering_angle_rad
+                measured_log[j] = y_m
                 if has_estimate:
                     est_log[j] = controller.estimate
                 if has_delay:

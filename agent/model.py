@@ -32,6 +32,7 @@ __all__ = [
     "steering_to_deviation_tf",
     "steady_cornering",
     "single_track_derivative",
+    "with_steering_lag",
 ]
 
 # Paper eq. (21), as printed: G_n(s) = num / (s^2 * den_quadratic).
@@ -182,3 +183,23 @@ def single_track_derivative(state, steering_rad: float, wind_force_n: float, spe
     r_dot = a_matrix[1, 0] * beta + a_matrix[1, 1] * r + b_matrix[1, 0] * steering_rad + b_matrix[1, 2] * wind_force_n
     course = psi + beta
     return np.array([speed_mps * np.cos(course), speed_mps * np.sin(course), r, beta_dot, r_dot])
+
+
+def with_steering_lag(a_matrix: np.ndarray, b_matrix: np.ndarray, time_constant_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The model with its front-wheel angle (input column 0) a first-order lag state (the steering actuator).
+
+    ``x' = A x + B [delta, w...]`` with ``delta' = (target - delta) / tau`` becomes
+    ``[x; delta]' = A' [x; delta] + B' [target, w...]``: A' = [[A, b_delta], [0, -1/tau]],
+    B' = [[0, B_w], [1/tau, 0]].  Pure function of the matrices and tau [s] > 0.
+    """
+    if not time_constant_s > 0.0:
+        raise InputError(f"actuator.time_constant_s: must be > 0 s for a lag (got {time_constant_s})")
+    n, m = b_matrix.shape
+    a_aug = np.zeros((n + 1, n + 1))
+    a_aug[:n, :n] = a_matrix
+    a_aug[:n, n] = b_matrix[:, 0]
+    a_aug[n, n] = -1.0 / time_constant_s
+    b_aug = np.zeros((n + 1, m))
+    b_aug[:n, 1:] = b_matrix[:, 1:]
+    b_aug[n, 0] = 1.0 / time_constant_s
+    return a_aug, b_aug

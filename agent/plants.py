@@ -31,13 +31,16 @@ from functools import lru_cache
 
 import numpy as np
 
+from agent.actuator import IDEAL, ActuatorParams, advance_angle, target_angle
 from agent.discretize import zoh_state_space
-from agent.model import path_frame_matrices
+from agent.model import path_frame_matrices, with_steering_lag
 from agent.params import VehicleParams
 
-__all__ = ["SpeedCells", "PathFramePlant", "GlobalSingleTrack", "MIN_SCHEDULED_SPEED_MPS"]
+__all__ = ["SpeedCells", "PathFramePlant", "GlobalSingleTrack", "Steering", "MIN_SCHEDULED_SPEED_MPS",
+           "ACTUATOR_SUBSTEPS"]
 
 MIN_SCHEDULED_SPEED_MPS = 2.0
+ACTUATOR_SUBSTEPS = 10  # a step where the rate limit binds is integrated in this many sub-steps
 
 
 class SpeedCells:
@@ -89,6 +92,55 @@ class SpeedCells:
         return len(self._cache)
 
 
+_HOLD, _LAG, _SUB = 0, 1, 2
+
+
+class Steering:
+    """The front-wheel angle as a state of a plant, driven by a steering actuator (:mod:`agent.actuator`).
+
+    Each step :meth:`plan` says how the plant integrates it: ``hold`` (the angle constant over the step: inside
+    the dead band, or reached at once without a lag), ``lag`` (the unsaturated lag towards a held target: the
+    plant's exact ZOH of the car and the lag together; a dead band only shifts the target), or ``sub`` (the rate
+    limit binds: :data:`ACTUATOR_SUBSTEPS` sub-steps, each with the angle held at its exact mean from
+    :func:`agent.actuator.advance_angle`).  The dead time is not here: it is whole samples of delay in the
+    engine's actuator delay line, in series with the CAN delay.
+    """
+
+    __slots__ = ("params", "dt", "angle")
+
+    def __init__(self, params: ActuatorParams, dt: float) -> None:
+        self.params = params
+        self.dt = float(dt)
+        self.angle = 0.0
+
+    def plan(self, command_rad: float):
+        """(mode, value) for one step from the current angle: the held angle, the lag's target, or the sub-steps'
+        mean angles and the angle at the end."""
+        params = self.params
+        target = target_angle(command_rad, params)
+        gap = self.angle - target
+        band = params.dead_band_rad
+        if abs(gap) <= band:
+            return _HOLD, self.angle
+        tau, rate = params.time_constant_s, params.rate_limit_rps
+        if tau == 0.0 and math.isinf(rate):
+            self.angle = target + math.copysign(band, gap)
+            return _HOLD, self.angle
+        if tau > 0.0 and abs(gap) - band <= rate * tau:
+            return _LAG, target + math.copysign(band, gap)
+        h = self.dt / ACTUATOR_SUBSTEPS
+        means, angle = [], self.angle
+        for _ in range(ACTUATOR_SUBSTEPS):
+            angle, mean = advance_angle(angle, command_rad, h, params)
+            means.append(mean)
+        return _SUB, (means, angle)
+
+
+def _apply(rows: tuple, vector: list) -> list:
+    """rows @ vector for small matrices held as tuples of rows (floats)."""
+    return [sum(a * b for a, b in zip(row, vector)) for row in rows]
+
+
 def _rows(ad: np.ndarray, bd: np.ndarray) -> tuple:
     return tuple(tuple(float(v) for v in row) for row in np.hstack([ad, bd]))
 
@@ -99,6 +151,15 @@ def _path_frame_rows(params: VehicleParams, speed_mps: float, virtual_mass_kg: f
     """[Ad | Bd] of eq. 2 (ZOH), remembered: every controller of a sweep case drives the same car."""
     a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg, wind_arm_m, friction)
     return _rows(*zoh_state_space(a_matrix, b_matrix, dt))
+
+
+@lru_cache(maxsize=4096)
+def _path_frame_lag_rows(params: VehicleParams, speed_mps: float, virtual_mass_kg: float, wind_arm_m: float,
+                         friction: float, time_constant_s: float, dt: float) -> tuple:
+    """[Ad | Bd] of eq. 2 with the front-wheel angle a lag state (ZOH): states [beta, r, dpsi, y, delta], inputs
+    [target, rho, F_wind]."""
+    a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg, wind_arm_m, friction)
+    return _rows(*zoh_state_space(*with_steering_lag(a_matrix, b_matrix, time_constant_s), dt))
 
 
 class PathFramePlant:
@@ -120,7 +181,7 @@ class PathFramePlant:
     """
 
     def __init__(self, params: VehicleParams, virtual_mass_kg: float, dt: float, road, set_speed_mps: float,
-                 wind_arm_m: float = 0.0, friction: float = 1.0) -> None:
+                 wind_arm_m: float = 0.0, friction: float = 1.0, actuator: ActuatorParams = IDEAL) -> None:
         self.params = params
         self.virtual_mass_kg = float(virtual_mass_kg)
         self.wind_arm_m = float(wind_arm_m)
@@ -128,11 +189,21 @@ class PathFramePlant:
         self.dt = float(dt)
         self.road = road
         self.preview_m = params.preview_distance_m
+        self.actuator = actuator
+        self.steering = None if actuator.ideal else Steering(actuator, dt)
+        self._last_steering = 0.0
 
         def build(speed_mps: float) -> tuple:
             return _path_frame_rows(params, speed_mps, self.virtual_mass_kg, self.wind_arm_m, self.friction, self.dt)
 
         self.cells = SpeedCells(build, set_speed_mps)
+        if self.steering is not None:
+            mass, arm, mu = self.virtual_mass_kg, self.wind_arm_m, self.friction
+            tau = actuator.time_constant_s
+            self.lag_cells = SpeedCells(lambda v: _path_frame_lag_rows(params, v, mass, arm, mu, tau, self.dt)
+                                        if tau > 0.0 else None, set_speed_mps)
+            self.sub_cells = SpeedCells(lambda v: _path_frame_rows(params, v, mass, arm, mu,
+                                                                   self.dt / ACTUATOR_SUBSTEPS), set_speed_mps)
         self.state = [0.0, 0.0, 0.0, 0.0]
         self.arc_length_m = 0.0
         self._arc_carry = 0.0
@@ -142,21 +213,41 @@ class PathFramePlant:
         self._origin_m = 0.0
 
     def matrices(self, speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
-        """(Ad, Bd) of the speed cell of ``speed_mps`` (for analysis and the batched sweep path)."""
+        """(Ad, Bd) of the speed cell of ``speed_mps`` (for analysis and the batched sweep path); with an actuator
+        that has a lag, of the car and the lag together (states [beta, r, dpsi, y, delta], inputs [target, rho,
+        F_wind]), exact where the lag is unsaturated."""
+        if self.steering is not None and self.actuator.time_constant_s > 0.0:
+            rows = np.asarray(self.lag_cells(speed_mps))
+            return rows[:, :5], rows[:, 5:]
         rows = np.asarray(self.cells(speed_mps))
         return rows[:, :4], rows[:, 4:]
 
-    def start_at(self, path_state, arc_length_m: float, track=None, origin_m: float = 0.0) -> None:
-        """Start from a path-frame state at arc length s; ``track`` (+ ``origin_m``) places it in a world."""
+    def start_at(self, path_state, arc_length_m: float, track=None, origin_m: float = 0.0,
+                 steering_rad: float = 0.0) -> None:
+        """Start from a path-frame state at arc length s; ``track`` (+ ``origin_m``) places it in a world;
+        ``steering_rad``: the front-wheel angle at the start (an actuated plant's state) [rad]."""
         self.state = [float(v) for v in path_state]
+        self._last_steering = float(steering_rad)
+        if self.steering is not None:
+            self.steering.angle = float(steering_rad)
         self.arc_length_m = float(arc_length_m)
         self._arc_carry = 0.0
         self._track = track
         self._origin_m = float(origin_m)
 
+    @property
+    def steering_angle_rad(self) -> float:
+        """The front-wheel angle reached in the last step [rad] (the command itself with the ideal actuator)."""
+        return self.steering.angle if self.steering is not None else self._last_steering
+
     def step(self, steering_rad: float, wind_force_n: float, speed_mps: float, next_speed_mps: float) -> None:
         """Advance one sample (the road's curvature at the start of the sample held over it; a kink within the
-        sample enters as its turn over the sample's length)."""
+        sample enters as its turn over the sample's length).  ``steering_rad``: the front-wheel angle, or with an
+        actuator its command (after the dead time)."""
+        if self.steering is not None:
+            self._step_actuated(steering_rad, wind_force_n, speed_mps, next_speed_mps)
+            return
+        self._last_steering = steering_rad
         if speed_mps != self._speed:
             self._flat = sum(self.cells(speed_mps), ())
             self._speed = speed_mps
@@ -180,6 +271,37 @@ class PathFramePlant:
         self._arc_carry = (total - self.arc_length_m) - increment
         self.arc_length_m = total
 
+    def _road_input(self, speed_mps: float, next_speed_mps: float) -> tuple[float, float]:
+        """(curvature held over the step, the step's arc-length increment) with the compensated sum's carry."""
+        increment = 0.5 * (speed_mps + next_speed_mps) * self.dt - self._arc_carry
+        step_curvature = getattr(self.road, "step_curvature", None)
+        s = self.arc_length_m
+        rho = step_curvature(s, s + increment) if step_curvature is not None else self.road.curvature_at(s)
+        return rho, increment
+
+    def _advance_arc(self, increment: float) -> None:
+        total = self.arc_length_m + increment
+        self._arc_carry = (total - self.arc_length_m) - increment
+        self.arc_length_m = total
+
+    def _step_actuated(self, command_rad: float, wind_force_n: float, speed_mps: float, next_speed_mps: float) -> None:
+        """One sample with the front-wheel angle a state (:class:`Steering`)."""
+        rho, increment = self._road_input(speed_mps, next_speed_mps)
+        mode, value = self.steering.plan(command_rad)
+        x = self.state
+        if mode == _LAG:
+            new = _apply(self.lag_cells(speed_mps), [*x, self.steering.angle, value, rho, wind_force_n])
+            self.state, self.steering.angle = new[:4], new[4]
+        elif mode == _HOLD:
+            self.state = _apply(self.cells(speed_mps), [*x, value, rho, wind_force_n])
+        else:
+            means, end = value
+            rows = self.sub_cells(speed_mps)
+            for mean in means:
+                x = _apply(rows, [*x, mean, rho, wind_force_n])
+            self.state, self.steering.angle = x, end
+        self._advance_arc(increment)
+
     def path_state(self) -> tuple[float, float, float, float]:
         """(arc length s [m], lateral offset of the CG e [m], heading error dpsi [rad], y [m]) from the state.
 
@@ -200,32 +322,52 @@ class PathFramePlant:
         return self.state[1]
 
 
+def _global_matrices(params: VehicleParams, speed_mps: float, virtual_mass_kg: float, wind_arm_m: float,
+                     friction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous (beta, r, psi) part of the single-track car: inputs [delta, F_wind]."""
+    a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg, wind_arm_m, friction)
+    a3 = np.zeros((3, 3))
+    a3[:2, :2] = a_matrix[:2, :2]
+    a3[2, 1] = 1.0
+    b3 = np.zeros((3, 2))
+    b3[:2, 0] = b_matrix[:2, 0]
+    b3[:2, 1] = b_matrix[:2, 2]
+    return a3, b3
+
+
 class GlobalSingleTrack:
     """Nonlinear single-track vehicle in global coordinates.
 
     State: CG position (x, y) [m], heading psi [rad, mathematical], side-slip
     beta [rad], yaw rate r [rad/s]; inputs steering delta_f [rad] and lateral
-    wind force [N] (body frame).  Rows 1-2 of eq. (2) with linear tyres.
+    wind force [N] (body frame).  Rows 1-2 of eq. (2) with linear tyres.  With a
+    steering actuator the front-wheel angle is a state too (:class:`Steering`).
     """
 
     def __init__(self, params: VehicleParams, virtual_mass_kg: float, dt: float, set_speed_mps: float,
-                 wind_arm_m: float = 0.0, friction: float = 1.0) -> None:
+                 wind_arm_m: float = 0.0, friction: float = 1.0, actuator: ActuatorParams = IDEAL) -> None:
         self.params = params
         self.virtual_mass_kg = float(virtual_mass_kg)
         self.dt = float(dt)
         self.preview_m = params.preview_distance_m
+        self.actuator = actuator
+        self.steering = None if actuator.ideal else Steering(actuator, dt)
+        self._last_steering = 0.0
+        mass = self.virtual_mass_kg
 
-        def build(speed_mps: float) -> tuple:
-            a_matrix, b_matrix = path_frame_matrices(params, speed_mps, virtual_mass_kg, wind_arm_m, friction)
-            a3 = np.zeros((3, 3))  # states beta, r, psi; inputs delta, wind
-            a3[:2, :2] = a_matrix[:2, :2]
-            a3[2, 1] = 1.0
-            b3 = np.zeros((3, 2))
-            b3[:2, 0] = b_matrix[:2, 0]
-            b3[:2, 1] = b_matrix[:2, 2]
-            return _rows(*zoh_state_space(a3, b3, self.dt))
+        def build(speed_mps: float, step_s: float = self.dt) -> tuple:
+            return _rows(*zoh_state_space(*_global_matrices(params, speed_mps, mass, wind_arm_m, friction), step_s))
 
         self.cells = SpeedCells(build, set_speed_mps)
+        if self.steering is not None:
+            tau = actuator.time_constant_s
+
+            def build_lag(speed_mps: float) -> tuple:
+                a3, b3 = _global_matrices(params, speed_mps, mass, wind_arm_m, friction)
+                return _rows(*zoh_state_space(*with_steering_lag(a3, b3, tau), self.dt))
+
+            self.lag_cells = SpeedCells(build_lag if tau > 0.0 else (lambda v: None), set_speed_mps)
+            self.sub_cells = SpeedCells(lambda v: build(v, self.dt / ACTUATOR_SUBSTEPS), set_speed_mps)
         self._speed = None
         self._flat = ()
         self.reset(0.0, 0.0, 0.0)
@@ -236,15 +378,28 @@ class GlobalSingleTrack:
         self.x, self.y, self.heading = float(x_m), float(y_m), float(heading_rad)
         self.side_slip, self.yaw_rate_rps = float(side_slip_rad), float(yaw_rate_rps)
 
-    def start_at(self, path_state, arc_length_m: float, track, origin_m: float = 0.0) -> None:
-        """Start from a path-frame state [beta, r, dpsi, y] at arc length s on ``track``."""
+    def start_at(self, path_state, arc_length_m: float, track, origin_m: float = 0.0, steering_rad: float = 0.0) -> None:
+        """Start from a path-frame state [beta, r, dpsi, y] at arc length s on ``track`` (and the front-wheel angle
+        ``steering_rad`` [rad])."""
         beta, r, dpsi, y = (float(v) for v in path_state)
         e = y - self.preview_m * math.sin(dpsi)
         x, yy, tangent = track.pose_at(origin_m + arc_length_m, e)
         self.reset(x, yy, tangent + dpsi, beta, r)
+        self._last_steering = float(steering_rad)
+        if self.steering is not None:
+            self.steering.angle = float(steering_rad)
+
+    @property
+    def steering_angle_rad(self) -> float:
+        """The front-wheel angle reached in the last step [rad] (the command itself with the ideal actuator)."""
+        return self.steering.angle if self.steering is not None else self._last_steering
 
     def step(self, steering_rad: float, wind_force_n: float, speed_mps: float, next_speed_mps: float) -> None:
-        """Advance one sample."""
+        """Advance one sample (``steering_rad``: the front-wheel angle, or with an actuator its command)."""
+        if self.steering is not None:
+            self._step_actuated(steering_rad, wind_force_n, speed_mps, next_speed_mps)
+            return
+        self._last_steering = steering_rad
         if speed_mps != self._speed:
             self._flat = sum(self.cells(speed_mps), ())
             self._speed = speed_mps
@@ -259,6 +414,33 @@ class GlobalSingleTrack:
         self.x += distance * math.cos(course)
         self.y += distance * math.sin(course)
         self.side_slip, self.yaw_rate_rps, self.heading = nb, nr, npsi
+
+    def _step_actuated(self, command_rad: float, wind_force_n: float, speed_mps: float, next_speed_mps: float) -> None:
+        """One sample with the front-wheel angle a state (:class:`Steering`)."""
+        mode, value = self.steering.plan(command_rad)
+        distance = 0.5 * (speed_mps + next_speed_mps) * self.dt
+        if mode == _LAG:
+            beta, r, psi, angle = _apply(self.lag_cells(speed_mps), [self.side_slip, self.yaw_rate_rps, self.heading,
+                                                                     self.steering.angle, value, wind_force_n])
+            self._move(beta, r, psi, distance)
+            self.steering.angle = angle
+        elif mode == _HOLD:
+            self._move(*_apply(self.cells(speed_mps), [self.side_slip, self.yaw_rate_rps, self.heading, value,
+                                                        wind_force_n]), distance)
+        else:
+            means, end = value
+            rows = self.sub_cells(speed_mps)
+            for mean in means:
+                self._move(*_apply(rows, [self.side_slip, self.yaw_rate_rps, self.heading, mean, wind_force_n]),
+                           distance / ACTUATOR_SUBSTEPS)
+            self.steering.angle = end
+
+    def _move(self, beta: float, r: float, psi: float, distance: float) -> None:
+        """Move the CG ``distance`` [m] along the mid-point course angle to the new (beta, r, psi)."""
+        course = 0.5 * (self.heading + self.side_slip + psi + beta)
+        self.x += distance * math.cos(course)
+        self.y += distance * math.sin(course)
+        self.side_slip, self.yaw_rate_rps, self.heading = beta, r, psi
 
     def pose(self) -> tuple[float, float, float]:
         """CG position and heading."""

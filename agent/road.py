@@ -47,6 +47,8 @@ __all__ = [
     "PolylineRoad",
     "LeadInRoad",
     "CrosswindZone",
+    "FrictionZone",
+    "friction_along",
     "ZonesAlongRoad",
     "wind_force_along",
     "check_zones_on_road",
@@ -439,6 +441,32 @@ class CrosswindZone:
     def __post_init__(self) -> None:
         if not self.end_m > self.start_m:
             raise InputError(f"crosswind.end_m: must be > start_m ({self.start_m}) (got {self.end_m})")
+
+
+@dataclass(frozen=True)
+class FrictionZone:
+    """A stretch of road with another friction coefficient (a wet or icy patch): a grip limit for the tyre plants."""
+
+    start_m: float  # arc length where the zone starts [m]
+    end_m: float  # where it ends (exclusive) [m]
+    friction: float  # mu under the tyres there [-]
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.end_m > self.start_m:
+            raise InputError(f"friction_zone.end_m: must be > start_m ({self.start_m}) (got {self.end_m})")
+
+
+def friction_along(zones, arc_length_m, base_friction: float, lap_length_m: float | None) -> np.ndarray:
+    """The friction coefficient at each arc length: a zone's where one lies, ``base_friction`` elsewhere (zones
+    repeat every lap on a loop; where zones overlap the last one counts)."""
+    s = np.asarray(arc_length_m, dtype=float)
+    if lap_length_m is not None:
+        s = np.mod(s, lap_length_m)
+    mu = np.full_like(s, float(base_friction))
+    for zone in zones:
+        mu = np.where((s >= zone.start_m) & (s < zone.end_m), zone.friction, mu)
+    return mu
 
 
 def check_zones_on_road(zones, road) -> None:

@@ -87,13 +87,20 @@ class RunStatistics:
         self.zone_max_abs_m = 0.0
         self.min_speed_mps = math.inf
         self.slowed_samples = 0
+        self._measured_squares = ExactSum()
+        self.measured_max_abs_m = 0.0
 
-    def add(self, lateral_m: np.ndarray, wind_n: np.ndarray, speed_mps: np.ndarray) -> None:
-        """A block of samples: lateral deviation y [m], crosswind force [N] and speed [m/s] per sample."""
+    def add(self, lateral_m: np.ndarray, wind_n: np.ndarray, speed_mps: np.ndarray,
+            measured_m: np.ndarray | None = None) -> None:
+        """A block of samples: the true lateral deviation y [m], crosswind force [N] and speed [m/s] per sample,
+        and y as the sensor measured it [m]."""
         if not lateral_m.size:
             return
         self.samples += lateral_m.size
         self._squares.add(lateral_m * lateral_m)
+        if measured_m is not None:
+            self._measured_squares.add(measured_m * measured_m)
+            self.measured_max_abs_m = max(self.measured_max_abs_m, float(np.max(np.abs(measured_m))))
         self.max_abs_m = max(self.max_abs_m, float(np.max(np.abs(lateral_m))))
         zone = wind_n != 0.0
         if zone.any():
@@ -108,6 +115,11 @@ class RunStatistics:
     def rms_m(self) -> float | None:
         """RMS of y over every sample [m] (None without samples)."""
         return math.sqrt(self._squares.value / self.samples) if self.samples else None
+
+    @property
+    def measured_rms_m(self) -> float | None:
+        """RMS of y as measured over every sample [m] (None without samples)."""
+        return math.sqrt(self._measured_squares.value / self.samples) if self.samples else None
 
     @property
     def zone_rms_m(self) -> float | None:

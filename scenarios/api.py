@@ -171,13 +171,34 @@ def _no_host(scenario: Scenario, road) -> NoHost:
 
 
 def _actuator_delay(scenario: Scenario):
-    if scenario.delay_profile == "constant":
-        return DelayLine(scenario.actuator_delay_steps)
+    """The command's delay line: the CAN delay and, in series, the actuator's dead time (whole samples)."""
     dt = scenario.sample_time_s
+    dead = scenario.actuator.dead_time_steps(dt)
+    if scenario.delay_profile == "constant":
+        return DelayLine(scenario.actuator_delay_steps + dead)
     schedule = delay_schedule(scenario.delay_profile, scenario.actuator_delay_steps,
                               int(round(scenario.actuator_delay_max_s / dt)),
                               max(1, int(round(scenario.delay_period_s / dt))), scenario.steps, scenario.delay_seed)
-    return VariableDelayLine(schedule)
+    return VariableDelayLine([steps + dead for steps in schedule])
+
+
+def _plant(scenario: Scenario, kind: str, road):
+    """The plant of a run: the linear path-frame model, or the nonlinear car in the world."""
+    params, dt, speed = scenario.params, scenario.sample_time_s, scenario.speed_mps
+    if kind == "linear":
+        return PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction,
+                              scenario.actuator)
+    return GlobalSingleTrack(params, scenario.mass_kg, dt, speed, scenario.wind_arm_m, scenario.friction,
+                             scenario.actuator)
+
+
+def _sensor(scenario: Scenario):
+    """What the controller measures: None for the ideal sensor (the truth, as before)."""
+    if scenario.sensors.ideal:
+        return None
+    from agent.sensors import Sensor
+
+    return Sensor(scenario.sensors, scenario.sample_time_s, scenario.params.preview_distance_m)
 
 
 @dataclass
@@ -229,12 +250,8 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
         "kp", "kd", "pd_form", "nominal_model", "discretization", "pdob_kp", "pdob_kd", "dither_rad",
         "pdob_q_bandwidth_rps", "pdob_learn_rate", "identification_max_s")}
     instance = build_controller(spec, cls, context, select_options(spec, cls, scenario_values, options))
-    if plant_kind == "linear":
-        plant = PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction)
-    else:
-        plant = GlobalSingleTrack(params, scenario.mass_kg, dt, speed, scenario.wind_arm_m, scenario.friction)
-    warmup = (PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction)
-              if scenario.start == "steady-state" else None)
+    plant = _plant(scenario, plant_kind, road)
+    warmup = _plant(scenario, "linear", road) if scenario.start == "steady-state" else None
     world = {}
     if scenario.host == "sumo":
         from scenarios.worlds import sumo_host
@@ -250,7 +267,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
     case = Case(instance, spec.label, context, road, plant, host, scenario.steps, _actuator_delay(scenario),
                 DelayLine(scenario.sensor_delay_steps), scenario.divergence_limit_m, scenario.start, lead, warmup,
                 reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m, trace_tail,
-                SLOWED_FRACTION_OF_SET_SPEED * speed)
+                SLOWED_FRACTION_OF_SET_SPEED * speed, _sensor(scenario))
     return _Built(case, spec, plant_kind, case_warnings(scenario, road), world)
 
 
@@ -307,9 +324,14 @@ class CaseResult:
         head = f"{self.scenario.name} {self.controller} V={s['speed_kmh']:g} km/h m={s['mass_kg']:g} kg"
         if s["params"] != DEFAULT_PARAMS:  # your own car: m is the run's mass, not the set's nominal one
             head += f" (params {s['params']})"
+        for name in ("actuator", "sensors"):
+            if not getattr(self.scenario, name).ideal:
+                head += f" ({name} {s[name]})"
         if s["status"] in ("unstable", "left the road", "controller error"):
             return f"{head}: {s['event']}"
         text = f"{head}: RMS {fmt_m(s['rms_lateral_m'])}, max {fmt_m(s['max_lateral_m'])}"
+        if s.get("measured_rms_lateral_m") is not None:
+            text += f" (true deviation; as measured RMS {fmt_m(s['measured_rms_lateral_m'])})"
         if s.get("zone_rms_lateral_m") is not None:
             text += f"; in the wind zones RMS {fmt_m(s['zone_rms_lateral_m'])}, max {fmt_m(s['zone_max_lateral_m'])}"
         if s["status"] == "interrupted":
@@ -349,6 +371,8 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
         "delay_profile": scenario.delay_profile,
         "sensor_delay_s": scenario.sensor_delay_s,
         "wind_n": max((abs(z.force_n) for z in scenario.crosswind), default=0.0),
+        "actuator": scenario.actuator.describe(),
+        "sensors": scenario.sensors.describe(),
         "start": start_note,
         "host": host,
         "plant": plant,
@@ -364,6 +388,7 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
         "zone_rms_lateral_m": stats.zone_rms_m if in_zone else None,
         "zone_max_lateral_m": stats.zone_max_abs_m if in_zone else None,
         "zone_samples": stats.zone_samples,
+        "measured_rms_lateral_m": stats.measured_rms_m if measured and not scenario.sensors.ideal else None,
         "steps": trace.steps,
         "steps_planned": trace.planned,
         "loop_wall_s": trace.extra.get("loop_wall_s"),
@@ -550,7 +575,9 @@ def format_table2(scenario: Scenario, rows, labels) -> str:
     first = rows[0]
     lines = [f"RMS lateral deviation [m] on {scenario.name}, host {first['host']} ({first['plant']} plant), "
              f"params {scenario.params.name}, PD form {scenario.pd_form} (kp={scenario.kp:g}, kd={scenario.kd:g}), "
-             f"nominal model {scenario.nominal_model}"]
+             f"nominal model {scenario.nominal_model}"
+             + (f", actuator {scenario.actuator.describe()}" if not scenario.actuator.ideal else "")
+             + (f", sensors {scenario.sensors.describe()}" if not scenario.sensors.ideal else "")]
     paper = any(r.get("paper_pd_rms_m") is not None for r in rows)
     ratio = any("ratio" in r for r in rows)
     width = max(12, *(len(n) + 2 for n in labels),

@@ -134,6 +134,12 @@ def _add_case_options(parser: argparse.ArgumentParser, default_scenario: str = "
     parser.add_argument("--sublane", type=_finite_float("sublane_resolution_m"), metavar="RES_M",
                         help="turn on SUMO's sublane model with this lateral resolution [m]")
     parser.add_argument("--net-dir", help="SUMO host: a network folder from `dobdrive net build` (default: the cache)")
+    parser.add_argument("--actuator", nargs="+", metavar="PRESET|FILE.toml|KEY=VALUE",
+                        help="steering actuator: ideal (default), autoware-sample, a .toml file, and/or fields "
+                             "(dead_time_s, time_constant_s, angle_limit_rad, rate_limit_rps, dead_band_rad)")
+    parser.add_argument("--sensors", nargs="+", metavar="PRESET|FILE.toml|KEY=VALUE",
+                        help="sensors: ideal (default), autoware-sample, a .toml file, and/or fields (position_noise_m, "
+                             "heading_noise_rad, *_bias_*, update_rate_hz, dropout_probability, seed)")
     _add_route_options(parser)
     parser.add_argument("--json", action="store_true", help="print JSON on stdout")
     parser.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
@@ -363,7 +369,7 @@ def _controller_options(args) -> dict:
 
 
 def _scenario_from_args(args):
-    from scenarios.config import load_scenario, route_overrides
+    from scenarios.config import load_scenario, nested_overrides, route_overrides
 
     scenario = load_scenario(args.scenario)
     overrides = {
@@ -387,6 +393,9 @@ def _scenario_from_args(args):
         "start": getattr(args, "start", None),
     }
     overrides.update(route_overrides(args))
+    for name in ("actuator", "sensors"):
+        if getattr(args, name, None):
+            overrides.update(nested_overrides(name, getattr(args, name)))
     options = _controller_options(args)
     if options:
         overrides["controller_options"] = tuple(sorted({**dict(scenario.controller_options), **options}.items()))

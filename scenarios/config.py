@@ -3,8 +3,10 @@
 A scenario file has the sections ``[path]``, ``[vehicle]`` (with an optional
 inline ``[vehicle.params]`` car), ``[controller]`` (with optional
 ``[controller.options]``), ``[simulation]``, ``[traffic]``, optional
-``[[crosswind]]`` zones and optional ``[[cases]]`` (operating points, e.g. the
-four corners of Table II).  Unknown keys and values out of range raise
+``[actuator]`` (the steering actuator: ``preset`` and/or its fields, see
+:mod:`agent.actuator`), ``[sensors]`` (:mod:`agent.sensors`), ``[[crosswind]]``
+and ``[[friction_zone]]`` zones and optional ``[[cases]]`` (operating points,
+e.g. the four corners of Table II).  Unknown keys and values out of range raise
 :class:`agent.errors.ScenarioError` with a one-line message naming the field
 and the allowed range.  Relative paths in a file (``params``, ``net_file``,
 ``route_file``, ``route_files``) are taken from the file's folder.
@@ -19,12 +21,14 @@ from importlib import resources
 from pathlib import Path
 
 from agent.controllers.registry import resolve_controller
+from agent.actuator import ACTUATOR_FIELDS, IDEAL, ActuatorParams, actuator_from_spec
 from agent.delay import DELAY_PROFILES
 from agent.discretize import DISCRETIZATIONS, SAMPLE_TIME_RANGE_S
 from agent.errors import DobdriveError, ScenarioError, given
 from agent.geometry import LANE_TOLERANCE_M, MAX_LANE_TOLERANCE_M
 from agent.params import MIN_FRICTION, MIN_MASS_KG, MIN_SPEED_KMH, MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
-from agent.road import CrosswindZone, EllipseRoad, check_zones_on_road
+from agent.road import CrosswindZone, EllipseRoad, FrictionZone, check_zones_on_road
+from agent.sensors import IDEAL_SENSORS, SENSOR_FIELDS, SensorParams, sensors_from_spec
 
 __all__ = [
     "NOMINAL_MODELS",
@@ -125,9 +129,13 @@ _FIELD_TO_TOML = {v: k[1] for k, v in _TOML_ALIASES.items()}
 _PATH_FIELDS = ("net_file", "route_file")
 
 
+NESTED_SECTIONS = {"actuator": ACTUATOR_FIELDS, "sensors": SENSOR_FIELDS}  # "actuator.time_constant_s" etc.
+
+
 def numeric_fields() -> list[str]:
-    """The scenario fields a sweep may vary (numbers)."""
-    return sorted(name for name, spec in _SCHEMA.items() if spec[1] in ("float", "int"))
+    """The scenario fields a sweep may vary (numbers; the actuator's and the sensors' as ``actuator.KEY``)."""
+    nested = [f"{section}.{key}" for section, keys in NESTED_SECTIONS.items() for key in keys]
+    return sorted([name for name, spec in _SCHEMA.items() if spec[1] in ("float", "int")] + nested)
 
 
 def _check_float(name: str, value, low: float, high: float, low_open: bool, unit: str) -> float:
@@ -270,11 +278,15 @@ class Scenario:
     route_files: tuple[str, ...] = ()  # kind = "sumo": your own traffic (.rou.xml)
     random_trips_period_s: float = 0.0  # kind = "sumo": > 0 generates traffic with randomTrips.py, one trip every this [s]
     crosswind: tuple[CrosswindZone, ...] = ()
+    friction_zones: tuple[FrictionZone, ...] = ()  # [[friction_zone]]: arc-length ranges of another mu (wet, icy)
+    actuator: ActuatorParams | str = IDEAL  # [actuator]: the steering actuator (a preset name, or its fields)
+    sensors: SensorParams | str = IDEAL_SENSORS  # [sensors]: what the controller measures
     cases: tuple[Case, ...] = ()
 
     def __post_init__(self) -> None:
         self._check_fields(_SCHEMA)
-        self._check_special(("params", "controller", "controller_options", "crosswind", "cases"))
+        self._check_special(("params", "controller", "controller_options", "crosswind", "friction_zones", "actuator",
+                             "sensors", "cases"))
         self._check_together()
 
     def _check_fields(self, names) -> None:
@@ -297,6 +309,14 @@ class Scenario:
             for index, zone in enumerate(self.crosswind):
                 _check_float(f"crosswind[{index}].force_n", zone.force_n, -1e5, 1e5, False, "N")
                 _check_float(f"crosswind[{index}].start_m", zone.start_m, 0.0, 1e7, False, "m")
+        if "friction_zones" in names:
+            object.__setattr__(self, "friction_zones", tuple(self.friction_zones))
+        for name, parse in (("actuator", actuator_from_spec), ("sensors", sensors_from_spec)):
+            if name in names:
+                try:
+                    object.__setattr__(self, name, parse(getattr(self, name)))
+                except DobdriveError as exc:
+                    raise ScenarioError(str(exc)) from None
         if "cases" in names:
             object.__setattr__(self, "cases", tuple(self.cases))
 
@@ -317,6 +337,11 @@ class Scenario:
                     f"actuator_delay_max_s: must be >= actuator_delay_s = {self.actuator_delay_s:g} s "
                     f"for a varying delay (got {given(self.actuator_delay_max_s)})"
                 )
+        try:
+            self.actuator.dead_time_steps(self.sample_time_s)
+            self.sensors.update_period_steps(self.sample_time_s)
+        except DobdriveError as exc:
+            raise ScenarioError(str(exc)) from None
         if self.traffic_speed_min_kmh > self.traffic_speed_max_kmh:
             raise ScenarioError(f"traffic_speed_min_kmh: must be <= traffic_speed_max_kmh = {self.traffic_speed_max_kmh:g}")
         if not self.ego_lane < self.lanes:
@@ -370,11 +395,32 @@ class Scenario:
         """
         known = _FIELD_NAMES
         clean = {}
+        nested: dict[str, dict] = {}
         for key, value in overrides.items():
+            section, dot, inner = key.partition(".")
+            if dot and section in NESTED_SECTIONS:
+                if inner not in NESTED_SECTIONS[section]:
+                    raise ScenarioError(f"{key}: unknown {section} field (allowed: "
+                                        f"{', '.join(NESTED_SECTIONS[section])})")
+                if value is not None:
+                    nested.setdefault(section, {})[inner] = value
+                continue
             if key not in known:
                 raise ScenarioError(f"{key}: unknown scenario field (allowed: {', '.join(sorted(known))})")
             if value is not None:
                 clean[key] = value
+        for section, changes in nested.items():
+            base = clean.get(section, getattr(self, section))
+            parse = actuator_from_spec if section == "actuator" else sensors_from_spec
+            try:
+                base = parse(base)
+                numbers = {k: (int(v) if k == "seed" and float(v) == int(v) else float(v)) for k, v in changes.items()}
+                name = "custom" if base.name in ("ideal", "custom") else base.name.rstrip("+") + "+"
+                clean[section] = replace(base, name=name, **numbers)
+            except DobdriveError as exc:
+                raise ScenarioError(str(exc)) from None
+            except (TypeError, ValueError):
+                raise ScenarioError(f"{section}: {changes} must be numbers") from None
         copy = object.__new__(Scenario)
         copy.__dict__.update(self.__dict__)
         for key, value in clean.items():
@@ -436,10 +482,16 @@ def scenario_from_dict(data: dict, source: str = "scenario", base_dir: Path | No
                 kwargs[field_name] = _resolve_paths(field_name, sub_value, base_dir)
         elif key == "crosswind":
             kwargs["crosswind"] = tuple(_zone_from_dict(i, z) for i, z in enumerate(_array_of_tables(key, value)))
+        elif key == "friction_zone":
+            kwargs["friction_zones"] = tuple(_friction_zone_from_dict(i, z)
+                                             for i, z in enumerate(_array_of_tables(key, value)))
+        elif key in NESTED_SECTIONS:
+            kwargs[key] = _nested_from_dict(key, value, base_dir)
         elif key == "cases":
             kwargs["cases"] = tuple(_case_from_dict(i, c) for i, c in enumerate(_array_of_tables(key, value)))
         else:
-            allowed = ", ".join(("name", "description", *_SECTIONS, "crosswind", "cases"))
+            allowed = ", ".join(("name", "description", *_SECTIONS, "actuator", "sensors", "crosswind", "friction_zone",
+                                 "cases"))
             raise ScenarioError(f"{key}: unknown key in {source} (allowed: {allowed})")
     if "path" not in data:
         raise ScenarioError(f"scenario: {source} has no [path] section (every scenario names its road: "
@@ -495,6 +547,41 @@ def _zone_from_dict(index: int, zone: dict) -> CrosswindZone:
     if not end > start:
         raise ScenarioError(f"crosswind[{index}].end_m: must be > start_m = {start:g} m (got {given(end)})")
     return CrosswindZone(start, end, force, str(zone.get("name", f"zone{index}")))
+
+
+def _friction_zone_from_dict(index: int, zone: dict) -> FrictionZone:
+    allowed = {"start_m", "end_m", "friction", "name"}
+    for key in zone:
+        if key not in allowed:
+            raise ScenarioError(f"friction_zone[{index}].{key}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    for key in ("start_m", "end_m", "friction"):
+        if key not in zone:
+            raise ScenarioError(f"friction_zone[{index}].{key}: missing")
+    start = _check_float(f"friction_zone[{index}].start_m", zone["start_m"], 0.0, 1e7, False, "m")
+    end = _check_float(f"friction_zone[{index}].end_m", zone["end_m"], 0.0, 1e7, False, "m")
+    mu = _check_float(f"friction_zone[{index}].friction", zone["friction"], MIN_FRICTION, 2.0, False, "")
+    if not end > start:
+        raise ScenarioError(f"friction_zone[{index}].end_m: must be > start_m = {start:g} m (got {given(end)})")
+    return FrictionZone(start, end, mu, str(zone.get("name", f"friction{index}")))
+
+
+def _nested_from_dict(section: str, value, base_dir: Path | None):
+    """[actuator] / [sensors]: ``preset`` (a name or a .toml file) and/or the fields."""
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{section}: must be a table [{section}]")
+    data = dict(value)
+    preset = data.pop("preset", None)
+    parse = actuator_from_spec if section == "actuator" else sensors_from_spec
+    try:
+        if preset is not None:
+            if not isinstance(preset, str):
+                raise ScenarioError(f"{section}.preset: must be a preset name or a .toml file")
+            if preset.endswith(".toml") and base_dir is not None and not Path(preset).is_absolute():
+                preset = str(base_dir / preset)
+            return parse([preset, *(f"{k}={v}" for k, v in data.items())])
+        return parse(data)
+    except DobdriveError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def _case_from_dict(index: int, case: dict) -> Case:
@@ -560,6 +647,24 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError(f"scenario: malformed TOML in {text_source}: {exc}") from None
     scenario = scenario_from_dict(data, source=text_source, base_dir=base_dir)
     return replace(scenario, source=text_source)
+
+
+def nested_overrides(section: str, words) -> dict:
+    """``--actuator``/``--sensors`` words as scenario overrides: a preset or .toml file (then KEY=VALUE words on top)
+    replaces the section; KEY=VALUE words alone change the scenario's own (``actuator.KEY`` fields)."""
+    words = list(words)
+    if "=" not in words[0]:
+        return {section: words}
+    out = {}
+    for word in words:
+        key, sep, value = word.partition("=")
+        if not sep:
+            raise ScenarioError(f"{section}: {word!r} is not KEY=VALUE (a preset or file comes first)")
+        try:
+            out[f"{section}.{key.strip()}"] = float(value)
+        except ValueError:
+            raise ScenarioError(f"{section}.{key.strip()}: must be a number (got {value.strip()!r})") from None
+    return out
 
 
 def route_overrides(args) -> dict:

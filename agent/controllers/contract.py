@@ -10,7 +10,8 @@ A controller is any class with this shape (the built-ins are written to it too):
         def reset(self) -> None: ...
         def step(self, m) -> float:
             # m.time_s, m.lateral_deviation_m (y at the preview distance, eq. 1),
-            # m.lateral_offset_m (at the CG), m.heading_error_rad, m.arc_length_m, m.speed_mps
+            # m.lateral_offset_m (at the CG), m.heading_error_rad, m.arc_length_m, m.speed_mps,
+            # m.valid (False: the sensor's last update was lost, the values are the last received)
             # returns the steering command [rad], before the CAN delay
             ...
 
@@ -70,13 +71,15 @@ class Measurement:
         V, the vehicle speed [m/s].
     lateral_reference_m : float
         r, the lateral reference [m] (0: follow the road).
+    valid : bool
+        False when the sensor's last update was lost (a dropout): the values are the last ones received.
     """
 
     __slots__ = ("time_s", "lateral_deviation_m", "lateral_offset_m", "heading_error_rad", "arc_length_m",
-                 "speed_mps", "lateral_reference_m")
+                 "speed_mps", "lateral_reference_m", "valid")
 
     def __init__(self, time_s: float, lateral_deviation_m: float, lateral_offset_m: float, heading_error_rad: float,
-                 arc_length_m: float, speed_mps: float, lateral_reference_m: float = 0.0) -> None:
+                 arc_length_m: float, speed_mps: float, lateral_reference_m: float = 0.0, valid: bool = True) -> None:
         self.time_s = time_s
         self.lateral_deviation_m = lateral_deviation_m
         self.lateral_offset_m = lateral_offset_m
@@ -84,6 +87,7 @@ class Measurement:
         self.arc_length_m = arc_length_m
         self.speed_mps = speed_mps
         self.lateral_reference_m = lateral_reference_m
+        self.valid = valid
 
     def __repr__(self) -> str:
         fields = ", ".join(f"{name}={getattr(self, name)!r}" for name in self.__slots__)
