@@ -52,7 +52,8 @@ Inputs the package has not
     package's derivative (:func:`std_derivative`).  The speed is held at the host's by
     a longitudinal controller on the package's acceleration input (which it turns into
     engine / brake torque on the wheels): the host's speed ramp as feedforward plus
-    ``speed_gain_1ps`` (2 1/s) times the speed error.
+    ``speed_gain_1ps`` (2 1/s, a 0.5 s time constant) times the speed error; the steady
+    error is the tyres' drag over m k: 0.03 m/s on the 90 km/h, R = 180 m arc.
 Integration
     Classic RK4 with ``n`` equal substeps per sample.  The wheel spin is the stiff part:
     its eigenvalue is about -R_w^2 p_kx1 F_z / (I_y_w v) (-1900 1/s at 50 km/h and
@@ -61,6 +62,15 @@ Integration
     2.785 on the real axis): 4 substeps at 90 km/h and 2000 kg, 10 at 50 km/h and 3200 kg.
     A car crawling at 1 m/s needs ~140, a car sliding sideways more (its wheel centres
     are slow): the plant is slow there, never unstable.
+
+The multi-body model (``vehicle_dynamics_mb``) is not offered: it runs at a usable speed
+(35 us a call against std's 16; with dobdrive's car mapped on it, 2,500 samples/s at the 2
+RK4 substeps its wheel modes need at 90 km/h and 2000 kg, 1,100 at 5 at 50 km/h and 3200 kg),
+but driving straight ahead with the wheel held at 0 the package's own BMW 320i rolls in a
+self-excited limit cycle of +-0.004 rad with +-2.5 cm/s of lateral velocity (its tyre switches
+the shifts p_hy1, p_vy1 with the sign of the camber; with them at 0 the cycle is gone), an
+artefact at the scale of the centimetres this study measures; and it needs some 30 suspension
+fields dobdrive's car has not.
 
 The package is optional (``pip install commonroad-vehicle-models``, the ``tyres``
 extra); without it the plant's constructor raises :class:`agent.errors.InputError`.

@@ -149,6 +149,15 @@ def test_the_linear_equivalent_is_the_tyre_formulas_slope_at_the_static_loads():
     assert EQ21.understeer_gradient(mass) > 3e-3
 
 
+def test_the_cornering_scale_scales_the_small_slip_stiffness_only():
+    mass = 2000.0
+    plain, stiff = (CommonRoadSingleTrack(EQ21, mass, DT, 20.0, cornering_scale=k).cr_params for k in (1.0, 1.5))
+    assert stiff.tire.p_ky1 == 1.5 * plain.tire.p_ky1 and stiff.tire.p_dy1 == plain.tire.p_dy1
+    linear, linear_stiff = (equivalent_linear_params(EQ21, mass, k) for k in (1.0, 1.5))
+    assert linear_stiff.cornering_stiffness_front_npr == pytest.approx(1.5 * linear.cornering_stiffness_front_npr)
+    assert linear_stiff.cornering_stiffness_rear_npr == pytest.approx(1.5 * linear.cornering_stiffness_rear_npr)
+
+
 def test_start_at_places_the_car_on_the_track_rolling_without_slip():
     plant = CommonRoadSingleTrack(EQ21, 2000.0, DT, 25.0)
     circle = Circle(180.0)
