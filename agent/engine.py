@@ -102,6 +102,11 @@ class Case:
         ``start`` puts it [m] (the controller is not told).
     sensor : agent.sensors.Sensor or None
         What the controller measures (noise, bias, update rate, dropouts); None: the truth.
+    friction : float
+        The road's friction coefficient mu (recorded).
+    friction_at : callable or None
+        ``friction_at(s) -> mu`` where friction zones lie on the road: handed to a plant with a grip limit
+        (``plant.set_friction``) every sample.
     trace_tail : int or None
         Samples the trace keeps in memory (the last ones; None: all).  The
         summary is computed over every sample either way.
@@ -130,6 +135,8 @@ class Case:
     trace_tail: int | None = TRACE_TAIL_SAMPLES
     slow_speed_mps: float = 0.0
     sensor: object = None
+    friction: float = 1.0
+    friction_at: object = None
 
     @property
     def dt(self) -> float:
@@ -177,7 +184,7 @@ class Trace:
 
     CHANNELS = ("lateral_deviation_m", "lateral_offset_m", "heading_error_rad", "arc_length_m", "steering_rad",
                 "command_rad", "observer_estimate", "delay_estimate_s", "speed_mps", "wind_force_n",
-                "yaw_rate_rps", "front_wheel_angle_rad", "measured_lateral_deviation_m")
+                "yaw_rate_rps", "front_wheel_angle_rad", "measured_lateral_deviation_m", "friction")
     POSE = ("pose_x", "pose_y", "pose_heading")
 
     def __init__(self, steps: int, dt: float, world_pose: bool, tail: int | None = None,
@@ -223,7 +230,8 @@ class Trace:
             return
         arrays = {name: np.fromiter(getattr(self, name), float, count) for name in self.names}
         self.stats.add(arrays["lateral_deviation_m"], arrays["wind_force_n"], arrays["speed_mps"],
-                       arrays["measured_lateral_deviation_m"])
+                       arrays["measured_lateral_deviation_m"],
+                       {name: arrays[name] for name in ("command_rad", "front_wheel_angle_rad")})
         self._blocks.append((self.base, arrays))
         self.base = self.n
         self._drop()
@@ -599,6 +607,8 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     limit = float(case.divergence_limit_m)
     reference = case.reference_m
     sensed = case.sensor.measure if case.sensor is not None else None
+    friction_at, mu = case.friction_at, case.friction
+    set_friction = getattr(plant, "set_friction", None) if friction_at is not None else None
     world = not isinstance(host, NoHost) or not isinstance(plant, PathFramePlant)
     trace = Trace(steps, dt, world, case.trace_tail, case.slow_speed_mps)
     block_len, base = trace.block_len, 0
@@ -606,7 +616,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                                      trace.arc_length_m)
     u_log, cmd_log, est_log, dly_log = trace.steering_rad, trace.command_rad, trace.observer_estimate, trace.delay_estimate_s
     v_log, w_log, r_log = trace.speed_mps, trace.wind_force_n, trace.yaw_rate_rps
-    angle_log, measured_log = trace.front_wheel_angle_rad, trace.measured_lateral_deviation_m
+    angle_log, measured_log, mu_log = trace.front_wheel_angle_rad, trace.measured_lateral_deviation_m, trace.friction
     px_log, py_log, ph_log = trace.pose_x, trace.pose_y, trace.pose_heading
     sink = case.sink
     block = int(getattr(sink, "block", 0)) if sink is not None else 0
@@ -663,6 +673,10 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                                   f"non-finite steering command ({command}) at t = {t:.2f} s", t)
                 break
             steering = act_step(command)
+            if friction_at is not None:
+                mu = friction_at(s)
+                if set_friction is not None:
+                    set_friction(mu)
             speed_next = next_speed(speed)
             plant_step(steering, wind, speed if speed > 0.1 else 0.1, speed_next)
             host_move(plant)
@@ -680,6 +694,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                 r_log[j] = plant.yaw_rate_rps
                 angle_log[j] = plant.steering_angle_rad
                 measured_log[j] = y_m
+                mu_log[j] = mu
                 if has_estimate:
                     est_log[j] = controller.estimate
                 if has_delay:

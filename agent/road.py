@@ -49,6 +49,7 @@ __all__ = [
     "CrosswindZone",
     "FrictionZone",
     "friction_along",
+    "FrictionAlongRoad",
     "ZonesAlongRoad",
     "wind_force_along",
     "check_zones_on_road",
@@ -469,12 +470,29 @@ def friction_along(zones, arc_length_m, base_friction: float, lap_length_m: floa
     return mu
 
 
+class FrictionAlongRoad:
+    """The friction coefficient by arc length, one scalar lookup per step (zones repeat every lap on a loop)."""
+
+    def __init__(self, zones, road, base_friction: float) -> None:
+        self.lap_m = float(road.length_m) if road.closed else None
+        edges = sorted({0.0, *(z.start_m for z in zones), *(z.end_m for z in zones)})
+        self._edges = edges
+        self._mu = [float(v) for v in friction_along(zones, np.array(edges), base_friction, None)]
+        self.base = float(base_friction)
+
+    def __call__(self, arc_length_m: float) -> float:
+        s = arc_length_m % self.lap_m if self.lap_m else arc_length_m
+        i = bisect.bisect_right(self._edges, s) - 1
+        return self._mu[i] if i >= 0 else self.base
+
+
 def check_zones_on_road(zones, road) -> None:
     """Raise :class:`InputError` for a zone that lies outside the road (beyond a loop's length or an open road's end)."""
     length = float(road.length_m)
     where = "the loop length" if road.closed else "the end of the road"
     for index, zone in enumerate(zones):
-        label = f"crosswind[{index}] ({zone.name})" if zone.name else f"crosswind[{index}]"
+        kind = "friction_zone" if isinstance(zone, FrictionZone) else "crosswind"
+        label = f"{kind}[{index}] ({zone.name})" if zone.name else f"{kind}[{index}]"
         for key in ("start_m", "end_m"):
             value = getattr(zone, key)
             if value > length:

@@ -89,11 +89,12 @@ class RunStatistics:
         self.slowed_samples = 0
         self._measured_squares = ExactSum()
         self.measured_max_abs_m = 0.0
+        self.max_abs: dict[str, float] = {}  # the largest magnitude of other channels
 
     def add(self, lateral_m: np.ndarray, wind_n: np.ndarray, speed_mps: np.ndarray,
-            measured_m: np.ndarray | None = None) -> None:
+            measured_m: np.ndarray | None = None, maxima: dict | None = None) -> None:
         """A block of samples: the true lateral deviation y [m], crosswind force [N] and speed [m/s] per sample,
-        and y as the sensor measured it [m]."""
+        y as the sensor measured it [m], and channels whose largest magnitude to keep ({name: values})."""
         if not lateral_m.size:
             return
         self.samples += lateral_m.size
@@ -101,6 +102,8 @@ class RunStatistics:
         if measured_m is not None:
             self._measured_squares.add(measured_m * measured_m)
             self.measured_max_abs_m = max(self.measured_max_abs_m, float(np.max(np.abs(measured_m))))
+        for name, values in (maxima or {}).items():
+            self.max_abs[name] = max(self.max_abs.get(name, 0.0), float(np.max(np.abs(values))))
         self.max_abs_m = max(self.max_abs_m, float(np.max(np.abs(lateral_m))))
         zone = wind_n != 0.0
         if zone.any():

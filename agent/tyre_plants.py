@@ -82,6 +82,7 @@ import math
 from dataclasses import replace
 from functools import lru_cache
 
+from agent.actuator import IDEAL, ActuatorParams, advance_angle
 from agent.errors import InputError
 from agent.params import GRAVITY_MPS2, VehicleParams
 
@@ -268,12 +269,18 @@ class CommonRoadSingleTrack:
         Gain of the speed controller on the acceleration input [1/s].
     vehicle_id : int
         CommonRoad's vehicle for the fields dobdrive has not (2, the BMW 320i).
+    actuator : ActuatorParams
+        The steering actuator (:mod:`agent.actuator`): the front-wheel angle follows its law within the sample
+        (exactly, :func:`agent.actuator.advance_angle` at each RK4 stage's time), instead of the package's own
+        steering constraints; the ideal one holds the command.
     """
 
     def __init__(self, params: VehicleParams, mass_kg: float, dt: float, set_speed_mps: float,
                  wind_arm_m: float = 0.0, friction: float = 1.0, *, cornering_scale: float = 1.0,
-                 speed_gain_1ps: float = 2.0, vehicle_id: int = COMMONROAD_VEHICLE) -> None:
+                 speed_gain_1ps: float = 2.0, vehicle_id: int = COMMONROAD_VEHICLE,
+                 actuator: ActuatorParams = IDEAL) -> None:
         self._dynamics = _package()[0]
+        self.actuator = actuator
         self.params = params
         self.mass_kg = float(mass_kg)
         self.dt = float(dt)
@@ -308,12 +315,18 @@ class CommonRoadSingleTrack:
         self.state = [float(x_m), float(y_m), delta, v, float(heading_rad), r, beta,
                       max(front, 0.0) / p.R_w, max(rear, 0.0) / p.R_w]
 
-    def start_at(self, path_state, arc_length_m: float, track, origin_m: float = 0.0) -> None:
-        """Start from a path-frame state [beta, r, dpsi, y] at arc length s on ``track``, at the set speed."""
+    def start_at(self, path_state, arc_length_m: float, track, origin_m: float = 0.0, steering_rad: float = 0.0) -> None:
+        """Start from a path-frame state [beta, r, dpsi, y] at arc length s on ``track``, at the set speed, with the
+        front-wheel angle ``steering_rad`` [rad]."""
         beta, r, dpsi, y = (float(v) for v in path_state)
         e = y - self.preview_m * math.sin(dpsi)
         x, yy, tangent = track.pose_at(origin_m + arc_length_m, e)
-        self.reset(x, yy, tangent + dpsi, beta, r)
+        self.reset(x, yy, tangent + dpsi, beta, r, steering_rad=steering_rad)
+
+    @property
+    def steering_angle_rad(self) -> float:
+        """The front-wheel angle [rad] (the command itself with the ideal actuator)."""
+        return self.state[2]
 
     def step(self, steering_rad: float, wind_force_n: float, speed_mps: float, next_speed_mps: float,
              friction: float | None = None) -> None:
@@ -326,15 +339,28 @@ class CommonRoadSingleTrack:
         wind, arm, gain = float(wind_force_n), self.wind_arm_m, self.speed_gain_1ps
         v0, ramp = float(speed_mps), (float(next_speed_mps) - float(speed_mps)) / dt
 
+        actuator = self.actuator
+        state = self.state
+        if actuator.ideal:
+            def angle_at(t):
+                return float(steering_rad)
+        else:
+            start_angle, command = state[2], float(steering_rad)
+
+            def angle_at(t):  # the actuator's own law, exact (it does not depend on the car)
+                return advance_angle(start_angle, command, t, actuator)[0] if t > 0.0 else start_angle
+
         def rhs(t, x):
             accel = ramp + gain * (v0 + ramp * t - x[3])
+            x = list(x)
+            x[2] = angle_at(t)
             return std_derivative(x, accel, wind, arm, p, dynamics)
 
-        state = self.state
-        state[2] = float(steering_rad)
+        state[2] = angle_at(0.0) if actuator.ideal else state[2]
         rate = wheel_spin_rate_1ps(p, state)
         self.substeps = min(MAX_SUBSTEPS, max(1, math.ceil(dt * rate / RK4_STEP_BOUND)))
         self.state = rk4(rhs, state, 0.0, dt, self.substeps)
+        self.state[2] = angle_at(dt)
 
     def pose(self) -> tuple[float, float, float]:
         """CG position [m] and heading [rad]."""

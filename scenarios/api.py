@@ -31,6 +31,7 @@ from agent.params import GRAVITY_MPS2, KMH_PER_MPS, PAPER_TABLE2_RMS_M
 from agent.plants import GlobalSingleTrack, PathFramePlant
 from agent.road import (
     EllipseRoad,
+    FrictionAlongRoad,
     LeadInRoad,
     StraightRoad,
     check_zones_on_road,
@@ -105,7 +106,9 @@ def case_warnings(scenario: Scenario, road) -> list[str]:
 
 def _grip_warnings(scenario: Scenario, road) -> list[str]:
     """A curve that needs more grip than mu g, named where it is; a kink in the lane, always (no car follows it)."""
-    grip = scenario.friction * GRAVITY_MPS2
+    lowest = min([scenario.friction, *(z.friction for z in scenario.friction_zones)])
+    saturating = scenario.plant == "commonroad-std"
+    grip = (lowest if saturating else scenario.friction) * GRAVITY_MPS2
     sharpest = getattr(road, "sharpest", None)
     if sharpest is None:
         kappa, where, kinks = _tightest_curvature(road), "", []
@@ -118,7 +121,12 @@ def _grip_warnings(scenario: Scenario, road) -> list[str]:
     if need > grip:
         out.append(f"road {road.name}: its tightest curve R = {1 / kappa:.3g} m{where} needs {need:.1f} m/s^2 of lateral "
                    f"acceleration at {scenario.speed_kmh:g} km/h, more than friction allows (mu g = {grip:.1f} m/s^2); "
-                   "the linear tyres do not saturate")
+                   + ("the tyres saturate: the car cannot hold that curve" if saturating else
+                      "the linear tyres do not saturate, so the run follows it anyway (--plant commonroad-std has "
+                      "a grip limit)"))
+    if scenario.friction_zones and not saturating:
+        out.append(f"friction zones ({len(scenario.friction_zones)}, mu down to {lowest:g}) act on the tyres of "
+                   "--plant commonroad-std only; the linear tyres do not saturate (the zones are recorded)")
     sharp = [(s, turn) for s, turn in kinks if abs(turn) >= KINK_WARNING_RAD]
     if sharp:
         s, turn = max(sharp, key=lambda k: abs(k[1]))
@@ -182,14 +190,32 @@ def _actuator_delay(scenario: Scenario):
     return VariableDelayLine([steps + dead for steps in schedule])
 
 
-def _plant(scenario: Scenario, kind: str, road):
-    """The plant of a run: the linear path-frame model, or the nonlinear car in the world."""
-    params, dt, speed = scenario.params, scenario.sample_time_s, scenario.speed_mps
+def _plant(scenario: Scenario, kind: str, road, params=None):
+    """The plant of a run: the linear path-frame model, the nonlinear car in the world, or CommonRoad's
+    single-track drift model (Pacejka tyres; its physical mass is mu m~, the paper's virtual mass times mu)."""
+    params = params or scenario.params
+    dt, speed = scenario.sample_time_s, scenario.speed_mps
     if kind == "linear":
         return PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction,
                               scenario.actuator)
+    if kind == "commonroad-std":
+        from agent.tyre_plants import CommonRoadSingleTrack
+
+        return CommonRoadSingleTrack(params, scenario.mass_kg * scenario.friction, dt, speed, scenario.wind_arm_m,
+                                     scenario.friction, actuator=scenario.actuator)
     return GlobalSingleTrack(params, scenario.mass_kg, dt, speed, scenario.wind_arm_m, scenario.friction,
                              scenario.actuator)
+
+
+def _warmup_plant(scenario: Scenario, kind: str, road):
+    """The linear car a steady start warms up on: the scenario's, or (for the CommonRoad plant) the linear car it
+    equals at small slip, so that the start is its steady state."""
+    if kind != "commonroad-std":
+        return _plant(scenario, "linear", road)
+    from agent.tyre_plants import equivalent_linear_params
+
+    twin = equivalent_linear_params(scenario.params, scenario.mass_kg * scenario.friction)
+    return _plant(scenario, "linear", road, params=twin)
 
 
 def _sensor(scenario: Scenario):
@@ -227,6 +253,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
     road = road if road is not None else make_road(scenario)
     try:
         check_zones_on_road(scenario.crosswind, road)
+        check_zones_on_road(scenario.friction_zones, road)
     except InputError as exc:  # reported as scenario content
         raise ScenarioError(str(exc)) from None
     dt = scenario.sample_time_s
@@ -251,7 +278,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
         "pdob_q_bandwidth_rps", "pdob_learn_rate", "identification_max_s")}
     instance = build_controller(spec, cls, context, select_options(spec, cls, scenario_values, options))
     plant = _plant(scenario, plant_kind, road)
-    warmup = _plant(scenario, "linear", road) if scenario.start == "steady-state" else None
+    warmup = _warmup_plant(scenario, plant_kind, road) if scenario.start == "steady-state" else None
     world = {}
     if scenario.host == "sumo":
         from scenarios.worlds import sumo_host
@@ -267,7 +294,8 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
     case = Case(instance, spec.label, context, road, plant, host, scenario.steps, _actuator_delay(scenario),
                 DelayLine(scenario.sensor_delay_steps), scenario.divergence_limit_m, scenario.start, lead, warmup,
                 reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m, trace_tail,
-                SLOWED_FRACTION_OF_SET_SPEED * speed, _sensor(scenario))
+                SLOWED_FRACTION_OF_SET_SPEED * speed, _sensor(scenario), scenario.friction,
+                FrictionAlongRoad(scenario.friction_zones, road, scenario.friction) if scenario.friction_zones else None)
     return _Built(case, spec, plant_kind, case_warnings(scenario, road), world)
 
 
@@ -389,6 +417,8 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
         "zone_max_lateral_m": stats.zone_max_abs_m if in_zone else None,
         "zone_samples": stats.zone_samples,
         "measured_rms_lateral_m": stats.measured_rms_m if measured and not scenario.sensors.ideal else None,
+        "max_command_rad": stats.max_abs.get("command_rad") if measured else None,
+        "max_front_wheel_angle_rad": stats.max_abs.get("front_wheel_angle_rad") if measured else None,
         "steps": trace.steps,
         "steps_planned": trace.planned,
         "loop_wall_s": trace.extra.get("loop_wall_s"),

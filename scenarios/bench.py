@@ -149,6 +149,18 @@ def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
         case = build_case(scenario, "pd+dob").case
         trace, outcome, _ = run(case)
         rates.append(case.steps / trace.extra["loop_wall_s"])
+    # the real car's path (issue 24): a lag only (the exact ZOH with the angle a state), and the whole Autoware
+    # actuator with its sensors (a stable controller: pd+pdob)
+    real = {}
+    for key, overrides, controller in (("lag", {"actuator": ["time_constant_s=0.27"]}, "pd+dob"),
+                                       ("autoware", {"actuator": "autoware-sample", "sensors": "autoware-sample"},
+                                        "pd+pdob")):
+        runs = []
+        for _ in range(repeat):
+            case = build_case(scenario.with_overrides(**overrides), controller).case
+            trace, _, _ = run(case)
+            runs.append(trace.steps / trace.extra["loop_wall_s"])
+        real[key] = _median(runs)
     samples = 200 if quick else 2000
     spec = SweepSpec("paper-crosswind", ("pd", "pd+dob"), samples=samples, ranges=tuple(Range.parse(text) for text in MC_RANGES))
     base = spec.base()
@@ -160,7 +172,8 @@ def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
         run_batch(cases)
         batch_rates.append(sum(c.steps for c in cases) / (time.perf_counter() - started))
     return {"engine_steps_per_s": _median(rates), "engine_step_us": 1e6 / _median(rates),
-            "batch_runs": len(cases), "batch_case_steps_per_s": _median(batch_rates)}
+            "batch_runs": len(cases), "batch_case_steps_per_s": _median(batch_rates),
+            "actuator_lag_steps_per_s": real["lag"], "actuator_autoware_steps_per_s": real["autoware"]}
 
 
 def _batch(repeat: int, quick: bool, work: str, progress) -> dict:
@@ -357,7 +370,9 @@ def _text(report: dict) -> str:
                                f"{r['libsumo_floor_ratio']:.1f}x" if "libsumo_floor_s" in r else "")],
         "loop": lambda r: [f"loop     engine {r['engine_steps_per_s'] / 1e3:.0f} k steps/s "
                            f"({r['engine_step_us']:.1f} us/step); batch {r['batch_case_steps_per_s'] / 1e6:.1f} M "
-                           f"case-steps/s over {r['batch_runs']} runs"],
+                           f"case-steps/s over {r['batch_runs']} runs; the real car: "
+                           f"{r['actuator_lag_steps_per_s'] / 1e3:.0f} k steps/s with a lag, "
+                           f"{r['actuator_autoware_steps_per_s'] / 1e3:.0f} k with Autoware's actuator and sensors"],
         "batch": lambda r: [f"batch    {r['mc_samples']}-case Monte Carlo {r['mc_s']:.2f} s, one run {r['run_s']:.2f} s"
                             + (f"; 10,000 cases {r['mc10000_s']:.1f} s" if "mc10000_s" in r else "")],
         "hosted": lambda r: [f"hosted   {r['hosted_step_us']:.0f} us/step hosted, {r['bare_step_us']:.0f} us bare "

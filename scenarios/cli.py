@@ -104,6 +104,9 @@ def _sample_time(name: str = "sample_time_s"):
     return parse
 
 
+PLANT_CHOICES = ("linear", "nonlinear", "commonroad-std")  # scenarios.config.PLANTS without "auto"
+
+
 def _controller_names() -> str:
     from agent.controllers.registry import controller_names
 
@@ -126,7 +129,7 @@ def _add_case_options(parser: argparse.ArgumentParser, default_scenario: str = "
                         help="an option for the controllers (VALUE a TOML scalar; repeatable)")
     parser.add_argument("--duration-s", type=_finite_float("duration_s"), help="simulated time [s]")
     parser.add_argument("--host", choices=("none", "sumo"), help="simulation host")
-    parser.add_argument("--plant", choices=("linear", "nonlinear"),
+    parser.add_argument("--plant", choices=PLANT_CHOICES,
                         help="lateral plant (default: linear without SUMO, nonlinear with SUMO)")
     parser.add_argument("--longitudinal", choices=("sumo", "idm"),
                         help="SUMO host: the ego's speed in traffic from SUMO's car-following model or our IDM")
@@ -243,13 +246,25 @@ def _build_parser() -> argparse.ArgumentParser:
     study.add_argument("--offset-m", type=_finite_float("offset_m"), default=None, metavar="D",
                        help="a lateral offset step: the car starts D m to the left, in [-5, 5] (default: none)")
     study.add_argument("--host", choices=("none", "sumo"), default="none", help="simulation host (default: none)")
-    study.add_argument("--plant", choices=("linear", "nonlinear"), help="lateral plant with --host sumo (default: nonlinear)")
+    study.add_argument("--plant", choices=PLANT_CHOICES, help="lateral plant with --host sumo (default: nonlinear)")
     study.add_argument("--discretization", choices=("zoh", "tustin", "backward", "al-alaoui"),
                        help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
     _add_route_options(study)
     study.add_argument("--plot", metavar="FILE.png", help="write a PNG of RMS against delay")
     study.add_argument("--json", action="store_true", help="print the rows as JSON")
     study.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
+
+    real = sub.add_parser("realism-study", help="controllers on a car that gets more real part by part")
+    real.add_argument("--controller", nargs="+", metavar="CONTROLLER",
+                      help="controllers (default: pd pd+dob lqr stanley pd+pdob lqr+predictor)")
+    real.add_argument("--scenario", default="paper-ellipse", help="whose cases are the corners (default: %(default)s)")
+    real.add_argument("--rungs", nargs="+", metavar="RUNG", help="a part of the ladder (default: all seven)")
+    real.add_argument("--start", choices=("rest", "steady-state"), help="start (default: the scenario's)")
+    real.add_argument("--host", choices=("none", "sumo"), help="simulation host (default: the scenario's)")
+    real.add_argument("--workers", type=_int_at_least("workers", 1, 64), default=1, help="processes (default 1)")
+    real.add_argument("--plot", metavar="FILE.png", help="write a PNG of controllers x rungs")
+    real.add_argument("--json", action="store_true", help="print the rows as JSON")
+    real.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
 
     dstudy = sub.add_parser("discretization-study",
                             help="Table II per discretisation of the observers' filters, and the DOB loop against Ts")
@@ -320,7 +335,7 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="the observers' discretisation")
     sw.add_argument("--duration-s", type=_finite_float("duration_s"), help="simulated time per case [s]")
     sw.add_argument("--host", choices=("none", "sumo"), help="simulation host (default: the scenario's)")
-    sw.add_argument("--plant", choices=("linear", "nonlinear"), help="lateral plant")
+    sw.add_argument("--plant", choices=PLANT_CHOICES, help="lateral plant")
     _add_route_options(sw)
     sw.add_argument("--workers", type=_int_at_least("workers", 1), metavar="K",
                     help="local worker processes (default: the number of cores; at most 4 x the cores)")
@@ -678,7 +693,8 @@ COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": 
             "discretize": cmd_discretize, "bench": _with_progress("scenarios.bench", "run_bench"),
             "delay-study": _with_progress("scenarios.delay_study", "run_delay_study_command"), "net": _with_progress("scenarios.net_command", "run_net_command"),
             "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params,
-            "discretization-study": _with_progress("scenarios.discretization_study", "run_command")}
+            "discretization-study": _with_progress("scenarios.discretization_study", "run_command"),
+            "realism-study": _with_progress("scenarios.realism_study", "run_command")}
 
 
 def _version() -> str:

@@ -55,7 +55,7 @@ BUILTIN_ROADS = ("double-lane-change", "clothoid-highway")
 PATH_KINDS = ("ellipse", "straight", "sumo", *BUILTIN_ROADS)
 START_MODES = ("rest", "steady-state")
 HOSTS = ("none", "sumo")
-PLANTS = ("auto", "linear", "nonlinear")
+PLANTS = ("auto", "linear", "nonlinear", "commonroad-std")
 LONGITUDINAL_MODELS = ("sumo", "idm")
 MAX_DURATION_S = 604_800.0  # longest run: a week (memory is bounded: the trace keeps a tail, the summary is online)
 MAX_SAMPLES = 60_480_000  # ... and at most a week's samples at 10 ms (a run's time grows with its samples)
@@ -266,7 +266,7 @@ class Scenario:
     start: str = "rest"  # "rest" (zero state) or "steady-state" cornering
     start_offset_m: float = 0.0  # a lateral step at t = 0: the car starts this far left of where `start` puts it [m]
     host: str = "none"  # "none": the loop without SUMO; "sumo": SUMO hosts the ego
-    plant: str = "auto"  # "linear" path-frame, "nonlinear" global; auto: linear without SUMO, nonlinear with
+    plant: str = "auto"  # "linear" path-frame, "nonlinear" global, "commonroad-std" (Pacejka tyres); auto: linear without SUMO, nonlinear with
     longitudinal: str = "sumo"  # SUMO host in traffic: SUMO's car-following for the ego's vType, or "idm" (ours)
     traffic_vehicles: int = 0  # background vehicles on the built-in roads (SUMO host)
     traffic_speed_min_kmh: float = 60.0  # slowest background vehicle [km/h]

@@ -43,6 +43,10 @@ SIGNALS = (
     ("speed_kmh", "speed [km/h]"),
     ("wind_force_n", "crosswind force [N]"),
     ("observer_estimate", "observer estimate"),
+    ("command_rad", "commanded front-wheel angle [rad]"),
+    ("front_wheel_angle_rad", "actual front-wheel angle [rad]"),
+    ("measured_lateral_deviation_m", "measured lateral deviation [m]"),
+    ("friction", "friction under the tyres"),
 )
 COLORS = {"pd": (230, 80, 60), "pd+dob": (40, 140, 230), "pd+cdob": (240, 170, 30), "pd+pdob": (60, 180, 90),
           "stanley": (150, 90, 200), "lqr": (20, 170, 170), "pd+smith": (200, 120, 160)}
@@ -133,6 +137,12 @@ def log_static(rec, road, scenario, net_file: str | None) -> None:
         rec.log(f"world/zones/{zone.name or 'zone'}",
                 rr.LineStrips2D([band], radii=[5.0], colors=[(0, 120, 255, 70)], labels=[f"crosswind {zone.force_n:g} N"]),
                 static=True)
+    for zone in scenario.friction_zones:
+        s_zone = np.linspace(zone.start_m, zone.end_m, 200)
+        band = np.column_stack(road.point_at(s_zone))
+        rec.log(f"world/friction_zones/{zone.name or 'zone'}",
+                rr.LineStrips2D([band], radii=[4.0], colors=[(150, 90, 40, 90)], labels=[f"friction {zone.friction:g}"]),
+                static=True)
 
 
 class RunChannels:
@@ -189,7 +199,9 @@ class RunChannels:
         index = [rr.TimeColumn("sim_time", duration=time_s)]
         channels = {"lateral_deviation_m": "lateral_deviation_m", "steering_rad": "steering_rad",
                     "yaw_rate_rps": "yaw_rate_rps", "speed_kmh": "speed_mps", "wind_force_n": "wind_force_n",
-                    "observer_estimate": "observer_estimate"}
+                    "observer_estimate": "observer_estimate", "command_rad": "command_rad",
+                    "front_wheel_angle_rad": "front_wheel_angle_rad",
+                    "measured_lateral_deviation_m": "measured_lateral_deviation_m", "friction": "friction"}
         for key, channel in channels.items():
             data = trace.window(channel, start, stop)
             if key == "speed_kmh":

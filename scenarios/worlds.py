@@ -36,6 +36,7 @@ def network_config(scenario: Scenario) -> NetworkConfig:
         semi_axis_y_m=scenario.semi_axis_y_m,
         length_m=scenario.straight_length_m,
         crosswind=tuple(scenario.crosswind),
+        friction_zones=tuple(scenario.friction_zones),
         lanes=int(scenario.lanes),
         ego_lane=int(scenario.ego_lane),
         speed_limit_kmh=limit,

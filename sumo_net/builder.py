@@ -113,6 +113,7 @@ class NetworkConfig:
     shape_spacing_m: float = 1.0  # distance between shape points [m]
     edges: int = 32  # edges along the road (short edges keep moveToXY's lane matching cheap)
     crosswind: tuple[CrosswindZone, ...] = (CrosswindZone(400.0, 700.0, 500.0, "paper-zone"),)
+    friction_zones: tuple = ()  # FrictionZone: drawn in sumo-gui (the plant reads them by arc length)
     traffic: TrafficConfig = field(default_factory=TrafficConfig)
     laps: int = 400  # loops: route repetitions (enough for hours)
 
@@ -137,6 +138,8 @@ class NetworkConfig:
     def digest(self) -> str:
         """Hash of the configuration and the builder version."""
         data = asdict(self)
+        if not data["friction_zones"]:
+            del data["friction_zones"]  # networks built before friction zones existed stay valid
         data["builder_version"] = BUILDER_VERSION
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -330,6 +333,7 @@ def _build_into(folder: Path, config: NetworkConfig, netconvert: str) -> None:
         "edges": ids,
         "ego_lane_max_error_m": ego_lane_error_m(folder / net_name, config),
         "zones": [asdict(z) for z in config.crosswind],
+        "friction_zones": [asdict(z) for z in config.friction_zones],
         "traffic": asdict(config.traffic),
         "files": {name: _file_digest(folder / name) for name in names},
     }
@@ -396,8 +400,24 @@ def _zones_xml(config: NetworkConfig, road, left: float) -> str:
         lines.append(f'        <param key="start_m" value="{zone.start_m:g}"/>')
         lines.append(f'        <param key="end_m" value="{zone.end_m:g}"/>')
         lines.append("    </poly>")
+    lines += friction_polygons_xml(road, config.friction_zones, half, left)
     lines.append("</additional>")
     return "\n".join(lines) + "\n"
+
+
+def friction_polygons_xml(road, zones, half_width_m: float, left_m: float) -> list[str]:
+    """Friction zones as filled brown polygons of type ``friction`` with a ``friction`` parameter (sumo-gui)."""
+    lines = []
+    for i, zone in enumerate(zones):
+        poly = zone_polygon(road, zone, half_width_m, left_m)
+        name = zone.name or f"friction{i}"
+        lines.append(f'    <poly id={quoteattr("friction_" + name)} type="friction" color="150,90,40,110" fill="1" '
+                     f'layer="{POLYGON_LAYER}" shape="{_fmt_shape(poly)}">')
+        lines.append(f'        <param key="friction" value="{zone.friction:g}"/>')
+        lines.append(f'        <param key="start_m" value="{zone.start_m:g}"/>')
+        lines.append(f'        <param key="end_m" value="{zone.end_m:g}"/>')
+        lines.append("    </poly>")
+    return lines
 
 
 def _sumocfg_xml(names) -> str:

@@ -39,6 +39,7 @@ from sumo_net.builder import (
     _usable_cache,
     cache_dir,
     find_netconvert,
+    friction_polygons_xml,
     xml_header,
     zone_polygon,
 )
@@ -128,7 +129,7 @@ def random_trips_script() -> str:
     return str(script)
 
 
-def _zones_xml(road, zones) -> str:
+def _zones_xml(road, zones, friction_zones=()) -> str:
     lines = [xml_header("additional", "additional_file.xsd")]
     for i, zone in enumerate(zones):
         polygon = zone_polygon(road, zone, LANE_WIDTH_M, 0.0)
@@ -138,6 +139,7 @@ def _zones_xml(road, zones) -> str:
         for key, value in (("force_n", zone.force_n), ("start_m", zone.start_m), ("end_m", zone.end_m)):
             lines.append(f'        <param key="{key}" value="{value:g}"/>')
         lines.append("    </poly>")
+    lines += friction_polygons_xml(road, friction_zones, LANE_WIDTH_M, 0.0)
     lines.append("</additional>")
     return "\n".join(lines) + "\n"
 
@@ -177,6 +179,7 @@ def scenario_sumocfg(scenario, route: ScenarioRoute, progress=None) -> Path:
         "version": BUILDER_VERSION, "net": _file_digest(net_file), "routes": [_file_digest(p) for p in route_files],
         "edges": list(route.geometry.edges), "lane": route.geometry.lane_index, "origin_m": route.road.origin_m,
         "zones": [(z.start_m, z.end_m, z.force_n, z.name) for z in zones],
+        "friction_zones": [(z.start_m, z.end_m, z.friction, z.name) for z in scenario.friction_zones],
         "random_trips": [period, int(scenario.traffic_seed), end_s] if period > 0 else None,
     }
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
@@ -190,7 +193,8 @@ def scenario_sumocfg(scenario, route: ScenarioRoute, progress=None) -> Path:
     try:
         (staging / "ego.rou.xml").write_text(f"{xml_header('routes', 'routes_file.xsd')}\n{EGO_VTYPE}\n</routes>\n",
                                              encoding="utf-8")
-        (staging / "crosswind.add.xml").write_text(_zones_xml(route.road, zones), encoding="utf-8")
+        (staging / "crosswind.add.xml").write_text(_zones_xml(route.road, zones, scenario.friction_zones),
+                                                   encoding="utf-8")
         names = ["ego.rou.xml", *[str(p) for p in route_files]]
         if period > 0:
             _random_trips(net_file, staging / "trips.rou.xml", period, int(scenario.traffic_seed), end_s)

@@ -1,0 +1,225 @@
+"""The realism study: how far the paper's design, and every other controller, survives a real car.
+
+For each controller, at the four corners of Table II, the car gets one
+more real part per rung of a ladder:
+
+1. ``ideal``          the car of every figure before: instant steering, exact sensors, linear tyres;
+2. ``+ sensors``      Autoware's sample sensor noise (1 cm lateral position, 1e-4 rad heading);
+3. ``+ lag``          a first-order steering lag of 0.27 s;
+4. ``+ dead time``    and 0.24 s of actuator dead time;
+5. ``+ limits``       the whole ``autoware-sample`` actuator (5 rad/s rate limit, +-1 rad);
+6. ``+ Pacejka tyres`` CommonRoad's single-track drift model (``--plant commonroad-std``), mu = 1;
+7. ``+ mu = 0.5``     a wet road: a friction zone of mu = 0.5 over the whole lap.
+
+Each cell is stable or not, the RMS and maximum of the *true* deviation, and
+each controller's first rung where it breaks (is unstable at some corner).
+The runs are independent; ``workers`` share them over processes.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from agent.actuator import AUTOWARE_SAMPLE, IDEAL
+from agent.errors import RunInterrupted
+from agent.road import FrictionZone
+from agent.sensors import AUTOWARE_SAMPLE_SENSORS, IDEAL_SENSORS
+from scenarios.api import finished, fmt_m, make_road, run_case
+from scenarios.config import Scenario, load_scenario
+
+__all__ = ["RUNGS", "STUDY_CONTROLLERS", "rung_scenario", "realism_study", "findings", "format_table", "plot",
+           "run_command"]
+
+STUDY_CONTROLLERS = ("pd", "pd+dob", "lqr", "stanley", "pd+pdob", "lqr+predictor")
+WET_FRICTION = 0.5
+RUNGS = ("ideal", "+ sensors", "+ lag", "+ dead time", "+ limits", "+ Pacejka tyres", "+ mu = 0.5")
+_LAG_ONLY = AUTOWARE_SAMPLE.__class__("lag", time_constant_s=AUTOWARE_SAMPLE.time_constant_s)
+_LAG_AND_DEAD_TIME = AUTOWARE_SAMPLE.__class__("lag + dead time", dead_time_s=AUTOWARE_SAMPLE.dead_time_s,
+                                               time_constant_s=AUTOWARE_SAMPLE.time_constant_s)
+
+
+def rung_scenario(base: Scenario, rung: str, road_length_m: float) -> Scenario:
+    """The scenario of one rung of the ladder (each rung keeps every part of the rungs below it); the wet road's
+    zone covers ``road_length_m``."""
+    index = RUNGS.index(rung)
+    actuator = [IDEAL, IDEAL, _LAG_ONLY, _LAG_AND_DEAD_TIME, AUTOWARE_SAMPLE, AUTOWARE_SAMPLE, AUTOWARE_SAMPLE][index]
+    fields = {"actuator": actuator, "sensors": AUTOWARE_SAMPLE_SENSORS if index >= 1 else IDEAL_SENSORS,
+              "plant": "commonroad-std" if index >= 5 else base.plant, "friction_zones": ()}
+    if index >= 6:  # the whole road (a loop's zones repeat every lap)
+        fields["friction_zones"] = (FrictionZone(0.0, float(road_length_m), WET_FRICTION, "wet"),)
+    return base.with_overrides(**fields)
+
+
+def _run(job):
+    """One cell (a picklable job for a worker process): the summary's figures."""
+    scenario, controller, rung, corner = job
+    result = finished(run_case(scenario, controller))
+    s = result.summary
+    return {"controller": result.controller, "rung": rung, "corner": corner, "speed_kmh": s["speed_kmh"],
+            "mass_kg": s["mass_kg"], "status": s["status"], "stable": s["stable"], "event": s["event"],
+            "rms_lateral_m": s["rms_lateral_m"], "max_lateral_m": s["max_lateral_m"],
+            "measured_rms_lateral_m": s.get("measured_rms_lateral_m"), "plant": s["plant"],
+            "actuator": s["actuator"], "sensors": s["sensors"]}
+
+
+def realism_study(base: Scenario | None = None, controllers=STUDY_CONTROLLERS, rungs=RUNGS, workers: int = 1,
+                  on_result=None) -> list[dict]:
+    """Rows (controller, rung, corner, status, stable, rms / max of the true deviation) for every cell.
+
+    ``base``: the scenario whose ``cases`` are the corners (default ``paper-ellipse``: Table II, rest start).
+    Ctrl-C or SIGTERM raises :class:`agent.errors.RunInterrupted` with the rows that finished.
+    """
+    base = base or load_scenario("paper-ellipse")
+    names = base.case_names()
+    length = make_road(base).length_m
+    jobs = [(rung_scenario(case, rung, length), controller, rung, corner)
+            for controller in controllers for rung in rungs
+            for corner, case in zip(names, base.case_scenarios())]
+    rows = []
+    try:
+        if workers > 1:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                for row in pool.map(_run, jobs):
+                    rows.append(row)
+                    if on_result:
+                        on_result(row)
+        else:
+            for job in jobs:
+                rows.append(_run(job))
+                if on_result:
+                    on_result(rows[-1])
+    except (RunInterrupted, KeyboardInterrupt):
+        raise RunInterrupted(partial=rows) from None
+    return rows
+
+
+def first_break(rows, controller: str, rungs=RUNGS) -> str | None:
+    """The first rung at which ``controller`` is unstable (or leaves the road) at some corner; None if never."""
+    for rung in rungs:
+        cells = [r for r in rows if r["controller"] == controller and r["rung"] == rung]
+        if any(r["stable"] is False for r in cells):
+            return rung
+    return None
+
+
+def _cell(row) -> str:
+    if row is None:
+        return "-"
+    if row["stable"] is False:
+        return "unstable"
+    if row["status"] != "ok":
+        return row["status"]
+    return fmt_m(row["rms_lateral_m"], 2).removesuffix(" m")
+
+
+def format_table(rows) -> str:
+    """One block per controller: rungs down, corners across (RMS of the true deviation [m])."""
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    corners = list(dict.fromkeys(r["corner"] for r in rows))
+    rungs = [rung for rung in RUNGS if any(r["rung"] == rung for r in rows)]
+    index = {(r["controller"], r["rung"], r["corner"]): r for r in rows}
+    lines = ["RMS of the true lateral deviation [m] per rung of the ladder (each rung adds to the ones above)"]
+    for controller in controllers:
+        lines.append("")
+        lines.append(f"{controller}: breaks at {first_break(rows, controller, rungs) or 'no rung'}")
+        lines.append(f"  {'rung':<16}" + "".join(f"{c:>11}" for c in corners))
+        for rung in rungs:
+            lines.append(f"  {rung:<16}" + "".join(f"{_cell(index.get((controller, rung, c))):>11}" for c in corners))
+    return "\n".join(lines)
+
+
+def findings(rows) -> list[str]:
+    """Per rung, which controllers survive at every corner; the paper's claims against the ladder."""
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    rungs = [rung for rung in RUNGS if any(r["rung"] == rung for r in rows)]
+    out = []
+    for rung in rungs:
+        alive = [c for c in controllers if all(r["stable"] for r in rows if r["controller"] == c and r["rung"] == rung)]
+        out.append(f"{rung}: {', '.join(alive) if alive else 'no controller'} stable at every corner")
+    pd, dob = ({(r["rung"], r["corner"]): r for r in rows if r["controller"] == name} for name in ("pd", "pd+dob"))
+    for rung in rungs:
+        pairs = [(pd.get((rung, c)), dob.get((rung, c))) for c in dict.fromkeys(r["corner"] for r in rows)]
+        ratios = [b["rms_lateral_m"] / a["rms_lateral_m"] for a, b in pairs
+                  if a and b and a["stable"] and b["stable"] and a["rms_lateral_m"] and b["rms_lateral_m"]]
+        if len(ratios) == len(pairs) and ratios:
+            verdict = "holds" if max(ratios) <= 0.55 else "does NOT hold"
+            out.append(f"the paper's PD+DOB <= 0.55 PD at {rung}: PD+DOB / PD {min(ratios):.2f}-{max(ratios):.2f}, {verdict}")
+        elif pd and dob:
+            out.append(f"the paper's PD+DOB <= 0.55 PD at {rung}: cannot be checked (a loop is unstable)")
+    return out
+
+
+def plot(rows, path) -> None:
+    """Controllers x rungs: the worst corner's RMS (log colour), unstable cells crossed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    rungs = [rung for rung in RUNGS if any(r["rung"] == rung for r in rows)]
+    worst = np.full((len(controllers), len(rungs)), np.nan)
+    broken = np.zeros_like(worst, dtype=bool)
+    for i, c in enumerate(controllers):
+        for j, rung in enumerate(rungs):
+            cells = [r for r in rows if r["controller"] == c and r["rung"] == rung]
+            if any(r["stable"] is False for r in cells):
+                broken[i, j] = True
+            elif cells and all(r["rms_lateral_m"] for r in cells):
+                worst[i, j] = max(r["rms_lateral_m"] for r in cells)
+    fig, ax = plt.subplots(figsize=(10, 0.6 * len(controllers) + 2.5))
+    image = ax.imshow(np.log10(worst), cmap="viridis_r", aspect="auto", vmin=-5, vmax=0)
+    for i in range(len(controllers)):
+        for j in range(len(rungs)):
+            text = "unstable" if broken[i, j] else (f"{worst[i, j]:.2g}" if np.isfinite(worst[i, j]) else "-")
+            ax.text(j, i, text, ha="center", va="center", fontsize=8, color="red" if broken[i, j] else "white")
+    ax.set_xticks(range(len(rungs)), rungs, rotation=25, ha="right")
+    ax.set_yticks(range(len(controllers)), controllers)
+    fig.colorbar(image, ax=ax, label="log10 worst-corner RMS of the true deviation [m]")
+    ax.set_title("Which controllers survive a real car (Table II corners; each rung adds to the ones left of it)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+
+
+def run_command(args, progress) -> int:
+    """``dobdrive realism-study``."""
+    from scenarios.api import controller_class
+    from scenarios.files import check_writable, report_study
+    from scenarios.progress import stdout_to_stderr
+
+    plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
+    base = load_scenario(args.scenario)
+    if args.host:
+        base = base.with_overrides(host=args.host)
+    if args.start:
+        base = base.with_overrides(start=args.start)
+    controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))
+    for name in controllers:
+        controller_class(base, name)
+    rungs = tuple(args.rungs) if args.rungs else RUNGS
+    for rung in rungs:
+        if rung not in RUNGS:
+            from agent.errors import ScenarioError
+
+            raise ScenarioError(f"rungs: unknown rung {rung!r} (allowed: {', '.join(repr(r) for r in RUNGS)})")
+    total = len(controllers) * len(rungs) * len(base.case_names())
+    t0 = time.perf_counter()
+    interrupted = False
+    with progress.bar(total, "realism-study") as bar, stdout_to_stderr(args.json):
+        try:
+            rows = realism_study(base, controllers, rungs, args.workers, on_result=lambda row: bar.update(1))
+        except RunInterrupted as stop:
+            rows, interrupted = stop.partial or [], True
+    if interrupted:
+        if rows:
+            import json
+
+            print(json.dumps(rows) if args.json else format_table(rows))
+        raise RunInterrupted(note=f"{len(rows)} of {total} runs finished" + (" (printed above)" if rows else ""))
+    wall = time.perf_counter() - t0
+    text, lines = ("", []) if args.json else (format_table(rows), findings(rows))
+    return report_study(rows, text, lines, f"{len(rows)} runs in {wall:.3g} s on {base.name}", plot_path, plot,
+                        args.json)
