@@ -6,6 +6,10 @@
   and the numerator from the first Markov parameters of the exact ZOH system.
 - :func:`discretize_tf`: ZOH, or one of the substitutions ``s = k (z - 1) / (z - a)``
   (Tustin, backward difference, Al-Alaoui) for the observers' filters.
+- :func:`zoh_with_actuator`: the plant a controller sees through the steering
+  actuator's linear part, ``ZOH{G(s) / (tau s + 1)} z^-N`` (lag and car discretised
+  together, the dead time as a pure delay); :func:`minimum_phase_split` factors
+  out its zeros on or outside the unit circle (the DOB inverts only the rest).
 
 python-control is not imported here: it is the independent reference the tests
 compare against (``control.c2d``), and leaving it out keeps a run's start-up
@@ -39,6 +43,9 @@ __all__ = [
     "q_cdob_z",
     "derived_gn_s",
     "derived_gn_z",
+    "zoh_with_actuator",
+    "derived_ga_z",
+    "minimum_phase_split",
 ]
 
 PAPER_SAMPLE_TIME_S = 0.01
@@ -365,3 +372,83 @@ def derived_gn_z(params, speed_mps: float, virtual_mass_kg: float, dt: float, me
     """G(z) = y / delta_f derived from a parameter set (eq. 5), discretised by ``method``."""
     num_s, den_s = derived_gn_s(params, speed_mps, virtual_mass_kg)
     return discretize_tf(num_s, den_s, dt, method)
+
+
+def zoh_with_actuator(num_s, den_s, dt: float, time_constant_s: float = 0.0, dead_time_steps: int = 0) -> DiscreteTF:
+    """G_A(z) = ZOH{G(s) / (tau s + 1)} z^-N: a plant behind the steering actuator's linear part.
+
+    The lag is discretised *together* with the plant (the ZOH of the series
+    system, the command held over each sample, as the simulator integrates the
+    front-wheel angle as a state of the plant), not as a product of separately
+    discretised factors; the dead time is a pure delay of ``dead_time_steps``
+    whole samples (N poles at z = 0, no Pade approximation).
+
+    Parameters
+    ----------
+    num_s, den_s : sequence of float
+        G(s) in descending powers of s (e.g. :func:`derived_gn_s`).
+    dt : float
+        Sample time [s].
+    time_constant_s : float
+        The lag's time constant tau [s], >= 0 (0: no lag).
+    dead_time_steps : int
+        The dead time N [samples], >= 0 (see
+        :meth:`agent.actuator.ActuatorParams.dead_time_steps`).
+
+    Returns
+    -------
+    DiscreteTF
+        Of order ``order(G) + (tau > 0) + N``.
+    """
+    if isinstance(time_constant_s, bool) or not (isinstance(time_constant_s, (int, float))
+                                                  and math.isfinite(time_constant_s) and time_constant_s >= 0.0):
+        raise InputError(f"actuator.time_constant_s: must be a number >= 0 s (got {time_constant_s!r})")
+    if isinstance(dead_time_steps, bool) or not isinstance(dead_time_steps, (int, np.integer)) or dead_time_steps < 0:
+        raise InputError(f"actuator.dead_time_s: must be a whole number >= 0 of samples (got {dead_time_steps!r})")
+    den = np.polymul(np.asarray(den_s, dtype=float), [time_constant_s, 1.0]) if time_constant_s > 0.0 else den_s
+    lagged = zoh_tf(num_s, den, dt)
+    if not dead_time_steps:
+        return lagged
+    return DiscreteTF.from_coefficients(lagged.num, list(lagged.den) + [0.0] * int(dead_time_steps), dt)
+
+
+def derived_ga_z(params, speed_mps: float, virtual_mass_kg: float, dt: float, actuator) -> DiscreteTF:
+    """G_A(z) of eq. (5) derived from a parameter set behind ``actuator`` (:class:`agent.actuator.ActuatorParams`).
+
+    Only the actuator's linear part enters (its lag and dead time); its angle
+    and rate limits and its dead band are nonlinear and are not part of a
+    transfer function.  :class:`InputError` if the dead time is not a whole
+    number of samples.
+    """
+    num_s, den_s = derived_gn_s(params, speed_mps, virtual_mass_kg)
+    return zoh_with_actuator(num_s, den_s, dt, actuator.time_constant_s, actuator.dead_time_steps(dt))
+
+
+def minimum_phase_split(tf: DiscreteTF) -> tuple[DiscreteTF, DiscreteTF]:
+    """``tf = G_m G_u``: G_u holds the zeros on or outside the unit circle, G_m the rest (and the poles).
+
+    ``G_u(z) = prod (z - z_u) / (1 - z_u) / z^m`` over the m zeros with
+    ``|z_u| >= 1``: an FIR filter of unit DC gain, proper, with m poles at
+    z = 0; ``G_m = tf / G_u`` keeps tf's poles, its other zeros and tf's
+    relative degree (each removed zero is replaced by one at z = 0), and is
+    minimum phase, so ``1 / G_m`` is stable.  With no such zero, ``G_u = 1``.
+
+    A ZOH plant of continuous relative degree 3 (the car behind a lag) has a
+    sampling zero near -3.7 (Astrom, Hagander and Sternby 1984): its inverse is
+    unstable, so a disturbance observer can only invert ``G_m``.
+    """
+    dt = tf.dt
+    num = np.trim_zeros(np.asarray(tf.num, dtype=float), "f")
+    zeros = np.roots(num) if num.size > 1 else np.zeros(0)
+    outside = zeros[np.abs(zeros) >= 1.0]
+    if outside.size == 0:
+        return tf, DiscreteTF.from_coefficients((1.0,), (1.0,), dt)
+    factor = np.real(np.poly(outside))  # monic, real (the zeros come in conjugate pairs)
+    gain = float(np.polyval(factor, 1.0))
+    if gain == 0.0:
+        raise InputError("plant: a zero at z = 1 cannot be split off with unit DC gain")
+    m = outside.size
+    rest, _ = np.polydiv(num, factor)
+    g_m = DiscreteTF.from_coefficients(np.concatenate([rest * gain, np.zeros(m)]), tf.den, dt)
+    g_u = DiscreteTF.from_coefficients(factor / gain, np.concatenate([[1.0], np.zeros(m)]), dt)
+    return g_m, g_u
