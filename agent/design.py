@@ -26,18 +26,34 @@ classified once at one interior point (closed-loop roots and the loop's
 frequency response), which is the parameter space method's region test, not a
 grid search.  Nothing here simulates, and the regions need no python-control
 (it derives the plants; the tests use it as the independent check).
+
+With a steering actuator (:func:`box_plants` ``actuator=``) every plant is
+``G_A(z) = ZOH{G(s) / (tau s + 1)} z^-N`` (:func:`agent.discretize.zoh_with_actuator`):
+the lag discretised with the car, the dead time as N whole samples of pure
+delay (exactly, no Pade approximation).  The method needs nothing else: the
+boundaries are mapped from ``G_A(e^{j w Ts})`` as before.  The actuator's angle
+and rate limits and its dead band are nonlinear and do not enter.
+``actuator_box`` adds the lag and the dead time as box dimensions: the
+(speed, mass) vertices crossed with every (min, max) combination of them.
+
+If no PD meets every constraint, :func:`relaxed_suggestion` relaxes them in
+the order of :data:`RELAXATION_ORDER` and says which it dropped; if no PD in
+the window stabilises every plant, :func:`stabilisation_evidence` gives the
+plant and the smallest closed-loop spectral radius a PD in the window reaches.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from agent.discretize import DiscreteTF, derived_gn_z
-from agent.errors import DesignError
+from agent.actuator import ACTUATOR_FIELDS, ActuatorParams
+from agent.discretize import DiscreteTF, derived_ga_z, derived_gn_z, zoh_with_actuator
+from agent.errors import DesignError, InputError
 from agent.params import MPS_PER_KMH
 
 DEFAULT_PM_RANGE_DEG = (20.0, 80.0)
@@ -45,6 +61,14 @@ DEFAULT_WS = (0.5, 4.0, 5.0)  # (l_s, h_s, w_s): low-frequency bound, high-frequ
 DEFAULT_WT = (0.2, 1.8, 120.0)  # (l_T, h_T, w_T): low/high-frequency gain, transition frequency [rad/s]
 DEFAULT_FREQUENCIES = 2000
 WEIGHT_METHODS = ("analog", "tustin", "zoh")
+ACTUATOR_BOX_FIELDS = ("dead_time_s", "time_constant_s")  # the actuator's linear part: what a box can span
+_BOX_LABELS = {"dead_time_s": "Td", "time_constant_s": "tau"}
+DEFAULT_PM_STEP_DEG = 5.0
+RELAXATION_ORDER = (
+    "mixed sensitivity",  # 1. drop |W_S S| + |W_T T| < 1
+    "phase-margin lower bound",  # 2. lower the PM range's lower bound by pm_step_deg at a time, down to 0 deg
+    "phase margin",  # 3. stability alone
+)
 
 
 
@@ -480,8 +504,13 @@ def _polygons(rings):
     return shapely.make_valid(np.concatenate(parts))
 
 
-def plant_region(name: str, plant: DiscreteTF, spec: DesignSpec, window, omega_rps=None) -> PlantRegion:
-    """Admissible sets of one plant in ``window = (kd_min, kd_max, kp_min, kp_max)``."""
+def plant_region(name: str, plant: DiscreteTF, spec: DesignSpec, window, omega_rps=None,
+                 mixed_sensitivity: bool = True) -> PlantRegion:
+    """Admissible sets of one plant in ``window = (kd_min, kd_max, kp_min, kp_max)``.
+
+    ``mixed_sensitivity=False`` skips that constraint (its region and the admissible one are then empty):
+    the relaxation steps that no longer ask for it.
+    """
     import shapely
 
     check_plant(plant, name)
@@ -507,6 +536,8 @@ def plant_region(name: str, plant: DiscreteTF, spec: DesignSpec, window, omega_r
     empty = shapely.Polygon()
     stable = shapely.union_all(stable_cells) if stable_cells else empty
     pm_region = shapely.union_all(pm_cells) if pm_cells else empty
+    if not mixed_sensitivity:
+        return PlantRegion(name, plant, curves, stable, pm_region, empty, False, empty)
     forbidden, allowed, infeasible = mixed_sensitivity_sets(plant, spec, omega_rps)
     if infeasible:
         ms_region = empty
@@ -547,8 +578,11 @@ def default_window(plants, spec: DesignSpec) -> tuple[float, float, float, float
     return (0.0, 1.05 * kd_hi, 0.0, 1.05 * kp_hi)
 
 
-def design_region(named_plants, spec: DesignSpec, window=None) -> DesignResult:
-    """Regions of every plant and their intersection (robustness over the box's vertices)."""
+def design_region(named_plants, spec: DesignSpec, window=None, mixed_sensitivity: bool = True) -> DesignResult:
+    """Regions of every plant and their intersection (robustness over the box's vertices).
+
+    ``mixed_sensitivity=False``: stability and phase margin only (see :func:`plant_region`).
+    """
     import shapely
 
     started = time.perf_counter()
@@ -564,7 +598,7 @@ def design_region(named_plants, spec: DesignSpec, window=None) -> DesignResult:
     if not (kd0 < kd1 and kp0 < kp1):
         raise DesignError(f"window: need kd_min < kd_max and kp_min < kp_max (got {window})")
     omega = frequency_grid(named_plants[0][1].dt, spec.n_frequencies, spec.min_frequency_rps)
-    regions = [plant_region(name, plant, spec, window, omega) for name, plant in named_plants]
+    regions = [plant_region(name, plant, spec, window, omega, mixed_sensitivity) for name, plant in named_plants]
 
     def meet(attr):
         return shapely.intersection_all([getattr(r, attr) for r in regions])
@@ -632,11 +666,15 @@ def polylines(geometry) -> list[list[list[float]]]:
     return rings
 
 
-def box_plants(params, box, dt: float, grid: int = 0) -> list[tuple[str, DiscreteTF]]:
+def box_plants(params, box, dt: float, grid: int = 0, actuator: ActuatorParams | None = None,
+               actuator_box=()) -> list[tuple[str, DiscreteTF]]:
     """Plants G(z) (eq. 5, ZOH) at the box's vertices a-d, or on a ``grid`` x ``grid`` lattice of it.
 
     ``grid`` 0 (or 2) gives the four vertices; ``grid`` >= 3 adds the interior and
-    edge points (the vertices are always included).
+    edge points (the vertices are always included).  With ``actuator`` every
+    plant is G_A(z) = ZOH{G(s) / (tau s + 1)} z^-N behind the actuator's lag and
+    dead time; ``actuator_box`` (from :func:`parse_actuator_box`) crosses every
+    point with each vertex of the actuator's own box (:func:`actuator_variants`).
     """
     if grid in (0, 2):
         points = [(c.name, c.speed_kmh, c.mass_kg) for c in box.corners()]
@@ -647,7 +685,84 @@ def box_plants(params, box, dt: float, grid: int = 0) -> list[tuple[str, Discret
                 points.append((f"V{speed:g}-m{mass:g}", float(speed), float(mass)))
     else:
         raise DesignError(f"grid: need 0 (vertices) or at least 3 points per side (got {grid})")
-    return [(name, derived_gn_z(params, speed * MPS_PER_KMH, mass, dt)) for name, speed, mass in points]
+    if actuator is None and not actuator_box:
+        return [(name, derived_gn_z(params, speed * MPS_PER_KMH, mass, dt)) for name, speed, mass in points]
+    variants = actuator_variants(actuator, actuator_box, dt)
+    return [(f"{name} {label}".strip(), derived_ga_z(params, speed * MPS_PER_KMH, mass, dt, variant))
+            for name, speed, mass in points for label, variant in variants]
+
+
+def parse_actuator_box(words) -> tuple[tuple[str, float, float], ...]:
+    """``FIELD=MIN:MAX`` words -> ((field, min, max), ...), in the order given.
+
+    Only the actuator's linear part can span a box (:data:`ACTUATOR_BOX_FIELDS`): its limits and dead band
+    are nonlinear and not in the design.  :class:`DesignError` (one line naming the field and its range) for
+    anything else, for min > max and for a field given twice.
+    """
+    allowed = ", ".join(ACTUATOR_BOX_FIELDS)
+    out, seen = [], set()
+    for word in words or ():
+        key, sep, value = str(word).partition("=")
+        key = key.strip()
+        if not sep:
+            raise DesignError(f"actuator_box: expected FIELD=MIN:MAX with FIELD one of {allowed} (got {word!r})")
+        if key not in ACTUATOR_BOX_FIELDS:
+            if key in ACTUATOR_FIELDS:
+                raise DesignError(f"actuator_box.{key}: nonlinear (a limit or dead band), not part of the linear "
+                                  f"design (allowed: {allowed})")
+            raise DesignError(f"actuator_box: {key!r} is not an actuator field (allowed: {allowed})")
+        if key in seen:
+            raise DesignError(f"actuator_box.{key}: given twice")
+        low_text, sep, high_text = value.partition(":")
+        try:
+            low, high = float(low_text), float(high_text)
+        except ValueError:
+            low = high = math.nan
+        if not sep or not (math.isfinite(low) and math.isfinite(high)):
+            raise DesignError(f"actuator_box.{key}: expected MIN:MAX, two finite numbers (got {value!r})")
+        if low > high:
+            raise DesignError(f"actuator_box.{key}: need min <= max (got {low:g}:{high:g})")
+        seen.add(key)
+        out.append((key, low, high))
+    return tuple(out)
+
+
+def actuator_variants(actuator: ActuatorParams | None, actuator_box, dt: float) -> list[tuple[str, ActuatorParams]]:
+    """(label, actuator) at every vertex of the actuator's box: each field of ``actuator_box`` at its min and max.
+
+    Without a box: ``[("", actuator)]``.  Every variant's dead time must be a whole number of samples of ``dt``
+    (:class:`DesignError` naming the field and its range otherwise), as must the actuator's own.
+    """
+    base = actuator if actuator is not None else ActuatorParams()
+    if not actuator_box:
+        _check_dead_time(base, dt, "actuator")
+        return [("", base)]
+    keys = [key for key, _, _ in actuator_box]
+    corners = itertools.product(*[sorted({low, high}) for _, low, high in actuator_box])
+    variants = []
+    for values in corners:
+        try:
+            variant = replace(base, name=f"{base.name} (box vertex)", **dict(zip(keys, values)))
+        except InputError as exc:
+            raise DesignError(f"actuator_box.{str(exc).removeprefix('actuator.')}") from None
+        _check_dead_time(variant, dt, "actuator_box")
+        variants.append((" ".join(f"{_BOX_LABELS[k]}={v:g}" for k, v in zip(keys, values)), variant))
+    return variants
+
+
+def _check_dead_time(actuator: ActuatorParams, dt: float, field_prefix: str) -> None:
+    try:
+        actuator.dead_time_steps(dt)
+    except InputError as exc:
+        raise DesignError(f"{field_prefix}.{str(exc).removeprefix('actuator.')}") from None
+
+
+def actuator_plants(num_s, den_s, dt: float, name: str, actuator: ActuatorParams | None,
+                    actuator_box=()) -> list[tuple[str, DiscreteTF]]:
+    """One continuous plant G(s) behind every variant of the actuator (:func:`actuator_variants`), named."""
+    return [(f"{name} {label}".strip(), zoh_with_actuator(num_s, den_s, dt, variant.time_constant_s,
+                                                         variant.dead_time_steps(dt)))
+            for label, variant in actuator_variants(actuator, actuator_box, dt)]
 
 
 def suggestion(result: DesignResult) -> tuple[tuple[float, float] | None, str]:
@@ -671,3 +786,174 @@ def shapely_point(kd: float, kp: float):
     import shapely
 
     return shapely.Point(kd, kp)
+
+
+# ---------------------------------------------------------------------------
+# Relaxation and the evidence when nothing stabilises
+
+
+@dataclass(frozen=True)
+class Suggestion:
+    """A suggested PD and what it meets (:func:`relaxed_suggestion`).
+
+    Attributes
+    ----------
+    point : (kd, kp) or None
+        The suggestion (None: no PD in the window stabilises every plant).
+    meets : str
+        The constraints it meets, in words.
+    all_constraints : bool
+        True if it meets every constraint asked for (stability, the PM range and mixed sensitivity).
+    dropped : tuple of str
+        What was relaxed, in :data:`RELAXATION_ORDER` (e.g. "mixed sensitivity",
+        "phase-margin lower bound 20 -> 10 deg").
+    pm_range_deg : (float, float) or None
+        The phase-margin range the region was taken for (None: stability alone).
+    region : shapely geometry
+        The region the point was taken from (empty if none).
+    unstabilisable : tuple of dict
+        When nothing stabilises: :func:`stabilisation_evidence`.
+    """
+
+    point: tuple[float, float] | None
+    meets: str
+    all_constraints: bool
+    dropped: tuple[str, ...]
+    pm_range_deg: tuple[float, float] | None
+    region: object
+    unstabilisable: tuple[dict, ...] = ()
+
+    def as_dict(self) -> dict:
+        return {"meets": self.meets, "all_constraints": self.all_constraints, "relaxed": list(self.dropped),
+                "pm_range_deg": list(self.pm_range_deg) if self.pm_range_deg else None}
+
+
+def _point_of(region):
+    if region.is_empty or region.area <= 0.0:
+        return None
+    kd0, kp0, kd1, kp1 = region.bounds
+    return suggest_point(region, (kd0, kd1, kp0, kp1))
+
+
+def relaxed_suggestion(result: DesignResult, pm_step_deg: float = DEFAULT_PM_STEP_DEG) -> Suggestion:
+    """The suggested PD, relaxing the constraints in the order of :data:`RELAXATION_ORDER` until one exists.
+
+    1. All constraints (the admissible region).
+    2. Mixed sensitivity dropped: stability and the PM range.
+    3. The PM range's lower bound lowered by ``pm_step_deg`` at a time, down
+       to 0 deg (the upper bound kept): the regions are mapped again for each
+       lowered range, in the same window.
+    4. Stability alone.
+
+    The point is the region's pole of inaccessibility (:func:`suggest_point`),
+    as :func:`suggestion` gives it.  If no PD in the window stabilises every
+    plant, ``point`` is None and ``unstabilisable`` holds the evidence.
+    """
+    if not (math.isfinite(pm_step_deg) and pm_step_deg > 0.0):
+        raise DesignError(f"pm_step: must be > 0 deg (got {pm_step_deg})")
+    spec = result.spec
+    lo, hi = spec.pm_range_deg
+    point = _point_of(result.admissible)
+    if point:
+        return Suggestion(point, "stability, phase margin and mixed sensitivity", True, (), (lo, hi),
+                          result.admissible)
+    dropped = ("mixed sensitivity",)
+    point = _point_of(result.phase_margin)
+    if point:
+        return Suggestion(point, f"stability and phase margin in [{lo:g}, {hi:g}] deg", False, dropped, (lo, hi),
+                          result.phase_margin)
+    if result.stable.is_empty or result.stable.area <= 0.0:
+        everything = dropped + (f"phase-margin lower bound {lo:g} -> 0 deg", "phase margin")
+        return Suggestion(None, "nothing: no PD in the window stabilises every plant", False, everything, None,
+                          result.stable, tuple(stabilisation_evidence(result)))
+    named = [(r.name, r.plant) for r in result.plants]
+    low = lo
+    while low > 0.0:
+        low = max(0.0, low - pm_step_deg)
+        relaxed = design_region(named, replace(spec, pm_range_deg=(low, hi)), result.window, mixed_sensitivity=False)
+        point = _point_of(relaxed.phase_margin)
+        if point:
+            return Suggestion(point, f"stability and phase margin in [{low:g}, {hi:g}] deg", False,
+                              dropped + (f"phase-margin lower bound {lo:g} -> {low:g} deg",), (low, hi),
+                              relaxed.phase_margin)
+    point = _point_of(result.stable)
+    return Suggestion(point, "stability only", False,
+                      dropped + (f"phase-margin lower bound {lo:g} -> 0 deg", "phase margin"), None, result.stable)
+
+
+def _radius_batch(plant: DiscreteTF, kd: np.ndarray, kp: np.ndarray, pd_form: str) -> np.ndarray:
+    """Closed-loop spectral radius for many (kd, kp): eigenvalues of the companion matrices, in one batch.
+
+    The characteristic polynomial z D(z) + ((kp + kd') z - kd') N(z) is monic (N strictly proper).
+    """
+    kd_eff = np.asarray(kd, dtype=float) / _kd_scale(pd_form, plant.dt)
+    kp = np.asarray(kp, dtype=float)
+    den = np.asarray(plant.den)
+    num = np.asarray(plant.num)
+    base = np.polymul(den, [1.0, 0.0])
+    p_kp = np.polymul(num, [1.0, 0.0])  # kp z N(z)
+    p_kd = np.polymul(num, [1.0, -1.0])  # kd' (z - 1) N(z)
+    width = base.size
+    p_kp = np.concatenate([np.zeros(width - p_kp.size), p_kp])
+    p_kd = np.concatenate([np.zeros(width - p_kd.size), p_kd])
+    poly = base[None, :] + kp[:, None] * p_kp[None, :] + kd_eff[:, None] * p_kd[None, :]
+    n = width - 1
+    companion = np.zeros((kp.size, n, n))
+    companion[:, 0, :] = -poly[:, 1:] / poly[:, :1]
+    companion[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+    return np.max(np.abs(np.linalg.eigvals(companion)), axis=1)
+
+
+def min_spectral_radius(plants, pd_form: str, window, n: int = 41, refine: int = 40) -> tuple[float, float, float, str]:
+    """(radius, kd, kp, plant): the smallest, over PDs in ``window``, of the largest closed-loop spectral radius
+    over ``plants`` (named), and the plant that has it there.
+
+    A ``n`` x ``n`` grid of the window, then a pattern search from its best
+    point (steps halved ``refine`` times), kept inside the window.  The result
+    is what a PD in the window reaches (an upper bound of the true minimum).
+    """
+    kd0, kd1, kp0, kp1 = window
+    kd_grid, kp_grid = np.meshgrid(np.linspace(kd0, kd1, n), np.linspace(kp0, kp1, n))
+    kd_all, kp_all = kd_grid.ravel(), kp_grid.ravel()
+
+    def worst(kd, kp):
+        return np.max([_radius_batch(p, kd, kp, pd_form) for _, p in plants], axis=0)
+
+    values = worst(kd_all, kp_all)
+    best = int(np.argmin(values))
+    kd, kp, radius = float(kd_all[best]), float(kp_all[best]), float(values[best])
+    step = np.array([(kd1 - kd0) / (n - 1), (kp1 - kp0) / (n - 1)])
+    for _ in range(refine):
+        trial = np.array([[kd + s_kd * step[0], kp + s_kp * step[1]] for s_kd, s_kp in
+                          ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))])
+        trial[:, 0] = np.clip(trial[:, 0], kd0, kd1)
+        trial[:, 1] = np.clip(trial[:, 1], kp0, kp1)
+        values = worst(trial[:, 0], trial[:, 1])
+        k = int(np.argmin(values))
+        if values[k] < radius:
+            kd, kp, radius = float(trial[k, 0]), float(trial[k, 1]), float(values[k])
+        else:
+            step = step / 2.0
+    radii = [float(_radius_batch(p, np.array([kd]), np.array([kp]), pd_form)[0]) for _, p in plants]
+    return radius, kd, kp, plants[int(np.argmax(radii))][0]
+
+
+def stabilisation_evidence(result: DesignResult) -> list[dict]:
+    """Why no PD in the window stabilises every plant.
+
+    For every plant that no PD in the window stabilises on its own: the
+    smallest closed-loop spectral radius a PD in the window reaches for it
+    (>= 1) and where.  If each plant alone is stabilisable but no PD
+    stabilises all, one entry for the whole set: the smallest, over the
+    window, of the largest radius over the plants, and which plant has it.
+    """
+    window = result.window
+    pd_form = result.spec.pd_form
+    alone = [r for r in result.plants if r.stable.is_empty or r.stable.area <= 0.0]
+    groups = [[(r.name, r.plant)] for r in alone] or [[(r.name, r.plant) for r in result.plants]]
+    out = []
+    for group in groups:
+        radius, kd, kp, plant = min_spectral_radius(group, pd_form, window)
+        out.append({"plant": plant, "plants": [name for name, _ in group], "min_spectral_radius": radius,
+                    "at": {"kd": kd, "kp": kp}})
+    return out

@@ -108,8 +108,8 @@ def _add_case_options(parser: argparse.ArgumentParser, default_scenario: str = "
     parser.add_argument("--pd-form", choices=("backward", "backward-ts"), help="PD form of the paper's controllers")
     parser.add_argument("--kp", type=_finite_float("kp"), help="PD proportional gain [rad/m]")
     parser.add_argument("--kd", type=_finite_float("kd"), help="PD derivative gain [rad/m] (backward) or [rad s/m]")
-    parser.add_argument("--nominal-model", choices=("published", "params", "scheduled"),
-                        help="the observers' nominal model G_n")
+    parser.add_argument("--nominal-model", choices=("published", "params", "scheduled", "with-actuator"),
+                        help="the observers' nominal model G_n (with-actuator: pd+dob only, behind a nominal actuator)")
     parser.add_argument("--discretization", choices=("zoh", "tustin", "backward", "al-alaoui"),
                         help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
     parser.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
@@ -265,6 +265,10 @@ def _build_parser() -> argparse.ArgumentParser:
     des.add_argument("--vertices", action="store_true", help="robust design: intersect the regions of the box's corners a-d")
     des.add_argument("--box-grid", type=_int_at_least("box_grid", 0, 50), default=0, metavar="N",
                      help="with --vertices: an N x N grid of the box instead of its corners")
+    des.add_argument("--actuator", nargs="+", metavar="PRESET|FILE.toml|KEY=VALUE",
+                     help="design for the car behind this steering actuator: ZOH{G(s)/(tau s + 1)} z^-N (lag, dead time)")
+    des.add_argument("--actuator-box", nargs="+", metavar="FIELD=MIN:MAX",
+                     help="the actuator's uncertainty as box dimensions (dead_time_s, time_constant_s)")
     des.add_argument("--plant-num", type=_finite_float("plant_num"), nargs="+", metavar="B",
                      help="your own plant G(z): numerator coefficients in descending powers of z (with --plant-den)")
     des.add_argument("--plant-den", type=_finite_float("plant_den"), nargs="+", metavar="A",

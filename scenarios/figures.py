@@ -185,7 +185,7 @@ def _tick(bar) -> None:
         bar.update(1)
 
 
-def design_figure(result, point, suggested, path: Path) -> Path:
+def design_figure(result, point, suggested, path: Path, without=None, relaxed=None) -> Path:
     """Figures 8-10 equivalents of a parameter-space design, one PNG with three panels.
 
     Left (Fig. 8): the (kd, kp) plane with every plant's stability, phase-margin
@@ -193,18 +193,26 @@ def design_figure(result, point, suggested, path: Path) -> Path:
     point and the suggested one.  Middle (Fig. 9): the loop's Bode plot at the
     checked point for every plant with the phase-margin range.  Right (Fig. 10):
     |W_S S| + |W_T T| in dB with the 0 dB line.
+
+    ``without``: the same design without the actuator (a :class:`agent.design.DesignResult`); a fourth panel
+    at the left draws both designs' regions on log axes (their scales differ by orders of magnitude).
+    ``relaxed``: the region a relaxed suggestion came from (a lowered phase-margin range), filled as well.
     """
     import shapely
 
     from agent import design
 
     plt = _plt()
-    fig = plt.figure(figsize=(16, 5.6))
-    grid = fig.add_gridspec(2, 3, width_ratios=(1.25, 1, 1))
-    ax_region = fig.add_subplot(grid[:, 0])
-    ax_mag = fig.add_subplot(grid[0, 1])
-    ax_phase = fig.add_subplot(grid[1, 1], sharex=ax_mag)
-    ax_ms = fig.add_subplot(grid[:, 2])
+    columns = 4 if without is not None else 3
+    fig = plt.figure(figsize=(16 + 5.5 * (columns - 3), 5.6))
+    grid = fig.add_gridspec(2, columns, width_ratios=((1.25,) if without is not None else ()) + (1.25, 1, 1))
+    first = 1 if without is not None else 0
+    ax_region = fig.add_subplot(grid[:, first])
+    ax_mag = fig.add_subplot(grid[0, first + 1])
+    ax_phase = fig.add_subplot(grid[1, first + 1], sharex=ax_mag)
+    ax_ms = fig.add_subplot(grid[:, first + 2])
+    if without is not None:
+        _design_comparison(fig.add_subplot(grid[:, 0]), result, without, suggested)
     spec = result.spec
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
@@ -217,6 +225,8 @@ def design_figure(result, point, suggested, path: Path) -> Path:
 
     fill(result.stable, color="0.9", label="stable (all plants)")
     fill(result.phase_margin, color="#cfe3f7", label=f"PM in [{spec.pm_range_deg[0]:g}, {spec.pm_range_deg[1]:g}] deg")
+    if relaxed is not None:
+        fill(relaxed, color="#f6d3a1", label="relaxed PM range (the suggestion's region)")
     fill(result.admissible, color="#8fd19e", label="admissible (PM and mixed sensitivity)")
     for k, region in enumerate(result.plants):
         colour = colours[k % len(colours)]
@@ -281,6 +291,48 @@ def design_figure(result, point, suggested, path: Path) -> Path:
     fig.tight_layout()
     _save(fig, Path(path))
     return Path(path)
+
+
+def _design_comparison(ax, result, without, suggested) -> None:
+    """The regions with the actuator (filled in colour) over those without it (grey and green), log axes."""
+    import shapely
+
+    tops = [r.stable.bounds for r in (result, without) if not r.stable.is_empty]
+    if not tops:
+        ax.set_title("no stable region with or without the actuator")
+        return
+    floor_kd = 0.01 * min(b[2] for b in tops)
+    floor_kp = 0.01 * min(b[3] for b in tops)
+    top_kd = max(b[2] for b in tops) * 1.3
+    top_kp = max(b[3] for b in tops) * 1.3
+    frame = shapely.box(floor_kd, floor_kp, top_kd, top_kp)
+
+    def fill(geometry, **style):
+        for part in shapely.get_parts(shapely.intersection(geometry, frame)):
+            if part.geom_type == "Polygon" and not part.is_empty:
+                ax.fill(*part.exterior.xy, **style)
+                style.pop("label", None)
+
+    spec = result.spec
+    pm = f"PM in [{spec.pm_range_deg[0]:g}, {spec.pm_range_deg[1]:g}] deg"
+    fill(without.stable, color="0.88", label="without the actuator: stable")
+    fill(without.phase_margin, color="#cfe3f7", label=f"without: {pm}")
+    fill(without.admissible, color="#8fd19e", label="without: admissible")
+    fill(result.stable, color="#f4a582", alpha=0.9, label="with the actuator: stable")
+    fill(result.phase_margin, color="#ca0020", alpha=0.8, label=f"with: {pm}")
+    fill(result.admissible, color="#1a9641", label="with: admissible")
+    if suggested:
+        ax.plot(*suggested, "*", color="black", ms=12, label=f"suggested ({suggested[0]:.3g}, {suggested[1]:.3g})")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(floor_kd, top_kd)
+    ax.set_ylim(floor_kp, top_kp)
+    unit = "rad s/m" if spec.pd_form == "backward-ts" else "rad/m"
+    ax.set_xlabel(f"kd [{unit}] (log)")
+    ax.set_ylabel("kp [rad/m] (log)")
+    ax.set_title("with and without the actuator (all plants)")
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3, which="both")
 
 
 def sweep_figure(rows, spec, path: Path) -> Path:
