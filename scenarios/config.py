@@ -44,7 +44,7 @@ __all__ = [
     "numeric_fields",
 ]
 
-NOMINAL_MODELS = ("published", "params", "scheduled")
+NOMINAL_MODELS = ("published", "params", "scheduled", "with-actuator")  # with-actuator: pd+dob only
 PD_FORMS = ("backward", "backward-ts")
 BUILTIN_ROADS = ("double-lane-change", "clothoid-highway")
 PATH_KINDS = ("ellipse", "straight", "sumo", *BUILTIN_ROADS)
@@ -236,7 +236,7 @@ class Scenario:
     pd_form: str = "backward"
     kp: float = 0.2  # [rad/m]
     kd: float = 0.07  # [rad/m] (backward) or [rad s/m] (backward-ts)
-    nominal_model: str = "published"  # observer nominal model: eq. 23; "params": derived at the set's nominal point; "scheduled": derived at the measured speed
+    nominal_model: str = "published"  # observer nominal model: eq. 23; "params": derived at the set's nominal point; "scheduled": derived at the measured speed; "with-actuator" (pd+dob): behind a nominal actuator
     discretization: str = "zoh"  # the observers' filters: zoh (the paper's), tustin, backward, al-alaoui
     actuator_delay_s: float = 0.0  # CAN delay command -> steering [s]
     sensor_delay_s: float = 0.0  # CAN delay measurement -> controller [s]

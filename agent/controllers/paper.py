@@ -16,7 +16,9 @@ observers ``nominal_model`` and ``discretization``):
 ``nominal_model``
     The observers' G_n: ``published`` (eq. 21 as printed, discretised: eq. 23 for
     ZOH), ``params`` (derived from ``context.vehicle`` at its nominal speed and
-    mass), ``scheduled`` (derived at the measured speed, per 2% speed cell).
+    mass), ``scheduled`` (derived at the measured speed, per 2% speed cell), and
+    for the DOB only ``with-actuator``: the ``params`` car behind a nominal
+    steering actuator (lag and dead time), with its own Q (:class:`PDDOB`).
 ``discretization``
     How the observer's nominal model and Q filter are discretised: ``zoh`` (the
     paper's), ``tustin``, ``backward`` or ``al-alaoui``; the observer filters
@@ -31,6 +33,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from agent.actuator import AUTOWARE_SAMPLE, ActuatorParams
 from agent.discretize import (
     DISCRETIZATIONS,
     Q_CDOB_DEN_S,
@@ -38,9 +41,12 @@ from agent.discretize import (
     DiscreteTF,
     derived_gn_s,
     discretize_tf,
+    minimum_phase_split,
     published_gn_z,
     q_cdob_z,
     q_dob_z,
+    zoh_tf,
+    zoh_with_actuator,
 )
 from agent.errors import InputError
 from agent.filters import DigitalFilter, df2t_state_space
@@ -48,10 +54,16 @@ from agent.params import MPS_PER_KMH
 from agent.plants import SpeedCells
 
 __all__ = ["PD_FORMS", "NOMINAL_MODELS", "PAPER_KP", "PAPER_KD", "PDGains", "PD", "PDDOB", "PDCDOB",
-           "FilterSchedule", "nominal_model_z"]
+           "FilterSchedule", "nominal_model_z", "WITH_ACTUATOR_Q_TIME_CONSTANT_S", "with_actuator_nominal",
+           "binomial_q_z", "delayed_dob_filters"]
 
 PD_FORMS = ("backward", "backward-ts")
-NOMINAL_MODELS = ("published", "params", "scheduled")
+NOMINAL_MODELS = ("published", "params", "scheduled", "with-actuator")
+CDOB_NOMINAL_MODELS = ("published", "params", "scheduled")
+# Q of the with-actuator DOB: 1 / (0.5 s + 1)^r, the paper's Q_DOB time constant (eq. 22 = 1 / (0.5 s + 1)^2)
+# with r the nominal plant's relative degree (3 behind a lag).  Stable over the eq21 box x the actuator box
+# tau 0.2-0.35 s, T_d 0.2-0.3 s with the designed PD underneath; 0.3 s and below is not (README).
+WITH_ACTUATOR_Q_TIME_CONSTANT_S = 0.5
 PAPER_KP = 0.2
 PAPER_KD = 0.07
 SCHEDULE_RATIO = 0.02  # width of a speed cell of a scheduled nominal model
@@ -109,14 +121,63 @@ def _check_choice(name: str, value, allowed) -> str:
 
 
 def nominal_model_z(context, nominal_model: str, discretization: str, speed_mps: float | None = None) -> DiscreteTF:
-    """The observers' G_n(z): ``published``, ``params`` or ``scheduled`` (at ``speed_mps``), discretised."""
+    """The observers' G_n(z): ``published``, ``params`` or ``scheduled`` (at ``speed_mps``), discretised.
+
+    (``with-actuator``'s model needs the nominal actuator: :func:`with_actuator_nominal`.)
+    """
     dt = context.sample_time_s
+    if nominal_model == "with-actuator":
+        raise InputError("nominal_model: with-actuator needs the nominal actuator (with_actuator_nominal)")
     if nominal_model == "published":
         return published_gn_z(dt, discretization)
     vehicle = context.vehicle
     speed = speed_mps if nominal_model == "scheduled" else vehicle.nominal_speed_kmh * MPS_PER_KMH
     num_s, den_s = derived_gn_s(vehicle, speed, vehicle.nominal_mass_kg)
     return discretize_tf(num_s, den_s, dt, discretization)
+
+
+def with_actuator_nominal(context, actuator: ActuatorParams) -> tuple[DiscreteTF, int, int]:
+    """(G_nA(z) without its dead time, the continuous relative degree r, the dead time N [samples]).
+
+    ``G_nA(z) = ZOH{G_n(s) / (tau s + 1)}`` with G_n(s) of eq. (5) derived from
+    ``context.vehicle`` at its nominal speed and mass (as ``params``), the lag
+    discretised together with the car (as the plant does); the nominal plant
+    the DOB assumes is ``G_nA(z) z^-N``.
+    """
+    steps = actuator.dead_time_steps(context.sample_time_s)
+    return _lagged_nominal(context.vehicle, context.sample_time_s, actuator.time_constant_s) + (steps,)
+
+
+@lru_cache(maxsize=64)
+def _lagged_nominal(vehicle, dt: float, time_constant_s: float) -> tuple:
+    """(ZOH{G_n(s) / (tau s + 1)}, its continuous relative degree), once per (parameter set, Ts, tau)."""
+    num_s, den_s = derived_gn_s(vehicle, vehicle.nominal_speed_kmh * MPS_PER_KMH, vehicle.nominal_mass_kg)
+    relative_degree = (len(np.trim_zeros(np.asarray(den_s, dtype=float), "f"))
+                       - len(np.trim_zeros(np.asarray(num_s, dtype=float), "f"))
+                       + (1 if time_constant_s > 0.0 else 0))
+    return zoh_with_actuator(num_s, den_s, dt, time_constant_s, 0), relative_degree
+
+
+@lru_cache(maxsize=64)
+def binomial_q_z(time_constant_s: float, order: int, dt: float) -> DiscreteTF:
+    """Q(z): ZOH of 1 / (tau_q s + 1)^order (unit DC gain; order 2, tau_q = 0.5 s is eq. 22)."""
+    den_s = np.array([1.0])
+    for _ in range(order):
+        den_s = np.polymul(den_s, [time_constant_s, 1.0])
+    return zoh_tf((1.0,), den_s, dt)
+
+
+@lru_cache(maxsize=64)
+def delayed_dob_filters(q_filter: DiscreteTF, nominal: DiscreteTF, dead_time_steps: int) -> tuple[DiscreteTF, DiscreteTF]:
+    """(Q / G_m on y, Q G_u z^-N on u): the two filters of the DOB for the delayed plant ``nominal z^-N``.
+
+    ``nominal = G_m G_u`` (:func:`agent.discretize.minimum_phase_split`): G_u the
+    zeros on or outside the unit circle (unit DC gain), G_m the stably invertible
+    rest; ``d^ = (Q / G_m) y - Q G_u z^-N u``.
+    """
+    g_m, g_u = minimum_phase_split(nominal)
+    delay = DiscreteTF.from_coefficients((1.0,), (1.0,) + (0.0,) * dead_time_steps, nominal.dt)
+    return _ratio(q_filter, g_m), q_filter * g_u * delay
 
 
 class PD:
@@ -176,11 +237,12 @@ class _Observer:
 
     q_den_s: tuple = ()
     q_factory = None  # the cached discretised Q of the observer: q_dob_z or q_cdob_z
+    nominal_models = NOMINAL_MODELS
 
     def __init__(self, context, kp, kd, pd_form, nominal_model, discretization, nominal, q_filter) -> None:
         self.pd = PD(context, kp, kd, pd_form)
         self.context = context
-        self.nominal_model = _check_choice("nominal_model", nominal_model, NOMINAL_MODELS)
+        self.nominal_model = _check_choice("nominal_model", nominal_model, type(self).nominal_models)
         self.discretization = _check_choice("discretization", discretization, DISCRETIZATIONS)
         dt = context.sample_time_s
         self.q_filter = q_filter if q_filter is not None else type(self).q_factory(dt, discretization)
@@ -190,6 +252,8 @@ class _Observer:
         self._schedules: tuple = ()
 
     def _nominal(self, speed_mps: float) -> DiscreteTF:
+        if self.nominal_model == "with-actuator":
+            return with_actuator_nominal(self.context, self.nominal_actuator)[0]
         return nominal_model_z(self.context, self.nominal_model, self.discretization, speed_mps)
 
     def _schedule(self, digital_filter: DigitalFilter, combine) -> None:
@@ -217,6 +281,33 @@ def _product(q_filter: DiscreteTF, nominal: DiscreteTF) -> DiscreteTF:
     return q_filter * nominal
 
 
+def _with_actuator_setup(context, discretization, q_filter, nominal_time_constant_s=None, nominal_dead_time_s=None,
+                         q_time_constant_s=None):
+    """(nominal actuator, its dead time in samples, Q) of a with-actuator DOB, every option checked."""
+    if discretization != "zoh":
+        raise InputError(f"discretization: nominal_model = with-actuator needs zoh (the lag is discretised with "
+                         f"the car, as the plant does; got {discretization!r})")
+    values = {}
+    for key, value, default in (("nominal_time_constant_s", nominal_time_constant_s, AUTOWARE_SAMPLE.time_constant_s),
+                                ("nominal_dead_time_s", nominal_dead_time_s, AUTOWARE_SAMPLE.dead_time_s),
+                                ("q_time_constant_s", q_time_constant_s, WITH_ACTUATOR_Q_TIME_CONSTANT_S)):
+        value = default if value is None else value
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+            raise InputError(f"{key}: must be a number (got {value!r})")
+        values[key] = float(value)
+    if not 0.0 < values["q_time_constant_s"] <= 10.0:
+        raise InputError(f"q_time_constant_s: must be in (0, 10] s (got {values['q_time_constant_s']:g})")
+    try:
+        actuator = ActuatorParams("nominal", dead_time_s=values["nominal_dead_time_s"],
+                                  time_constant_s=values["nominal_time_constant_s"])
+        _, relative_degree, steps = with_actuator_nominal(context, actuator)
+    except InputError as exc:
+        raise InputError(f"nominal_{str(exc).removeprefix('actuator.')}") from None
+    if q_filter is None:
+        q_filter = binomial_q_z(values["q_time_constant_s"], relative_degree, context.sample_time_s)
+    return actuator, steps, q_filter
+
+
 class PDDOB(_Observer):
     """PD with disturbance observer, paper eq. (11) / Figure 4.
 
@@ -225,18 +316,72 @@ class PDDOB(_Observer):
     ZOH-discretised by default (eq. 24 corrected).
 
     ``nominal`` and ``q_filter`` (Python API only) replace G_n(z) and Q(z).
+
+    ``nominal_model = "with-actuator"``: the DOB for the car behind a steering
+    actuator, whose nominal plant is ``G_nA(z) z^-N`` with
+    ``G_nA = ZOH{G_n(s) / (tau_n s + 1)}`` (G_n of eq. 5 from the parameter set
+    at its nominal point, the lag discretised with the car as the plant does)
+    and ``N`` the nominal dead time in samples.  Its inverse is not causal (the
+    delay) and not stable: ZOH of a plant of continuous relative degree 3 has a
+    sampling zero near z = -3.7.  So it uses the standard structure for a
+    delayed plant, with only the stably invertible part inverted::
+
+        G_nA = G_m G_u   (G_u: the zeros with |z| >= 1, unit DC gain, FIR; G_m: the rest)
+        d^ = Q [G_m^-1 y - G_u z^-N u] = (Q / G_m) y - (Q G_u z^-N) u,   u = u1 - d^
+
+    For the nominal plant with an input disturbance d, ``y = G_m G_u z^-N (u + d)``
+    gives ``d^ = Q G_u z^-N d``: the estimate is the disturbance, delayed and
+    filtered, never an inverse of the delay.  Both filters are causal: Q / G_m
+    is proper when Q's relative degree is at least G_m's (both ZOH: 1), and
+    ``Q G_u z^-N`` is strictly proper, so ``u`` has no algebraic loop.  With the
+    nominal plant the loop is the PD's on G_nA z^-N (the DOB only adds
+    ``1 - Q G_u z^-N`` to the disturbance's path), so a PD designed for the car
+    with the actuator (``dobdrive design --actuator``) keeps its margins.
+
+    Q is ``1 / (tau_q s + 1)^r``, ZOH, with r the relative degree of
+    G_n(s) / (tau_n s + 1) (3; 2 without a lag, where tau_q = 0.5 s is eq. 22).
+
+    Options of ``with-actuator`` (ignored by no other model: giving them with
+    another one is an error):
+
+    nominal_time_constant_s : float
+        The nominal lag tau_n [s] (default 0.27, autoware-sample).
+    nominal_dead_time_s : float
+        The nominal dead time [s], whole samples (default 0.24, autoware-sample);
+        the DOB's own; a CAN delay in front of the actuator is not in it.
+    q_time_constant_s : float
+        tau_q [s] (default :data:`WITH_ACTUATOR_Q_TIME_CONSTANT_S`, 0.5).
     """
 
     q_den_s = Q_DOB_DEN_S
     q_factory = staticmethod(q_dob_z)
 
     def __init__(self, context, kp: float = PAPER_KP, kd: float = PAPER_KD, pd_form: str = "backward",
-                 nominal_model: str = "published", discretization: str = "zoh", *,
+                 nominal_model: str = "published", discretization: str = "zoh",
+                 nominal_time_constant_s: float | None = None, nominal_dead_time_s: float | None = None,
+                 q_time_constant_s: float | None = None, *,
                  nominal: DiscreteTF | None = None, q_filter: DiscreteTF | None = None) -> None:
+        options = {"nominal_time_constant_s": nominal_time_constant_s, "nominal_dead_time_s": nominal_dead_time_s,
+                   "q_time_constant_s": q_time_constant_s}
+        self.nominal_actuator = None
+        steps = 0
+        if nominal_model == "with-actuator":
+            self.nominal_actuator, steps, q_filter = _with_actuator_setup(context, discretization, q_filter, **options)
+        else:
+            for key, value in options.items():
+                if value is not None:
+                    raise InputError(f"{key}: only with nominal_model = with-actuator (got nominal_model "
+                                     f"{nominal_model!r})")
         super().__init__(context, kp, kd, pd_form, nominal_model, discretization, nominal, q_filter)
-        self._q_over_gn = DigitalFilter(_ratio(self.q_filter, self.nominal))
-        self._q_u = DigitalFilter(self.q_filter)
-        self._q0 = self.q_filter.num[0]  # direct feed-through of Q (0 for ZOH): an algebraic loop in Q u
+        self.nominal_dead_time_steps = steps
+        if self.nominal_actuator is not None:
+            q_over_gm, q_u = delayed_dob_filters(self.q_filter, self.nominal, steps)
+            self._q_over_gn = DigitalFilter(q_over_gm)
+            self._q_u = DigitalFilter(q_u)
+        else:
+            self._q_over_gn = DigitalFilter(_ratio(self.q_filter, self.nominal))
+            self._q_u = DigitalFilter(self.q_filter)
+        self._q0 = self._q_u.tf.num[0]  # direct feed-through of Q (0 for ZOH): an algebraic loop in Q u
         if abs(1.0 - self._q0) < 1e-12:
             raise InputError("discretization: Q(z) has unit feed-through; the DOB loop u = u1 - d^ + Q u is singular")
         q_filter = self.q_filter
@@ -300,6 +445,7 @@ class PDCDOB(_Observer):
 
     q_den_s = Q_CDOB_DEN_S
     q_factory = staticmethod(q_cdob_z)
+    nominal_models = CDOB_NOMINAL_MODELS
 
     def __init__(self, context, kp: float = PAPER_KP, kd: float = PAPER_KD, pd_form: str = "backward",
                  nominal_model: str = "published", discretization: str = "zoh", *,
