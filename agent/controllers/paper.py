@@ -62,7 +62,7 @@ NOMINAL_MODELS = ("published", "params", "scheduled", "with-actuator")
 CDOB_NOMINAL_MODELS = ("published", "params", "scheduled")
 # Q of the with-actuator DOB: 1 / (0.5 s + 1)^r, the paper's Q_DOB time constant (eq. 22 = 1 / (0.5 s + 1)^2)
 # with r the nominal plant's relative degree (3 behind a lag).  Stable over the eq21 box x the actuator box
-# tau 0.2-0.35 s, T_d 0.2-0.3 s with the designed PD underneath; 0.3 s and below is not (README).
+# tau 0.2-0.35 s, T_d 0.2-0.3 s with the designed PD underneath; a faster Q (0.3 s) is not (README).
 WITH_ACTUATOR_Q_TIME_CONSTANT_S = 0.5
 PAPER_KP = 0.2
 PAPER_KD = 0.07

@@ -219,3 +219,26 @@ def test_with_actuator_bad_options(options, message):
 def test_cdob_refuses_with_actuator():
     with pytest.raises(InputError, match=r"^nominal_model: unknown value 'with-actuator'"):
         PDCDOB(context(), nominal_model="with-actuator")
+
+
+def test_paper_dob_on_the_designed_pd_is_not_enough(designed_pd):
+    """The README's comparison: the paper's pd+dob (published G_n, eq. 22) on the same PD behind the same actuator
+    is stable at a, b and d but not at c (python-control's closed loop with the controller's own state space),
+    and at a and b its RMS is below the with-actuator DOB's."""
+    kd, kp = designed_pd
+    unity = control.ss([], [], [], [[1.0]], DT)
+    radii, better = {}, {}
+    for corner in PAPER_BOX.corners():
+        plant_tf, plant_ss = harness_plant(corner)
+        paper = build("pd+dob", kp=kp, kd=kd)
+        a, b, c, d = paper.state_space()
+        y_to_u = control.ss(a, b.reshape(-1, 1), c.reshape(1, -1), d, DT)
+        radii[corner.name] = spectral_radius(control.feedback(unity, plant_ss * shift_register(STEPS) * (-1 * y_to_u)))
+        if corner.name in "ab":
+            dist, start = curvature_disturbance(corner)
+            ours = build("pd+dob", kp=kp, kd=kd, nominal_model="with-actuator")
+            y_paper = simulate_siso_loop(plant_tf, paper, np.zeros(dist.size), dist, delay_steps=STEPS)
+            y_ours = simulate_siso_loop(plant_tf, ours, np.zeros(dist.size), dist, delay_steps=STEPS)
+            better[corner.name] = rms(y_paper[start:]) < rms(y_ours[start:])
+    assert radii["a"] < 1.0 and radii["b"] < 1.0 and radii["d"] < 1.0 < radii["c"], radii
+    assert better == {"a": True, "b": True}
