@@ -256,7 +256,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     real = sub.add_parser("realism-study", help="controllers on a car that gets more real part by part")
     real.add_argument("--controller", nargs="+", metavar="CONTROLLER",
-                      help="controllers (default: pd pd+dob lqr stanley pd+pdob lqr+predictor)")
+                      help="controllers (default: the built-ins and the designed PD, PD+DOB)")
     real.add_argument("--scenario", default="paper-ellipse", help="whose cases are the corners (default: %(default)s)")
     real.add_argument("--rungs", nargs="+", metavar="RUNG", help="a part of the ladder (default: all seven)")
     real.add_argument("--start", choices=("rest", "steady-state"), help="start (default: the scenario's)")

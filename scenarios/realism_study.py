@@ -13,7 +13,10 @@ more real part per rung of a ladder:
 
 Each cell is stable or not, the RMS and maximum of the *true* deviation, and
 each controller's first rung where it breaks (is unstable at some corner).
-The runs are independent; ``workers`` share them over processes.
+Beside the built-in controllers the study runs the PD that ``dobdrive design
+--actuator autoware-sample`` suggests for the box (:data:`DESIGNED_PD`) and the
+paper's DOB with the actuator in its nominal model on top of it.  The runs are
+independent; ``workers`` share them over processes.
 """
 
 from __future__ import annotations
@@ -31,7 +34,15 @@ from scenarios.config import Scenario, load_scenario
 __all__ = ["RUNGS", "STUDY_CONTROLLERS", "rung_scenario", "realism_study", "findings", "format_table", "plot",
            "run_command"]
 
-STUDY_CONTROLLERS = ("pd", "pd+dob", "lqr", "stanley", "pd+pdob", "lqr+predictor")
+# the PD that `dobdrive design --vertices --actuator autoware-sample` suggests for the paper's box (the
+# admissible region is empty there; mixed sensitivity dropped), and the DOB whose nominal model has the actuator
+DESIGNED_PD = {"kd": 1.462, "kp": 0.003861}
+CONFIGURED = {
+    "pd (designed)": ("pd", DESIGNED_PD),
+    "pd+dob (designed, with-actuator)": ("pd+dob", {**DESIGNED_PD, "nominal_model": "with-actuator"}),
+}
+STUDY_CONTROLLERS = ("pd", "pd+dob", "lqr", "stanley", "pd+pdob", "lqr+predictor", "pd (designed)",
+                     "pd+dob (designed, with-actuator)")
 WET_FRICTION = 0.5
 RUNGS = ("ideal", "+ sensors", "+ lag", "+ dead time", "+ limits", "+ Pacejka tyres", "+ mu = 0.5")
 _LAG_ONLY = AUTOWARE_SAMPLE.__class__("lag", time_constant_s=AUTOWARE_SAMPLE.time_constant_s)
@@ -51,12 +62,21 @@ def rung_scenario(base: Scenario, rung: str, road_length_m: float) -> Scenario:
     return base.with_overrides(**fields)
 
 
+def _configured(scenario: Scenario, name: str) -> tuple[Scenario, str]:
+    """A study entry as (scenario, controller): a controller's name, or one of :data:`CONFIGURED`."""
+    if name in CONFIGURED:
+        controller, overrides = CONFIGURED[name]
+        return scenario.with_overrides(**overrides), controller
+    return scenario, name
+
+
 def _run(job):
     """One cell (a picklable job for a worker process): the summary's figures."""
-    scenario, controller, rung, corner = job
+    scenario, name, rung, corner = job
+    scenario, controller = _configured(scenario, name)
     result = finished(run_case(scenario, controller))
     s = result.summary
-    return {"controller": result.controller, "rung": rung, "corner": corner, "speed_kmh": s["speed_kmh"],
+    return {"controller": name, "rung": rung, "corner": corner, "speed_kmh": s["speed_kmh"],
             "mass_kg": s["mass_kg"], "status": s["status"], "stable": s["stable"], "event": s["event"],
             "rms_lateral_m": s["rms_lateral_m"], "max_lateral_m": s["max_lateral_m"],
             "measured_rms_lateral_m": s.get("measured_rms_lateral_m"), "plant": s["plant"],
@@ -137,16 +157,21 @@ def findings(rows) -> list[str]:
     for rung in rungs:
         alive = [c for c in controllers if all(r["stable"] for r in rows if r["controller"] == c and r["rung"] == rung)]
         out.append(f"{rung}: {', '.join(alive) if alive else 'no controller'} stable at every corner")
-    pd, dob = ({(r["rung"], r["corner"]): r for r in rows if r["controller"] == name} for name in ("pd", "pd+dob"))
-    for rung in rungs:
-        pairs = [(pd.get((rung, c)), dob.get((rung, c))) for c in dict.fromkeys(r["corner"] for r in rows)]
-        ratios = [b["rms_lateral_m"] / a["rms_lateral_m"] for a, b in pairs
-                  if a and b and a["stable"] and b["stable"] and a["rms_lateral_m"] and b["rms_lateral_m"]]
-        if len(ratios) == len(pairs) and ratios:
-            verdict = "holds" if max(ratios) <= 0.55 else "does NOT hold"
-            out.append(f"the paper's PD+DOB <= 0.55 PD at {rung}: PD+DOB / PD {min(ratios):.2f}-{max(ratios):.2f}, {verdict}")
-        elif pd and dob:
-            out.append(f"the paper's PD+DOB <= 0.55 PD at {rung}: cannot be checked (a loop is unstable)")
+    for pd_name, dob_name, label in (("pd", "pd+dob", "the paper's"),
+                                     ("pd (designed)", "pd+dob (designed, with-actuator)", "the designed")):
+        pd, dob = ({(r["rung"], r["corner"]): r for r in rows if r["controller"] == name} for name in (pd_name, dob_name))
+        if not (pd and dob):
+            continue
+        for rung in rungs:
+            pairs = [(pd.get((rung, c)), dob.get((rung, c))) for c in dict.fromkeys(r["corner"] for r in rows)]
+            ratios = [b["rms_lateral_m"] / a["rms_lateral_m"] for a, b in pairs
+                      if a and b and a["stable"] and b["stable"] and a["rms_lateral_m"] and b["rms_lateral_m"]]
+            if len(ratios) == len(pairs) and ratios:
+                verdict = "holds" if max(ratios) <= 0.55 else "does NOT hold"
+                out.append(f"{label} PD+DOB <= 0.55 PD at {rung}: PD+DOB / PD {min(ratios):.2f}-{max(ratios):.2f}, "
+                           f"{verdict}")
+            else:
+                out.append(f"{label} PD+DOB <= 0.55 PD at {rung}: cannot be checked (a loop is unstable)")
     return out
 
 
@@ -198,7 +223,8 @@ def run_command(args, progress) -> int:
         base = base.with_overrides(start=args.start)
     controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))
     for name in controllers:
-        controller_class(base, name)
+        scenario, controller = _configured(base, name)
+        controller_class(scenario, controller)
     rungs = tuple(args.rungs) if args.rungs else RUNGS
     for rung in rungs:
         if rung not in RUNGS:
