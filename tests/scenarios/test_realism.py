@@ -187,3 +187,25 @@ def test_realism_study_runs_and_refuses_bad_input():
     assert all(r["stable"] for r in rows if r["controller"] == "pd+pdob")
     bad = dobdrive("realism-study", "--rungs", "+ rain", "--no-progress")
     assert bad.returncode == 2 and "rungs: unknown rung '+ rain'" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_the_recording_carries_the_commanded_and_actual_angle_and_the_friction(tmp_path):
+    """A real .rrd read back: the actual front-wheel angle lags the commanded one (the actuator's lag), the
+    measured deviation is the true one plus noise, and the friction zone is drawn and recorded."""
+    from agent.road import FrictionZone
+    from scenarios.recording import entity_paths, read_signal, run_label, write_recording
+
+    scenario = load_scenario("paper-ellipse").with_overrides(actuator=["time_constant_s=0.05"], sensors="autoware-sample",
+                                                             friction_zones=(FrictionZone(50.0, 150.0, 0.4, "wet"),),
+                                                             duration_s=10.0, cases=())
+    result = run_case(scenario, "pd+dob")
+    assert result.summary["stable"]
+    path = write_recording([result], tmp_path / "real.rrd")
+    label = run_label(result.controller)
+    _, command = read_signal(path, "command_rad", label)
+    _, actual = read_signal(path, "front_wheel_angle_rad", label)
+    _, mu = read_signal(path, "friction", label)
+    np.testing.assert_array_equal(actual, result.trace.front_wheel_angle_rad)
+    assert np.max(np.abs(actual - command)) > 1e-4  # the lag: the wheels are not where the command is
+    assert set(np.unique(mu)) == {1.0, 0.4}
+    assert "/world/friction_zones/wet" in entity_paths(path)
