@@ -608,6 +608,8 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     reference = case.reference_m
     sensed = case.sensor.measure if case.sensor is not None else None
     friction_at, mu = case.friction_at, case.friction
+    # the front-wheel angle: the plant's state where it has one (an actuator, CommonRoad's model), else the command
+    actuated = hasattr(plant, "steering_angle_rad") and getattr(plant, "steering", True) is not None
     set_friction = getattr(plant, "set_friction", None) if friction_at is not None else None
     world = not isinstance(host, NoHost) or not isinstance(plant, PathFramePlant)
     trace = Trace(steps, dt, world, case.trace_tail, case.slow_speed_mps)
@@ -692,7 +694,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                 v_log[j] = speed
                 w_log[j] = wind
                 r_log[j] = plant.yaw_rate_rps
-                angle_log[j] = plant.steering_angle_rad
+                angle_log[j] = plant.steering_angle_rad if actuated else steering
                 measured_log[j] = y_m
                 mu_log[j] = mu
                 if has_estimate:

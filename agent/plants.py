@@ -256,9 +256,9 @@ class PathFramePlant:
         beta, r, dpsi, y = self.state
         # compensated (Kahan) sum: at constant speed s_k stays k * V * dt rounded once, not k times
         increment = 0.5 * (speed_mps + next_speed_mps) * self.dt - self._arc_carry
-        road = self.road
-        step_curvature = getattr(road, "step_curvature", None)
+        road = self._road
         s = self.arc_length_m
+        step_curvature = self._step_curvature
         rho = step_curvature(s, s + increment) if step_curvature is not None else road.curvature_at(s)
         u, w = steering_rad, wind_force_n
         self.state = [
@@ -271,12 +271,22 @@ class PathFramePlant:
         self._arc_carry = (total - self.arc_length_m) - increment
         self.arc_length_m = total
 
+    @property
+    def road(self):
+        """The road whose curvature is the plant's input (a road with ``step_curvature`` is read with it)."""
+        return self._road
+
+    @road.setter
+    def road(self, road) -> None:
+        self._road = road
+        self._step_curvature = getattr(road, "step_curvature", None)
+
     def _road_input(self, speed_mps: float, next_speed_mps: float) -> tuple[float, float]:
         """(curvature held over the step, the step's arc-length increment) with the compensated sum's carry."""
         increment = 0.5 * (speed_mps + next_speed_mps) * self.dt - self._arc_carry
-        step_curvature = getattr(self.road, "step_curvature", None)
+        step_curvature = self._step_curvature
         s = self.arc_length_m
-        rho = step_curvature(s, s + increment) if step_curvature is not None else self.road.curvature_at(s)
+        rho = step_curvature(s, s + increment) if step_curvature is not None else self._road.curvature_at(s)
         return rho, increment
 
     def _advance_arc(self, increment: float) -> None:
