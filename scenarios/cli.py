@@ -25,6 +25,18 @@ from agent.errors import (
     given,
 )
 
+from scenarios.cli_options import (  # the argument types and the option groups several commands share
+    int_at_least as _int_at_least,
+    finite_float as _finite_float,
+    sample_time as _sample_time,
+    PLANT_CHOICES,
+    controller_list as _controller_names,
+    add_case_options as _add_case_options,
+    add_real_car_options as _add_real_car_options,
+    add_route_options as _add_route_options,
+    add_point_options as _add_point_options,
+)
+
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_OUTPUT_FAILED = 3  # the results are printed, but an output failed (a full disk, a viewer not reached)
@@ -58,112 +70,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # noqa: D401 - argparse API
         raise UsageError(message)
-
-
-# -- argument types ---------------------------------------------------------------------------------------
-
-def _int_at_least(name: str, low: int = 0, high: int | None = None):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: must be a whole number (got {text!r})") from None
-        if value < low or (high is not None and value > high):
-            allowed = f"[{low}, {high}]" if high is not None else f">= {low}"
-            raise argparse.ArgumentTypeError(f"{name}: must be {allowed} (got {value})")
-        return value
-
-    return parse
-
-
-def _finite_float(name: str):
-    def parse(text: str) -> float:
-        import math
-
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: must be a number (got {text!r})") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{name}: must be finite (got {text!r})")
-        return value
-
-    return parse
-
-
-def _sample_time(name: str = "sample_time_s"):
-    def parse(text: str) -> float:
-        from agent.discretize import check_sample_time
-
-        value = _finite_float(name)(text)
-        try:
-            return check_sample_time(value, name)
-        except DobdriveError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-
-    return parse
-
-
-PLANT_CHOICES = ("linear", "nonlinear", "commonroad-std")  # scenarios.config.PLANTS without "auto"
-
-
-def _controller_names() -> str:
-    from agent.controllers.registry import controller_names
-
-    return ", ".join(controller_names())
-
-
-def _add_case_options(parser: argparse.ArgumentParser, default_scenario: str = "paper-ellipse") -> None:
-    parser.add_argument("--scenario", default=default_scenario,
-                        help="a shipped scenario name or a .toml path (default: %(default)s)")
-    parser.add_argument("--params", metavar="NAME|FILE.toml",
-                        help="vehicle parameter set: eq21, table1, or a TOML parameter file (default: the scenario's)")
-    parser.add_argument("--pd-form", choices=("backward", "backward-ts"), help="PD form of the paper's controllers")
-    parser.add_argument("--kp", type=_finite_float("kp"), help="PD proportional gain [rad/m]")
-    parser.add_argument("--kd", type=_finite_float("kd"), help="PD derivative gain [rad/m] (backward) or [rad s/m]")
-    parser.add_argument("--nominal-model", choices=("published", "params", "scheduled", "with-actuator"),
-                        help="the observers' nominal model G_n (with-actuator: pd+dob only, behind a nominal actuator)")
-    parser.add_argument("--discretization", choices=("zoh", "tustin", "backward", "al-alaoui"),
-                        help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
-    parser.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
-                        help="an option for the controllers (VALUE a TOML scalar; repeatable)")
-    parser.add_argument("--duration-s", type=_finite_float("duration_s"), help="simulated time [s]")
-    parser.add_argument("--host", choices=("none", "sumo"), help="simulation host")
-    parser.add_argument("--plant", choices=PLANT_CHOICES,
-                        help="lateral plant (default: linear without SUMO, nonlinear with SUMO)")
-    parser.add_argument("--longitudinal", choices=("sumo", "idm"),
-                        help="SUMO host: the ego's speed in traffic from SUMO's car-following model or our IDM")
-    parser.add_argument("--vehicles", type=_int_at_least("vehicles", 0, 500), help="background vehicles (built-in roads)")
-    parser.add_argument("--sublane", type=_finite_float("sublane_resolution_m"), metavar="RES_M",
-                        help="turn on SUMO's sublane model with this lateral resolution [m]")
-    parser.add_argument("--net-dir", help="SUMO host: a network folder from `dobdrive net build` (default: the cache)")
-    parser.add_argument("--actuator", nargs="+", metavar="PRESET|FILE.toml|KEY=VALUE",
-                        help="steering actuator: ideal (default), autoware-sample, a .toml file, and/or fields "
-                             "(dead_time_s, time_constant_s, angle_limit_rad, rate_limit_rps, dead_band_rad)")
-    parser.add_argument("--sensors", nargs="+", metavar="PRESET|FILE.toml|KEY=VALUE",
-                        help="sensors: ideal (default), autoware-sample, a .toml file, and/or fields (position_noise_m, "
-                             "heading_noise_rad, *_bias_*, update_rate_hz, dropout_probability, seed)")
-    _add_route_options(parser)
-    parser.add_argument("--json", action="store_true", help="print JSON on stdout")
-    parser.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
-
-
-def _add_route_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--net", metavar="FILE.net.xml", help="drive your own SUMO network (with --route)")
-    parser.add_argument("--route", metavar="E1,E2,...|ROUTE_ID", help="the ego's route on --net: edge ids, or a route id")
-    parser.add_argument("--route-file", metavar="FILE.rou.xml", help="the file that defines --route's route id")
-    parser.add_argument("--lane", type=_int_at_least("lane", 0, 31), help="the ego's lane index on --net (default 0)")
-    parser.add_argument("--start-m", type=_finite_float("start_m"), help="where the run starts along --route [m]")
-
-
-def _add_point_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--speed-kmh", type=_finite_float("speed_kmh"), help="speed V [km/h]")
-    parser.add_argument("--mass-kg", type=_finite_float("mass_kg"), help="virtual mass m~ = m / mu [kg]")
-    parser.add_argument("--friction", type=_finite_float("friction"), help="road-tyre friction mu")
-    parser.add_argument("--delay-s", type=_finite_float("actuator_delay_s"), help="actuator (CAN) delay [s]")
-    parser.add_argument("--sensor-delay-s", type=_finite_float("sensor_delay_s"), help="sensor (CAN) delay [s]")
-    parser.add_argument("--wind-n", type=_finite_float("wind_n"), help="crosswind force in every zone of the scenario [N]")
-    parser.add_argument("--start", choices=("rest", "steady-state"), help="start at rest or in steady-state cornering")
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -249,6 +155,7 @@ def _build_parser() -> argparse.ArgumentParser:
     study.add_argument("--plant", choices=PLANT_CHOICES, help="lateral plant with --host sumo (default: nonlinear)")
     study.add_argument("--discretization", choices=("zoh", "tustin", "backward", "al-alaoui"),
                        help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
+    _add_real_car_options(study)
     _add_route_options(study)
     study.add_argument("--plot", metavar="FILE.png", help="write a PNG of RMS against delay")
     study.add_argument("--json", action="store_true", help="print the rows as JSON")
@@ -340,6 +247,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--duration-s", type=_finite_float("duration_s"), help="simulated time per case [s]")
     sw.add_argument("--host", choices=("none", "sumo"), help="simulation host (default: the scenario's)")
     sw.add_argument("--plant", choices=PLANT_CHOICES, help="lateral plant")
+    _add_real_car_options(sw)
     _add_route_options(sw)
     sw.add_argument("--workers", type=_int_at_least("workers", 1), metavar="K",
                     help="local worker processes (default: the number of cores; at most 4 x the cores)")

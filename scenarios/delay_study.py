@@ -146,7 +146,12 @@ def findings(rows: list[dict]) -> list[str]:
                                f"(at {worst['delay_s']:g} s: {fmt_m(worst['max_lateral_m'])} against "
                                f"{fmt_m(worst['blind_bound_m'])}).")
                 continue
-            worst = max(r["rms_lateral_m"] / r["reference_rms_m"] for r in ok if r["reference_rms_m"])
+            ratios = [r["rms_lateral_m"] / r["reference_rms_m"] for r in ok if r["reference_rms_m"]]
+            if not ratios:  # the undelayed PD is unstable here (a real car): no reference to compare with
+                out.append(f"{corner}: {controller} RMS {fmt_m(min(r['rms_lateral_m'] for r in ok))} to "
+                           f"{fmt_m(max(r['rms_lateral_m'] for r in ok))} (the undelayed PD is unstable here)")
+                continue
+            worst = max(ratios)
             line = f"{corner}: {controller} RMS at most {worst:.3g} x the undelayed PD's"
             lo, hi = by.get((corner, controller, 0.1)), by.get((corner, controller, 1.0))
             if lo and hi and lo["stable"] and hi["stable"]:
@@ -235,11 +240,16 @@ def run_delay_study_command(args, progress) -> int:
 
     delays = tuple(args.delays) if args.delays else DEFAULT_DELAYS_S
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
-    from scenarios.config import route_overrides
+    from scenarios.config import nested_overrides, route_overrides
 
+    real = {}
+    for section in ("actuator", "sensors"):
+        if getattr(args, section, None):
+            real.update(nested_overrides(section, getattr(args, section)))
     scenario = load_scenario(args.scenario).with_overrides(host=args.host, plant=args.plant, start=args.start,
                                                            start_offset_m=args.offset_m,
-                                                           discretization=args.discretization, **route_overrides(args))
+                                                           discretization=args.discretization, **route_overrides(args),
+                                                           **real)
     for delay in delays:
         scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
     controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))

@@ -866,11 +866,15 @@ def sweep_spec_from_args(args, options: dict) -> SweepSpec:
                             f"got {args.workers})")
     grid = tuple(Axis.parse(text) for text in (args.grid or ()))
     ranges = tuple(Range.parse(text) for text in (args.ranges or ()))
-    from scenarios.config import route_overrides
+    from scenarios.config import nested_overrides, route_overrides
 
     overrides = {"params": args.params, "pd_form": args.pd_form, "kp": args.kp, "kd": args.kd,
                  "discretization": args.discretization, "duration_s": args.duration_s, "host": args.host,
                  "plant": args.plant, **route_overrides(args)}
+    for section in ("actuator", "sensors"):  # the real car's parts (a preset's words as a tuple: hashable, recorded)
+        if getattr(args, section, None):
+            overrides.update({k: tuple(v) if isinstance(v, list) else v
+                              for k, v in nested_overrides(section, getattr(args, section)).items()})
     overrides = tuple(sorted((k, v) for k, v in overrides.items() if v is not None))
     controllers = tuple(dict.fromkeys(args.controller))
     # the path every row takes is part of the sweep: a Dask cluster runs every case on the engine
