@@ -657,4 +657,8 @@ def ratio_text(rows) -> str | None:
             return f"PD+DOB / PD at most {worst:.2f} (paper: {cited}; claim 'PD+DOB <= {PAPER_CLAIM_RATIO} PD' {verdict})."
         return (f"PD+DOB / PD at most {worst:.2f} (the paper has no figure for this road or these points; its claim "
                 f"'PD+DOB <= {PAPER_CLAIM_RATIO} PD' {verdict} here).")
-    return "Some cases are unstable: the paper's claim cannot be checked there (see the cells)."
+    unstable = any(c.get("stable") is False for r in rows if "ratio" in r and r["ratio"] is None
+                   for c in r["controllers"].values())
+    if unstable:
+        return "Some cases are unstable: the paper's claim cannot be checked there (see the cells)."
+    return "PD's RMS is 0 in some cases (nothing to follow: a straight road, no wind): no ratio there."

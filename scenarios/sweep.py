@@ -944,7 +944,7 @@ def run_sweep_command(args, options: dict) -> int:
             else:
                 where = "this process, as one vectorised batch"
         steady = f" ({outcome.steady_runs_per_s:.1f} runs/s once the workers were up)" if outcome.steady_runs_per_s else ""
-        print(f"sweep {spec.scenario}: {len(cases)} cases x {len(spec.controllers)} controllers; ran {outcome.ran}"
+        print(f"sweep {base.name}: {len(cases)} cases x {len(spec.controllers)} controllers; ran {outcome.ran}"
               + (f", {outcome.skipped} already done" if outcome.skipped else "")
               + f" in {outcome.wall_s:.3g} s on {where}: {outcome.runs_per_s:.4g} runs/s{steady}")
         for name, w in worst.items():
