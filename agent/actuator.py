@@ -24,11 +24,10 @@ which the plants use for the steps where the rate limit binds.
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass, fields, replace
-from pathlib import Path
+from dataclasses import dataclass, fields
 
 from agent.errors import InputError
+from agent.presets import section_from_spec
 
 __all__ = ["ActuatorParams", "IDEAL", "AUTOWARE_SAMPLE", "ACTUATOR_PRESETS", "ACTUATOR_FIELDS", "actuator_from_spec",
            "target_angle", "steering_rate_rps", "advance_angle", "MAX_DEAD_TIME_S"]
@@ -118,64 +117,10 @@ ACTUATOR_FIELDS = tuple(f.name for f in fields(ActuatorParams) if f.name != "nam
 
 
 def actuator_from_spec(spec) -> ActuatorParams:
-    """An actuator from a preset name, a TOML file, ``KEY=VALUE`` words, or a mapping of fields.
-
-    ``spec`` may be a string or a sequence of strings: a preset name (``ideal``, ``autoware-sample``) or a
-    ``.toml`` file (its keys the fields, at the top or under ``[actuator]``) first, then ``KEY=VALUE`` words that
-    change single fields (``autoware-sample time_constant_s=0.1``); words alone start from the ideal actuator.
+    """An actuator from a preset name (``ideal``, ``autoware-sample``), a TOML file, ``KEY=VALUE`` words (on top
+    of a preset or file, or of the ideal actuator), or a mapping of fields (:func:`agent.presets.section_from_spec`).
     """
-    if isinstance(spec, ActuatorParams):
-        return spec
-    if isinstance(spec, dict):
-        return _from_mapping(spec, IDEAL, "custom")
-    words = [spec] if isinstance(spec, (str, Path)) else list(spec)
-    if not words:
-        raise InputError(f"actuator: give a preset ({', '.join(ACTUATOR_PRESETS)}), a .toml file or KEY=VALUE")
-    base, rest = IDEAL, words
-    first = str(words[0])
-    if "=" not in first:
-        base, rest = _base(first), words[1:]
-    changes = {}
-    for word in rest:
-        key, sep, value = str(word).partition("=")
-        if not sep:
-            raise InputError(f"actuator: {word!r} is not KEY=VALUE (a preset or file comes first)")
-        changes[key.strip()] = _number(key.strip(), value.strip())
-    name = base.name if not changes else ("custom" if base is IDEAL else f"{base.name}+")
-    return _from_mapping(changes, base, name) if changes else base
-
-
-def _base(text: str) -> ActuatorParams:
-    if text in ACTUATOR_PRESETS:
-        return ACTUATOR_PRESETS[text]
-    path = Path(text)
-    if path.suffix == ".toml":
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise InputError(f"actuator: cannot read {text!r} ({exc.strerror})") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"actuator: malformed TOML in {text!r}: {exc}") from None
-        data = data.get("actuator", data)
-        return _from_mapping(data, IDEAL, path.stem)
-    raise InputError(f"actuator: unknown preset {text!r} (allowed: {', '.join(ACTUATOR_PRESETS)}, a .toml file, "
-                     "or KEY=VALUE)")
-
-
-def _number(key: str, text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise InputError(f"actuator.{key}: must be a number (got {text!r})") from None
-
-
-def _from_mapping(data, base: ActuatorParams, name: str) -> ActuatorParams:
-    unknown = sorted(set(data) - set(ACTUATOR_FIELDS) - {"name"})
-    if unknown:
-        raise InputError(f"actuator: unknown key {unknown[0]!r} (allowed: {', '.join(ACTUATOR_FIELDS)})")
-    values = {key: (float(value) if isinstance(value, int) and not isinstance(value, bool) else value)
-              for key, value in data.items() if key != "name"}
-    return replace(base, name=str(data.get("name", name)), **values)
+    return section_from_spec(spec, section="actuator", presets=ACTUATOR_PRESETS, ideal=IDEAL)
 
 
 # -- the law, as pure functions ----------------------------------------------------------------------------------

@@ -46,6 +46,7 @@ __all__ = [
     "StraightRoad",
     "PolylineRoad",
     "LeadInRoad",
+    "lane_at",
     "CrosswindZone",
     "FrictionZone",
     "friction_along",
@@ -369,13 +370,7 @@ class PolylineRoad:
         s = arc_length_m + self.origin_m
         if self.closed:
             s %= self._polyline.length_m
-        found = ""
-        for lane_id, begin, _ in self.lanes:
-            if begin <= s:
-                found = lane_id
-            else:
-                break
-        return found
+        return lane_at(self.lanes, s)
 
     def sharpest(self) -> dict:
         """Where the road turns hardest: ``curvature_1pm`` and ``at_m`` of its tightest curve (kinks apart), and its
@@ -389,6 +384,12 @@ class PolylineRoad:
         at = self._road_s(track._s0[i] + 0.5 * track._len[i])
         kinks = [(self._road_s(s), turn) for s, turn in track.kinks if self.closed or s >= self.origin_m]
         return {"curvature_1pm": float(curvature[i]), "at_m": float(at), "kinks": kinks}
+
+
+def lane_at(lanes, arc_length_m: float) -> str:
+    """The id of the lane that holds arc length s in ``lanes`` ((lane id, s_begin, s_end), in order; "" if none)."""
+    index = bisect.bisect_right([begin for _, begin, _ in lanes], arc_length_m) - 1
+    return lanes[index][0] if index >= 0 else (lanes[0][0] if lanes else "")
 
 
 class LeadInRoad:

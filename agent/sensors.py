@@ -18,13 +18,12 @@ noise, bias, delay, or dropout, every sample) is the default.
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass, fields, replace
-from pathlib import Path
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from agent.errors import InputError
+from agent.presets import section_from_spec
 
 __all__ = ["SensorParams", "IDEAL_SENSORS", "AUTOWARE_SAMPLE_SENSORS", "SENSOR_PRESETS", "SENSOR_FIELDS",
            "sensors_from_spec", "Sensor"]
@@ -117,58 +116,9 @@ SENSOR_FIELDS = tuple(f.name for f in fields(SensorParams) if f.name != "name")
 
 
 def sensors_from_spec(spec) -> SensorParams:
-    """A sensor from a preset name, a TOML file, ``KEY=VALUE`` words or a mapping (as
-    :func:`agent.actuator.actuator_from_spec`)."""
-    if isinstance(spec, SensorParams):
-        return spec
-    if isinstance(spec, dict):
-        return _from_mapping(spec, IDEAL_SENSORS, "custom")
-    words = [spec] if isinstance(spec, (str, Path)) else list(spec)
-    if not words:
-        raise InputError(f"sensors: give a preset ({', '.join(SENSOR_PRESETS)}), a .toml file or KEY=VALUE")
-    base, rest = IDEAL_SENSORS, words
-    if "=" not in str(words[0]):
-        base, rest = _base(str(words[0])), words[1:]
-    changes = {}
-    for word in rest:
-        key, sep, value = str(word).partition("=")
-        if not sep:
-            raise InputError(f"sensors: {word!r} is not KEY=VALUE (a preset or file comes first)")
-        try:
-            changes[key.strip()] = float(value)
-        except ValueError:
-            raise InputError(f"sensors.{key.strip()}: must be a number (got {value.strip()!r})") from None
-    if "seed" in changes:
-        changes["seed"] = int(changes["seed"]) if changes["seed"] == int(changes["seed"]) else changes["seed"]
-    name = base.name if not changes else ("custom" if base is IDEAL_SENSORS else f"{base.name}+")
-    return _from_mapping(changes, base, name) if changes else base
-
-
-def _base(text: str) -> SensorParams:
-    if text in SENSOR_PRESETS:
-        return SENSOR_PRESETS[text]
-    path = Path(text)
-    if path.suffix == ".toml":
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise InputError(f"sensors: cannot read {text!r} ({exc.strerror})") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"sensors: malformed TOML in {text!r}: {exc}") from None
-        return _from_mapping(data.get("sensors", data), IDEAL_SENSORS, path.stem)
-    raise InputError(f"sensors: unknown preset {text!r} (allowed: {', '.join(SENSOR_PRESETS)}, a .toml file, "
-                     "or KEY=VALUE)")
-
-
-def _from_mapping(data, base: SensorParams, name: str) -> SensorParams:
-    unknown = sorted(set(data) - set(SENSOR_FIELDS) - {"name"})
-    if unknown:
-        raise InputError(f"sensors: unknown key {unknown[0]!r} (allowed: {', '.join(SENSOR_FIELDS)})")
-    values = {key: value for key, value in data.items() if key != "name"}
-    for key, value in values.items():
-        if key != "seed" and isinstance(value, int) and not isinstance(value, bool):
-            values[key] = float(value)
-    return replace(base, name=str(data.get("name", name)), **values)
+    """A sensor from a preset name (``ideal``, ``autoware-sample``), a TOML file, ``KEY=VALUE`` words or a mapping
+    (:func:`agent.presets.section_from_spec`)."""
+    return section_from_spec(spec, section="sensors", presets=SENSOR_PRESETS, ideal=IDEAL_SENSORS, integers=("seed",))
 
 
 class Sensor:

@@ -533,35 +533,31 @@ def _array_of_tables(key: str, value) -> list[dict]:
     return value
 
 
-def _zone_from_dict(index: int, zone: dict) -> CrosswindZone:
-    allowed = {"start_m", "end_m", "force_n", "name"}
+def _zone_span(kind: str, index: int, zone: dict, value_key: str) -> tuple[float, float]:
+    """A zone table's keys checked (start_m, end_m, the value's key, name), and its span [m]."""
+    allowed = {"start_m", "end_m", value_key, "name"}
     for key in zone:
         if key not in allowed:
-            raise ScenarioError(f"crosswind[{index}].{key}: unknown key (allowed: {', '.join(sorted(allowed))})")
-    for key in ("start_m", "end_m", "force_n"):
+            raise ScenarioError(f"{kind}[{index}].{key}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    for key in ("start_m", "end_m", value_key):
         if key not in zone:
-            raise ScenarioError(f"crosswind[{index}].{key}: missing")
-    start = _check_float(f"crosswind[{index}].start_m", zone["start_m"], 0.0, 1e7, False, "m")
-    end = _check_float(f"crosswind[{index}].end_m", zone["end_m"], 0.0, 1e7, False, "m")
-    force = _check_float(f"crosswind[{index}].force_n", zone["force_n"], -1e5, 1e5, False, "N")
+            raise ScenarioError(f"{kind}[{index}].{key}: missing")
+    start = _check_float(f"{kind}[{index}].start_m", zone["start_m"], 0.0, 1e7, False, "m")
+    end = _check_float(f"{kind}[{index}].end_m", zone["end_m"], 0.0, 1e7, False, "m")
     if not end > start:
-        raise ScenarioError(f"crosswind[{index}].end_m: must be > start_m = {start:g} m (got {given(end)})")
+        raise ScenarioError(f"{kind}[{index}].end_m: must be > start_m = {start:g} m (got {given(end)})")
+    return start, end
+
+
+def _zone_from_dict(index: int, zone: dict) -> CrosswindZone:
+    start, end = _zone_span("crosswind", index, zone, "force_n")
+    force = _check_float(f"crosswind[{index}].force_n", zone["force_n"], -1e5, 1e5, False, "N")
     return CrosswindZone(start, end, force, str(zone.get("name", f"zone{index}")))
 
 
 def _friction_zone_from_dict(index: int, zone: dict) -> FrictionZone:
-    allowed = {"start_m", "end_m", "friction", "name"}
-    for key in zone:
-        if key not in allowed:
-            raise ScenarioError(f"friction_zone[{index}].{key}: unknown key (allowed: {', '.join(sorted(allowed))})")
-    for key in ("start_m", "end_m", "friction"):
-        if key not in zone:
-            raise ScenarioError(f"friction_zone[{index}].{key}: missing")
-    start = _check_float(f"friction_zone[{index}].start_m", zone["start_m"], 0.0, 1e7, False, "m")
-    end = _check_float(f"friction_zone[{index}].end_m", zone["end_m"], 0.0, 1e7, False, "m")
+    start, end = _zone_span("friction_zone", index, zone, "friction")
     mu = _check_float(f"friction_zone[{index}].friction", zone["friction"], MIN_FRICTION, 2.0, False, "")
-    if not end > start:
-        raise ScenarioError(f"friction_zone[{index}].end_m: must be > start_m = {start:g} m (got {given(end)})")
     return FrictionZone(start, end, mu, str(zone.get("name", f"friction{index}")))
 
 

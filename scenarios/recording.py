@@ -131,18 +131,13 @@ def log_static(rec, road, scenario, net_file: str | None) -> None:
     rec.log("world/road/lane_edges", rr.LineStrips2D(lines, colors=[(150, 150, 150)], radii=[0.15]), static=True)
     rec.log("world/road/reference", rr.LineStrips2D([np.column_stack([x, y])], colors=[(90, 90, 90)], radii=[0.05]),
             static=True)
-    for zone in scenario.crosswind:
-        s_zone = np.linspace(zone.start_m, zone.end_m, 200)
-        band = np.column_stack(road.point_at(s_zone))
-        rec.log(f"world/zones/{zone.name or 'zone'}",
-                rr.LineStrips2D([band], radii=[5.0], colors=[(0, 120, 255, 70)], labels=[f"crosswind {zone.force_n:g} N"]),
-                static=True)
-    for zone in scenario.friction_zones:
-        s_zone = np.linspace(zone.start_m, zone.end_m, 200)
-        band = np.column_stack(road.point_at(s_zone))
-        rec.log(f"world/friction_zones/{zone.name or 'zone'}",
-                rr.LineStrips2D([band], radii=[4.0], colors=[(150, 90, 40, 90)], labels=[f"friction {zone.friction:g}"]),
-                static=True)
+    bands = [(f"world/zones/{z.name or 'zone'}", z, 5.0, (0, 120, 255, 70), f"crosswind {z.force_n:g} N")
+             for z in scenario.crosswind]
+    bands += [(f"world/friction_zones/{z.name or 'zone'}", z, 4.0, (150, 90, 40, 90), f"friction {z.friction:g}")
+              for z in scenario.friction_zones]
+    for entity, zone, radius, color, label in bands:
+        band = np.column_stack(road.point_at(np.linspace(zone.start_m, zone.end_m, 200)))
+        rec.log(entity, rr.LineStrips2D([band], radii=[radius], colors=[color], labels=[label]), static=True)
 
 
 class RunChannels:

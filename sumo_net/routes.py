@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.errors import NetworkError
+from agent.road import lane_at
 
 __all__ = ["RouteGeometry", "read_net", "route_geometry", "route_edges_from_file", "lane_outlines", "describe_network",
            "EGO_VEHICLE_CLASS", "EGO_WIDTH_M", "with_network_listing"]
@@ -41,14 +42,7 @@ class RouteGeometry:
 
     def lane_at(self, arc_length_m: float) -> str:
         """The id of the lane (an edge's or a junction's internal one) at arc length s along the centre line."""
-        s = arc_length_m % self.length_m if self.closed else arc_length_m
-        found = self.lanes[0][0] if self.lanes else ""
-        for lane_id, begin, _ in self.lanes:
-            if begin <= s:
-                found = lane_id
-            else:
-                break
-        return found
+        return lane_at(self.lanes, arc_length_m % self.length_m if self.closed else arc_length_m)
 
     def edge_at(self, arc_length_m: float) -> str:
         """The edge (or the junction, ``:id``) at arc length s."""

@@ -88,6 +88,25 @@ def textbook_single_track_zoh(speed_mps, mass_kg, cf_npr, cr_npr, lf_m, lr_m, in
     return np.asarray(sys_d.A), np.asarray(sys_d.B)
 
 
+def textbook_single_track_with_lag(speed_mps, mass_kg, time_constant_s, params=EQ21):
+    """Independent reference: the textbook single-track car (the equations of :func:`textbook_single_track_zoh`)
+    with the front-wheel angle a first-order lag of ``time_constant_s`` [s], continuous, written here: states
+    [beta, r, dpsi, y, delta], inputs [target angle, curvature].  Returns (A, B)."""
+    p = params
+    v, m, cf, cr, lf, lr, inertia, ls = (speed_mps, mass_kg, p.cornering_stiffness_front_npr,
+                                         p.cornering_stiffness_rear_npr, p.cg_to_front_axle_m, p.cg_to_rear_axle_m,
+                                         p.yaw_inertia_kgm2, p.preview_distance_m)
+    a = np.zeros((5, 5))
+    a[:4, :4] = [[-(cr + cf) / (m * v), -1 + (cr * lr - cf * lf) / (m * v * v), 0, 0],
+                 [(cr * lr - cf * lf) / inertia, -(cr * lr * lr + cf * lf * lf) / (inertia * v), 0, 0],
+                 [0, 1, 0, 0], [v, ls, v, 0]]
+    a[:2, 4] = [cf / (m * v), cf * lf / inertia]
+    a[4, 4] = -1.0 / time_constant_s
+    b = np.zeros((5, 2))
+    b[4, 0], b[2, 1], b[3, 1] = 1.0 / time_constant_s, -v, -ls * v
+    return a, b
+
+
 def dobdrive_command(*args) -> list[str]:
     """The installed ``dobdrive`` command (or ``python -m scenarios.cli`` beside this interpreter)."""
     exe = shutil.which("dobdrive")

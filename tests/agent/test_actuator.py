@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import textbook_single_track_with_lag
 from scipy.integrate import solve_ivp
 
 from agent.actuator import (
@@ -41,32 +42,13 @@ def test_the_law_over_a_step_is_exact():
     assert worst < 1e-10  # the solver's own tolerance, summed over 200 steps of at most 1 rad
 
 
-def _textbook_with_lag(speed, mass, tau):
-    """Independent reference: the textbook single-track car (tests/conftest.py's equations) with the steering a
-    first-order lag, continuous, written here; inputs [target, curvature]."""
-    p = EQ21
-    v, m, cf, cr, lf, lr, inertia, ls = (speed, mass, p.cornering_stiffness_front_npr, p.cornering_stiffness_rear_npr,
-                                         p.cg_to_front_axle_m, p.cg_to_rear_axle_m, p.yaw_inertia_kgm2,
-                                         p.preview_distance_m)
-    a = np.zeros((5, 5))
-    a[:4, :4] = [[-(cr + cf) / (m * v), -1 + (cr * lr - cf * lf) / (m * v * v), 0, 0],
-                 [(cr * lr - cf * lf) / inertia, -(cr * lr * lr + cf * lf * lf) / (inertia * v), 0, 0],
-                 [0, 1, 0, 0], [v, ls, v, 0]]
-    a[:2, 4] = [cf / (m * v), cf * lf / inertia]
-    a[4, 4] = -1.0 / tau
-    b = np.zeros((5, 2))
-    b[4, 0] = 1.0 / tau
-    b[2, 1], b[3, 1] = -v, -ls * v
-    return a, b
-
-
 def test_the_plant_with_a_lag_is_the_exact_zoh_of_the_car_and_the_lag():
     """PathFramePlant with time_constant_s = 0.27 against python-control's c2d of the car with the lag, for a
     random command sequence: every state within the conditioning of two matrix exponentials."""
     import control
 
     speed, mass, tau = 25.0, 2000.0, 0.27
-    a, b = _textbook_with_lag(speed, mass, tau)
+    a, b = textbook_single_track_with_lag(speed, mass, tau)
     reference = control.c2d(control.ss(a, b, np.eye(5), np.zeros((5, 2))), DT, "zoh")
     plant = PathFramePlant(EQ21, mass, DT, StraightRoad(), speed, actuator=ActuatorParams("lag", time_constant_s=tau))
     plant.start_at((0.0, 0.0, 0.0, 0.0), 0.0)

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 from conftest import run_dobdrive as dobdrive
+from conftest import textbook_single_track_with_lag
 
-from agent.params import EQ21
 from scenarios import load_scenario, run_case
 
 CORNERS = {"a": (50.0, 1600.0), "b": (50.0, 3200.0), "c": (90.0, 1600.0), "d": (90.0, 3200.0)}
@@ -27,22 +27,11 @@ def _ellipse_curvature(arc_length_m, a=500.0, b=300.0):
 
 
 def _plant_with_actuator(speed, mass, tau, dead_steps):
-    """The textbook single-track car with a first-order steering lag, ZOH (python-control), and the dead time as
-    z^-N: discrete state space, inputs [command, curvature], output y."""
+    """The textbook car with the steering lag (tests/conftest.py), ZOH (python-control), output y; the dead time
+    comes as z^-N in the loop."""
     import control
 
-    p = EQ21
-    v, m, cf, cr, lf, lr, inertia, ls = (speed, mass, p.cornering_stiffness_front_npr, p.cornering_stiffness_rear_npr,
-                                         p.cg_to_front_axle_m, p.cg_to_rear_axle_m, p.yaw_inertia_kgm2,
-                                         p.preview_distance_m)
-    a = np.zeros((5, 5))
-    a[:4, :4] = [[-(cr + cf) / (m * v), -1 + (cr * lr - cf * lf) / (m * v * v), 0, 0],
-                 [(cr * lr - cf * lf) / inertia, -(cr * lr * lr + cf * lf * lf) / (inertia * v), 0, 0],
-                 [0, 1, 0, 0], [v, ls, v, 0]]
-    a[:2, 4] = [cf / (m * v), cf * lf / inertia]
-    a[4, 4] = -1.0 / tau
-    b = np.zeros((5, 2))
-    b[4, 0], b[2, 1], b[3, 1] = 1.0 / tau, -v, -ls * v
+    a, b = textbook_single_track_with_lag(speed, mass, tau)
     return control.c2d(control.ss(a, b, [[0, 0, 0, 1, 0]], [[0, 0]]), DT, "zoh"), dead_steps
 
 
