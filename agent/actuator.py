@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass, fields
 
 from agent.errors import InputError
-from agent.presets import section_from_spec
+from agent.presets import check_range, section_from_spec
 
 __all__ = ["ActuatorParams", "IDEAL", "AUTOWARE_SAMPLE", "ACTUATOR_PRESETS", "ACTUATOR_FIELDS", "actuator_from_spec",
            "target_angle", "steering_rate_rps", "advance_angle", "MAX_DEAD_TIME_S"]
@@ -65,9 +65,9 @@ class ActuatorParams:
     dead_band_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        _check("dead_time_s", self.dead_time_s, 0.0, MAX_DEAD_TIME_S, "s")
-        _check("time_constant_s", self.time_constant_s, 0.0, _MAX_TIME_CONSTANT_S, "s")
-        _check("dead_band_rad", self.dead_band_rad, 0.0, 0.5, "rad", high_open=True)
+        check_range("actuator", "dead_time_s", self.dead_time_s, 0.0, MAX_DEAD_TIME_S, "s")
+        check_range("actuator", "time_constant_s", self.time_constant_s, 0.0, _MAX_TIME_CONSTANT_S, "s")
+        check_range("actuator", "dead_band_rad", self.dead_band_rad, 0.0, 0.5, "rad", high_open=True)
         for key, unit in (("angle_limit_rad", "rad"), ("rate_limit_rps", "rad/s")):
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value) or not value > 0.0:
@@ -98,13 +98,6 @@ class ActuatorParams:
         parts = [f"{f.name}={getattr(self, f.name):g}" for f in fields(self) if f.name != "name"
                  and getattr(self, f.name) != getattr(IDEAL, f.name)]
         return f"{self.name} ({', '.join(parts)})" if parts else self.name
-
-
-def _check(key: str, value, low: float, high: float, unit: str, high_open: bool = False) -> None:
-    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
-    if not ok or value < low or value > high or (high_open and value == high):
-        bracket = ")" if high_open else "]"
-        raise InputError(f"actuator.{key}: must be in [{low:g}, {high:g}{bracket} {unit} (got {value!r})")
 
 
 IDEAL = ActuatorParams()

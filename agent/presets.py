@@ -10,13 +10,14 @@ fault is one :class:`agent.errors.InputError` line naming the section and key.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import fields, replace
 from pathlib import Path
 
 from agent.errors import InputError
 
-__all__ = ["section_from_spec"]
+__all__ = ["section_from_spec", "check_range"]
 
 
 def section_from_spec(spec, *, section: str, presets: dict, ideal, integers=()):
@@ -76,3 +77,13 @@ def _from_mapping(data, base, name: str, section: str, integers):
             value = float(value)
         values[key] = value
     return replace(base, name=str(data.get("name", name)), **values)
+
+
+def check_range(section: str, key: str, value, low: float, high: float, unit: str, high_open: bool = False) -> None:
+    """:class:`InputError` unless ``value`` is a finite number in [low, high] (or [low, high)): ``section.key: must
+    be in [low, high] unit (got value)``."""
+    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+    if not ok or value < low or value > high or (high_open and value == high):
+        bracket = ")" if high_open else "]"
+        raise InputError(f"{section}.{key}: must be in [{low:g}, {high:g}{bracket}{' ' + unit if unit else ''} "
+                         f"(got {value!r})")

@@ -23,7 +23,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from agent.errors import InputError
-from agent.presets import section_from_spec
+from agent.presets import check_range, section_from_spec
 
 __all__ = ["SensorParams", "IDEAL_SENSORS", "AUTOWARE_SAMPLE_SENSORS", "SENSOR_PRESETS", "SENSOR_FIELDS",
            "sensors_from_spec", "Sensor"]
@@ -63,11 +63,11 @@ class SensorParams:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        _check("position_noise_m", self.position_noise_m, 0.0, 10.0, "m")
-        _check("heading_noise_rad", self.heading_noise_rad, 0.0, 1.0, "rad")
-        _check("position_bias_m", self.position_bias_m, -10.0, 10.0, "m")
-        _check("heading_bias_rad", self.heading_bias_rad, -1.0, 1.0, "rad")
-        _check("dropout_probability", self.dropout_probability, 0.0, 1.0, "", high_open=True)
+        check_range("sensors", "position_noise_m", self.position_noise_m, 0.0, 10.0, "m")
+        check_range("sensors", "heading_noise_rad", self.heading_noise_rad, 0.0, 1.0, "rad")
+        check_range("sensors", "position_bias_m", self.position_bias_m, -10.0, 10.0, "m")
+        check_range("sensors", "heading_bias_rad", self.heading_bias_rad, -1.0, 1.0, "rad")
+        check_range("sensors", "dropout_probability", self.dropout_probability, 0.0, 1.0, "", high_open=True)
         rate = self.update_rate_hz
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or math.isnan(rate) or not rate > 0.0:
             raise InputError(f"sensors.update_rate_hz: must be > 0 Hz (inf: every sample) (got {rate!r})")
@@ -98,14 +98,6 @@ class SensorParams:
         parts = [f"{f.name}={getattr(self, f.name):g}" for f in fields(self) if f.name not in ("name", "seed")
                  and getattr(self, f.name) != getattr(IDEAL_SENSORS, f.name)]
         return f"{self.name} ({', '.join(parts)}, seed {self.seed})" if parts else self.name
-
-
-def _check(key: str, value, low: float, high: float, unit: str, high_open: bool = False) -> None:
-    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
-    if not ok or value < low or value > high or (high_open and value == high):
-        bracket = ")" if high_open else "]"
-        raise InputError(f"sensors.{key}: must be in [{low:g}, {high:g}{bracket}{' ' + unit if unit else ''} "
-                         f"(got {value!r})")
 
 
 IDEAL_SENSORS = SensorParams()
