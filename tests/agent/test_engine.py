@@ -190,3 +190,31 @@ def test_on_the_command_line_an_exiting_controller_fails_and_a_printing_one_keep
                                              "        raise SystemExit(3)\n"))
     out = run_dobdrive("run", "--host", "none", "--duration-s", "1", "--controller", build_exit)
     assert out.returncode == 2 and "controller Builder could not be built: SystemExit: 3" in out.stderr
+
+
+def test_the_summary_is_computed_online_and_exactly_whatever_the_trace_keeps():
+    """Issue 23: a run of a day cannot keep its trace; its summary is accumulated as the samples come, and gives
+    the very bits of the all-in-memory computation: an exactly rounded sum of the squares (math.fsum here, from
+    the standard library, over the whole trace at once; the engine adds integer-exact blocks)."""
+    scenario = load_scenario("paper-crosswind").with_overrides(duration_s=200.0, cases=())
+    everything = run_case(scenario, "pd+dob", trace_tail=None)
+    assert everything.trace.first == 0 and everything.trace.kept == everything.trace.steps == 20_000
+    y = everything.lateral_deviation_m
+    zone = everything.trace.wind_force_n != 0.0
+    s = everything.summary
+    assert s["rms_lateral_m"] == math.sqrt(math.fsum((y * y).tolist()) / y.size)
+    assert s["zone_rms_lateral_m"] == math.sqrt(math.fsum((y[zone] ** 2).tolist()) / np.count_nonzero(zone))
+    assert s["max_lateral_m"] == np.max(np.abs(y)) and s["zone_samples"] == np.count_nonzero(zone) > 0
+    for tail in (1000, 1):
+        bounded = run_case(scenario, "pd+dob", trace_tail=tail)
+        for key in ("rms_lateral_m", "max_lateral_m", "zone_rms_lateral_m", "zone_max_lateral_m", "zone_samples",
+                    "steps", "status"):
+            assert bounded.summary[key] == s[key], (tail, key)
+        trace = bounded.trace
+        assert trace.first == 20_000 - tail and trace.kept == tail and trace.steps == 20_000
+        assert_allclose(bounded.time_s, everything.time_s[-tail:], rtol=0, atol=0)
+        for name in trace.CHANNELS:
+            np.testing.assert_array_equal(getattr(trace, name), getattr(everything.trace, name)[-tail:])
+    # the old in-memory formula (pairwise summation) agrees to its own rounding: a relative error below
+    # log2(n) eps ~ 1.6e-15 for 20,000 positive terms, halved by the square root
+    assert s["rms_lateral_m"] == pytest.approx(float(np.sqrt(np.mean(y * y))), rel=1e-14)

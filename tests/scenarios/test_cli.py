@@ -323,3 +323,28 @@ def test_ctrl_c_reaches_dobdrive_started_as_a_background_job():
     summary = json.loads(out)
     assert summary["status"] == "interrupted" and summary["steps"] < 3000
     assert err.strip().splitlines() == ["dobdrive: interrupted"]
+
+
+def _peak_rss_mb(*args) -> float:
+    """Peak resident memory [MB] of one ``dobdrive`` process (its own, from wait4: no other process counts)."""
+    from conftest import dobdrive_command
+
+    proc = subprocess.Popen(dobdrive_command(*args), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0, proc.stderr.read()
+    return usage.ru_maxrss / 1024.0
+
+
+def test_an_hour_runs_in_the_memory_of_a_minute():
+    """Issue 23: a 2 h run peaked at 288 MB against 81 MB for 60 s (the whole trace in memory). Now the trace keeps
+    a bounded tail and the summary is online: an hour (360,000 samples) within 1.5x of a minute's peak (the
+    bound of the issue; `dobdrive bench --only soak` measures the day). Memory is no timing: the peak is the
+    same from run to run within a few MB."""
+    minute = _peak_rss_mb("run", "--host", "none", "--duration-s", "60", "--no-progress")
+    hour = _peak_rss_mb("run", "--host", "none", "--duration-s", "3600", "--no-progress")
+    assert hour <= 1.5 * minute, (minute, hour)
+    from scenarios.config import load_scenario
+
+    assert load_scenario("paper-ellipse").with_overrides(duration_s=86400.0).steps == 8_640_000  # a day may be asked
+    week = dobdrive("run", "--host", "none", "--duration-s", "604801")
+    assert week.returncode == 2 and "duration_s: must be in (0, 604800] s (got 604801)" in week.stderr

@@ -306,3 +306,18 @@ def test_an_interrupted_study_in_sumo_stops_and_prints_what_finished(command, ma
         assert out.startswith("RMS lateral deviation [m] on paper-ellipse, host sumo") and "\na " in out
     else:
         assert out.startswith("nominal: 60 km/h") and "pd+pdob" in out
+
+
+def test_in_traffic_the_summary_does_not_depend_on_what_the_trace_keeps():
+    """Issue 23: the SUMO summary (RMS, max, slowed fraction, slowest speed) is online: the same bits with a
+    trace of 50 samples as with the whole run in memory."""
+    scenario = load_scenario("traffic-loop").with_overrides(duration_s=30.0)
+    whole = run_case(scenario, "pd+dob", trace_tail=None)
+    short = run_case(scenario, "pd+dob", trace_tail=50)
+    assert whole.trace.kept == 3000 and short.trace.kept == 50 and short.trace.first == 2950
+    speed = whole.trace.speed_mps
+    assert whole.summary["slowed_fraction"] == np.count_nonzero(speed < 0.98 * scenario.speed_mps) / speed.size
+    assert whole.summary["min_speed_kmh"] == np.min(speed) * 3.6
+    for key in ("rms_lateral_m", "max_lateral_m", "slowed_fraction", "min_speed_kmh", "steps", "collisions"):
+        assert short.summary[key] == whole.summary[key], key
+    np.testing.assert_array_equal(short.trace.pose_x, whole.trace.pose_x[-50:])
