@@ -52,7 +52,9 @@ TRAIL_POINT_S = 0.25  # one trail point every this [s]
 LIVE_BLOCK_S = 2.0  # simulated time per block the engine hands the live sink, as fast as it goes ...
 LIVE_SEND_WALL_S = 0.2  # ... which sends what it holds at most this often (wall time): 5 updates/s to the viewer
 LIVE_BLOCK_PACED_S = 0.25  # ... and with --realtime, where the loop waits anyway: smooth updates
-FILE_BLOCK_S = 60.0  # simulated time per chunk of a recording written only to a file (an hour: 60 chunks a signal)
+FILE_BLOCK_S = 2.0  # simulated time per chunk of a recording written only to a file: `rerun rrd verify` takes
+#                     time in proportion to the rows of a chunk (a 20 min run: 1.3 s with 2 s chunks, 32 s with 60 s,
+#                     12 min with one chunk a signal)
 PROBE_TIMEOUT_S = 2.0  # a --connect server must accept and answer within this [s], or the stream is dropped
 LIVE_FLUSH_TIMEOUT_S = 5.0  # the live stream's last data must be taken within this at the end [s]
 FILE_FLUSH_TIMEOUT_S = 120.0  # a recording file's last data must be written within this [s]
@@ -361,7 +363,6 @@ class LiveRecording:
             self.abort()
             raise RecordingError(f"connect: cannot stream to {url!r} ({exc})") from None
         self.rec = _Tee([stream for _, stream in self._streams])
-        self.paced_stream = any(kind == "stream" for kind, _ in self._streams)
         self._static_done = False
         self._labels: dict[str, int] = {}
 
@@ -410,7 +411,7 @@ class LiveRecording:
 
 
 class _Tee:
-    """One ``log`` / ``send_columns`` to several rerun streams (none: nothing is sent)."""
+    """One ``log`` / ``send_columns`` to several rerun streams (the static data; none: nothing is sent)."""
 
     def __init__(self, streams) -> None:
         self.streams = list(streams)
@@ -473,28 +474,31 @@ def probe_server(url: str, timeout_s: float = None) -> str | None:
 
 
 class _LiveSink:
-    """The engine's sink for one run of a :class:`LiveRecording`."""
+    """The engine's sink for one run of a :class:`LiveRecording`: one lane per rerun stream.
+
+    The live stream's lane sends what it holds at most every ``LIVE_SEND_WALL_S``
+    of wall time (or every block when the run is paced); the file's lane sends
+    every block of ``FILE_BLOCK_S``, so the file's chunks stay small whatever the
+    viewer does.
+    """
 
     def __init__(self, live: LiveRecording, label: str, controller: str) -> None:
         self.live = live
         self.label = label
         self.controller = controller
-        self.channels = None
         self.block = 1
         self._paced = False
         self._trace = None
-        self._pending = 0  # first sample not sent yet
-        self._held = 0  # samples [_pending, _held) handed over but not sent yet
-        self._last_send = 0.0
+        self._held = 0  # samples handed over so far
+        self._lanes: list[dict] = []  # {"channels", "pending" (first sample not sent), "live", "last_send"}
 
     def start(self, case) -> None:
         live = self.live
         dt = case.dt
         self._paced = bool(case.realtime_factor)
-        block_s = LIVE_BLOCK_PACED_S if self._paced else (LIVE_BLOCK_S if live.paced_stream else FILE_BLOCK_S)
+        block_s = LIVE_BLOCK_PACED_S if self._paced else min(LIVE_BLOCK_S, FILE_BLOCK_S)
         self.block = max(1, int(round(block_s / dt)))
-        self._trace, self._pending, self._held = None, 0, 0
-        self._last_send = time.perf_counter()
+        self._trace, self._held = None, 0
         if not live._static_done:
             net_file = None
             folder = getattr(case.host, "net_folder", "")
@@ -502,36 +506,39 @@ class _LiveSink:
                 net_file = _net_file({"net_folder": folder})
             log_static(live.rec, case.road, live.scenario, net_file)
             live._static_done = True
-        self.channels = RunChannels(live.rec, self.label, self.controller, case.road, dt,
-                                    _spatial_every(live.spatial_hz, dt))
+        every = _spatial_every(live.spatial_hz, dt)
+        now = time.perf_counter()
+        self._lanes = [{"channels": RunChannels(stream, self.label, self.controller, case.road, dt, every),
+                        "pending": 0, "live": kind == "stream", "last_send": now} for kind, stream in live._streams]
 
     def samples(self, trace, start: int, stop: int) -> None:
-        """Take samples [start, stop); send everything held when paced or recording only to a file, or when
+        """Take samples [start, stop): the file's lane sends them now, the live lane when paced or when
         ``LIVE_SEND_WALL_S`` has passed.
 
         An unpaced run goes far faster than anyone can watch: sending its blocks
         at most five times a second keeps the viewer current at a fraction of
-        the per-call cost of sending every block.  A file takes each block of
-        ``FILE_BLOCK_S`` as it comes (one chunk per signal and block).
+        the per-call cost of sending every block.
         """
         self._trace, self._held = trace, stop
         now = time.perf_counter()
-        if self._paced or not self.live.paced_stream or now - self._last_send >= LIVE_SEND_WALL_S:
-            self._send()
-            self._last_send = now
+        for lane in self._lanes:
+            if not lane["live"] or self._paced or now - lane["last_send"] >= LIVE_SEND_WALL_S:
+                self._send(lane)
+                lane["last_send"] = now
 
     def unsent_from(self) -> int:
-        """The first sample not sent yet (the trace keeps it until it is)."""
-        return self._pending
+        """The first sample some lane has not sent yet (the trace keeps it until it is)."""
+        return min((lane["pending"] for lane in self._lanes), default=self._held)
 
     def finish(self) -> None:
         """The run ended: send what is still held."""
-        self._send()
+        for lane in self._lanes:
+            self._send(lane)
 
-    def _send(self) -> None:
-        if self._trace is not None and self._held > self._pending:
-            self.channels.block(self._trace, self._pending, self._held)
-            self._pending = self._held
+    def _send(self, lane) -> None:
+        if self._trace is not None and self._held > lane["pending"]:
+            lane["channels"].block(self._trace, lane["pending"], self._held)
+            lane["pending"] = self._held
 
 
 def spawn_viewer(port: int) -> subprocess.Popen:

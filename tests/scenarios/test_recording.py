@@ -210,3 +210,136 @@ def test_connect_paced_with_a_file_delivers_both(tmp_path):
         t, y = read_signal(path, "lateral_deviation_m", "pd_dob")
         np.testing.assert_array_equal(y, reference.lateral_deviation_m)
         np.testing.assert_allclose(t, reference.time_s, atol=1e-9)
+
+
+def test_a_long_run_is_recorded_in_chunks_while_it_goes_and_its_trace_file_holds_every_sample(tmp_path):
+    """Issue 23: the full-rate trace is kept only where it is asked for: 11 minutes (66,000 samples, more than
+    the 60,000 a run keeps in memory) streamed into the recording in chunks of 2 s (`rerun rrd verify` takes
+    time in proportion to a chunk's rows: 12 min for a 20 min run in one chunk a signal, 1.3 s like this), and
+    into a Parquet file, every sample."""
+    import math
+
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+    import rerun.chunk as rrc
+
+    from scenarios.recording import FILE_BLOCK_S
+
+    record, trace = tmp_path / "long.rrd", tmp_path / "long.parquet"
+    out = run_dobdrive("run", "--scenario", "paper-crosswind", "--duration-s", "660", "--controller", "pd+dob",
+                       "--rerun", str(record), "--trace", str(trace), "--json", "--no-progress", check=True)
+    summary = json.loads(out.stdout)
+    verify(record)
+    reference = run_case(load_scenario("paper-crosswind").with_overrides(duration_s=660.0), "pd+dob", trace_tail=None)
+    t, y = read_signal(record, "lateral_deviation_m", "pd_dob")
+    assert len(y) == 66_000
+    np.testing.assert_array_equal(y, reference.lateral_deviation_m)
+    rows = [chunk.num_rows for chunk in rrc.RrdReader(str(record)).stream()
+            if chunk.entity_path == "/signals/lateral_deviation_m/pd_dob" and not chunk.is_static]
+    assert max(rows) <= round(FILE_BLOCK_S / 0.01) and sum(rows) == 66_000, rows
+    table = pq.read_table(trace)
+    assert table.num_rows == 66_000 and set(table.column("run").to_pylist()) == {"pd+dob"}
+    mine = table.filter(pc.equal(table.column("run"), "pd+dob"))
+    np.testing.assert_array_equal(mine.column("lateral_deviation_m").to_numpy(), reference.lateral_deviation_m)
+    np.testing.assert_array_equal(mine.column("time_s").to_numpy(), reference.time_s)
+    np.testing.assert_array_equal(mine.column("curvature_1pm").to_numpy(), reference.trace.curvature_1pm)
+    y = mine.column("lateral_deviation_m").to_numpy()
+    assert summary["rms_lateral_m"] == math.sqrt(math.fsum((y * y).tolist()) / y.size)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.parquet", "long.rrd"]
+
+
+def test_a_full_disk_costs_the_files_not_the_results(tmp_path):
+    """Issue 23: a full disk under `run --rerun` ended in "RuntimeError: File-writer thread shut down prematurely"
+    and the run's results were lost. A real full disk: a 2 MB tmpfs (mounted by root, else in a user and mount
+    namespace of the command's own, `unshare -rm`). The results are printed, each file that could not be written
+    is one line naming it, the older files stay as they were, nothing else is left, and the status is 3."""
+    from conftest import dobdrive_command, small_tmpfs_command, unmount
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    record, trace = disk / "x.rrd", disk / "x.parquet"
+    command = small_tmpfs_command(disk, "2m", dobdrive_command(
+        "run", "--host", "none", "--duration-s", "600", "--rerun", str(record), "--trace", str(trace), "--json",
+        "--no-progress"), files={"x.rrd": b"older recording", "x.parquet": b"older trace"})
+    if command is None:
+        pytest.skip("no tmpfs can be mounted here (neither root nor user namespaces): no real full disk to test on")
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+        left = {p.name: p.read_bytes() for p in disk.iterdir()}
+    finally:
+        unmount(disk)
+    assert done.returncode == 3, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["status"] == "ok" and summary["steps"] == 60_000 and summary["rms_lateral_m"] > 0
+    lines = done.stderr.strip().splitlines()
+    assert lines == [f"dobdrive: rerun: cannot write {str(record)!r} (No space left on device); the older file is intact",
+                     f"dobdrive: trace: cannot write {str(trace)!r} (No space left on device); the older file is intact"]
+    assert left == {"x.rrd": b"older recording", "x.parquet": b"older trace"}
+
+
+class _SilentServer:
+    """A real TCP server on 127.0.0.1 that accepts and never answers; with ``greet_first`` it answers the first
+    connection's HTTP/2 greeting with its SETTINGS (as a gRPC server does) and then goes silent."""
+
+    def __init__(self, greet_first: bool = False) -> None:
+        import socket
+        import threading
+
+        self.listener = socket.socket()
+        self.listener.bind(("127.0.0.1", 0))
+        self.listener.listen(8)
+        self.port = self.listener.getsockname()[1]
+        self.held = []
+        self.greet = greet_first
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                connection, _ = self.listener.accept()
+            except OSError:
+                return
+            self.held.append(connection)
+            if self.greet:
+                self.greet = False
+                connection.recv(33)  # the client preface and its SETTINGS frame
+                connection.sendall(b"\x00\x00\x00\x04\x00\x00\x00\x00\x00")
+
+    def close(self) -> None:
+        self.listener.close()
+        for connection in self.held:
+            connection.close()
+
+
+@pytest.mark.parametrize("server", ["closed port", "silent", "silent after greeting"])
+def test_a_viewer_that_cannot_be_reached_costs_the_stream_not_the_run(tmp_path, server):
+    """Issue 23: `--connect` to a port where nothing listens waited 13 s and ended in a traceback; to a server that
+    accepts and never answers it blocked for as long as the server lived. The stream is a sink: one line within a
+    few seconds, the run goes on, its results (and its --rerun file) are written, status 3."""
+    from scenarios.recording import LIVE_FLUSH_TIMEOUT_S, PROBE_TIMEOUT_S, free_port
+
+    listener = None if server == "closed port" else _SilentServer(greet_first=server == "silent after greeting")
+    port = free_port() if listener is None else listener.port
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    record = tmp_path / "kept.rrd"
+    started = time.monotonic()
+    try:
+        done = run_dobdrive("run", "--host", "none", "--duration-s", "5", "--connect", url, "--rerun", str(record),
+                            "--json", "--no-progress", timeout=120)
+    finally:
+        if listener:
+            listener.close()
+    elapsed = time.monotonic() - started
+    assert done.returncode == 3, done.stderr
+    assert json.loads(done.stdout)["steps"] == 500
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"dobdrive: connect: {url}" if server == "silent after greeting"
+                                                   else f"dobdrive: connect: cannot stream to {url} ("), lines
+    reason = {"closed port": f"nothing listens on 127.0.0.1:{port}", "silent": "did not answer within 2 s",
+              "silent after greeting": "did not take the stream within 5 s"}[server]
+    assert reason in lines[0] and "Traceback" not in done.stderr
+    # a few seconds: the probe's 2 s, or the last flush's 5 s, beside the run (about 1 s with the process)
+    assert elapsed < PROBE_TIMEOUT_S + LIVE_FLUSH_TIMEOUT_S + 10, elapsed
+    check_recording(record)
+    t, _ = read_signal(record, "lateral_deviation_m", "pd_dob")
+    assert len(t) == 500
