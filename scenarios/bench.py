@@ -29,6 +29,13 @@ project holds itself to:
 ``sweep``
     an 81-case sweep on the per-case engine path (``--batch off``, two worker
     processes), with the worker start-up it pays.
+``soak``
+    peak memory (the process's own resident set, from ``wait4``) of a long
+    ``dobdrive run`` against a 60 s one: without SUMO an hour, and the SUMO
+    ``traffic-loop`` for 10 minutes by default; ``--soak-full`` runs the day
+    (86,400 s without SUMO) and the SUMO hour.  Where the long run fits in
+    memory (up to an hour) it is run once more in this process with its whole
+    trace kept, and the two summaries must be the same bits.
 
 Timed tests would be flaky on shared machines; the bounds are checked here,
 where a number comes with the load it was measured under.
@@ -49,7 +56,7 @@ from pathlib import Path
 
 __all__ = ["run_bench", "PARTS", "BOUNDS"]
 
-PARTS = ("startup", "setup", "loop", "batch", "hosted", "stream", "sweep")
+PARTS = ("startup", "setup", "loop", "batch", "hosted", "stream", "sweep", "soak")
 
 # figure name -> (bound, what it bounds); a figure is "ok" when it is <= its bound
 BOUNDS = {
@@ -61,7 +68,13 @@ BOUNDS = {
     "hosted.ratio": (1.15, "SUMO-hosted loop / bare libsumo stepping with one moveToXY (20 vehicles)"),
     "hosted.python_share": (0.25, "share of the SUMO-hosted loop that is the project's own Python"),
     "stream.ratio": (1.2, "a SUMO-hosted run streamed live to rerun / the same run without (CPU time of the process)"),
+    "soak.none_rss_ratio": (1.5, "peak memory of a long `run --host none` (1 h; --soak-full: 24 h) / a 60 s one"),
+    "soak.sumo_rss_ratio": (1.5, "peak memory of a long SUMO `traffic-loop` run (10 min; --soak-full: 1 h) / a 60 s one"),
 }
+SOAK_S = {False: {"none": 3600.0, "sumo": 600.0}, True: {"none": 86400.0, "sumo": 3600.0}}  # --soak-full: True
+SOAK_QUICK_S = {"none": 600.0, "sumo": 90.0}  # --quick: the mechanism, not the figures
+SOAK_SUMMARY_KEYS = ("status", "steps", "rms_lateral_m", "max_lateral_m", "zone_rms_lateral_m", "slowed_fraction",
+                     "min_speed_kmh")
 
 MC_RANGES = ["speed_kmh=50:90", "mass_kg=1600:3200", "friction=0.5:1", "wind_n=0:1000"]
 TABLE2_STEPS = 4 * 2 * 6000  # four corners x two controllers x 60 s at 10 ms
@@ -293,6 +306,45 @@ def _sweep(repeat: int, quick: bool, work: str, progress) -> dict:
     return out
 
 
+def _peak_rss(command: list[str], cwd: str) -> tuple[float, float, dict]:
+    """Run ``command`` (a ``dobdrive ... --json``): its own peak resident memory [MB] (``wait4``: no other process
+    counts), its wall time [s] and its JSON summary."""
+    started = time.perf_counter()
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(command, cwd=cwd, stdout=subprocess.PIPE, stderr=err)
+        out = proc.stdout.read()
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            err.seek(0)
+            tail = err.read().decode(errors="replace").strip().splitlines()[-1:] or [""]
+            raise RuntimeError(f"bench: `{' '.join(command[-6:])}` exited {proc.returncode}: {tail[0]}")
+    return usage.ru_maxrss / 1024.0, time.perf_counter() - started, json.loads(out)
+
+
+def _soak(repeat: int, quick: bool, work: str, progress, full: bool = False) -> dict:
+    from scenarios.api import run_case
+    from scenarios.config import load_scenario
+
+    dobdrive = _dobdrive()
+    lengths = SOAK_QUICK_S if quick and not full else SOAK_S[full]
+    out = {"full": full}
+    for host, scenario in (("none", "paper-ellipse"), ("sumo", "traffic-loop")):
+        command = dobdrive + ["run", "--scenario", scenario, "--host", host, "--json", "--no-progress", "--duration-s"]
+        minute_mb, minute_s, _ = _peak_rss(command + ["60"], work)
+        long_s = lengths[host]
+        progress(f"bench soak: {scenario} --host {host} for {long_s:g} s ...")
+        long_mb, wall_s, summary = _peak_rss(command + [f"{long_s:g}"], work)
+        out.update({f"{host}_scenario": scenario, f"{host}_duration_s": long_s, f"{host}_60s_mb": minute_mb,
+                    f"{host}_long_mb": long_mb, f"{host}_rss_ratio": long_mb / minute_mb, f"{host}_wall_s": wall_s,
+                    f"{host}_steps_per_s": summary["steps"] / summary["loop_wall_s"], f"{host}_summary":
+                    {key: summary.get(key) for key in SOAK_SUMMARY_KEYS}})
+        if long_s <= 3600.0:  # the same run with every sample in memory (an hour at 10 ms: 40 MB of trace)
+            reference = run_case(load_scenario(scenario).with_overrides(host=host, duration_s=long_s), trace_tail=None)
+            out[f"{host}_same_summary"] = all(reference.summary.get(k) == summary.get(k) for k in SOAK_SUMMARY_KEYS)
+    return out
+
+
 # -- the command ---------------------------------------------------------------------------------------------
 
 def run_bench(args, progress) -> int:
@@ -307,7 +359,10 @@ def run_bench(args, progress) -> int:
             progress(f"bench {part} ...")
             started = time.perf_counter()
             try:
-                results[part] = PART_FUNCTIONS[part](repeat, args.quick, work, progress)
+                if part == "soak":
+                    results[part] = _soak(repeat, args.quick, work, progress, full=bool(getattr(args, "soak_full", False)))
+                else:
+                    results[part] = PART_FUNCTIONS[part](repeat, args.quick, work, progress)
             except Exception as exc:  # noqa: BLE001 - one failing part does not hide the others
                 errors[part] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             results.get(part, {})["bench_wall_s"] = time.perf_counter() - started
@@ -371,6 +426,13 @@ def _text(report: dict) -> str:
         "sweep": lambda r: [f"sweep    {r['cases']} cases, engine path, 2 workers: {r['wall_s']:.2f} s"
                             + (f" (worker start {r['worker_start_s']:.2f} s, {r['worker_start_share']:.0%})"
                                if "worker_start_s" in r else "")],
+        "soak": lambda r: [f"soak     {r[h + '_scenario']} --host {h}: {r[h + '_duration_s']:g} s peaks at "
+                           f"{r[h + '_long_mb']:.0f} MB against {r[h + '_60s_mb']:.0f} MB for 60 s "
+                           f"({r[h + '_rss_ratio']:.2f}x; {r[h + '_wall_s']:.0f} s, "
+                           f"{r[h + '_steps_per_s'] / 1e3:.1f} k steps/s)"
+                           + ({True: "; summary the same bits as with every sample in memory",
+                               False: "; summary DIFFERS from the one with every sample in memory"}
+                              .get(r.get(h + "_same_summary"), "")) for h in ("none", "sumo")],
     }
     for part in PARTS:
         if part in parts and part not in report["errors"]:
@@ -391,4 +453,4 @@ def _load(values) -> str:
 
 
 PART_FUNCTIONS = {"startup": _startup, "setup": _setup, "loop": _loop, "batch": _batch, "hosted": _hosted, "stream": _stream,
-                  "sweep": _sweep}
+                  "sweep": _sweep, "soak": _soak}

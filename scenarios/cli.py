@@ -332,8 +332,10 @@ def _build_parser() -> argparse.ArgumentParser:
                        help="interleaved repeats of each measurement, medians reported (default: %(default)s)")
     bench.add_argument("--quick", action="store_true", help="fewer, shorter measurements (a smoke test)")
     bench.add_argument("--only", nargs="+", metavar="PART",
-                       choices=("startup", "setup", "loop", "batch", "hosted", "stream", "sweep"),
+                       choices=("startup", "setup", "loop", "batch", "hosted", "stream", "sweep", "soak"),
                        help="measure only these parts")
+    bench.add_argument("--soak-full", action="store_true",
+                       help="soak: the day without SUMO and the SUMO traffic-loop for an hour (default: 1 h and 10 min)")
     bench.add_argument("--json", action="store_true", help="print every figure as JSON")
     bench.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
 

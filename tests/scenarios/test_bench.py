@@ -11,14 +11,19 @@ from scenarios.bench import BOUNDS
 
 @pytest.mark.sumo
 def test_bench_json_gives_every_figure_with_its_bound_and_the_load():
-    done = dobdrive("bench", "--quick", "--repeat", "1", "--only", "startup", "loop", "hosted", "stream", "--json",
+    done = dobdrive("bench", "--quick", "--repeat", "1", "--only", "startup", "loop", "hosted", "stream", "soak", "--json",
                     "--no-progress", check=True)
     report = json.loads(done.stdout)
     assert report["errors"] == {}
     assert len(report["load_before"]) == 3 and len(report["load_after"]) == 3
     assert report["machine"]["cpus"] >= 1 and report["machine"]["numpy"]
     parts = report["parts"]
-    assert set(parts) == {"startup", "loop", "hosted", "stream"}
+    assert set(parts) == {"startup", "loop", "hosted", "stream", "soak"}
+    soak = parts["soak"]  # issue 23: peak memory of long runs against a minute's, and their summaries
+    for host in ("none", "sumo"):
+        assert soak[f"{host}_duration_s"] > 60 and soak[f"{host}_60s_mb"] > 0 and soak[f"{host}_long_mb"] > 0
+        assert soak[f"{host}_rss_ratio"] == pytest.approx(soak[f"{host}_long_mb"] / soak[f"{host}_60s_mb"])
+        assert soak[f"{host}_same_summary"] is True and soak[f"{host}_summary"]["status"] == "ok"
     startup, hosted = parts["startup"], parts["hosted"]
     assert 0 < startup["help_s"] and 0 < startup["imports_s"] < startup["run_s"]
     assert startup["run_ratio"] == pytest.approx(startup["run_s"] / startup["imports_s"])
@@ -29,7 +34,8 @@ def test_bench_json_gives_every_figure_with_its_bound_and_the_load():
     assert stream["streamed_cpu_s"] > 0 and stream["none_streamed_cpu_s"] > 0
     assert stream["streamed_wall_s"] > 0 and stream["wall_ratio"] > 0
     checks = {c["figure"]: c for c in report["checks"]}
-    expected = {"startup.run_ratio", "startup.help_ratio", "hosted.ratio", "hosted.python_share", "stream.ratio"}
+    expected = {"startup.run_ratio", "startup.help_ratio", "hosted.ratio", "hosted.python_share", "stream.ratio",
+                "soak.none_rss_ratio", "soak.sumo_rss_ratio"}
     assert set(checks) == expected
     for name, check in checks.items():
         assert check["bound"] == BOUNDS[name][0]
@@ -38,7 +44,7 @@ def test_bench_json_gives_every_figure_with_its_bound_and_the_load():
     from scenarios.bench import _text
 
     text = _text(report)
-    for start in ("startup  run", "loop     engine", "hosted   ", "stream   SUMO-hosted"):
+    for start in ("startup  run", "loop     engine", "hosted   ", "stream   SUMO-hosted", "soak     paper-ellipse"):
         assert any(line.startswith(start) for line in text.splitlines()), (start, text)
     assert all(check["figure"] in text for check in report["checks"])
 
