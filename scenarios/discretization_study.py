@@ -38,7 +38,7 @@ import numpy as np
 from agent.discretize import DISCRETIZATIONS, Q_CDOB_DEN_S, Q_DOB_DEN_S
 from agent.errors import InputError, ScenarioError
 
-__all__ = ["run_study", "loop_radius", "DEFAULT_SAMPLE_TIMES_S", "format_report", "plot", "findings"]
+__all__ = ["run_study", "loop_radius", "loop_verdict", "jordan_at_one", "DEFAULT_SAMPLE_TIMES_S", "format_report", "plot", "findings"]
 
 DEFAULT_SAMPLE_TIMES_S = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.07, 0.1)
 # a loop is stable when its spectral radius is below 1 - MARGIN, unstable above 1 + MARGIN, else marginal (a mode
@@ -48,12 +48,46 @@ MARGIN = 1e-6
 BISECTIONS = 14  # halvings of the bracket between two grid points: the limit to ~1e-4 of the bracket
 
 
+JORDAN_CLUSTER = 1e-4  # eigenvalues this close to z = 1 are one (repeated) eigenvalue: a double eigenvalue is found to
+#                        about sqrt(eps |A|) (1e-8 .. 1e-5 here), the slowest genuine mode is 3.7e-4 from 1 (Ts = 1 ms)
+NULL_TOLERANCE = 1e-9  # singular values of A - I below this (relative to |A|) span its null space (found: < 1e-15,
+#                        the next ones >= 5e-5)
+
+
 def _verdict(radius: float) -> str:
     if not math.isfinite(radius):
         return "unstable"
     if radius < 1.0 - MARGIN:
         return "stable"
     return "unstable" if radius > 1.0 + MARGIN else "marginal"
+
+
+def jordan_at_one(matrix: np.ndarray) -> tuple[int, int]:
+    """(algebraic, geometric) multiplicity of the eigenvalue z = 1 of ``matrix``: the eigenvalues within
+    ``JORDAN_CLUSTER`` of 1, and the dimension of the null space of ``matrix - I`` (its eigenvectors).  A
+    geometric multiplicity below the algebraic one is a Jordan block: states grow like k (polynomially)."""
+    eigenvalues = np.linalg.eigvals(matrix)
+    algebraic = int(np.count_nonzero(np.abs(eigenvalues - 1.0) < JORDAN_CLUSTER))
+    if not algebraic:
+        return 0, 0
+    singular = np.linalg.svd(matrix - np.eye(len(matrix)), compute_uv=False)
+    geometric = int(np.count_nonzero(singular < NULL_TOLERANCE * max(1.0, float(singular[0]))))
+    return algebraic, geometric
+
+
+def loop_verdict(matrix: np.ndarray) -> tuple[float, str]:
+    """(spectral radius, verdict) of a closed loop: ``stable``, ``marginal`` (simple modes on the unit circle)
+    or ``unstable`` (a mode outside, or a Jordan block at z = 1: a repeated eigenvalue 1 with fewer eigenvectors,
+    whose states grow without bound although the computed radius rounds to about 1)."""
+    if not np.all(np.isfinite(matrix)):
+        return math.inf, "unstable"
+    radius = float(np.max(np.abs(np.linalg.eigvals(matrix))))
+    verdict = _verdict(radius)
+    if verdict != "stable":
+        algebraic, geometric = jordan_at_one(matrix)
+        if geometric < algebraic:
+            verdict = "unstable"
+    return radius, verdict
 
 
 def loop_matrix(case, speed_mps: float) -> np.ndarray:
@@ -124,6 +158,7 @@ def _sweep_point(corners, method: str, sample_time_s: float, simulate: bool) -> 
     from scenarios.api import finished, run_case
 
     row = {"method": method, "sample_time_s": sample_time_s, "radius": {}, "cdob_radius": {}, "pd_radius": {},
+           "verdicts": {"pd+dob": {}, "pd+cdob": {}, "pd": {}}, "cdob_jordan": {},
            "dob_rms_m": {}, "dob_status": {}, "dob_unstable_at_s": {}, "error": None}
     try:
         for name, corner in corners:
@@ -132,9 +167,12 @@ def _sweep_point(corners, method: str, sample_time_s: float, simulate: bool) -> 
             if "q_stable" not in row:
                 row.update(_filters(case))
             speed = scenario.speed_mps
-            row["radius"][name] = loop_radius(case, speed)
-            row["cdob_radius"][name] = loop_radius(_build(scenario, "pd+cdob"), speed)
-            row["pd_radius"][name] = loop_radius(_build(scenario, "pd"), speed)
+            for controller, key, built in (("pd+dob", "radius", case), ("pd+cdob", "cdob_radius", None),
+                                           ("pd", "pd_radius", None)):
+                matrix = loop_matrix(built or _build(scenario, controller), speed)
+                row[key][name], row["verdicts"][controller][name] = loop_verdict(matrix)
+                if controller == "pd+cdob":
+                    row["cdob_jordan"][name] = jordan_at_one(matrix)
             if simulate:
                 result = finished(run_case(scenario, "pd+dob"))
                 row["dob_rms_m"][name] = result.rms_lateral_m if result.stable else None
@@ -144,7 +182,9 @@ def _sweep_point(corners, method: str, sample_time_s: float, simulate: bool) -> 
         row["error"] = str(exc)
     radii = list(row["radius"].values())
     row["worst_radius"] = max(radii) if radii and row["error"] is None else None
-    row["verdict"] = _verdict(row["worst_radius"]) if row["worst_radius"] is not None else "cannot be built"
+    verdicts = set(row["verdicts"]["pd+dob"].values())
+    row["verdict"] = ("cannot be built" if row["worst_radius"] is None else
+                      next(v for v in ("unstable", "marginal", "stable") if v in verdicts))
     row["note"] = _note(row)
     return row
 
@@ -166,14 +206,14 @@ def _note(row) -> str:
     return "; ".join(notes)
 
 
-# what counts as holding, per loop: the published CDOB has a closed-loop pole on the unit circle at z = 1 at every
-# Ts (at DC its feedback y_fb = (1 - Q) y + Q G_n u is G_n u, not y), so for it "not unstable" is the question
+# what counts as holding, per loop (the published CDOB would hold if it were at least marginally stable; it is not:
+# its double pole at z = 1 is a Jordan block at every Ts)
 ACCEPTED = {"pd+dob": ("stable",), "pd": ("stable",), "pd+cdob": ("stable", "marginal")}
 
 
 def _stable_everywhere(corners, method: str, sample_time_s: float, controller: str) -> bool:
     try:
-        return all(_verdict(loop_radius(_build(_pd_at(c, sample_time_s, method), controller), c.speed_mps))
+        return all(loop_verdict(loop_matrix(_build(_pd_at(c, sample_time_s, method), controller), c.speed_mps))[1]
                    in ACCEPTED[controller] for _, c in corners)
     except InputError:
         return False
@@ -185,8 +225,8 @@ RADIUS_KEYS = {"pd+dob": "radius", "pd+cdob": "cdob_radius", "pd": "pd_radius"}
 def _grid_verdict(row, controller: str) -> str:
     if row["error"] is not None:
         return "cannot be built"
-    radii = row[RADIUS_KEYS[controller]]
-    return "stable" if radii and all(_verdict(r) in ACCEPTED[controller] for r in radii.values()) else "not stable"
+    verdicts = row["verdicts"][controller]
+    return "stable" if verdicts and all(v in ACCEPTED[controller] for v in verdicts.values()) else "not stable"
 
 
 def _limit(corners, method: str, rows, controller: str = "pd+dob") -> dict:
@@ -274,13 +314,15 @@ def run_study(scenario, crosswind_scenario, methods=DISCRETIZATIONS, sample_time
     limits = {method: _limit(corners, method, sweep, "pd+dob") for method in methods}
     cdob_limits = {method: _limit(corners, method, sweep, "pd+cdob") for method in methods}
     pd_limit = _limit(corners, methods[0], sweep, "pd")  # PD has no observer filters: one method suffices
+    growth = _cdob_growth(corners, methods[0], scenario.sample_time_s)
     report = {"scenario": scenario.name, "crosswind_scenario": crosswind_scenario.name if crosswind_scenario else None,
               "sample_time_s": scenario.sample_time_s, "methods": list(methods),
               "sample_times_s": [float(t) for t in sample_times_s], "pd_form_in_sweep": "backward-ts",
               "kd_in_sweep_rad_s_per_m": scenario.kd * scenario.sample_time_s if scenario.pd_form == "backward" else scenario.kd,
               "q_dob_time_constant_s": q_time_constant_s(Q_DOB_DEN_S),
               "q_cdob_time_constant_s": q_time_constant_s(Q_CDOB_DEN_S),
-              "table": table, "sweep": sweep, "limits": limits, "cdob_limits": cdob_limits, "pd_limit": pd_limit}
+              "table": table, "sweep": sweep, "limits": limits, "cdob_limits": cdob_limits, "pd_limit": pd_limit,
+              "cdob_growth": growth}
     report["findings"] = findings(report)
     return report
 
@@ -296,7 +338,7 @@ def _limit_value(limit) -> float | None:
 
 def _limit_text(limit) -> str:
     if limit["limit_s"] is not None:
-        return f"{1e3 * limit['limit_s']:.1f} ms"
+        return f"{1e3 * limit['limit_s']:.2f} ms"  # the table's digits (the bisection is good to 1e-3 ms)
     if limit["largest_stable_grid_s"] is not None:
         return f"above {1e3 * limit['largest_stable_grid_s']:g} ms (every Ts tried)"
     return "at no Ts tried"
@@ -331,22 +373,12 @@ def findings(report) -> list[str]:
     order = sorted(methods, key=lambda m: -(_limit_value(limits[m]) or -1.0))
     lines.append("Largest sampling time with the DOB loop stable at all four corners: "
                  + ", ".join(f"{m} {_limit_text(limits[m])}" for m in order) + f"; PD alone: {_limit_text(pd)}.")
-    cdob_marginal = all(_verdict(v) == "marginal" for r in report["sweep"] for v in r["cdob_radius"].values()
-                        if _verdict(v) != "unstable")
-    lines.append("The CDOB loop (Q_CDOB of 50 rad/s) is "
-                 + ("marginally stable wherever it is not unstable: a closed-loop pole at z = 1 (at DC its feedback "
-                    "is G_n u, not y, so the drift is not fed back). " if cdob_marginal else "")
-                 + "Largest Ts at which it is not unstable at any corner: "
-                 + ", ".join(f"{m} {_limit_text(cdob[m])}" for m in methods) + ".")
-    tau, tau_c = report["q_dob_time_constant_s"], report["q_cdob_time_constant_s"]
+    lines.append(_cdob_finding(report))
+    tau = report["q_dob_time_constant_s"]
     at_limit = [(m, limits[m]["limit_s"]) for m in order if limits[m]["limit_s"]]
     if at_limit:
         lines.append(f"Ref. [18]'s ratio: Q_DOB's time constant ({tau:g} s) is "
                      + ", ".join(f"{tau / t:.3g} Ts ({m})" for m, t in at_limit) + " at the DOB loop's limits.")
-    slowest = max(report["sample_times_s"])
-    if all(cdob[m]["limit_s"] is None and cdob[m]["largest_stable_grid_s"] == slowest for m in methods):
-        lines.append(f"Q_CDOB's time constant ({tau_c:g} s) is {tau_c / slowest:.3g} Ts at {1e3 * slowest:g} ms, and the "
-                     "CDOB loop is still not unstable there: the ratio alone does not decide stability.")
     if all(r.get("q_stable", True) for r in report["sweep"]):
         lines.append("Q(z) is stable for every method at every Ts: all four map the left half-plane into the unit "
                      "disc. Q/G_n is stable wherever it could be built: G_n(z)'s zeros (ZOH's sampling zero, "
@@ -360,6 +392,47 @@ def findings(report) -> list[str]:
     if {"tustin", "al-alaoui", "backward"} <= set(methods):
         lines.append(_ref16(report, limits))
     return lines
+
+
+def _cdob_finding(report) -> str:
+    """What the CDOB loop's eigenvalues say, from the rows: its verdicts, the Jordan structure at z = 1, the radii."""
+    rows = [r for r in report["sweep"] if r["error"] is None]
+    verdicts = [v for r in rows for v in r["verdicts"]["pd+cdob"].values()]
+    jordans = [tuple(j) for r in rows for j in r["cdob_jordan"].values()]
+    radii = [(v, r["method"], r["sample_time_s"]) for r in rows for v in r["cdob_radius"].values()]
+    high = max(radii) if radii else (None, None, None)
+    above = sum(1 for v, _, _ in radii if v > 1.0 + MARGIN)
+    if verdicts and all(v == "unstable" for v in verdicts) and jordans and all(a == 2 and g == 1 for a, g in jordans):
+        growth = report.get("cdob_growth")
+        rate = (f" (computed along the Jordan chain at {growth['corner']}, {1e3 * growth['sample_time_s']:g} ms: a "
+                f"heading error of 1 mrad, held, and dy/dt = {growth['dy_dt_mps']:.6g} m/s; V x 1 mrad = "
+                f"{growth['v_dpsi_mps']:.6g} m/s)" if growth else "")
+        return ("The published CDOB loop (Q_CDOB of 50 rad/s) is unstable at every Ts, with every method, at every "
+                "corner: its double closed-loop pole at z = 1 has a single eigenvector (a Jordan block: A - I has a "
+                "null space of dimension 1, (A - I)^2 of dimension 2), so y grows without bound, linearly: a constant "
+                f"heading error is held while y grows at V times it{rate}. At DC its feedback y_fb = (1 - Q) y + "
+                "Q G_n u is G_n u, not y, so neither the drift nor the heading is fed back. Its computed spectral "
+                f"radii scatter about 1 by the rounding of a double eigenvalue (up to {high[0]:.7f}, {above} of "
+                f"{len(radii)} above 1 + {MARGIN:g}); the verdict is the Jordan block's, not theirs.")
+    worst = "unstable" if "unstable" in verdicts else ("marginal" if "marginal" in verdicts else "stable")
+    return (f"The published CDOB loop is {worst} at worst over the Ts tried (largest spectral radius "
+            f"{high[0]:.7f} with {high[1]} at {1e3 * high[2]:g} ms).")
+
+
+def _cdob_growth(corners, method: str, sample_time_s: float) -> dict:
+    """The CDOB loop's Jordan chain at z = 1 at one corner: the growth of y per second along it, against V dpsi."""
+    name, corner = corners[0]
+    scenario = _pd_at(corner, sample_time_s, method)
+    matrix = loop_matrix(_build(scenario, "pd+cdob"), scenario.speed_mps)
+    shifted = matrix - np.eye(len(matrix))
+    eigenvector = np.linalg.svd(shifted)[2][-1]  # A v1 = v1
+    chain = np.linalg.lstsq(shifted, eigenvector, rcond=None)[0]  # A v2 = v2 + v1: y(k) = y(0) + k v1[y]
+    chain *= 1e-3 / chain[2]  # a heading error of 1 mrad
+    state = chain.copy()
+    for _ in range(int(round(1.0 / sample_time_s))):  # one second along the chain, by the loop itself
+        state = matrix @ state
+    return {"corner": name, "sample_time_s": sample_time_s, "dy_dt_mps": float(state[3] - chain[3]),
+            "v_dpsi_mps": float(scenario.speed_mps * chain[2]), "heading_change_rad": float(state[2] - chain[2])}
 
 
 def _ref16(report, limits) -> str:
@@ -397,7 +470,7 @@ def _ref16(report, limits) -> str:
     zoh = _limit_value(limits["zoh"]) if "zoh" in limits else None
     tail = ""
     if zoh and zoh >= max(t, a, b):
-        tail = f"; the paper's ZOH beats all three ({1e3 * zoh:.1f} ms)"
+        tail = f"; the paper's ZOH beats all three ({1e3 * zoh:.2f} ms)"
     return f"Ref. [16]'s ranking (bilinear and Al-Alaoui significantly better than backward difference) {verdict} here: " \
         + "; ".join(parts) + tail + "."
 
@@ -447,8 +520,8 @@ def format_report(report) -> str:
                  "had not yet diverged within the run)")
     lines.append("")
     lines.append("Largest Ts with the loop stable at every corner (bisected between grid points):")
-    lines.append(f"  {'method':10s} {'PD+DOB':>10s} {'PD+CDOB':>10s}  (PD+CDOB: not unstable; it is never better than "
-                 "marginal)")
+    lines.append(f"  {'method':10s} {'PD+DOB':>10s} {'PD+CDOB':>10s}  (PD+CDOB: at least marginally stable; it is "
+                 "not, at any Ts: a Jordan block at z = 1)")
     for m in methods:
         lines.append(f"  {m:10s} {_limit_cell(report['limits'][m]):>10s} {_limit_cell(report['cdob_limits'][m]):>10s}")
     lines.append(f"  {'PD alone':10s} {_limit_cell(report['pd_limit']):>10s}")

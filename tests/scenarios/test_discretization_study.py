@@ -213,3 +213,57 @@ def test_every_command_takes_the_discretization_and_refuses_an_unknown_one(tmp_p
     run = json.loads(run_dobdrive("delay-study", "--discretization", "tustin", "--delays", "0", "--corners", "nominal",
                                   "--controller", "pd+cdob", "--json", "--no-progress", check=True).stdout)
     assert run and all(r.get("status", "ok") for r in run)
+
+
+def test_the_published_cdob_is_unstable_a_jordan_block_at_z_one(report, corners):
+    """Issue 23: the study called the CDOB loop "marginally stable" and "not unstable up to 100 ms" while its own
+    radii exceeded 1 + 1e-6 at 1-2 ms. Its double pole at z = 1 has one eigenvector: a Jordan block, unstable.
+    Checked three ways: the study's verdicts (and that they agree with its radii), the null spaces of A - I and
+    (A - I)^2 by scipy, and the growth of y when the real controller and plant objects are stepped."""
+    data, _ = report
+    for row in data["sweep"]:
+        for controller, key in (("pd+cdob", "cdob_radius"), ("pd+dob", "radius")):
+            for corner, radius in row[key].items():
+                if radius > 1.0 + study.MARGIN:
+                    assert row["verdicts"][controller][corner] == "unstable", (controller, row["method"], corner)
+        assert set(row["verdicts"]["pd+cdob"].values()) == {"unstable"}
+        assert all(tuple(j) == (2, 1) for j in row["cdob_jordan"].values())
+    assert all(limit["limit_s"] is None and limit["largest_stable_grid_s"] is None
+               for limit in data["cdob_limits"].values())
+    text = " ".join(data["findings"])
+    assert "CDOB loop (Q_CDOB of 50 rad/s) is unstable at every Ts" in text and "Jordan block" in text
+    assert "not unstable" not in text and "marginally stable wherever" not in text
+    growth = data["cdob_growth"]
+    assert growth["dy_dt_mps"] == pytest.approx(growth["v_dpsi_mps"], rel=1e-9) and abs(growth["v_dpsi_mps"]) > 0
+    # eigenvectors at z = 1 (scipy's null spaces; the singular values of A - I jump from ~1e-17 to >= 1e-3, so
+    # any rcond between separates them)
+    scenario = study._pd_at(corners["c"], 0.01, "zoh")
+    loop = study.loop_matrix(study._build(scenario, "pd+cdob"), scenario.speed_mps)
+    shifted = loop - np.eye(len(loop))
+    assert scipy.linalg.null_space(shifted, rcond=1e-9).shape[1] == 1
+    assert scipy.linalg.null_space(shifted @ shifted, rcond=1e-9).shape[1] == 2
+    eigenvector = scipy.linalg.null_space(shifted, rcond=1e-9)[:, 0]
+    assert np.max(np.abs(eigenvector[:3])) < 1e-9 * abs(eigenvector[3])  # a pure lateral offset: never fed back
+    # the growth: the real pd+cdob and plant objects on a straight road from a 1 mrad heading error (zero delay)
+    from agent.controllers.contract import Measurement
+    from scenarios.api import build_case
+
+    road = load_scenario("paper-ellipse").with_overrides(path_kind="straight", straight_length_m=1e5, cases=())
+    for name in ("pd", "pd+cdob"):
+        case = build_case(road, name).case
+        plant, controller, host = case.plant, case.controller, case.host
+        controller.reset()
+        plant.start_at((0.0, 0.0, 1e-3, 0.0), 0.0, *host.placement())
+        host.open(plant)
+        speed, ys, headings = road.speed_mps, [], []
+        for k in range(6000):
+            s, e, dpsi, y, wind, _ = host.measure(plant, k * 0.01)
+            plant.step(controller.step(Measurement(k * 0.01, y, e, dpsi, s, speed, 0.0)), wind, speed, speed)
+            ys.append(y)
+            headings.append(dpsi)
+        slope = np.polyfit(np.arange(2000, 6000) * 0.01, ys[2000:], 1)[0]
+        if name == "pd":  # the PD alone corrects the heading and the offset
+            assert abs(headings[-1]) < 1e-12 and abs(ys[-1]) < 1e-12
+        else:  # the CDOB holds the heading error, and y grows at V times it: without bound
+            assert headings[-1] == pytest.approx(1e-3, rel=1e-6) and headings[2000] == pytest.approx(1e-3, rel=1e-6)
+            assert slope == pytest.approx(speed * headings[-1], rel=1e-6) and ys[-1] > 0.9
