@@ -190,3 +190,21 @@ def test_one_unstable_case_is_one_case():
     assert [r["stable"] for r in rows if r["controller"] == "pd+smith"] == [False]
     lines = findings(rows)
     assert "pd+smith: NOT stable in 1 case: nominal@0.2s" in lines, lines
+
+
+def test_without_delay_a_smith_predictor_told_it_is_its_pd_and_the_identified_one_is_not():
+    """Issue 23: pd+smith with zero delay from rest was 2.02 m / 3.12 m RMS at c / d where PD is 0.075 / 0.106 m.
+    Explained, not fixed: with no delay a Smith predictor *is* its inner PD, and pd+smith told the delay
+    (``delay_s = 0``) is the PD sample for sample (to the rounding of y^_fast + (y - y^_slow)). The default
+    pd+smith identifies the delay with pd+pdob's dither correlation, which assumes a slow loop; closed by the
+    paper's PD at 90 km/h the correlation peak moves, the estimate N^ wanders up to more than a second, and a
+    Smith predictor with a wrong delay is not the PD."""
+    base = load_scenario("paper-delay").with_overrides(start="rest", actuator_delay_s=0.0)
+    for speed, mass in ((90.0, 1600.0), (90.0, 3200.0)):
+        corner = base.with_overrides(speed_kmh=speed, mass_kg=mass)
+        pd = run_case(corner, "pd")
+        told = run_case(corner.with_overrides(controller_options=(("delay_s", 0.0),)), "pd+smith")
+        np.testing.assert_allclose(told.lateral_deviation_m, pd.lateral_deviation_m, rtol=0, atol=1e-12)
+        identified = run_case(corner, "pd+smith")
+        assert np.max(identified.trace.delay_estimate_s) >= 1.0  # told nothing, it "finds" a second of delay
+        assert identified.rms_lateral_m > 10 * pd.rms_lateral_m
