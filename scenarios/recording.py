@@ -34,7 +34,7 @@ from scenarios.files import atomic_temporary, publish, write_atomically
 
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
            "check_recording", "render_preview", "spawn_viewer", "blueprint", "free_port", "start_receiver",
-           "stop_receiver", "probe_server", "abandoned_streams"]
+           "stop_receiver", "probe_server", "abandoned_streams", "preview_figure"]
 
 SIGNALS = (
     ("lateral_deviation_m", "lateral deviation [m]"),
@@ -662,10 +662,25 @@ def entity_paths(path) -> set[str]:
 def render_preview(path, png_path, window_s: float = 60.0) -> Path:
     """A PNG of what a recording holds, read back from the .rrd (the headless preview).
 
-    Left: the top-down world (lane edges, zones, every run's trail, the other
-    vehicles at the last sample); right: the lateral deviation and steering of
-    every run.  This is matplotlib drawing the recording's data, not the viewer.
+    The top-down world (lane edges, zones, every run's trail, the other
+    vehicles at the last sample) beside, or for a long and thin road above, the
+    lateral deviation and steering of every run.  This is matplotlib drawing
+    the recording's data, not the viewer.
     """
+    import matplotlib.pyplot as plt
+
+    fig = preview_figure(path, window_s)
+    png_path = Path(png_path)
+    write_atomically(png_path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
+    plt.close(fig)
+    return png_path
+
+
+ELONGATED = 4.0  # a world this many times longer than wide is drawn across the figure, its y axis stretched
+
+
+def preview_figure(path, window_s: float = 60.0):
+    """The figure :func:`render_preview` saves (matplotlib, Agg)."""
     check_recording(path)
     import matplotlib
 
@@ -691,8 +706,18 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
             if rows:
                 points[chunk.entity_path] = rows[-1]
     runs = sorted({e.split("/")[3] for e in entity_paths(path) if e.startswith("/signals/lateral_deviation_m/")})
+    road = [np.asarray(line) for entity, lines in strips.items() if entity.startswith("/world/road/") for line in lines]
+    extent = np.vstack(road) if road else np.zeros((1, 2))
+    span = np.ptp(extent, axis=0)
+    elongated = span[0] > ELONGATED * max(span[1], 1e-9) or span[1] > ELONGATED * max(span[0], 1e-9)
     fig = plt.figure(figsize=(14, 6.5))
-    world = fig.add_axes([0.04, 0.08, 0.5, 0.84])
+    fig.suptitle(f"{Path(path).name}: top-down view at the last sample (headless preview, not the viewer)", fontsize=11)
+    if elongated:  # a long, thin road: the world across the figure (y stretched), the signals below it
+        world = fig.add_axes([0.06, 0.62, 0.77, 0.26])
+        signal_axes = [fig.add_axes([0.06, 0.08, 0.41, 0.4]), fig.add_axes([0.56, 0.08, 0.41, 0.4])]
+    else:
+        world = fig.add_axes([0.07, 0.08, 0.47, 0.8])
+        signal_axes = [fig.add_axes([0.6, 0.55, 0.38, 0.33]), fig.add_axes([0.6, 0.09, 0.38, 0.33])]
     for entity, lines in strips.items():
         if entity.startswith("/world/road/lane_edges"):
             for line in lines:
@@ -703,6 +728,7 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
                 a = np.asarray(line)
                 world.plot(a[:, 0], a[:, 1], color="tab:blue", alpha=0.3, linewidth=8,
                            label=labels.get(entity, "crosswind zone"))
+    others = [np.asarray(points[f"/world/traffic/{run}"]) for run in runs if points.get(f"/world/traffic/{run}")]
     for run in runs:
         trail = strips.get(f"/world/{run}/trail")
         if trail:
@@ -712,18 +738,24 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
         if box:
             a = np.asarray(box[-1])
             world.fill(a[:, 0], a[:, 1], alpha=0.8)
-        others = points.get(f"/world/traffic/{run}")
-        if others:
-            a = np.asarray(others)
-            world.plot(a[:, 0], a[:, 1], "s", color="0.2", markersize=3, label="other vehicles")
-    world.set_aspect("equal")
+    if others:  # every run's recording holds the same traffic (one world): drawn, and named, once
+        a = others[-1]
+        world.plot(a[:, 0], a[:, 1], "s", color="0.2", markersize=3, label="other vehicles")
+    if elongated:
+        world.set_aspect("auto")
+        world.set_ylabel("y [m] (stretched)")
+    else:
+        world.set_aspect("equal")
+        world.set_ylabel("y [m]")
     world.set_xlabel("x [m]")
-    world.set_ylabel("y [m]")
-    world.set_title(f"{Path(path).name}: top-down view at the last sample (headless preview, not the viewer)")
-    world.legend(fontsize=7, loc="center")
-    for i, (signal, title) in enumerate((("lateral_deviation_m", "lateral deviation [m]"),
-                                         ("steering_rad", "steering angle [rad]"))):
-        ax = fig.add_axes([0.6, 0.56 - 0.47 * i, 0.38, 0.36])
+    handles, names = world.get_legend_handles_labels()
+    unique = dict(zip(names, handles))
+    if elongated:
+        world.legend(unique.values(), unique.keys(), fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        world.legend(unique.values(), unique.keys(), fontsize=7, loc="center")
+    for ax, (signal, title) in zip(signal_axes, (("lateral_deviation_m", "lateral deviation [m]"),
+                                                 ("steering_rad", "steering angle [rad]"))):
         for run in runs:
             t, v = read_signal(path, signal, run)
             keep = t >= (t.max() - window_s if len(t) else 0)
@@ -732,7 +764,4 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
         ax.set_xlabel("sim_time [s]")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    png_path = Path(png_path)
-    write_atomically(png_path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
-    plt.close(fig)
-    return png_path
+    return fig

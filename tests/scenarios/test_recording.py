@@ -343,3 +343,33 @@ def test_a_viewer_that_cannot_be_reached_costs_the_stream_not_the_run(tmp_path, 
     check_recording(record)
     t, _ = read_signal(record, "lateral_deviation_m", "pd_dob")
     assert len(t) == 500
+
+
+@pytest.mark.sumo
+def test_the_png_preview_of_a_long_thin_road_is_readable(tmp_path):
+    """Issue 23: `view --png` of a double-lane-change recording drew the top-down panel as a strip, its title,
+    legend and axis overlapped, and "other vehicles" was in the legend once per run."""
+    from scenarios.recording import preview_figure
+
+    record = tmp_path / "dlc.rrd"
+    run_dobdrive("run", "--scenario", "double-lane-change", "--controller", "pd", "pd+dob", "--rerun", str(record),
+                 "--no-progress", check=True)
+    png = tmp_path / "dlc.png"
+    assert run_dobdrive("view", str(record), "--png", str(png), check=True).stdout.strip() == str(png)
+    fig = preview_figure(record)
+    renderer = fig.canvas.get_renderer()
+    world = fig.axes[0]
+    legend = world.get_legend()
+    names = [text.get_text() for text in legend.get_texts()]
+    assert names.count("other vehicles") == 1 and len(names) == len(set(names)) == 3, names
+    assert world.get_window_extent(renderer).height >= 150  # pixels: a panel, not a strip
+    boxes = {"title": fig._suptitle.get_window_extent(renderer), "legend": legend.get_window_extent(renderer)}
+    legend.set_visible(False)  # (an axes' tight box holds its legend: compared apart)
+    boxes.update({f"axes {i}": ax.get_tightbbox(renderer) for i, ax in enumerate(fig.axes)})  # with labels, ticks
+    legend.set_visible(True)
+    for a, box_a in boxes.items():
+        for b, box_b in boxes.items():
+            assert a >= b or not box_a.overlaps(box_b), (a, b)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
