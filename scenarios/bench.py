@@ -72,7 +72,7 @@ BOUNDS = {
     "soak.sumo_rss_ratio": (1.5, "peak memory of a long SUMO `traffic-loop` run (10 min; --soak-full: 1 h) / a 60 s one"),
 }
 SOAK_S = {False: {"none": 3600.0, "sumo": 600.0}, True: {"none": 86400.0, "sumo": 3600.0}}  # --soak-full: True
-SOAK_QUICK_S = {"none": 600.0, "sumo": 90.0}  # --quick: the mechanism, not the figures
+SOAK_QUICK_S = {"none": 600.0, "sumo": 30.0}  # --quick: the mechanism, not the figures (against 10 s runs)
 SOAK_SUMMARY_KEYS = ("status", "steps", "rms_lateral_m", "max_lateral_m", "zone_rms_lateral_m", "slowed_fraction",
                      "min_speed_kmh")
 
@@ -306,20 +306,33 @@ def _sweep(repeat: int, quick: bool, work: str, progress) -> dict:
     return out
 
 
+# A child's peak RSS as wait4 reports it starts from the memory of the process it was forked (or vforked) from:
+# Linux keeps the larger of the two across exec.  So the command is started by a small helper that forks it
+# (a copy of a few MB) and reports the child's own peak on its last stderr line.
+PEAK_RSS_HELPER = ("import os, sys\n"
+                   "pid = os.fork()\n"
+                   "if pid == 0:\n"
+                   "    os.execv(sys.argv[1], sys.argv[1:])\n"
+                   "_, status, usage = os.wait4(pid, 0)\n"
+                   "print(f'peak_rss_kb={usage.ru_maxrss}', file=sys.stderr)\n"
+                   "sys.exit(os.waitstatus_to_exitcode(status))\n")
+
+
+def peak_rss_command(command: list[str]) -> list[str]:
+    """``command`` started by :data:`PEAK_RSS_HELPER` (``command[0]`` must be an executable path)."""
+    return [sys.executable, "-S", "-c", PEAK_RSS_HELPER, shutil.which(command[0]) or command[0], *command[1:]]
+
+
 def _peak_rss(command: list[str], cwd: str) -> tuple[float, float, dict]:
-    """Run ``command`` (a ``dobdrive ... --json``): its own peak resident memory [MB] (``wait4``: no other process
-    counts), its wall time [s] and its JSON summary."""
+    """Run ``command`` (a ``dobdrive ... --json``): its own peak resident memory [MB] (no other process counts),
+    its wall time [s] and its JSON summary."""
     started = time.perf_counter()
-    with tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen(command, cwd=cwd, stdout=subprocess.PIPE, stderr=err)
-        out = proc.stdout.read()
-        _, status, usage = os.wait4(proc.pid, 0)
-        proc.returncode = os.waitstatus_to_exitcode(status)
-        if proc.returncode != 0:
-            err.seek(0)
-            tail = err.read().decode(errors="replace").strip().splitlines()[-1:] or [""]
-            raise RuntimeError(f"bench: `{' '.join(command[-6:])}` exited {proc.returncode}: {tail[0]}")
-    return usage.ru_maxrss / 1024.0, time.perf_counter() - started, json.loads(out)
+    done = subprocess.run(peak_rss_command(command), cwd=cwd, capture_output=True, text=True)
+    lines = done.stderr.strip().splitlines()
+    if done.returncode != 0 or not lines or not lines[-1].startswith("peak_rss_kb="):
+        tail = [line for line in lines if not line.startswith("peak_rss_kb=")][-1:] or [""]
+        raise RuntimeError(f"bench: `{' '.join(command[-6:])}` exited {done.returncode}: {tail[0]}")
+    return int(lines[-1].split("=", 1)[1]) / 1024.0, time.perf_counter() - started, json.loads(done.stdout)
 
 
 def _soak(repeat: int, quick: bool, work: str, progress, full: bool = False) -> dict:
@@ -327,15 +340,17 @@ def _soak(repeat: int, quick: bool, work: str, progress, full: bool = False) -> 
     from scenarios.config import load_scenario
 
     dobdrive = _dobdrive()
-    lengths = SOAK_QUICK_S if quick and not full else SOAK_S[full]
-    out = {"full": full}
+    short = quick and not full
+    lengths = SOAK_QUICK_S if short else SOAK_S[full]
+    base_s = 10.0 if short else 60.0
+    out = {"full": full, "base_s": base_s}
     for host, scenario in (("none", "paper-ellipse"), ("sumo", "traffic-loop")):
         command = dobdrive + ["run", "--scenario", scenario, "--host", host, "--json", "--no-progress", "--duration-s"]
-        minute_mb, minute_s, _ = _peak_rss(command + ["60"], work)
+        minute_mb, minute_s, _ = _peak_rss(command + [f"{base_s:g}"], work)
         long_s = lengths[host]
         progress(f"bench soak: {scenario} --host {host} for {long_s:g} s ...")
         long_mb, wall_s, summary = _peak_rss(command + [f"{long_s:g}"], work)
-        out.update({f"{host}_scenario": scenario, f"{host}_duration_s": long_s, f"{host}_60s_mb": minute_mb,
+        out.update({f"{host}_scenario": scenario, f"{host}_duration_s": long_s, f"{host}_base_mb": minute_mb,
                     f"{host}_long_mb": long_mb, f"{host}_rss_ratio": long_mb / minute_mb, f"{host}_wall_s": wall_s,
                     f"{host}_steps_per_s": summary["steps"] / summary["loop_wall_s"], f"{host}_summary":
                     {key: summary.get(key) for key in SOAK_SUMMARY_KEYS}})
@@ -427,7 +442,7 @@ def _text(report: dict) -> str:
                             + (f" (worker start {r['worker_start_s']:.2f} s, {r['worker_start_share']:.0%})"
                                if "worker_start_s" in r else "")],
         "soak": lambda r: [f"soak     {r[h + '_scenario']} --host {h}: {r[h + '_duration_s']:g} s peaks at "
-                           f"{r[h + '_long_mb']:.0f} MB against {r[h + '_60s_mb']:.0f} MB for 60 s "
+                           f"{r[h + '_long_mb']:.0f} MB against {r[h + '_base_mb']:.0f} MB for {r['base_s']:g} s "
                            f"({r[h + '_rss_ratio']:.2f}x; {r[h + '_wall_s']:.0f} s, "
                            f"{r[h + '_steps_per_s'] / 1e3:.1f} k steps/s)"
                            + ({True: "; summary the same bits as with every sample in memory",

@@ -21,8 +21,8 @@ def test_bench_json_gives_every_figure_with_its_bound_and_the_load():
     assert set(parts) == {"startup", "loop", "hosted", "stream", "soak"}
     soak = parts["soak"]  # issue 23: peak memory of long runs against a minute's, and their summaries
     for host in ("none", "sumo"):
-        assert soak[f"{host}_duration_s"] > 60 and soak[f"{host}_60s_mb"] > 0 and soak[f"{host}_long_mb"] > 0
-        assert soak[f"{host}_rss_ratio"] == pytest.approx(soak[f"{host}_long_mb"] / soak[f"{host}_60s_mb"])
+        assert soak[f"{host}_duration_s"] > soak["base_s"] and soak[f"{host}_base_mb"] > 0 and soak[f"{host}_long_mb"] > 0
+        assert soak[f"{host}_rss_ratio"] == pytest.approx(soak[f"{host}_long_mb"] / soak[f"{host}_base_mb"])
         assert soak[f"{host}_same_summary"] is True and soak[f"{host}_summary"]["status"] == "ok"
     startup, hosted = parts["startup"], parts["hosted"]
     assert 0 < startup["help_s"] and 0 < startup["imports_s"] < startup["run_s"]

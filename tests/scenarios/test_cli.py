@@ -326,13 +326,16 @@ def test_ctrl_c_reaches_dobdrive_started_as_a_background_job():
 
 
 def _peak_rss_mb(*args) -> float:
-    """Peak resident memory [MB] of one ``dobdrive`` process (its own, from wait4: no other process counts)."""
+    """Peak resident memory [MB] of one ``dobdrive`` process, its own: started by a small helper that forks it
+    (wait4 straight from this process would report at least this test process's own memory, which Linux
+    carries into a child's peak across exec)."""
     from conftest import dobdrive_command
 
-    proc = subprocess.Popen(dobdrive_command(*args), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    assert os.waitstatus_to_exitcode(status) == 0, proc.stderr.read()
-    return usage.ru_maxrss / 1024.0
+    from scenarios.bench import peak_rss_command
+
+    done = subprocess.run(peak_rss_command(dobdrive_command(*args)), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return int(done.stderr.strip().splitlines()[-1].removeprefix("peak_rss_kb=")) / 1024.0
 
 
 def test_an_hour_runs_in_the_memory_of_a_minute():

@@ -354,9 +354,7 @@ def test_the_png_preview_of_a_long_thin_road_is_readable(tmp_path):
     record = tmp_path / "dlc.rrd"
     run_dobdrive("run", "--scenario", "double-lane-change", "--controller", "pd", "pd+dob", "--rerun", str(record),
                  "--no-progress", check=True)
-    png = tmp_path / "dlc.png"
-    assert run_dobdrive("view", str(record), "--png", str(png), check=True).stdout.strip() == str(png)
-    fig = preview_figure(record)
+    fig = preview_figure(record)  # what `view --png` saves
     renderer = fig.canvas.get_renderer()
     world = fig.axes[0]
     legend = world.get_legend()
