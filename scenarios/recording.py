@@ -12,9 +12,12 @@ Layout of a recording (timeline ``sim_time``, seconds):
   yaw rate, speed, wind force, observer estimate), written with ``send_columns``.
 
 Runs of several controllers on the same case share one recording and one time
-axis.  A file recording (:func:`write_recording`) and a live one
-(:class:`LiveRecording`, streamed in blocks of simulated time while the run
-goes) are written by the same :class:`RunChannels`, so they hold the same data.
+axis.  The command line records while the runs go (:class:`LiveRecording`: into
+a file, a viewer, or both, in blocks of simulated time, so a run of a day is
+recorded without its trace in memory); :func:`write_recording` writes finished
+runs whose traces are whole.  Both go through :class:`RunChannels`, so they hold
+the same data.  A file that cannot be written, or a viewer that cannot be
+reached, is a failure of that output, never of the runs.
 """
 
 from __future__ import annotations
