@@ -269,7 +269,7 @@ def test_table2_with_a_file_controller_and_a_road_the_paper_does_not_have(tmp_pa
     assert header.split()[-1] == "MyPD" and "Traceback" not in text
     folder = tmp_path / "records"
     folder.mkdir()
-    out = dobdrive("table2", "--scenario", "clothoid-highway", "--host", "none",
+    out = dobdrive("table2", "--scenario", "clothoid-highway", "--host", "none", "--duration-s", "30",
                    "--rerun", str(folder), "--no-progress", check=True)
     assert "paper: 0.51" not in out.stdout and "the paper has no figure for this road" in out.stdout
     names = sorted(p.name for p in folder.iterdir())

@@ -289,7 +289,7 @@ def _signal_after_progress(command, marker: str, sig, timeout_s: float = 120.0):
 
 @pytest.mark.parametrize("command, marker, sig, status", [
     (("table2", "--host", "sumo"), "| 3/8", signal.SIGINT, 130),
-    (("delay-study", "--host", "sumo", "--corners", "nominal", "--delays", "0", "0.1", "0.2"), "| 4/15",
+    (("delay-study", "--host", "sumo", "--corners", "nominal", "--delays", "0", "0.1", "0.2"), "| 2/15",
      signal.SIGTERM, 143),
 ])
 def test_an_interrupted_study_in_sumo_stops_and_prints_what_finished(command, marker, sig, status):
@@ -305,7 +305,7 @@ def test_an_interrupted_study_in_sumo_stops_and_prints_what_finished(command, ma
     if command[0] == "table2":
         assert out.startswith("RMS lateral deviation [m] on paper-ellipse, host sumo") and "\na " in out
     else:
-        assert out.startswith("nominal: 60 km/h") and "pd+pdob" in out
+        assert out.startswith("nominal: 60 km/h") and "pd+cdob" in out  # the first two runs, at 0 s
 
 
 def test_in_traffic_the_summary_does_not_depend_on_what_the_trace_keeps():
