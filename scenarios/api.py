@@ -427,7 +427,8 @@ def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, r
             if name in files:  # written while the runs go (a trace keeps only its tail)
                 from scenarios.recording import LiveRecording
 
-                recording = LiveRecording(None, case, file_path=files[name])
+                recording = LiveRecording(None, case, file_path=files[name],
+                                          planned_samples=len(controllers) * case.steps)
             try:
                 for controller in controllers:
                     sink = recording.sink(controller, case.actuator_delay_s) if recording else None

@@ -161,7 +161,9 @@ def open_live(args, scenario, record):
         url = args.connect
         if not url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
             raise ScenarioError(f"connect: {url!r} must be a rerun URL (rerun+http://HOST:PORT/proxy)")
-    return LiveRecording(url, scenario, file_path=record, spatial_hz=args.spatial_hz)
+    runs = len(args.controller or [scenario.controller])
+    return LiveRecording(url, scenario, file_path=record, spatial_hz=args.spatial_hz,
+                         planned_samples=runs * scenario.steps)
 
 
 def _has_display() -> bool:

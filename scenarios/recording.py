@@ -58,6 +58,7 @@ LIVE_BLOCK_PACED_S = 0.25  # ... and with --realtime, where the loop waits anywa
 FILE_BLOCK_S = 2.0  # simulated time per chunk of a recording written only to a file: `rerun rrd verify` takes
 #                     time in proportion to the rows of a chunk (a 20 min run: 1.3 s with 2 s chunks, 32 s with 60 s,
 #                     12 min with one chunk a signal)
+FOOTER_MAX_SAMPLES = 360_000  # a recording of more samples (all runs; an hour at 10 ms) is written without a footer
 PROBE_TIMEOUT_S = 2.0  # a --connect server must accept and answer within this [s], or the stream is dropped
 LIVE_FLUSH_TIMEOUT_S = 5.0  # the live stream's last data must be taken within this at the end [s]
 FILE_FLUSH_TIMEOUT_S = 120.0  # a recording file's last data must be written within this [s]
@@ -327,10 +328,14 @@ class LiveRecording:
     that cannot be written (a full disk) is found when it is closed; each such
     failure is one line in :attr:`failures` (the stream's also in
     :attr:`stream_error` as soon as it is known), and the runs go on.
+
+    ``planned_samples`` (every run's samples together): above
+    ``FOOTER_MAX_SAMPLES`` the file is written without rerun's footer, whose
+    manifest of chunks would otherwise grow in memory with the recording.
     """
 
     def __init__(self, url: str | None, scenario, file_path: Path | None = None, spatial_hz: float = 20.0,
-                 application_id: str = "dobdrive") -> None:
+                 application_id: str = "dobdrive", planned_samples: int | None = None) -> None:
         import rerun as rr
 
         self.rr = rr
@@ -340,6 +345,7 @@ class LiveRecording:
         self.spatial_hz = spatial_hz
         self.failures: list[str] = []
         self.stream_error: str | None = None
+        self.footer = None  # whether the file gets rerun's footer (None: no file)
         self._streams = []  # (kind, RecordingStream): "stream" and/or "file"
         self._temporary = atomic_temporary(self.file_path, ".rrd.tmp") if self.file_path else None
         recording_id = f"{scenario.name}-live-{time.time_ns()}"
@@ -359,8 +365,13 @@ class LiveRecording:
                     self.stream_error = f"connect: cannot stream to {url} ({reason}); the runs go on without it"
                     self.failures.append(self.stream_error)
             if self._temporary:
+                # rerun's footer (a manifest of every chunk) is held in memory until the file closes, about 1 kB a
+                # chunk (17 MB an hour of one run): a long recording goes without (rerun reads it by scanning the
+                # file; `rerun rrd optimize` can add a footer afterwards)
+                footer = planned_samples is None or planned_samples <= FOOTER_MAX_SAMPLES
                 file_stream = rr.RecordingStream(application_id, recording_id=recording_id)
-                file_stream.set_sinks(rr.FileSink(self._temporary), default_blueprint=blueprint())
+                file_stream.set_sinks(rr.FileSink(self._temporary, write_footer=footer), default_blueprint=blueprint())
+                self.footer = footer
                 self._streams.append(("file", file_stream))
         except Exception as exc:  # noqa: BLE001 - a malformed URL
             self.abort()
