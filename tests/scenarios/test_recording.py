@@ -371,3 +371,19 @@ def test_the_png_preview_of_a_long_thin_road_is_readable(tmp_path):
     import matplotlib.pyplot as plt
 
     plt.close(fig)
+
+
+def test_a_recording_longer_than_an_hour_goes_without_the_footer_that_grows_in_memory(tmp_path):
+    """rerun keeps a footer's manifest of every chunk in memory until the file closes (17 MB an hour of one run):
+    past 360,000 samples the file is written without it, and still reads back."""
+    from scenarios.recording import FOOTER_MAX_SAMPLES, LiveRecording
+
+    scenario = load_scenario("paper-ellipse").with_overrides(duration_s=2.0, cases=())
+    for planned, footer in ((FOOTER_MAX_SAMPLES, True), (FOOTER_MAX_SAMPLES + 1, False)):
+        path = tmp_path / f"{footer}.rrd"
+        live = LiveRecording(None, scenario, file_path=path, planned_samples=planned)
+        assert live.footer is footer
+        run_case(scenario, "pd", sink=live.sink("pd"))
+        assert live.close() == []
+        check_recording(path)
+        assert len(read_signal(path, "lateral_deviation_m", "pd")[0]) == 200
