@@ -91,7 +91,9 @@ class Case:
     reference_m : sequence of float or None
         Lateral reference per recorded sample [m] (None: 0, follow the road).
     sink : object or None
-        A live recorder: ``sink.samples(trace, start, stop)`` every ``sink.block`` samples, ``sink.finish(trace)``.
+        A live recorder: ``sink.start(case)``, ``sink.samples(trace, start, stop)`` every ``sink.block``
+        samples (it reads them with ``trace.window``), ``sink.finish()``; optionally ``sink.unsent_from()``,
+        the first sample it has not sent yet (the trace keeps the samples until it has).
     realtime_factor : float or None
         Pace the recorded samples to the wall clock (1.0: real time).
     traffic_every : int
