@@ -11,6 +11,7 @@ output and bad input are checked end to end.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import control
 import numpy as np
@@ -267,3 +268,15 @@ def test_the_published_cdob_is_unstable_a_jordan_block_at_z_one(report, corners)
         else:  # the CDOB holds the heading error, and y grows at V times it: without bound
             assert headings[-1] == pytest.approx(1e-3, rel=1e-6) and headings[2000] == pytest.approx(1e-3, rel=1e-6)
             assert slope == pytest.approx(speed * headings[-1], rel=1e-6) and ys[-1] > 0.9
+
+
+def test_the_limits_read_the_same_in_the_table_and_in_the_findings(report):
+    """Issue 23: the Tustin limit was 69.95 ms in the table, 69.9 in the findings (and 70.0 in the README)."""
+    data, _ = report
+    table = study.format_report(data)
+    findings = " ".join(data["findings"])
+    for method, limit in data["limits"].items():
+        text = f"{1e3 * limit['limit_s']:.2f} ms"
+        assert f"{method} {text}" in findings and text in table, (method, text)
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    assert "| largest Ts, DOB loop stable at all corners | 78.20 ms | 69.95 ms | 63.06 ms | 61.34 ms |" in readme
