@@ -12,9 +12,12 @@ Layout of a recording (timeline ``sim_time``, seconds):
   yaw rate, speed, wind force, observer estimate), written with ``send_columns``.
 
 Runs of several controllers on the same case share one recording and one time
-axis.  A file recording (:func:`write_recording`) and a live one
-(:class:`LiveRecording`, streamed in blocks of simulated time while the run
-goes) are written by the same :class:`RunChannels`, so they hold the same data.
+axis.  The command line records while the runs go (:class:`LiveRecording`: into
+a file, a viewer, or both, in blocks of simulated time, so a run of a day is
+recorded without its trace in memory); :func:`write_recording` writes finished
+runs whose traces are whole.  Both go through :class:`RunChannels`, so they hold
+the same data.  A file that cannot be written, or a viewer that cannot be
+reached, is a failure of that output, never of the runs.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from scenarios.files import atomic_temporary, publish, write_atomically
 
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
            "check_recording", "render_preview", "spawn_viewer", "blueprint", "free_port", "start_receiver",
-           "stop_receiver", "probe_server", "abandoned_streams"]
+           "stop_receiver", "probe_server", "abandoned_streams", "preview_figure"]
 
 SIGNALS = (
     ("lateral_deviation_m", "lateral deviation [m]"),
@@ -56,7 +59,10 @@ TRAIL_POINT_S = 0.25  # one trail point every this [s]
 LIVE_BLOCK_S = 2.0  # simulated time per block the engine hands the live sink, as fast as it goes ...
 LIVE_SEND_WALL_S = 0.2  # ... which sends what it holds at most this often (wall time): 5 updates/s to the viewer
 LIVE_BLOCK_PACED_S = 0.25  # ... and with --realtime, where the loop waits anyway: smooth updates
-FILE_BLOCK_S = 60.0  # simulated time per chunk of a recording written only to a file (an hour: 60 chunks a signal)
+FILE_BLOCK_S = 2.0  # simulated time per chunk of a recording written only to a file: `rerun rrd verify` takes
+#                     time in proportion to the rows of a chunk (a 20 min run: 1.3 s with 2 s chunks, 32 s with 60 s,
+#                     12 min with one chunk a signal)
+FOOTER_MAX_SAMPLES = 360_000  # a recording of more samples (all runs; an hour at 10 ms) is written without a footer
 PROBE_TIMEOUT_S = 2.0  # a --connect server must accept and answer within this [s], or the stream is dropped
 LIVE_FLUSH_TIMEOUT_S = 5.0  # the live stream's last data must be taken within this at the end [s]
 FILE_FLUSH_TIMEOUT_S = 120.0  # a recording file's last data must be written within this [s]
@@ -329,10 +335,14 @@ class LiveRecording:
     that cannot be written (a full disk) is found when it is closed; each such
     failure is one line in :attr:`failures` (the stream's also in
     :attr:`stream_error` as soon as it is known), and the runs go on.
+
+    ``planned_samples`` (every run's samples together): above
+    ``FOOTER_MAX_SAMPLES`` the file is written without rerun's footer, whose
+    manifest of chunks would otherwise grow in memory with the recording.
     """
 
     def __init__(self, url: str | None, scenario, file_path: Path | None = None, spatial_hz: float = 20.0,
-                 application_id: str = "dobdrive") -> None:
+                 application_id: str = "dobdrive", planned_samples: int | None = None) -> None:
         import rerun as rr
 
         self.rr = rr
@@ -342,6 +352,7 @@ class LiveRecording:
         self.spatial_hz = spatial_hz
         self.failures: list[str] = []
         self.stream_error: str | None = None
+        self.footer = None  # whether the file gets rerun's footer (None: no file)
         self._streams = []  # (kind, RecordingStream): "stream" and/or "file"
         self._temporary = atomic_temporary(self.file_path, ".rrd.tmp") if self.file_path else None
         recording_id = f"{scenario.name}-live-{time.time_ns()}"
@@ -361,14 +372,18 @@ class LiveRecording:
                     self.stream_error = f"connect: cannot stream to {url} ({reason}); the runs go on without it"
                     self.failures.append(self.stream_error)
             if self._temporary:
+                # rerun's footer (a manifest of every chunk) is held in memory until the file closes, about 1 kB a
+                # chunk (17 MB an hour of one run): a long recording goes without (rerun reads it by scanning the
+                # file; `rerun rrd optimize` can add a footer afterwards)
+                footer = planned_samples is None or planned_samples <= FOOTER_MAX_SAMPLES
                 file_stream = rr.RecordingStream(application_id, recording_id=recording_id)
-                file_stream.set_sinks(rr.FileSink(self._temporary), default_blueprint=blueprint())
+                file_stream.set_sinks(rr.FileSink(self._temporary, write_footer=footer), default_blueprint=blueprint())
+                self.footer = footer
                 self._streams.append(("file", file_stream))
         except Exception as exc:  # noqa: BLE001 - a malformed URL
             self.abort()
             raise RecordingError(f"connect: cannot stream to {url!r} ({exc})") from None
         self.rec = _Tee([stream for _, stream in self._streams])
-        self.paced_stream = any(kind == "stream" for kind, _ in self._streams)
         self._static_done = False
         self._labels: dict[str, int] = {}
 
@@ -417,7 +432,7 @@ class LiveRecording:
 
 
 class _Tee:
-    """One ``log`` / ``send_columns`` to several rerun streams (none: nothing is sent)."""
+    """One ``log`` / ``send_columns`` to several rerun streams (the static data; none: nothing is sent)."""
 
     def __init__(self, streams) -> None:
         self.streams = list(streams)
@@ -480,28 +495,31 @@ def probe_server(url: str, timeout_s: float = None) -> str | None:
 
 
 class _LiveSink:
-    """The engine's sink for one run of a :class:`LiveRecording`."""
+    """The engine's sink for one run of a :class:`LiveRecording`: one lane per rerun stream.
+
+    The live stream's lane sends what it holds at most every ``LIVE_SEND_WALL_S``
+    of wall time (or every block when the run is paced); the file's lane sends
+    every block of ``FILE_BLOCK_S``, so the file's chunks stay small whatever the
+    viewer does.
+    """
 
     def __init__(self, live: LiveRecording, label: str, controller: str) -> None:
         self.live = live
         self.label = label
         self.controller = controller
-        self.channels = None
         self.block = 1
         self._paced = False
         self._trace = None
-        self._pending = 0  # first sample not sent yet
-        self._held = 0  # samples [_pending, _held) handed over but not sent yet
-        self._last_send = 0.0
+        self._held = 0  # samples handed over so far
+        self._lanes: list[dict] = []  # {"channels", "pending" (first sample not sent), "live", "last_send"}
 
     def start(self, case) -> None:
         live = self.live
         dt = case.dt
         self._paced = bool(case.realtime_factor)
-        block_s = LIVE_BLOCK_PACED_S if self._paced else (LIVE_BLOCK_S if live.paced_stream else FILE_BLOCK_S)
+        block_s = LIVE_BLOCK_PACED_S if self._paced else min(LIVE_BLOCK_S, FILE_BLOCK_S)
         self.block = max(1, int(round(block_s / dt)))
-        self._trace, self._pending, self._held = None, 0, 0
-        self._last_send = time.perf_counter()
+        self._trace, self._held = None, 0
         if not live._static_done:
             net_file = None
             folder = getattr(case.host, "net_folder", "")
@@ -509,36 +527,39 @@ class _LiveSink:
                 net_file = _net_file({"net_folder": folder})
             log_static(live.rec, case.road, live.scenario, net_file)
             live._static_done = True
-        self.channels = RunChannels(live.rec, self.label, self.controller, case.road, dt,
-                                    _spatial_every(live.spatial_hz, dt))
+        every = _spatial_every(live.spatial_hz, dt)
+        now = time.perf_counter()
+        self._lanes = [{"channels": RunChannels(stream, self.label, self.controller, case.road, dt, every),
+                        "pending": 0, "live": kind == "stream", "last_send": now} for kind, stream in live._streams]
 
     def samples(self, trace, start: int, stop: int) -> None:
-        """Take samples [start, stop); send everything held when paced or recording only to a file, or when
+        """Take samples [start, stop): the file's lane sends them now, the live lane when paced or when
         ``LIVE_SEND_WALL_S`` has passed.
 
         An unpaced run goes far faster than anyone can watch: sending its blocks
         at most five times a second keeps the viewer current at a fraction of
-        the per-call cost of sending every block.  A file takes each block of
-        ``FILE_BLOCK_S`` as it comes (one chunk per signal and block).
+        the per-call cost of sending every block.
         """
         self._trace, self._held = trace, stop
         now = time.perf_counter()
-        if self._paced or not self.live.paced_stream or now - self._last_send >= LIVE_SEND_WALL_S:
-            self._send()
-            self._last_send = now
+        for lane in self._lanes:
+            if not lane["live"] or self._paced or now - lane["last_send"] >= LIVE_SEND_WALL_S:
+                self._send(lane)
+                lane["last_send"] = now
 
     def unsent_from(self) -> int:
-        """The first sample not sent yet (the trace keeps it until it is)."""
-        return self._pending
+        """The first sample some lane has not sent yet (the trace keeps it until it is)."""
+        return min((lane["pending"] for lane in self._lanes), default=self._held)
 
     def finish(self) -> None:
         """The run ended: send what is still held."""
-        self._send()
+        for lane in self._lanes:
+            self._send(lane)
 
-    def _send(self) -> None:
-        if self._trace is not None and self._held > self._pending:
-            self.channels.block(self._trace, self._pending, self._held)
-            self._pending = self._held
+    def _send(self, lane) -> None:
+        if self._trace is not None and self._held > lane["pending"]:
+            lane["channels"].block(self._trace, lane["pending"], self._held)
+            lane["pending"] = self._held
 
 
 def spawn_viewer(port: int) -> subprocess.Popen:
@@ -662,10 +683,25 @@ def entity_paths(path) -> set[str]:
 def render_preview(path, png_path, window_s: float = 60.0) -> Path:
     """A PNG of what a recording holds, read back from the .rrd (the headless preview).
 
-    Left: the top-down world (lane edges, zones, every run's trail, the other
-    vehicles at the last sample); right: the lateral deviation and steering of
-    every run.  This is matplotlib drawing the recording's data, not the viewer.
+    The top-down world (lane edges, zones, every run's trail, the other
+    vehicles at the last sample) beside, or for a long and thin road above, the
+    lateral deviation and steering of every run.  This is matplotlib drawing
+    the recording's data, not the viewer.
     """
+    import matplotlib.pyplot as plt
+
+    fig = preview_figure(path, window_s)
+    png_path = Path(png_path)
+    write_atomically(png_path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
+    plt.close(fig)
+    return png_path
+
+
+ELONGATED = 4.0  # a world this many times longer than wide is drawn across the figure, its y axis stretched
+
+
+def preview_figure(path, window_s: float = 60.0):
+    """The figure :func:`render_preview` saves (matplotlib, Agg)."""
     check_recording(path)
     import matplotlib
 
@@ -691,8 +727,18 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
             if rows:
                 points[chunk.entity_path] = rows[-1]
     runs = sorted({e.split("/")[3] for e in entity_paths(path) if e.startswith("/signals/lateral_deviation_m/")})
+    road = [np.asarray(line) for entity, lines in strips.items() if entity.startswith("/world/road/") for line in lines]
+    extent = np.vstack(road) if road else np.zeros((1, 2))
+    span = np.ptp(extent, axis=0)
+    elongated = span[0] > ELONGATED * max(span[1], 1e-9) or span[1] > ELONGATED * max(span[0], 1e-9)
     fig = plt.figure(figsize=(14, 6.5))
-    world = fig.add_axes([0.04, 0.08, 0.5, 0.84])
+    fig.suptitle(f"{Path(path).name}: top-down view at the last sample (headless preview, not the viewer)", fontsize=11)
+    if elongated:  # a long, thin road: the world across the figure (y stretched), the signals below it
+        world = fig.add_axes([0.06, 0.62, 0.77, 0.26])
+        signal_axes = [fig.add_axes([0.06, 0.08, 0.41, 0.4]), fig.add_axes([0.56, 0.08, 0.41, 0.4])]
+    else:
+        world = fig.add_axes([0.07, 0.08, 0.47, 0.8])
+        signal_axes = [fig.add_axes([0.6, 0.55, 0.38, 0.33]), fig.add_axes([0.6, 0.09, 0.38, 0.33])]
     for entity, lines in strips.items():
         if entity.startswith("/world/road/lane_edges"):
             for line in lines:
@@ -703,6 +749,7 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
                 a = np.asarray(line)
                 world.plot(a[:, 0], a[:, 1], color="tab:blue", alpha=0.3, linewidth=8,
                            label=labels.get(entity, "crosswind zone"))
+    others = [np.asarray(points[f"/world/traffic/{run}"]) for run in runs if points.get(f"/world/traffic/{run}")]
     for run in runs:
         trail = strips.get(f"/world/{run}/trail")
         if trail:
@@ -712,18 +759,24 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
         if box:
             a = np.asarray(box[-1])
             world.fill(a[:, 0], a[:, 1], alpha=0.8)
-        others = points.get(f"/world/traffic/{run}")
-        if others:
-            a = np.asarray(others)
-            world.plot(a[:, 0], a[:, 1], "s", color="0.2", markersize=3, label="other vehicles")
-    world.set_aspect("equal")
+    if others:  # every run's recording holds the same traffic (one world): drawn, and named, once
+        a = others[-1]
+        world.plot(a[:, 0], a[:, 1], "s", color="0.2", markersize=3, label="other vehicles")
+    if elongated:
+        world.set_aspect("auto")
+        world.set_ylabel("y [m] (stretched)")
+    else:
+        world.set_aspect("equal")
+        world.set_ylabel("y [m]")
     world.set_xlabel("x [m]")
-    world.set_ylabel("y [m]")
-    world.set_title(f"{Path(path).name}: top-down view at the last sample (headless preview, not the viewer)")
-    world.legend(fontsize=7, loc="center")
-    for i, (signal, title) in enumerate((("lateral_deviation_m", "lateral deviation [m]"),
-                                         ("steering_rad", "steering angle [rad]"))):
-        ax = fig.add_axes([0.6, 0.56 - 0.47 * i, 0.38, 0.36])
+    handles, names = world.get_legend_handles_labels()
+    unique = dict(zip(names, handles))
+    if elongated:
+        world.legend(unique.values(), unique.keys(), fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        world.legend(unique.values(), unique.keys(), fontsize=7, loc="center")
+    for ax, (signal, title) in zip(signal_axes, (("lateral_deviation_m", "lateral deviation [m]"),
+                                                 ("steering_rad", "steering angle [rad]"))):
         for run in runs:
             t, v = read_signal(path, signal, run)
             keep = t >= (t.max() - window_s if len(t) else 0)
@@ -732,7 +785,4 @@ def render_preview(path, png_path, window_s: float = 60.0) -> Path:
         ax.set_xlabel("sim_time [s]")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    png_path = Path(png_path)
-    write_atomically(png_path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
-    plt.close(fig)
-    return png_path
+    return fig

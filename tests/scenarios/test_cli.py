@@ -269,7 +269,7 @@ def test_table2_with_a_file_controller_and_a_road_the_paper_does_not_have(tmp_pa
     assert header.split()[-1] == "MyPD" and "Traceback" not in text
     folder = tmp_path / "records"
     folder.mkdir()
-    out = dobdrive("table2", "--scenario", "clothoid-highway", "--host", "none",
+    out = dobdrive("table2", "--scenario", "clothoid-highway", "--host", "none", "--duration-s", "30",
                    "--rerun", str(folder), "--no-progress", check=True)
     assert "paper: 0.51" not in out.stdout and "the paper has no figure for this road" in out.stdout
     names = sorted(p.name for p in folder.iterdir())
@@ -323,3 +323,31 @@ def test_ctrl_c_reaches_dobdrive_started_as_a_background_job():
     summary = json.loads(out)
     assert summary["status"] == "interrupted" and summary["steps"] < 3000
     assert err.strip().splitlines() == ["dobdrive: interrupted"]
+
+
+def _peak_rss_mb(*args) -> float:
+    """Peak resident memory [MB] of one ``dobdrive`` process, its own: started by a small helper that forks it
+    (wait4 straight from this process would report at least this test process's own memory, which Linux
+    carries into a child's peak across exec)."""
+    from conftest import dobdrive_command
+
+    from scenarios.bench import peak_rss_command
+
+    done = subprocess.run(peak_rss_command(dobdrive_command(*args)), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return int(done.stderr.strip().splitlines()[-1].removeprefix("peak_rss_kb=")) / 1024.0
+
+
+def test_an_hour_runs_in_the_memory_of_a_minute():
+    """Issue 23: a 2 h run peaked at 288 MB against 81 MB for 60 s (the whole trace in memory). Now the trace keeps
+    a bounded tail and the summary is online: an hour (360,000 samples) within 1.5x of a minute's peak (the
+    bound of the issue; `dobdrive bench --only soak` measures the day). Memory is no timing: the peak is the
+    same from run to run within a few MB."""
+    minute = _peak_rss_mb("run", "--host", "none", "--duration-s", "60", "--no-progress")
+    hour = _peak_rss_mb("run", "--host", "none", "--duration-s", "3600", "--no-progress")
+    assert hour <= 1.5 * minute, (minute, hour)
+    from scenarios.config import load_scenario
+
+    assert load_scenario("paper-ellipse").with_overrides(duration_s=86400.0).steps == 8_640_000  # a day may be asked
+    week = dobdrive("run", "--host", "none", "--duration-s", "604801")
+    assert week.returncode == 2 and "duration_s: must be in (0, 604800] s (got 604801)" in week.stderr
