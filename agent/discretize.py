@@ -150,8 +150,8 @@ class DiscreteTF:
         and -1/7: a filter of relative degree r gets r zeros there, so Q and G_n
         of the same relative degree share them.  In Q / G_n they would become
         poles cancelled by zeros only in exact arithmetic; with Tustin those
-        poles sit on the unit circle, and the observer would carry a marginally
-        stable mode.  They are removed (:func:`cancel_common_roots`).
+        poles sit on the unit circle as a double pole (one Jordan block), and the
+        observer would be unstable.  They are removed (:func:`cancel_common_roots`).
         """
         return cancel_common_roots(np.polymul(self.num, other.den), np.polymul(self.den, other.num), self.dt)
 

@@ -140,11 +140,22 @@ def _filters(case) -> dict:
     q = controller.q_filter
     ratio = controller._q_over_gn.tf
     raw = q.quotient_uncancelled(controller.nominal)
-    raw_radius = float(np.max(np.abs(raw.poles()))) if raw.order else 0.0
+    poles = raw.poles() if raw.order else np.zeros(0)
+    raw_radius = float(np.max(np.abs(poles))) if raw.order else 0.0
+    verdict = _verdict(raw_radius)
+    if verdict == "marginal" and _repeated_on_circle(poles):
+        verdict = "unstable"  # a repeated pole on the unit circle: the impulse response grows like k
     return {"q_stable": q.is_stable(), "q_over_gn_stable": ratio.is_stable(),
             "q_over_gn_order": ratio.order, "q_over_gn_max_pole": float(np.max(np.abs(ratio.poles()))) if ratio.order else 0.0,
             "uncancelled_order": raw.order, "uncancelled_max_pole": raw_radius,
-            "uncancelled_verdict": _verdict(raw_radius)}
+            "uncancelled_verdict": verdict}
+
+
+def _repeated_on_circle(poles) -> bool:
+    """Whether two of a transfer function's poles on the unit circle coincide (within :data:`JORDAN_CLUSTER`: a
+    double root is found to about sqrt(eps)); a transfer function's repeated pole is one Jordan block."""
+    on = [p for p in poles if abs(abs(p) - 1.0) <= JORDAN_CLUSTER]
+    return any(abs(a - b) <= JORDAN_CLUSTER for i, a in enumerate(on) for b in on[i + 1:])
 
 
 def _build(scenario, controller: str):
@@ -387,7 +398,8 @@ def findings(report) -> list[str]:
     if marginal:
         lines.append("Without cancelling the factors Q and G_n share, Q/G_n would have poles on the unit circle with "
                      + ", ".join(marginal) + " (Tustin maps s = infinity to z = -1, a double zero of both): dobdrive "
-                     "cancels them; a realisation that does not carries a marginally stable mode.")
+                     "cancels them; a realisation that does not is unstable (a double pole at z = -1: its response "
+                     "grows like k (-1)^k), not marginally stable.")
     lines.extend(r["note"] for r in report["sweep"] if r["note"])
     if {"tustin", "al-alaoui", "backward"} <= set(methods):
         lines.append(_ref16(report, limits))

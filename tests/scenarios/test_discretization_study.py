@@ -155,12 +155,14 @@ def test_the_limits_are_bisected_inside_their_brackets(report):
 
 
 def test_tustin_needs_the_common_factors_cancelled(report):
-    """Tustin gives Q and G_n the same double zero at z = -1: the plain quotient Q/G_n has poles on the unit
-    circle there; the observer's cancels them and is stable."""
+    """Tustin gives Q and G_n the same double zero at z = -1: the plain quotient Q/G_n has a double pole on the
+    unit circle there (unstable: one Jordan block, an impulse response growing like k; issue 23 found the word
+    "marginal" for it wrong); the observer's cancels them and is stable."""
     data, _ = report
     for row in data["sweep"]:
         if row["method"] == "tustin":
-            assert row["uncancelled_verdict"] == "marginal" and row["q_over_gn_stable"]
+            assert row["uncancelled_verdict"] == "unstable" and row["q_over_gn_stable"]
+            assert abs(row["uncancelled_max_pole"] - 1.0) < 1e-4  # on the circle, not outside it
             assert row["uncancelled_order"] == row["q_over_gn_order"] + 2
         else:
             assert row["uncancelled_verdict"] == "stable"
