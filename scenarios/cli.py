@@ -168,7 +168,8 @@ def _build_parser() -> argparse.ArgumentParser:
     real.add_argument("--rungs", nargs="+", metavar="RUNG", help="a part of the ladder (default: all seven)")
     real.add_argument("--start", choices=("rest", "steady-state"), help="start (default: the scenario's)")
     real.add_argument("--host", choices=("none", "sumo"), help="simulation host (default: the scenario's)")
-    real.add_argument("--workers", type=_int_at_least("workers", 1, 64), default=1, help="processes (default 1)")
+    real.add_argument("--workers", type=_int_at_least("workers", 1, 64), default=min(2, os.cpu_count() or 1),
+                      help="processes (default: 2, or 1 on one core)")
     real.add_argument("--plot", metavar="FILE.png", help="write a PNG of controllers x rungs")
     real.add_argument("--json", action="store_true", help="print the rows as JSON")
     real.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
