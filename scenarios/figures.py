@@ -19,7 +19,9 @@ FIGURE_NAMES = (
     "fig11_path.png", "fig12_crosswind_profile.png", "fig13_corner_a.png", "fig14_corner_b.png",
     "fig15_corner_c.png", "fig16_corner_d.png", "fig17_crosswind.png", "fig18_delay_1s.png",
     "fig19_delays.png", "table2.png", "fig08_10_design.png", "fig08_10_design_table1_box.png",
+    "real_car_corner_d.png",
 )
+REAL_CAR_RECOMMENDED = "pd+pdob"  # the built-in recommended for a real car (README)
 
 
 def _plt():
@@ -175,9 +177,30 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     design_figure(box, suggested, suggested, out / FIGURE_NAMES[11])
     written.append(out / FIGURE_NAMES[11])
     _tick(bar)
+    # the real car (issue 25): corner d with Autoware's actuator and sensors
+    real_car_figure(out / FIGURE_NAMES[12], host)
+    written.append(out / FIGURE_NAMES[12])
+    _tick(bar)
     if bar:
         bar.close()
     return written
+
+
+def real_car_figure(path: Path, host: str = "none", recommended: str = REAL_CAR_RECOMMENDED) -> Path:
+    """Corner d (90 km/h, 3200 kg) of ``real-car``: the paper's PD, the PD designed for the actuator with the DOB
+    whose nominal model has it, and the controller recommended for a real car (true deviation)."""
+    from scenarios.realism_study import DESIGNED_PD
+
+    case = load_scenario("real-car").with_overrides(host=host, speed_kmh=90.0, mass_kg=3200.0, cases=())
+    designed = case.with_overrides(**DESIGNED_PD)
+    results = [("pd (the paper's gains)", finished(run_case(case, "pd"))),
+               ("pd (designed for the actuator)", finished(run_case(designed, "pd"))),
+               ("pd+dob (designed, with-actuator)",
+                finished(run_case(designed.with_overrides(nominal_model="with-actuator"), "pd+dob"))),
+               (f"{recommended} (recommended)", finished(run_case(case, recommended)))]
+    _deviation_plot(results, "real-car, corner d (90 km/h, 3200 kg, Autoware's actuator and sensors)", path,
+                    ylim=(-8.0, 8.0))
+    return path
 
 
 def _tick(bar) -> None:
