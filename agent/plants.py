@@ -1,11 +1,17 @@
-"""The lateral plants: one protocol, two models, discrete matrices per speed cell.
+"""The lateral plants: one protocol, linear-tyre models, discrete matrices per speed cell.
 
 Protocol (what the engine uses)::
 
-    plant.start_at(path_state, arc_length_m, track, origin_m)   # place it (path-frame state at arc length s)
-    plant.step(steering_rad, wind_force_n, speed_mps, next_speed_mps)
+    plant.start_at(path_state, arc_length_m, track, origin_m, steering_rad=0.0)  # place it (path-frame state
+                                                               # at arc length s, and the front-wheel angle)
+    plant.step(steering_rad, wind_force_n, speed_mps, next_speed_mps)  # the command after the CAN delay
     plant.pose() -> (x_cg, y_cg, heading)                      # world pose (for a host that has a world)
     plant.yaw_rate_rps
+    plant.steering_angle_rad                                   # the front-wheel angle (optional: else the command)
+    plant.set_friction(mu)                                     # optional: a grip limit under friction zones
+
+Three plants ship: these two (both with an optional steering actuator, :class:`Steering`, the front-wheel
+angle a state) and :class:`agent.tyre_plants.CommonRoadSingleTrack` (Pacejka tyres).
 
 :class:`PathFramePlant`
     The linear path-frame model of eq. (2): state [beta, r, dpsi, y], the road's
