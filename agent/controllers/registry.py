@@ -71,6 +71,9 @@ BUILTINS: dict[str, Builtin] = {
     "lqr": Builtin("agent.controllers.baselines:LQR", (), "discrete LQR with curvature feed-forward"),
     "lqr+predictor": Builtin("agent.controllers.predictor:DelayPredictorLQR", (),
                              "LQR on a delay predictor; delay and mass identified by banks of hypotheses"),
+    "lqr+actuator": Builtin("agent.controllers.actuated:ActuatorLQR", (),
+                            "LQ preview control with the steering actuator in the model; delay, lag and mass "
+                            "identified"),
 }
 
 
