@@ -1,5 +1,43 @@
-"""``lqr+actuator``: LQ preview control on a predictor that models the steering actuator; delay, lag and mass
-identified online.  Prototype."""
+"""``lqr+actuator``: LQ preview control on a predictor with the steering actuator in its model; the round-trip
+delay, the actuator's lag and the car's mass identified online by banks of hypotheses.
+
+Why: a real drive-by-wire car has a steering actuator between the CAN bus and the tyres (Autoware's sample
+vehicle: 0.24 s dead time, a first-order lag of 0.27 s) and noisy sensors (1 cm, 1e-4 rad).  ``lqr+predictor``
+predicts over the delay but knows no lag, and diverges; ``pd+pdob`` survives but is slow.  This controller is
+told neither the actuator's parameters nor the mass.
+
+Structure (u: the command before the CAN bus; z = (dpsi, y) measured; rho(s): the road's curvature)::
+
+    z --> one bank of steady-state Kalman predictors, every row a hypothesis of the car behind a delay of n samples
+          and a first-order lag tau (6 states: eq. 2's beta, r, dpsi, y, the front-wheel angle delta and a
+          steering-equivalent disturbance d):
+            - every delay n = 0 .. N_max at the current (tau, mass)    -> N^ (the dead time and the CAN delay)
+            - every lag of TAU_GRID_S, each with the delays near N^    -> tau^ (with the delay it trades for)
+            - every mass 0.5 .. 4 x nominal at (N^, tau^)              -> m^ (refined by a parabola)
+          scored by the forgotten sum of squared innovations in units of the measured noise
+      --> the control filter on the chosen model (a 7th state: an offset of the measured heading, so that
+          y is offset-free with a wrong mass or a heading bias) --> x^(k|k)
+      --> prediction N^ samples ahead with the commands in flight and the road where the car will be
+      --> u_k = u_{k-1} + dv,  dv = -K [x_p - x1 rho; u_{k-1} + d^ - delta1 rho] - sum_j c_j (rho_j - rho_{j+1})
+
+- K is a discrete LQ on the model with the lag, in deviations from steady cornering (x1, delta1 per unit
+  curvature), so a constant curvature leaves no offset; c_j are the LQ's preview gains of the curvature ahead
+  (the optimal feed-forward of a known disturbance: it steers ahead of a curve by what the lag and the car need).
+  Beyond ``robust_delay_s`` the state weights shrink as (robust_delay / N^ Ts)^2: a longer prediction multiplies
+  the model's errors, and wants gentler feedback.
+- From a rest start no command arrives for N Ts: "no command has arrived yet" explains the measurements, and all
+  the hypotheses with delays beyond the elapsed time tie.  The controller then plans with ``prior_delay_s`` (or the
+  elapsed time, when longer); the first response shows the delay; the mass is identified next; the lag only once
+  delay and mass have held for ``SETTLE_LAG_S`` (right after a first response a heavier car and a slower lag
+  explain it alike).  On a steady start the noise-driven commands and a small held dither (``dither_rad``) excite
+  the hypotheses.
+- The command is limited to +-``max_steer_rad``; the bank sees what was sent.  The controller does not know the
+  actuator's angle or rate limits; its commands stay far inside Autoware's (1 rad, 5 rad/s) on the paper's roads.
+
+The per-sample work is a few numpy operations on a (~430, 6) bank; models, gains and prediction powers are
+computed when a (speed, mass, lag) is first visited.  The Riccati equations are solved here (structure-preserving
+doubling, numpy only); the tests check them against python-control.
+"""
 
 from __future__ import annotations
 
@@ -12,47 +50,59 @@ from agent.errors import InputError
 from agent.model import path_frame_matrices, steady_cornering
 from agent.plants import SpeedCells
 
-__all__ = ["ActuatorLQR", "lag_model", "dare", "kalman_gain", "lq_preview", "TAU_GRID_S"]
+__all__ = ["ActuatorLQR", "lag_model", "dare", "kalman_gain", "lq_preview", "TAU_GRID_S", "MASS_FACTORS"]
 
-TAU_GRID_S = (0.0, 0.03, 0.06, 0.1, 0.15, 0.21, 0.28, 0.37, 0.5, 0.7)
-MASS_FACTORS = tuple(2.0 ** (i / 8.0) for i in range(-8, 17))  # 0.5 .. 4, 9% apart
-SCHEDULE_RATIO = 0.02
-MASS_QUANTUM = 1.005
-NEAR_STEPS = 10  # a delay estimate that moves by at most this many samples keeps the other estimates
-SETTLE_S = 0.2  # the (lag, mass) grid decides only after the delay estimate held this long [s]
-NOISE_MEMORY_S = 2.0  # the measurement noise is estimated over this time [s]
-NOISE_FLOOR = np.array([3e-5, 1e-3])  # the least noise the hypotheses are scored against [rad, m]
+TAU_GRID_S = (0.0, 0.03, 0.06, 0.1, 0.15, 0.21, 0.28, 0.37, 0.5, 0.7)  # the lag hypotheses [s]
+MASS_FACTORS = tuple(2.0 ** (i / 8.0) for i in range(-8, 17))  # 0.5 .. 4 x the nominal mass, 9% apart
+SCHEDULE_RATIO = 0.02  # speed cells of the models (relative width)
+MASS_QUANTUM = 1.005  # the control model's mass is kept on a grid of 0.5% steps
+SMOOTHING_S = 0.2  # the refined mass is smoothed over this time [s]
+EVIDENCE = 8.0  # least cost difference (chi-square units: squared innovations over the noise variance) that moves
+#                 an estimate: a likelihood ratio of e^4
+TIE = 1e-9  # relative: costs this close are the same hypothesis ("no command has arrived yet")
+NEAR_STEPS = 10  # a delay estimate that moves by more is a far move (needs ``far_evidence``)
+WINDOW_STEPS = 12  # every lag hypothesis is run with the delays within this many samples of the current one
+SETTLE_S = 0.2  # the mass moves only once the delay and the lag have held this long [s]
 SETTLE_LAG_S = 2.0  # the lag moves only once delay, mass and lag have held this long [s]
-WINDOW_STEPS = 12  # every lag is tried with the delays within this many samples of the current one
-SMOOTHING_S = 0.2  # the refined lag and mass are smoothed over this time [s]
-DITHER_SHAPE = (0.25, -0.5, 0.25)
-PREVIEW_MAX_STEPS = 600
-EVIDENCE = 8.0  # chi-square units
-TIE = 1e-9
-C_ROWS = (2, 3)  # dpsi, y
+MASS_HOLD_S = 0.05  # the mass moves by at most one hypothesis per this time [s]
+NOISE_MEMORY_S = 2.0  # the measurement noise is estimated over this time [s]
+NOISE_FLOOR = (3e-5, 1e-3)  # the least noise of (dpsi [rad], y [m]) the hypotheses are scored against
+PREVIEW_MAX_STEPS = 600  # the longest curvature preview beyond the predicted sample [samples]
+HEADING_WALK = 1e-8  # [rad^2 per sample] the control filter's random walk of the heading: it keeps the filter's
+#                      heading gain moderate, which a delay or lag that is a little off needs (tested)
 
 
-def _number(name, value, low, high, low_open=False):
+def _number(name: str, value, low: float, high: float, low_open: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not (
             (value > low if low_open else value >= low) and value <= high):
         raise InputError(f"{name}: must be in {'(' if low_open else '['}{low:g}, {high:g}] (got {value!r})")
     return float(value)
 
 
-def lag_model(vehicle, speed_mps: float, mass_kg: float, tau_s: float, dt: float):
-    """Discrete model of the car behind a first-order steering lag, with a steering-equivalent disturbance.
+# -- models and gains (pure functions of the parameters) -------------------------------------------------------
 
-    State [beta, r, dpsi, y, delta, d]: eq. 2's four, the front-wheel angle delta (the lag's state) and a
-    constant d added to delta at the tyres.  Inputs: the lag's target u and the road's curvature rho.
-    Returns (A (6, 6), b_u (6,), b_rho (6,)), exact ZOH (u and rho held over the step).  tau_s = 0: the angle
-    is the target at once (delta_{k+1} = u_k, the car sees u_k over the step).
+def lag_model(vehicle, speed_mps: float, mass_kg: float, tau_s: float, dt: float):
+    """The car behind a first-order steering lag, with a steering-equivalent disturbance, discretised (ZOH).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    speed_mps, mass_kg, tau_s, dt : float
+        Speed [m/s], virtual mass [kg], the lag's time constant [s] (0: none), sample time [s].
+
+    Returns
+    -------
+    a : ndarray (6, 6), b_u : ndarray (6,), b_rho : ndarray (6,)
+        State [beta, r, dpsi, y, delta, d]: eq. 2's four, the front-wheel angle delta (the lag's state) and a
+        constant d added to delta at the tyres; inputs the lag's target u [rad] and the curvature rho [1/m], both
+        held over the step.  With tau_s = 0 the angle is the target at once (delta_{k+1} = u_k, the car sees u_k
+        over the step), the limit of the lag as tau -> 0.
     """
     a, b = path_frame_matrices(vehicle, speed_mps, mass_kg)
     if tau_s > 0.0:
         ac = np.zeros((6, 6))
         ac[:4, :4] = a
-        ac[:4, 4] = b[:, 0]
-        ac[:4, 5] = b[:, 0]
+        ac[:4, 4] = ac[:4, 5] = b[:, 0]
         ac[4, 4] = -1.0 / tau_s
         bc = np.zeros((6, 2))
         bc[4, 0] = 1.0 / tau_s
@@ -75,18 +125,21 @@ def lag_model(vehicle, speed_mps: float, mass_kg: float, tau_s: float, dt: float
 
 
 def dare(a, b, q, r, tol: float = 1e-13, max_iter: int = 100) -> np.ndarray:
-    """X of X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q by the structure-preserving doubling algorithm."""
-    n = a.shape[0]
-    eye = np.eye(n)
+    """X of the discrete algebraic Riccati equation X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q.
+
+    The structure-preserving doubling algorithm (Chu, Fan, Lin 2005): A_{k+1} = A_k W^-1 A_k,
+    G_{k+1} = G_k + A_k W^-1 G_k A_k', H_{k+1} = H_k + A_k' H_k W^-1 A_k with W = I + G_k H_k, G_0 = B R^-1 B',
+    H_0 = Q; H_k -> X quadratically.  :class:`InputError` if it does not converge (no stabilising solution).
+    """
+    eye = np.eye(a.shape[0])
     ak = np.array(a, dtype=float)
     gk = b @ np.linalg.solve(r, b.T)
     hk = np.array(q, dtype=float)
     for _ in range(max_iter):
         w = eye + gk @ hk
-        w_a = np.linalg.solve(w, ak)  # W^-1 A
-        w_g = np.linalg.solve(w, gk)  # W^-1 G
+        w_a = np.linalg.solve(w, ak)
         h_next = hk + ak.T @ hk @ w_a
-        gk = gk + ak @ w_g @ ak.T
+        gk = gk + ak @ np.linalg.solve(w, gk) @ ak.T
         ak = ak @ w_a
         h_next = 0.5 * (h_next + h_next.T)
         gk = 0.5 * (gk + gk.T)
@@ -94,73 +147,66 @@ def dare(a, b, q, r, tol: float = 1e-13, max_iter: int = 100) -> np.ndarray:
         hk = h_next
         if done:
             return hk
-    raise InputError("dare: the Riccati iteration did not converge")
+    raise InputError("dare: the Riccati iteration did not converge (no stabilising solution)")
 
 
-def kalman_gain(a, c, process, noise):
+def kalman_gain(a, c, process, noise) -> tuple[np.ndarray, np.ndarray]:
     """Steady-state filter gain K (x(k|k) = x(k|k-1) + K nu) and the innovation covariance's inverse."""
     p = dare(a.T, c.T, process, noise)
-    s = c @ p @ c.T + noise
-    s_inv = np.linalg.inv(s)
+    s_inv = np.linalg.inv(c @ p @ c.T + noise)
     return p @ c.T @ s_inv, s_inv
 
 
-def lq_preview(a, b, q, r, x1, max_steps: int = PREVIEW_MAX_STEPS):
-    """LQ state feedback K and the preview gains c_j of a known disturbance x1 (rho_{k+j} - rho_{k+j+1}).
+def lq_preview(a, b, q, r: float, w, max_steps: int = PREVIEW_MAX_STEPS) -> tuple[np.ndarray, np.ndarray]:
+    """LQ state feedback and the preview gains of a disturbance known ahead.
 
-    u = -K xi - sum_j c_j (rho_{k+j} - rho_{k+j+1}) minimises sum xi'Q xi + r v^2 for
-    xi+ = A xi + b v + x1 (rho_k - rho_{k+1}).
+    For x_{k+1} = A x_k + b v_k + w s_k with s_k known ahead, v_k = -K x_k - sum_j c_j s_{k+j} minimises
+    sum x'Q x + r v^2: c_j = (r + b'Pb)^-1 b' (A - bK)'^j P w, P the Riccati solution.  The sum is cut where
+    c_j has fallen below 1e-9 of its largest value (or after ``max_steps``).
+
+    Returns
+    -------
+    k : ndarray (n,), c : ndarray (J,)
     """
-    bm = b[:, None]
-    p = dare(a, bm, q, np.array([[r]]))
-    g = b / (r + float(b @ p @ b))  # (R + B'PB)^-1 B'
+    p = dare(a, b[:, None], q, np.array([[r]]))
+    g = b / (r + float(b @ p @ b))
     k = g @ p @ a
-    a_cl = a - np.outer(b, k)
-    h = p @ x1
+    a_cl_t = (a - np.outer(b, k)).T
+    h = p @ w
     c = []
-    scale = None
     for _ in range(max_steps):
-        value = float(g @ h)
-        c.append(value)
-        scale = abs(value) if scale is None else max(scale, abs(value))
-        if len(c) > 20 and abs(value) < 1e-9 * scale:
+        c.append(float(g @ h))
+        if len(c) > 20 and abs(c[-1]) < 1e-9 * max(abs(v) for v in c):
             break
-        h = a_cl.T @ h
+        h = a_cl_t @ h
     return k, np.array(c)
 
 
+_C = np.zeros((2, 6))
+_C[0, 2] = _C[1, 3] = 1.0  # the measurements: dpsi, y
+
+
 class _Noise:
-    """Assumed measurement noise and the filter's process noise."""
+    """The filters' noise model: the measurement noise assumed for their gains, and the process noise."""
 
     def __init__(self, heading_rad: float, position_m: float, disturbance_rate: float, dt: float,
-                 heading_drift: float = 1e-4) -> None:
+                 heading_walk: float = 0.0) -> None:
         self.r = np.diag([heading_rad**2, position_m**2])
-        self.heading_drift = heading_drift
-        self.angle_noise = 1e-8  # [rad^2 per sample] the front-wheel angle's
-        self.curvature_noise = 1e-8  # [(1/m)^2 per sample] the road's
-        self.steer_noise = 0.0  # [rad^2 per sample] a steering-equivalent force for one sample
-        self.heading_walk = 0.0  # [rad^2 per sample] of the heading (the control filter's: 1e-8)
-        self.lateral_walk = 0.0  # [m^2 per sample] of the lateral deviation
-        self.disturbance_rate = disturbance_rate
+        self.disturbance_rate = disturbance_rate  # d's random walk [rad/sqrt(s)]
+        self.heading_walk = heading_walk  # [rad^2 per sample]
         self.dt = dt
 
-    def process(self, b_u, b_rho, b_steer=None) -> np.ndarray:
-        q = np.outer(b_rho, b_rho) * self.curvature_noise + 1e-14 * np.eye(6)
-        if b_steer is not None:
-            q += np.outer(b_steer, b_steer) * self.steer_noise
+    def process(self, b_rho) -> np.ndarray:
+        q = np.outer(b_rho, b_rho) * 1e-8 + 1e-14 * np.eye(6)  # the road's curvature: 1e-4 1/m per sample
         q[2, 2] += self.heading_walk
-        q[3, 3] += self.lateral_walk
-        q[4, 4] += self.angle_noise
+        q[4, 4] += 1e-8  # the front-wheel angle: 1e-4 rad per sample
         q[5, 5] += self.disturbance_rate**2 * self.dt
         return q
 
 
-_C = np.zeros((2, 6))
-_C[0, 2] = _C[1, 3] = 1.0
-
-
 class _Grid:
-    """The (lag x mass) grid's models at one speed: A^T, b_u, b_rho per hypothesis, filter gains per lag."""
+    """The models of every (lag, mass) hypothesis at one speed, and the filter gain of each lag (at the nominal
+    mass: it need not be optimal for every mass)."""
 
     def __init__(self, vehicle, speed, taus, masses, dt, gains) -> None:
         shape = (len(taus), len(masses))
@@ -169,89 +215,119 @@ class _Grid:
         self.b_rho = np.zeros(shape + (6,))
         for i, tau in enumerate(taus):
             for j, mass in enumerate(masses):
-                a, bu, br = lag_model(vehicle, speed, float(mass), float(tau), dt)
-                self.a_t[i, j], self.b_u[i, j], self.b_rho[i, j] = a.T, bu, br
-        k_t = np.array([gain[0].T for gain in gains])  # (T, 2, 6)
-        s_inv = np.array([gain[1] for gain in gains])  # (T, 2, 2)
-        self.k_t = np.repeat(k_t[:, None], len(masses), axis=1)
-        self.s = np.repeat(np.stack([s_inv[:, 0, 0], 2.0 * s_inv[:, 0, 1], s_inv[:, 1, 1]], axis=1)[:, None],
-                           len(masses), axis=1)  # (T, M, 3)
-        self._rows_key, self._rows = None, None
+                a, b_u, b_rho = lag_model(vehicle, speed, float(mass), float(tau), dt)
+                self.a_t[i, j], self.b_u[i, j], self.b_rho[i, j] = a.T, b_u, b_rho
+        self.k_t = np.repeat(np.array([gain.T for gain in gains])[:, None], len(masses), axis=1)  # (T, M, 2, 6)
+        self._key, self._rows = None, None
 
-    def rows(self, control: "_Control", delays: int, window: int, tau_index: int, mass_index: int):
-        """The stacked per-row arrays of the bank: ``delays`` rows on the control model; every lag at the current
-        mass, ``window`` rows each; every mass at the current lag."""
-        key = (id(control), delays, window, tau_index, mass_index)
-        if self._rows_key != key:
+    def rows(self, control: "_Control", delays: int, width: int, tau_index: int, mass_index: int):
+        """(A^T, b_u, b_rho, K^T) stacked per row of the bank: ``delays`` rows on the control model; every lag at
+        the current mass, ``width`` rows each; every mass at the current lag."""
+        key = (id(control), delays, width, tau_index, mass_index)
+        if self._key != key:
             def stack(here, values):
-                joint = np.repeat(values[:, mass_index], window, axis=0)
-                return np.concatenate([np.repeat(here[None], delays, axis=0), joint, values[tau_index]])
-            s = stack(control.bank_s, self.s)
-            self._rows = (stack(control.a.T, self.a_t), stack(control.b_u, self.b_u), stack(control.b_rho, self.b_rho),
-                          stack(control.bank_k_t, self.k_t), s[:, 0].copy(), s[:, 1].copy(), s[:, 2].copy())
-            self._rows_key = key
+                lags = np.repeat(values[:, mass_index], width, axis=0)
+                return np.concatenate([np.repeat(here[None], delays, axis=0), lags, values[tau_index]])
+            self._rows = (stack(control.a.T, self.a_t), stack(control.b_u, self.b_u),
+                          stack(control.b_rho, self.b_rho), stack(control.bank_k_t, self.k_t))
+            self._key = key
         return self._rows
 
 
 class _Control:
-    """The control model of one (speed, mass, lag): filter, LQ and preview gains, prediction powers."""
+    """The control model of one (speed, mass, lag): the control filter, the bank's gain, the LQ designs and the
+    prediction's matrix powers."""
 
     def __init__(self, vehicle, speed, mass, tau, dt, max_steps, weights, noise: _Noise, bank_noise: _Noise) -> None:
         a, b_u, b_rho = lag_model(vehicle, speed, mass, tau, dt)
         self.a, self.b_u, self.b_rho = a, b_u, b_rho
-        # the control filter has a second disturbance, an offset of the measured heading (a heading bias, or the
-        # steady side-slip a wrong mass gets wrong): with as many disturbances as measurements, y is offset-free
+        # the control filter's 7th state is an offset of the measured heading (a heading bias, or the steady
+        # side-slip a wrong mass gets wrong): with as many disturbances as measurements, y is offset-free
         a7 = np.eye(7)
         a7[:6, :6] = a
         c7 = np.zeros((2, 7))
         c7[:, :6] = _C
         c7[0, 6] = 1.0
         q7 = np.zeros((7, 7))
-        b_steer = a[:, 5].copy()
-        b_steer[5] = 0.0
-        q7[:6, :6] = noise.process(b_u, b_rho, b_steer)
-        q7[6, 6] = noise.heading_drift**2 * dt
+        q7[:6, :6] = noise.process(b_rho)
+        q7[6, 6] = 1e-8 * dt  # the heading offset's random walk, 1e-4 rad/sqrt(s)
         self.kf, _ = kalman_gain(a7, c7, q7, noise.r)
-        bank_k, bank_s_inv = kalman_gain(a, _C, bank_noise.process(b_u, b_rho), bank_noise.r)
-        self.bank_k_t = bank_k.T
-        self.bank_s = np.array([bank_s_inv[0, 0], 2.0 * bank_s_inv[0, 1], bank_s_inv[1, 1]])
-        x1c, delta1 = steady_cornering(vehicle, speed, mass, 1.0)
-        self.x1 = np.append(np.asarray(x1c, dtype=float), delta1)  # steady cornering per unit curvature, 5 states
+        self.bank_k_t = kalman_gain(a, _C, bank_noise.process(b_rho), bank_noise.r)[0].T
+        x1, delta1 = steady_cornering(vehicle, speed, mass, 1.0)
+        self.x1 = np.append(np.asarray(x1, dtype=float), delta1)  # steady cornering per unit curvature
         self.delta1 = float(delta1)
         self._weights = weights
         self._lq: dict = {}
         powers = [np.eye(6)]
         for _ in range(max_steps):
             powers.append(a @ powers[-1])
-        self.powers = np.array(powers)
-        self.g_u = self.powers @ b_u
+        self.powers = np.array(powers)  # A^j, (N_max + 1, 6, 6)
+        self.g_u = self.powers @ b_u  # A^j b_u
         self.g_rho = self.powers @ b_rho
 
-    def lq(self, scale: float):
-        """(K, preview gains) of the LQ with the state weights times ``scale``: on (xi, v_prev) with the change of
-        the command as its input, u_k = u_{k-1} + dv."""
+    def lq(self, scale: float) -> tuple[np.ndarray, np.ndarray]:
+        """(K, preview gains) of the LQ with the state weights times ``scale``.
+
+        On xi = (x - x1 rho, u_prev + d - delta1 rho): the deviation from steady cornering and the last command's,
+        with the command's change as the input (u_k = u_{k-1} + dv, cost q_heading dpsi^2 + q_lateral y^2 +
+        r_steer v_prev^2 + r_rate dv^2).  The curvature's change rho_k - rho_{k+1} drives xi through (x1, delta1).
+        """
         gains = self._lq.get(scale)
         if gains is None:
             q_heading, q_lateral, r_steer, r_rate = self._weights
-            a, b_u = self.a, self.b_u
             a6 = np.zeros((6, 6))
-            a6[:5, :5] = a[:5, :5]
-            a6[:5, 5] = b_u[:5]
+            a6[:5, :5] = self.a[:5, :5]
+            a6[:5, 5] = self.b_u[:5]
             a6[5, 5] = 1.0
-            b6 = np.append(b_u[:5], 1.0)
+            b6 = np.append(self.b_u[:5], 1.0)
             q = np.diag([0.0, 0.0, scale * q_heading, scale * q_lateral, 0.0, r_steer])
             gains = self._lq[scale] = lq_preview(a6, b6, q, r_rate, np.append(self.x1, self.delta1))
         return gains
 
 
 class ActuatorLQR:
-    """LQ preview control with the actuator in the model; delay, lag and mass identified (module docstring)."""
+    """LQ preview control with the steering actuator in the model; delay, lag and mass identified (module doc).
+
+    Parameters
+    ----------
+    context : ControllerContext
+    max_delay_s : float
+        The longest round-trip delay (CAN delay and actuator dead time) it looks for [s], in [0, 3].
+    q_lateral, q_heading, r_steer, r_rate : float
+        LQ weights on y [1/m^2], dpsi [1/rad^2], the command off the steady one [1/rad^2] and its change per
+        sample [1/rad^2].
+    robust_delay_s : float
+        Beyond this predicted delay [s] the state weights shrink as (robust_delay / delay)^2.
+    dither_rad, dither_hold_s : float
+        A seeded random +-dither_rad [rad], held for dither_hold_s [s], on the command (0: none).
+    memory_s : float
+        Forgetting time of the hypotheses' scores [s].
+    heading_noise_rad, position_noise_m : float
+        The measurement noise the filters are designed for [rad], [m] (the scores use the measured noise).
+    disturbance_rate, control_disturbance_rate : float
+        Random walk of the steering-equivalent disturbance d [rad/sqrt(s)] in the bank and in the control filter.
+    max_steer_rad : float
+        The command's limit [rad].
+    lag_evidence, near_evidence, far_evidence : float
+        Cost differences (chi-square units) that move the lag, the delay by up to ``NEAR_STEPS`` samples, and
+        farther (the first response of a rest start moves it at once).
+    prior_delay_s, prior_lag_s : float
+        The delay [s] planned with while no command has shown, and the lag [s] assumed until identified.
+    identify_mass, identify_lag : bool
+        False: the nominal mass, no lag.
+    delay_s, time_constant_s, mass_kg : float or None
+        Tell it the delay [s], the lag [s] or the virtual mass [kg] (that part is then not identified).
+    seed : int
+        Seed of the dither.
+    """
 
     def __init__(self, context, max_delay_s: float = 1.5, q_lateral: float = 1.0, q_heading: float = 0.1,
-                 r_steer: float = 10.0, r_rate: float = 1.0, robust_delay_s: float = 0.5, dither_rad: float = 1e-3, memory_s: float = 4.0,
-                 heading_noise_rad: float = 1e-4, position_noise_m: float = 0.01, disturbance_rate: float = 0.003,
-                 control_disturbance_rate: float = 0.0003, control_heading_noise_rad: float = 1e-4,
-                 max_steer_rad: float = 0.5, lag_evidence: float = 50.0, near_evidence: float = 20.0, far_evidence: float = 500.0, prior_delay_s: float = 0.5, identify_mass: bool = True, identify_lag: bool = True,
+                 r_steer: float = 10.0, r_rate: float = 1.0, robust_delay_s: float = 0.5, dither_rad: float = 1e-4,
+                 dither_hold_s: float = 0.1, memory_s: float = 4.0, heading_noise_rad: float = 1e-4,
+                 position_noise_m: float = 0.01, disturbance_rate: float = 0.003,
+                 control_disturbance_rate: float = 3e-4, max_steer_rad: float = 0.5, lag_evidence: float = 50.0,
+                 near_evidence: float = 20.0, far_evidence: float = 500.0, prior_delay_s: float = 0.5,
+                 prior_lag_s: float = 0.21, identify_mass: bool = True, identify_lag: bool = True,
                  delay_s: float | None = None, time_constant_s: float | None = None, mass_kg: float | None = None,
                  seed: int = 1) -> None:
         dt = context.sample_time_s
@@ -263,41 +339,24 @@ class ActuatorLQR:
                          _number("r_rate", r_rate, 0.0, 1e12, low_open=True))
         self._robust_delay = _number("robust_delay_s", robust_delay_s, dt, 10.0)
         self.dither_rad = _number("dither_rad", dither_rad, 0.0, 0.1)
+        self._dither_hold = max(1, int(round(_number("dither_hold_s", dither_hold_s, 0.0, 10.0) / dt)))
         self.forgetting = 1.0 - dt / _number("memory_s", memory_s, dt, 1e6)
-        self._smoothing = dt / SMOOTHING_S
-        self._settle = int(round(SETTLE_S / dt))
-        self._noise_gain = dt / NOISE_MEMORY_S
-        self.noise = _Noise(_number("heading_noise_rad", heading_noise_rad, 0.0, 1.0, low_open=True),
-                            _number("position_noise_m", position_noise_m, 0.0, 10.0, low_open=True),
-                            _number("disturbance_rate", disturbance_rate, 0.0, 10.0, low_open=True), dt)
-        self.control_noise = _Noise(_number("control_heading_noise_rad", control_heading_noise_rad, 0.0, 1.0, low_open=True),
-                                    self.noise.r[1, 1] ** 0.5,
-                                    _number("control_disturbance_rate", control_disturbance_rate, 0.0, 10.0,
-                                            low_open=True), dt)
-        self.control_noise.heading_walk = 1e-8
-        import os
-        if os.environ.get("H25C_ANGLE"):
-            self.control_noise.angle_noise = float(os.environ["H25C_ANGLE"])
-        if os.environ.get("H25C_STEER"):
-            self.control_noise.steer_noise = float(os.environ["H25C_STEER"])
-        if os.environ.get("H25C_DRIFT"):
-            self.control_noise.heading_drift = float(os.environ["H25C_DRIFT"])
-        if os.environ.get("H25C_HW"):
-            self.control_noise.heading_walk = float(os.environ["H25C_HW"])
-        if os.environ.get("H25C_LW"):
-            self.control_noise.lateral_walk = float(os.environ["H25C_LW"])
-        if os.environ.get("H25C_CURV"):
-            self.control_noise.curvature_noise = float(os.environ["H25C_CURV"])
+        heading = _number("heading_noise_rad", heading_noise_rad, 0.0, 1.0, low_open=True)
+        position = _number("position_noise_m", position_noise_m, 0.0, 10.0, low_open=True)
+        self.noise = _Noise(heading, position, _number("disturbance_rate", disturbance_rate, 0.0, 10.0,
+                                                       low_open=True), dt)
+        self.control_noise = _Noise(heading, position, _number("control_disturbance_rate", control_disturbance_rate,
+                                                               0.0, 10.0, low_open=True), dt, HEADING_WALK)
         self.max_steer = _number("max_steer_rad", max_steer_rad, 0.0, 1.5, low_open=True)
         self._lag_evidence = _number("lag_evidence", lag_evidence, EVIDENCE, 1e9)
-        self._far_evidence = _number("far_evidence", far_evidence, EVIDENCE, 1e9)
         self._near_evidence = _number("near_evidence", near_evidence, EVIDENCE, 1e9)
+        self._far_evidence = _number("far_evidence", far_evidence, EVIDENCE, 1e9)
         self.seed = int(seed)
         self._vehicle = context.vehicle
         nominal_mass = self._vehicle.nominal_mass_kg / self._vehicle.nominal_friction
-        factors = MASS_FACTORS if identify_mass and mass_kg is None else (1.0,)
         if mass_kg is not None:
             nominal_mass = _number("mass_kg", mass_kg, 100.0, 1e5)
+        factors = MASS_FACTORS if identify_mass and mass_kg is None else (1.0,)
         self._masses = nominal_mass * np.array(factors)
         self._log_masses = np.log(self._masses)
         self._nominal_mass_index = factors.index(1.0)
@@ -305,19 +364,26 @@ class ActuatorLQR:
             self._taus = np.array([_number("time_constant_s", time_constant_s, 0.0, 5.0)])
         else:
             self._taus = np.array(TAU_GRID_S if identify_lag else (0.0,))
-        self._delays = (np.arange(self.max_steps + 1) if delay_s is None
-                        else np.array([int(round(_number("delay_s", delay_s, 0.0, max_delay_s) / dt))]))
-        self._settle_lag = int(round(SETTLE_LAG_S / dt))
+        self._prior_tau = _number("prior_lag_s", prior_lag_s, 0.0, 5.0)
+        if delay_s is not None:
+            delay_s = _number("delay_s", delay_s, 0.0, max_delay_s)
+        self._delays = np.arange(self.max_steps + 1) if delay_s is None else np.array([int(round(delay_s / dt))])
+        prior = _number("prior_delay_s", prior_delay_s, 0.0, max_delay_s)
+        self._prior_delay = int(np.argmin(np.abs(self._delays * dt - prior)))
         self._width = 2 * WINDOW_STEPS + 1 if len(self._delays) > 1 else 1
-        self._prior_delay = int(np.argmin(np.abs(self._delays * dt - _number("prior_delay_s", prior_delay_s, 0.0,
-                                                                                   max_delay_s))))
+        self._smoothing = dt / SMOOTHING_S
+        self._settle = int(round(SETTLE_S / dt))
+        self._settle_lag = int(round(SETTLE_LAG_S / dt))
+        self._mass_hold = int(round(MASS_HOLD_S / dt))
+        self._noise_gain = dt / NOISE_MEMORY_S
         self.road = context.road
         self.set_speed = float(context.nominal_speed_mps)
         self.speed = self.set_speed
         self._cells = SpeedCells(lambda v: v, self.set_speed, ratio=SCHEDULE_RATIO)
         self._grid_cache, self._control_cache, self._gain_cache = {}, {}, {}
+        # command history and previewed curvatures: doubled ring buffers, any window is one contiguous slice
         self._size = self.max_steps + 8
-        self._rho_size = 2 * (self.max_steps + PREVIEW_MAX_STEPS + 8)
+        self._rho_half = self.max_steps + PREVIEW_MAX_STEPS + 8
         self.reset()
 
     # -- models ---------------------------------------------------------------------------------------------
@@ -325,13 +391,12 @@ class ActuatorLQR:
         cell = self._cells.index(self.speed)
         return cell, self._cells.speed_of(cell)
 
-    def _gain(self, cell: int, speed: float, tau: float):
-        """The filter gain of a lag hypothesis at the nominal mass (shared by every mass: it need not be optimal)."""
+    def _gain(self, cell: int, speed: float, tau: float) -> np.ndarray:
         key = (cell, tau)
         gain = self._gain_cache.get(key)
         if gain is None:
-            a, b_u, b_rho = lag_model(self._vehicle, speed, float(self._masses[self._nominal_mass_index]), tau, self.dt)
-            gain = self._gain_cache[key] = kalman_gain(a, _C, self.noise.process(b_u, b_rho), self.noise.r)
+            a, _, b_rho = lag_model(self._vehicle, speed, float(self._masses[self._nominal_mass_index]), tau, self.dt)
+            gain = self._gain_cache[key] = kalman_gain(a, _C, self.noise.process(b_rho), self.noise.r)[0]
         return gain
 
     def _grid(self) -> _Grid:
@@ -353,67 +418,65 @@ class ActuatorLQR:
         return model
 
     def _weight_scale(self, n: int) -> float:
-        """The LQ's state weights shrink as (robust_delay / delay)^2 beyond ``robust_delay_s``: a longer prediction
-        multiplies the model's errors (mass, lag, a sample of delay) more, and wants gentler feedback.  On a grid
-        of 10% steps, so that each speed, mass and lag has a few LQ designs."""
+        """(robust_delay / delay)^2 beyond ``robust_delay_s``, on a grid of 10% steps (a few LQ designs per model)."""
         delay = n * self.dt
         if delay <= self._robust_delay:
             return 1.0
-        steps = round(math.log((self._robust_delay / delay) ** 2) / math.log(0.9))
-        return 0.9 ** steps
+        return 0.9 ** round(math.log((self._robust_delay / delay) ** 2) / math.log(0.9))
 
     # -- contract -------------------------------------------------------------------------------------------
     def reset(self) -> None:
         self._fill(0.0, 0.0)
 
     def warm_start(self, steering_rad: float, curvature_1pm: float) -> None:
+        """Hook: every hypothesis in steady cornering with the steady steering in the command history."""
         self._fill(steering_rad, curvature_1pm)
 
     def schedule_speed(self, speed_mps: float) -> None:
+        """Hook: the models of the speed cell of ``speed_mps``."""
         self.speed = float(speed_mps)
 
     def _fill(self, command: float, curvature_1pm: float) -> None:
         self._u = np.full(2 * self._size, float(command))
-        self._rho = np.zeros(self._rho_size)
-        self._rho_until = 0  # samples 0 .. until-1 have a previewed curvature
+        self._rho = np.zeros(2 * self._rho_half)
+        self._rho_until = 0  # samples 0 .. until - 1 have a previewed curvature
         self._mass_index = self._nominal_mass_index
-        self._tau_index = len(self._taus) // 2
+        self._tau_index = int(np.argmin(np.abs(self._taus - self._prior_tau)))
         self._delay_index = self._prior_delay
         self._log_mass = float(self._log_masses[self._mass_index])
         self._mass_step = int(round(self._log_mass / math.log(MASS_QUANTUM)))
         state = self._steady(float(self._masses[self._mass_index]), command, curvature_1pm)
-        n_delays, n_joint = len(self._delays), len(self._taus) * self._width
-        self._joint = slice(n_delays, n_delays + n_joint)
-        self._mass_rows = slice(n_delays + n_joint, n_delays + n_joint + len(self._masses))
-        n_rows = self._mass_rows.stop
-        self._bank = np.tile(state, (n_rows, 1))
+        n_delays = len(self._delays)
+        self._lag_rows = slice(n_delays, n_delays + len(self._taus) * self._width)
+        self._mass_rows = slice(self._lag_rows.stop, self._lag_rows.stop + len(self._masses))
+        self._bank = np.tile(state, (self._mass_rows.stop, 1))
         for j, mass in enumerate(self._masses):  # every mass hypothesis in its own steady state
             self._bank[self._mass_rows.start + j] = self._steady(float(mass), command, curvature_1pm)
-        self._cost = np.zeros(n_rows)
-        self._lags = np.zeros(n_rows, dtype=int)
+        self._cost = np.zeros(self._mass_rows.stop)
+        self._lags = np.zeros(self._mass_rows.stop, dtype=int)
         self._lags[:n_delays] = self._delays
         self._anchor = int(self._delays[self._delay_index])
         self._was_blind = True
-        self._set_grid_lags(True)
-        self._z_history = []
-        self._noise_var = np.diag(self.noise.r).copy()  # until measured: the assumed noise
-        self._control_key = None
+        self._lags_key = None
+        self._set_lags(True)
+        self._z_last = []
+        self._noise_var = [self.noise.r[0, 0], self.noise.r[1, 1]]  # until measured: the assumed noise
         self._since_delay = self._since_anchor = self._since_mass = self._since_lag = 0
-        self._x = np.append(state, 0.0)  # the control filter: the bank's six states and the heading offset
+        self._x = np.append(state, 0.0)  # the control filter: the six states and the heading offset
+        self._control_delay = None
         self._index = 0
         self._first = True
-        self._last_rho = curvature_1pm
+        self._last_rho = float(curvature_1pm)
         self._rng = np.random.default_rng(self.seed)
-        self._prbs = [0.0, 0.0, 0.0]
+        self._dither_sign = 0.0
         self.estimate = 0.0
-        self.delay_estimate_s = 0.0
+        self.delay_estimate_s = float(self._delays[self._delay_index]) * self.dt
         self.time_constant_estimate_s = float(self._taus[self._tau_index])
         self.mass_estimate_kg = MASS_QUANTUM ** self._mass_step
-        self._cell = self._control()
 
     def _steady(self, mass_kg: float, command: float, curvature_1pm: float) -> np.ndarray:
-        """A hypothesis' state in steady cornering with ``command`` as the front-wheel angle: what its model needs
-        beyond that is the steering-equivalent disturbance d."""
+        """A hypothesis in steady cornering with ``command`` as the front-wheel angle (what its model needs beyond
+        that is the disturbance d)."""
         state = np.zeros(6)
         state[4] = command
         if curvature_1pm:
@@ -422,45 +485,44 @@ class ActuatorLQR:
             state[5] = delta - command
         return state
 
-    # -- curvature preview -----------------------------------------------------------------------------------
+    # -- curvature preview, command history, dither ------------------------------------------------------------
     def _preview(self, k: int, until: int, arc_length_m: float) -> None:
-        """Curvatures of samples up to ``until`` - 1, each previewed once (from where the car is at sample k)."""
-        size = self._rho_size // 2
-        road = self.road
+        """The curvature of samples up to ``until`` - 1, each previewed once, from where the car is at sample k."""
+        half, road = self._rho_half, self.road
         for j in range(max(self._rho_until, k), until):
             value = float(road.curvature_at(arc_length_m + self.speed * (j - k) * self.dt))
-            self._rho[j % size] = self._rho[j % size + size] = value
+            self._rho[j % half] = self._rho[j % half + half] = value
         self._rho_until = max(self._rho_until, until)
 
     def _rho_window(self, start: int, count: int) -> np.ndarray:
-        size = self._rho_size // 2
-        i = start % size
+        i = start % self._rho_half
         return self._rho[i:i + count]
 
-    def _window(self, start: int, count: int) -> np.ndarray:
+    def _u_window(self, start: int, count: int) -> np.ndarray:
         i = start % self._size
         return self._u[i:i + count]
 
     def _dither(self) -> float:
+        """A seeded random +-dither_rad held for dither_hold samples: slow enough for a lag and a delay to show in
+        the heading, with zero mean."""
         if not self.dither_rad:
             return 0.0
-        self._prbs = [1.0 if self._rng.random() < 0.5 else -1.0] + self._prbs[:2]
-        return self.dither_rad * sum(c * p for c, p in zip(DITHER_SHAPE, self._prbs))
+        if self._index % self._dither_hold == 0:
+            self._dither_sign = 1.0 if self._rng.random() < 0.5 else -1.0
+        return self.dither_rad * self._dither_sign
 
     # -- identification --------------------------------------------------------------------------------------
     def _update_bank(self, k: int, z: np.ndarray, valid: bool) -> None:
         """Advance every hypothesis from sample k - 1 to k, score it on z_k, pick the estimates."""
-        grid = self._grid()
-        n_delays = len(self._delays)
-        a_t, b_u, b_rho, k_t, s00, s01, s11 = grid.rows(self._control(), n_delays, self._width, self._tau_index,
-                                                         self._mass_index)
+        a_t, b_u, b_rho, k_t = self._grid().rows(self._control(), len(self._delays), self._width, self._tau_index,
+                                                 self._mass_index)
         applied = self._u[(k - 1 - self._lags) % self._size]
         x = np.einsum("ij,ijk->ik", self._bank, a_t) + applied[:, None] * b_u + self._last_rho * b_rho
         if valid:
             nu = z - x[:, 2:4]
-            n0, n1 = nu[:, 0], nu[:, 1]
-            w0, w1 = self._noise_weights(z)
-            self._cost = self._cost * self.forgetting + (w0 * n0 * n0 + w1 * n1 * n1)
+            w_heading, w_lateral = self._noise_weights(z)
+            self._cost *= self.forgetting
+            self._cost += w_heading * nu[:, 0] ** 2 + w_lateral * nu[:, 1] ** 2
             x += np.einsum("ij,ijk->ik", nu, k_t)
         self._bank = x
         if valid:
@@ -469,87 +531,88 @@ class ActuatorLQR:
             self._choose_mass()
 
     def _noise_weights(self, z: np.ndarray) -> tuple[float, float]:
-        """1 / variance of the measurement noise of (dpsi, y), estimated from the measurements' second differences
-        (white noise of variance s^2 gives differences of variance 6 s^2; the car's own motion adds little at this
-        sample rate), floored: the hypotheses are scored in units of the noise the car really has."""
-        history = self._z_history
-        if len(history) == 2:
-            second = z - 2.0 * history[1] + history[0]
-            self._noise_var += self._noise_gain * (second * second / 6.0 - self._noise_var)
-            history.pop(0)
-        history.append(z)
-        var = np.maximum(self._noise_var, NOISE_FLOOR**2)
-        return float(1.0 / var[0]), float(1.0 / var[1])
+        """1 / variance of the noise of (dpsi, y), estimated from the measurements' second differences (white noise
+        of variance s^2 gives differences of variance 6 s^2; the car's own motion adds little at this sample rate)
+        and floored: the hypotheses are scored in units of the noise the car really has."""
+        last = self._z_last
+        if len(last) == 2:
+            for i in (0, 1):
+                second = float(z[i]) - 2.0 * float(last[1][i]) + float(last[0][i])
+                self._noise_var[i] += self._noise_gain * (second * second / 6.0 - self._noise_var[i])
+            last.pop(0)
+        last.append(z)
+        return (1.0 / max(self._noise_var[0], NOISE_FLOOR[0] ** 2), 1.0 / max(self._noise_var[1], NOISE_FLOOR[1] ** 2))
 
     def _blind(self) -> bool:
         """True while "no command has arrived yet" (the longest delay) explains the measurements within the evidence
-        of the best hypothesis: from a rest or steady start, until the first response shows (then never again)."""
+        of the best hypothesis: from the start until the first response shows (then never again)."""
         if not self._was_blind:
             return False
         cost = self._cost[:len(self._delays)]
         return bool(cost[-1] - cost.min() <= EVIDENCE)
 
-    def _set_grid_lags(self, blind: bool) -> None:
+    def _set_lags(self, blind: bool) -> None:
         """The lag hypotheses run at the delays around the anchor, the mass hypotheses at the current delay; while
-        blind all at the longest: none of their commands has arrived either, so they stay alike."""
-        if blind:
-            self._lags[self._joint] = self._lags[self._mass_rows] = self._delays[-1]
+        blind all at the longest: none of their commands has arrived either, so they stay alike and learn nothing
+        they would have to unlearn."""
+        key = (blind, self._delay_index, self._anchor)
+        if key == self._lags_key:
             return
-        if len(self._delays) == 1:
-            self._lags[self._joint] = self._lags[self._mass_rows] = self._delays[0]
+        self._lags_key = key
+        if blind or len(self._delays) == 1:
+            self._lags[self._lag_rows] = self._lags[self._mass_rows] = self._delays[-1 if blind else 0]
             return
-        offsets = np.arange(self._width) - WINDOW_STEPS
-        window = np.clip(self._anchor + offsets, 0, int(self._delays[-1]))
-        self._lags[self._joint] = np.tile(window, len(self._taus))
+        window = np.clip(self._anchor + np.arange(self._width) - WINDOW_STEPS, 0, int(self._delays[-1]))
+        self._lags[self._lag_rows] = np.tile(window, len(self._taus))
         self._lags[self._mass_rows] = self._delays[self._delay_index]
 
     def _reanchor(self) -> None:
         """The lag hypotheses start again around the current delay, from its state."""
         self._anchor = int(self._delays[self._delay_index])
-        self._bank[self._joint] = self._bank[self._delay_index]
-        self._cost[self._joint] = 0.0
+        self._bank[self._lag_rows] = self._bank[self._delay_index]
+        self._cost[self._lag_rows] = 0.0
         self._since_anchor = 0
 
     def _choose_delay(self) -> None:
+        """The delay: while blind the current one (the prior) stays unless it predicted a response that did not
+        come, then the shortest delay of the hypotheses that predict none; at the first response the best at once;
+        then a move needs evidence, a far one strong evidence (in a quiet steady state the scores of distant
+        delays drift apart by chance)."""
         cost = self._cost[:len(self._delays)]
         self._since_delay += 1
         current = self._delay_index
         blind = self._blind()
         if blind:
-            # the hypotheses at the end predict alike (none of their commands has arrived): the current one stays
-            # unless it predicted a response that did not come; then the shortest of those
             last = cost[-1]
-            tied = np.flatnonzero(np.abs(cost - last) > TIE * (1.0 + abs(last)))
-            tie_start = int(tied[-1]) + 1 if tied.size else 0
+            apart = np.flatnonzero(np.abs(cost - last) > TIE * (1.0 + abs(last)))
+            tie_start = int(apart[-1]) + 1 if apart.size else 0
             if current < tie_start and cost[current] - last > EVIDENCE:
                 self._delay_index = tie_start
         else:
             best = int(np.argmin(cost))  # ties: the smallest delay
             far = abs(int(self._delays[best]) - int(self._delays[current])) > NEAR_STEPS
             if self._was_blind or cost[current] - cost[best] > (self._far_evidence if far else self._near_evidence):
-                # (the first response: the delay that explains it best, at once)
                 self._delay_index = best
-                if far or self._was_blind:
-                    # another delay altogether: the mass hypotheses start again from its state
+                if far or self._was_blind:  # another delay altogether: the masses start again from its state
                     self._bank[self._mass_rows] = self._bank[best]
                     self._cost[self._mass_rows] = 0.0
                     self._since_delay = 0
                 if self._was_blind or abs(int(self._delays[best]) - self._anchor) > WINDOW_STEPS // 2:
                     self._reanchor()
         self._was_blind = blind
-        self._set_grid_lags(blind)
+        self._set_lags(blind)
 
     def _choose_lag(self) -> None:
         """The lag: a neighbour with its own best delay among those around the current one (a slower lag and a
         shorter delay explain a response alike at low frequency), on strong evidence, and only once delay, mass
-        and lag have held for a while: right after a first response a heavier car and a slower lag explain it
-        alike too, and in a quiet steady state the lag's effect is small."""
+        and lag have held for ``SETTLE_LAG_S``: right after a first response a heavier car and a slower lag explain
+        it alike too, and in a quiet steady state the lag's effect is small."""
         self._since_anchor += 1
         self._since_lag += 1
         if self._was_blind or len(self._taus) == 1 or min(self._since_anchor, self._since_lag, self._since_mass,
                                                           self._since_delay) < self._settle_lag:
             return
-        cost = self._cost[self._joint].reshape(len(self._taus), self._width)
+        cost = self._cost[self._lag_rows].reshape(len(self._taus), self._width)
         t = self._tau_index
         here = int(self._delays[self._delay_index]) - self._anchor + WINDOW_STEPS
         if not 0 <= here < self._width:
@@ -561,68 +624,64 @@ class ActuatorLQR:
                 if best is None or cost[i, j] < cost[best]:
                     best = (i, j)
         if best is not None and cost[t, here] - cost[best] > self._lag_evidence:
-            i, j = best
-            row = self._joint.start + i * self._width + j
-            self._tau_index = int(i)
-            self._delay_index = int(self._lags[row])  # the delays are 0, 1, ..., N_max samples
+            row = self._lag_rows.start + best[0] * self._width + best[1]
+            self._tau_index = best[0]
+            self._delay_index = int(self._lags[row])  # (the delays are 0, 1, ..., N_max samples)
             # the delay and mass hypotheses were under the old lag: they start again from the new one's state
-            self._bank[:len(self._delays)] = self._bank[row]
-            self._cost[:len(self._delays)] = 0.0
-            self._bank[self._mass_rows] = self._bank[row]
-            self._cost[self._mass_rows] = 0.0
+            n_delays = len(self._delays)
+            self._bank[:n_delays] = self._bank[self._mass_rows] = self._bank[row]
+            self._cost[:n_delays] = self._cost[self._mass_rows] = 0.0
             self._since_lag = 0
-            self._set_grid_lags(False)
+            self._set_lags(False)
 
     def _choose_mass(self) -> None:
-        """The mass: one neighbour at a time towards the hypothesis that explains the measurements best."""
+        """The mass: one neighbour at a time towards the hypothesis that explains the measurements best, refined by
+        the parabola through the scores and smoothed for the control model."""
         if self._was_blind or min(self._since_delay, self._since_lag) < self._settle:
             return
         cost = self._cost[self._mass_rows]
         m = self._mass_index
-        m0, m1 = max(m - 1, 0), min(m + 2, len(cost))
-        j = m0 + int(np.argmin(cost[m0:m1]))
+        m0 = max(m - 1, 0)
+        j = m0 + int(np.argmin(cost[m0:m + 2]))
         self._since_mass += 1
-        if j != m and cost[m] - cost[j] > EVIDENCE:
+        if j != m and cost[m] - cost[j] > EVIDENCE and self._since_mass >= self._mass_hold:
             self._mass_index = m = j
             self._since_mass = 0
-        self._refine(cost, m)
-
-    def _refine(self, cost: np.ndarray, m: int) -> None:
-        """The control model's mass: the parabola through the costs around the chosen hypothesis, smoothed."""
         log_mass = _vertex(self._log_masses, cost, m)
         self._log_mass += self._smoothing * (log_mass - self._log_mass)
         step = int(round(self._log_mass / math.log(MASS_QUANTUM)))
-        if abs(step - self._mass_step) >= 2:
+        if abs(step - self._mass_step) >= 2:  # (each move builds a control model: only on a 1% change)
             self._mass_step = step
 
     # -- the step --------------------------------------------------------------------------------------------
     def step(self, m) -> float:
+        """Steering command [rad] from the measured heading error and deviation, and the road ahead."""
         k = self._index
         z = np.array([m.heading_error_rad, m.lateral_deviation_m - m.lateral_reference_m])
-        valid = bool(getattr(m, "valid", True))
+        valid = bool(getattr(m, "valid", True))  # a lost update: predict only
         if self._first:
             self._bank[:, 2:4] = z
             self._x[3] = z[1]
-            self._x[6] = z[0] - self._x[2]  # the heading the model's steady state does not explain
+            self._x[6] = z[0] - self._x[2]  # the heading its steady state does not explain
             self._first = False
         else:
             self._update_bank(k, z, valid)
         n = int(self._delays[self._delay_index])
         self._preview(k, k + n + PREVIEW_MAX_STEPS + 2, m.arc_length_m)
         cell = self._control()
-        # the control filter runs on the refined model; it starts from the bank's state when the model changes
-        if n != self._control_key:  # another delay: its hypothesis' state (the commands it says have arrived)
-            self._x[:5] = self._bank[self._delay_index, :5]  # (its own, slower, disturbance estimates stay)
-            self._cell, self._control_key = cell, n
+        x = self._x
+        if n != self._control_delay:
+            # another delay: its hypothesis' state (the commands it says have arrived); the control filter keeps
+            # its own, slower, disturbance estimates
+            x[:5] = self._bank[self._delay_index, :5]
+            self._control_delay = n
         else:
-            self._cell, self._control_key = cell, n
-            x = self._x
             x[:6] = cell.a @ x[:6] + cell.b_u * self._u[(k - 1 - n) % self._size] + cell.b_rho * self._last_rho
             if valid:
                 x += cell.kf @ (z - np.array([x[2] + x[6], x[3]]))
-        state = self._x[:6]
-        if n:
-            predicted = (cell.powers[n] @ state + self._window(k - n, n) @ cell.g_u[n - 1::-1]
+        state = x[:6]
+        if n:  # n samples ahead, with the commands in flight and the road then
+            predicted = (cell.powers[n] @ state + self._u_window(k - n, n) @ cell.g_u[n - 1::-1]
                          + self._rho_window(k, n) @ cell.g_rho[n - 1::-1])
         else:
             predicted = state
@@ -631,12 +690,11 @@ class ActuatorLQR:
         u_prev = float(self._u[(k - 1) % self._size])
         xi = np.empty(6)
         xi[:5] = predicted[:5] - cell.x1 * rho_then
-        xi[4] += disturbance
+        xi[4] += disturbance  # the effective front-wheel angle
         xi[5] = u_prev + disturbance - cell.delta1 * rho_then  # the effective command now, off the steady one
         gain, preview = cell.lq(self._weight_scale(n))
         ahead = self._rho_window(k + n, len(preview) + 1)
-        feedforward = float(preview @ (ahead[:-1] - ahead[1:]))
-        u = u_prev - float(gain @ xi) - feedforward + self._dither()
+        u = u_prev - float(gain @ xi) - float(preview @ (ahead[:-1] - ahead[1:])) + self._dither()
         u = max(-self.max_steer, min(self.max_steer, u))
         slot = k % self._size
         self._u[slot] = self._u[slot + self._size] = u
