@@ -10,7 +10,11 @@ seconds, and the car drifts by about the *blind bound*
 
 (the deviation at the preview distance of a car that keeps its heading while
 the road turns away with curvature kappa); the study reports it beside every
-rest-start case.  With ``--offset-m D`` the car also starts D metres to the
+rest-start case.  T is every pure delay between the controller and the tyres:
+the CAN delays (actuator and sensor path) and the steering actuator's dead time
+(``[actuator] dead_time_s``, 0.24 s on ``real-car``), for no command reaches the
+wheels before all of them have passed.  The actuator's lag is not in T: a lag
+passes a command at once (slowly at first), so the car is no longer blind.  With ``--offset-m D`` the car also starts D metres to the
 side (a lateral step the controller is not told about); the bound is then
 |D| + y_blind from rest and |D| from the steady state (a settled car keeps
 its offset while it cannot steer).
@@ -25,7 +29,8 @@ from agent.params import NOMINAL_POINT, PAPER_BOX
 from scenarios.api import finished, fmt_m, run_case
 from scenarios.config import Scenario, load_scenario
 
-__all__ = ["DEFAULT_DELAYS_S", "STUDY_CONTROLLERS", "study_points", "blind_bound_m", "delay_study", "findings",
+__all__ = ["DEFAULT_DELAYS_S", "STUDY_CONTROLLERS", "study_points", "blind_bound_m", "blind_delay_s", "delay_study",
+           "findings",
            "format_table", "plot", "run_delay_study_command"]
 
 DEFAULT_DELAYS_S = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
@@ -48,6 +53,11 @@ def blind_bound_m(speed_mps: float, curvature_1pm: float, delay_s: float, previe
     """y_blind = 1/2 V^2 kappa T^2 + l_s V kappa T [m]: how far a car that cannot steer for T seconds drifts."""
     kappa = abs(curvature_1pm)
     return 0.5 * speed_mps**2 * kappa * delay_s**2 + preview_m * speed_mps * kappa * delay_s
+
+
+def blind_delay_s(scenario: Scenario) -> float:
+    """T of the blind bound [s]: the CAN delays of both paths and the steering actuator's dead time."""
+    return scenario.actuator_delay_s + scenario.sensor_delay_s + scenario.actuator.dead_time_s
 
 
 def delay_study(delays_s=DEFAULT_DELAYS_S, scenario: Scenario | None = None, points=None,
@@ -76,8 +86,8 @@ def _study(rows, delays_s, base, points, controllers, on_result) -> None:
             if case.start == "rest" or case.start_offset_m:
                 from scenarios.api import make_road
 
-                drift = blind_bound_m(case.speed_mps, make_road(case).curvature_at(0.0), case.actuator_delay_s
-                                      + case.sensor_delay_s, case.params.preview_distance_m)
+                drift = blind_bound_m(case.speed_mps, make_road(case).curvature_at(0.0), blind_delay_s(case),
+                                      case.params.preview_distance_m)
                 bound = abs(case.start_offset_m) + (drift if case.start == "rest" else 0.0)
             for controller in controllers:
                 result = finished(run_case(case, controller))
@@ -98,6 +108,7 @@ def _study(rows, delays_s, base, points, controllers, on_result) -> None:
                     "max_lateral_m": s["max_lateral_m"],
                     "reference_rms_m": reference.rms_lateral_m,
                     "blind_bound_m": bound,
+                    "blind_delay_s": blind_delay_s(case),
                     "max_over_bound": (s["max_lateral_m"] / bound if bound and s["max_lateral_m"] is not None else None),
                     "delay_estimate_s": (float(result.trace.delay_estimate_s[-1])
                                          if result.trace.steps and result.trace.extra.get("has_delay_estimate")
@@ -181,6 +192,9 @@ def format_table(rows: list[dict]) -> str:
         lines.append(f"{corner}: {first['speed_kmh']:g} km/h, {first['mass_kg']:g} kg, {first['start']} start{offset}; "
                      f"undelayed PD reference RMS {fmt_m(first['reference_rms_m'])}; cells: RMS/max [m]")
         rest = first["blind_bound_m"] is not None or first["start"] == "rest"
+        dead = (first.get("blind_delay_s") or 0.0) - first["delay_s"]
+        if rest and dead > 1e-9:
+            lines.append(f"  the blind bound counts the actuator's dead time: T = CAN delay + {dead:g} s")
         lines.append(f"  {'delay s':>8}" + "".join(f"{c:>22}" for c in controllers)
                      + (f"{'blind bound':>13}" if rest else "") + f"{'N^ s':>8}")
         for delay in dict.fromkeys(r["delay_s"] for r in sub):

@@ -3,7 +3,7 @@
 A controller is named by
 
 - a built-in name (``pd``, ``pd+dob``, ``pd+cdob``, ``pd+pdob``, ``pd+smith``,
-  ``stanley``, ``lqr``, ``lqr+predictor``), which is only a short name for a dotted path below;
+  ``stanley``, ``lqr``, ``lqr+predictor``, ``lqr+actuator``), which is only a short name for a dotted path below;
 - ``package.module:ClassName`` (importable from ``sys.path``); or
 - ``path/to/file.py:ClassName`` (a file, loaded by path; a relative path is
   taken from the current folder).

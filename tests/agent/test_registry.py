@@ -18,7 +18,7 @@ from agent.errors import ControllerBuildError, ControllerSpecError, InputError
 
 def test_every_builtin_loads_through_the_same_door():
     assert controller_names() == ["pd", "pd+dob", "pd+cdob", "pd+pdob", "pd+smith", "stanley", "lqr",
-                                  "lqr+predictor"]
+                                  "lqr+predictor", "lqr+actuator"]
     for name in controller_names():
         spec = resolve_controller(name)
         assert spec.builtin and spec.label == name and spec.target == BUILTINS[name].target
