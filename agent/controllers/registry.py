@@ -3,7 +3,7 @@
 A controller is named by
 
 - a built-in name (``pd``, ``pd+dob``, ``pd+cdob``, ``pd+pdob``, ``pd+smith``,
-  ``stanley``, ``lqr``, ``lqr+predictor``), which is only a short name for a dotted path below;
+  ``stanley``, ``lqr``, ``lqr+predictor``, ``lqr+actuator``), which is only a short name for a dotted path below;
 - ``package.module:ClassName`` (importable from ``sys.path``); or
 - ``path/to/file.py:ClassName`` (a file, loaded by path; a relative path is
   taken from the current folder).
@@ -71,6 +71,9 @@ BUILTINS: dict[str, Builtin] = {
     "lqr": Builtin("agent.controllers.baselines:LQR", (), "discrete LQR with curvature feed-forward"),
     "lqr+predictor": Builtin("agent.controllers.predictor:DelayPredictorLQR", (),
                              "LQR on a delay predictor; delay and mass identified by banks of hypotheses"),
+    "lqr+actuator": Builtin("agent.controllers.actuated:ActuatorLQR", (),
+                            "LQ preview control with the steering actuator in the model; delay, lag and mass "
+                            "identified"),
 }
 
 
