@@ -21,7 +21,7 @@ FIGURE_NAMES = (
     "fig19_delays.png", "table2.png", "fig08_10_design.png", "fig08_10_design_table1_box.png",
     "real_car_corner_d.png",
 )
-REAL_CAR_RECOMMENDED = "pd+pdob"  # the built-in recommended for a real car (README)
+REAL_CAR_RECOMMENDED = "lqr+actuator"  # the built-in recommended for a real car (README)
 
 
 def _plt():
