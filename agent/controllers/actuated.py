@@ -42,6 +42,7 @@ doubling, numpy only); the tests check them against python-control.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -50,10 +51,12 @@ from agent.errors import InputError
 from agent.model import path_frame_matrices, steady_cornering
 from agent.plants import SpeedCells
 
-__all__ = ["ActuatorLQR", "lag_model", "dare", "kalman_gain", "lq_preview", "TAU_GRID_S", "MASS_FACTORS"]
+__all__ = ["ActuatorLQR", "lag_model", "dare", "kalman_gain", "lq_preview", "TAU_GRID_S", "MASS_FACTORS",
+           "REAR_FACTORS"]
 
 TAU_GRID_S = (0.0, 0.03, 0.06, 0.1, 0.15, 0.21, 0.28, 0.37, 0.5, 0.7)  # the lag hypotheses [s]
 MASS_FACTORS = tuple(2.0 ** (i / 8.0) for i in range(-8, 17))  # 0.5 .. 4 x the nominal mass, 9% apart
+REAR_FACTORS = tuple(2.0 ** (i / 4.0) for i in range(-8, 4))  # 0.25 .. 1.68 x the nominal c_r, 19% apart
 SCHEDULE_RATIO = 0.02  # speed cells of the models (relative width)
 MASS_QUANTUM = 1.005  # the control model's mass is kept on a grid of 0.5% steps
 SMOOTHING_S = 0.2  # the refined mass is smoothed over this time [s]
@@ -205,31 +208,34 @@ class _Noise:
 
 
 class _Grid:
-    """The models of every (lag, mass) hypothesis at one speed, and the filter gain of each lag (at the nominal
-    mass: it need not be optimal for every mass)."""
+    """The models of the (lag, mass, rear stiffness) hypotheses at one speed, built when first asked for, and the
+    filter gain of each lag (at the nominal mass and axle balance: it need not be optimal for every hypothesis)."""
 
-    def __init__(self, vehicle, speed, taus, masses, dt, gains) -> None:
-        shape = (len(taus), len(masses))
-        self.a_t = np.zeros(shape + (6, 6))
-        self.b_u = np.zeros(shape + (6,))
-        self.b_rho = np.zeros(shape + (6,))
-        for i, tau in enumerate(taus):
-            for j, mass in enumerate(masses):
-                a, b_u, b_rho = lag_model(vehicle, speed, float(mass), float(tau), dt)
-                self.a_t[i, j], self.b_u[i, j], self.b_rho[i, j] = a.T, b_u, b_rho
-        self.k_t = np.repeat(np.array([gain.T for gain in gains])[:, None], len(masses), axis=1)  # (T, M, 2, 6)
+    def __init__(self, vehicles, speed, taus, masses, dt, gains) -> None:
+        self._vehicles, self._speed, self._taus, self._masses, self._dt = vehicles, speed, taus, masses, dt
+        self._k_t = [gain.T for gain in gains]
+        self._models: dict = {}
         self._key, self._rows = None, None
 
-    def rows(self, control: "_Control", delays: int, width: int, tau_index: int, mass_index: int):
+    def _model(self, i: int, j: int, b: int):
+        model = self._models.get((i, j, b))
+        if model is None:
+            a, b_u, b_rho = lag_model(self._vehicles[b], self._speed, float(self._masses[j]), float(self._taus[i]),
+                                      self._dt)
+            model = self._models[(i, j, b)] = (a.T, b_u, b_rho, self._k_t[i])
+        return model
+
+    def rows(self, control: "_Control", delays: int, width: int, tau_index: int, mass_index: int, rear_index: int):
         """(A^T, b_u, b_rho, K^T) stacked per row of the bank: ``delays`` rows on the control model; every lag at
-        the current mass, ``width`` rows each; every mass at the current lag."""
-        key = (id(control), delays, width, tau_index, mass_index)
+        the current mass and rear stiffness, ``width`` rows each; every (mass, rear stiffness) at the current lag."""
+        key = (id(control), delays, width, tau_index, mass_index, rear_index)
         if self._key != key:
-            def stack(here, values):
-                lags = np.repeat(values[:, mass_index], width, axis=0)
-                return np.concatenate([np.repeat(here[None], delays, axis=0), lags, values[tau_index]])
-            self._rows = (stack(control.a.T, self.a_t), stack(control.b_u, self.b_u),
-                          stack(control.b_rho, self.b_rho), stack(control.bank_k_t, self.k_t))
+            models = ([self._model(i, mass_index, rear_index) for i in range(len(self._taus)) for _ in range(width)]
+                      + [self._model(tau_index, j, b) for j in range(len(self._masses))
+                         for b in range(len(self._vehicles))])
+            here = (control.a.T, control.b_u, control.b_rho, control.bank_k_t)
+            self._rows = tuple(np.concatenate([np.repeat(here[q][None], delays, axis=0),
+                                               np.array([model[q] for model in models])]) for q in range(4))
             self._key = key
         return self._rows
 
@@ -326,10 +332,11 @@ class ActuatorLQR:
                  dither_hold_s: float = 0.1, memory_s: float = 4.0, heading_noise_rad: float = 1e-4,
                  position_noise_m: float = 0.01, disturbance_rate: float = 0.003,
                  control_disturbance_rate: float = 3e-4, max_steer_rad: float = 0.5, lag_evidence: float = 50.0,
-                 near_evidence: float = 20.0, far_evidence: float = 500.0, prior_delay_s: float = 0.5,
+                 near_evidence: float = 20.0, far_evidence: float = 500.0,
+                 rear_evidence: float = 1000.0, prior_delay_s: float = 0.5,
                  prior_lag_s: float = 0.21, identify_mass: bool = True, identify_lag: bool = True,
-                 delay_s: float | None = None, time_constant_s: float | None = None, mass_kg: float | None = None,
-                 seed: int = 1) -> None:
+                 identify_rear: bool = True, delay_s: float | None = None, time_constant_s: float | None = None,
+                 mass_kg: float | None = None, rear_stiffness_factor: float | None = None, seed: int = 1) -> None:
         dt = context.sample_time_s
         self.dt = dt
         max_delay_s = _number("max_delay_s", max_delay_s, 0.0, 3.0)
@@ -351,6 +358,7 @@ class ActuatorLQR:
         self._lag_evidence = _number("lag_evidence", lag_evidence, EVIDENCE, 1e9)
         self._near_evidence = _number("near_evidence", near_evidence, EVIDENCE, 1e9)
         self._far_evidence = _number("far_evidence", far_evidence, EVIDENCE, 1e9)
+        self._rear_evidence = _number("rear_evidence", rear_evidence, EVIDENCE, 1e9)
         self.seed = int(seed)
         self._vehicle = context.vehicle
         nominal_mass = self._vehicle.nominal_mass_kg / self._vehicle.nominal_friction
@@ -360,6 +368,14 @@ class ActuatorLQR:
         self._masses = nominal_mass * np.array(factors)
         self._log_masses = np.log(self._masses)
         self._nominal_mass_index = factors.index(1.0)
+        if rear_stiffness_factor is not None:
+            rears = (_number("rear_stiffness_factor", rear_stiffness_factor, 0.01, 100.0),)
+        else:
+            rears = REAR_FACTORS if identify_rear else (1.0,)
+        self._rears = np.array(rears)
+        self._nominal_rear_index = int(np.argmin(np.abs(np.log(self._rears))))
+        rear = self._vehicle.cornering_stiffness_rear_npr
+        self._vehicles = [replace(self._vehicle, cornering_stiffness_rear_npr=rear * float(f)) for f in rears]
         if time_constant_s is not None:
             self._taus = np.array([_number("time_constant_s", time_constant_s, 0.0, 5.0)])
         else:
@@ -395,7 +411,8 @@ class ActuatorLQR:
         key = (cell, tau)
         gain = self._gain_cache.get(key)
         if gain is None:
-            a, _, b_rho = lag_model(self._vehicle, speed, float(self._masses[self._nominal_mass_index]), tau, self.dt)
+            a, _, b_rho = lag_model(self._vehicles[self._nominal_rear_index], speed,
+                                    float(self._masses[self._nominal_mass_index]), tau, self.dt)
             gain = self._gain_cache[key] = kalman_gain(a, _C, self.noise.process(b_rho), self.noise.r)[0]
         return gain
 
@@ -404,15 +421,16 @@ class ActuatorLQR:
         grid = self._grid_cache.get(cell)
         if grid is None:
             gains = [self._gain(cell, speed, float(tau)) for tau in self._taus]
-            grid = self._grid_cache[cell] = _Grid(self._vehicle, speed, self._taus, self._masses, self.dt, gains)
+            grid = self._grid_cache[cell] = _Grid(self._vehicles, speed, self._taus, self._masses, self.dt, gains)
         return grid
 
     def _control(self) -> _Control:
         cell, speed = self._cell_speed()
-        key = (cell, self._mass_step, self._tau_index)
+        key = (cell, self._mass_step, self._tau_index, self._rear_index)
         model = self._control_cache.get(key)
         if model is None:
-            model = self._control_cache[key] = _Control(self._vehicle, speed, MASS_QUANTUM ** self._mass_step,
+            model = self._control_cache[key] = _Control(self._vehicles[self._rear_index], speed,
+                                                        MASS_QUANTUM ** self._mass_step,
                                                         float(self._taus[self._tau_index]), self.dt, self.max_steps,
                                                         self._weights, self.control_noise, self.noise)
         return model
@@ -441,6 +459,7 @@ class ActuatorLQR:
         self._rho = np.zeros(2 * self._rho_half)
         self._rho_until = 0  # samples 0 .. until - 1 have a previewed curvature
         self._mass_index = self._nominal_mass_index
+        self._rear_index = self._nominal_rear_index
         self._tau_index = int(np.argmin(np.abs(self._taus - self._prior_tau)))
         self._delay_index = self._prior_delay
         self._log_mass = float(self._log_masses[self._mass_index])
@@ -448,10 +467,13 @@ class ActuatorLQR:
         state = self._steady(float(self._masses[self._mass_index]), command, curvature_1pm)
         n_delays = len(self._delays)
         self._lag_rows = slice(n_delays, n_delays + len(self._taus) * self._width)
-        self._mass_rows = slice(self._lag_rows.stop, self._lag_rows.stop + len(self._masses))
+        n_rears = len(self._rears)
+        self._mass_rows = slice(self._lag_rows.stop, self._lag_rows.stop + len(self._masses) * n_rears)
         self._bank = np.tile(state, (self._mass_rows.stop, 1))
-        for j, mass in enumerate(self._masses):  # every mass hypothesis in its own steady state
-            self._bank[self._mass_rows.start + j] = self._steady(float(mass), command, curvature_1pm)
+        for j, mass in enumerate(self._masses):  # every (mass, rear) hypothesis in its own steady state
+            for b in range(n_rears):
+                self._bank[self._mass_rows.start + j * n_rears + b] = self._steady(float(mass), command,
+                                                                                   curvature_1pm, b)
         self._cost = np.zeros(self._mass_rows.stop)
         self._lags = np.zeros(self._mass_rows.stop, dtype=int)
         self._lags[:n_delays] = self._delays
@@ -473,14 +495,17 @@ class ActuatorLQR:
         self.delay_estimate_s = float(self._delays[self._delay_index]) * self.dt
         self.time_constant_estimate_s = float(self._taus[self._tau_index])
         self.mass_estimate_kg = MASS_QUANTUM ** self._mass_step
+        self.rear_stiffness_estimate = float(self._rears[self._rear_index])
 
-    def _steady(self, mass_kg: float, command: float, curvature_1pm: float) -> np.ndarray:
+    def _steady(self, mass_kg: float, command: float, curvature_1pm: float, rear_index: int | None = None
+                ) -> np.ndarray:
         """A hypothesis in steady cornering with ``command`` as the front-wheel angle (what its model needs beyond
-        that is the disturbance d)."""
+        that is the disturbance d); the rear stiffness the current one unless given."""
         state = np.zeros(6)
         state[4] = command
         if curvature_1pm:
-            x, delta = steady_cornering(self._vehicle, self.speed, mass_kg, curvature_1pm)
+            vehicle = self._vehicles[self._rear_index if rear_index is None else rear_index]
+            x, delta = steady_cornering(vehicle, self.speed, mass_kg, curvature_1pm)
             state[:4] = x
             state[5] = delta - command
         return state
@@ -515,7 +540,7 @@ class ActuatorLQR:
     def _update_bank(self, k: int, z: np.ndarray, valid: bool) -> None:
         """Advance every hypothesis from sample k - 1 to k, score it on z_k, pick the estimates."""
         a_t, b_u, b_rho, k_t = self._grid().rows(self._control(), len(self._delays), self._width, self._tau_index,
-                                                 self._mass_index)
+                                                 self._mass_index, self._rear_index)
         applied = self._u[(k - 1 - self._lags) % self._size]
         x = np.einsum("ij,ijk->ik", self._bank, a_t) + applied[:, None] * b_u + self._last_rho * b_rho
         if valid:
@@ -559,12 +584,13 @@ class ActuatorLQR:
         if key == self._lags_key:
             return
         self._lags_key = key
+        after = self._mass_rows
         if blind or len(self._delays) == 1:
-            self._lags[self._lag_rows] = self._lags[self._mass_rows] = self._delays[-1 if blind else 0]
+            self._lags[self._lag_rows] = self._lags[after] = self._delays[-1 if blind else 0]
             return
         window = np.clip(self._anchor + np.arange(self._width) - WINDOW_STEPS, 0, int(self._delays[-1]))
         self._lags[self._lag_rows] = np.tile(window, len(self._taus))
-        self._lags[self._mass_rows] = self._delays[self._delay_index]
+        self._lags[after] = self._delays[self._delay_index]
 
     def _reanchor(self) -> None:
         """The lag hypotheses start again around the current delay, from its state."""
@@ -593,9 +619,9 @@ class ActuatorLQR:
             far = abs(int(self._delays[best]) - int(self._delays[current])) > NEAR_STEPS
             if self._was_blind or cost[current] - cost[best] > (self._far_evidence if far else self._near_evidence):
                 self._delay_index = best
-                if far or self._was_blind:  # another delay altogether: the masses start again from its state
-                    self._bank[self._mass_rows] = self._bank[best]
-                    self._cost[self._mass_rows] = 0.0
+                if far or self._was_blind:  # another delay altogether: masses, rears start again from its state
+                    self._bank[self._mass_rows.start:] = self._bank[best]
+                    self._cost[self._mass_rows.start:] = 0.0
                     self._since_delay = 0
                 if self._was_blind or abs(int(self._delays[best]) - self._anchor) > WINDOW_STEPS // 2:
                     self._reanchor()
@@ -627,27 +653,38 @@ class ActuatorLQR:
             row = self._lag_rows.start + best[0] * self._width + best[1]
             self._tau_index = best[0]
             self._delay_index = int(self._lags[row])  # (the delays are 0, 1, ..., N_max samples)
-            # the delay and mass hypotheses were under the old lag: they start again from the new one's state
-            n_delays = len(self._delays)
-            self._bank[:n_delays] = self._bank[self._mass_rows] = self._bank[row]
-            self._cost[:n_delays] = self._cost[self._mass_rows] = 0.0
+            # the delay, mass and rear hypotheses were under the old lag: they start again from the new one's state
+            n_delays, after = len(self._delays), slice(self._mass_rows.start, None)
+            self._bank[:n_delays] = self._bank[after] = self._bank[row]
+            self._cost[:n_delays] = self._cost[after] = 0.0
             self._since_lag = 0
             self._set_lags(False)
 
     def _choose_mass(self) -> None:
-        """The mass: one neighbour at a time towards the hypothesis that explains the measurements best, refined by
-        the parabola through the scores and smoothed for the control model."""
+        """The mass and the rear stiffness: one neighbour at a time (of the 3 x 3 around the current pair) towards
+        the hypothesis that explains the measurements best, a move of the rear stiffness on stronger evidence (a
+        heavier car and a softer rear explain a quiet steady state alike); the mass refined by the parabola through
+        the scores at the current rear stiffness and smoothed for the control model."""
         if self._was_blind or min(self._since_delay, self._since_lag) < self._settle:
             return
-        cost = self._cost[self._mass_rows]
-        m = self._mass_index
-        m0 = max(m - 1, 0)
-        j = m0 + int(np.argmin(cost[m0:m + 2]))
+        n_rears = len(self._rears)
+        cost = self._cost[self._mass_rows].reshape(len(self._masses), n_rears)
+        m, b = self._mass_index, self._rear_index
+        m0, b0 = max(m - 1, 0), max(b - 1, 0)
+        near = cost[m0:m + 2, b0:b + 2]
+        flat = int(np.argmin(near))
+        j, c = m0 + flat // near.shape[1], b0 + flat % near.shape[1]
         self._since_mass += 1
-        if j != m and cost[m] - cost[j] > EVIDENCE and self._since_mass >= self._mass_hold:
-            self._mass_index = m = j
-            self._since_mass = 0
-        log_mass = _vertex(self._log_masses, cost, m)
+        if (j, c) != (m, b) and self._since_mass >= self._mass_hold:
+            if c != b and cost[m, b] - cost[j, c] > self._rear_evidence:
+                self._mass_index, self._rear_index = m, b = j, c
+                self._since_mass = 0
+            else:
+                j = m0 + int(np.argmin(cost[m0:m + 2, b]))
+                if j != m and cost[m, b] - cost[j, b] > EVIDENCE:
+                    self._mass_index = m = j
+                    self._since_mass = 0
+        log_mass = _vertex(self._log_masses, cost[:, b], m)
         self._log_mass += self._smoothing * (log_mass - self._log_mass)
         step = int(round(self._log_mass / math.log(MASS_QUANTUM)))
         if abs(step - self._mass_step) >= 2:  # (each move builds a control model: only on a 1% change)
@@ -704,6 +741,7 @@ class ActuatorLQR:
         self.delay_estimate_s = n * self.dt
         self.time_constant_estimate_s = float(self._taus[self._tau_index])
         self.mass_estimate_kg = MASS_QUANTUM ** self._mass_step
+        self.rear_stiffness_estimate = float(self._rears[self._rear_index])
         return u
 
 
