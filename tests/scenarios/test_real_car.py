@@ -6,10 +6,13 @@ total dead time: CAN delay + the actuator's 0.24 s) from rest, and the identifie
 truth of the scenario.
 """
 
+import math
+
 import numpy as np
 import pytest
 
 from agent.actuator import AUTOWARE_SAMPLE
+from agent.controllers.actuated import REAR_FACTORS
 from scenarios import load_scenario, run_case
 from scenarios.api import build_case, make_road
 from scenarios.delay_study import blind_bound_m, blind_delay_s, delay_study
@@ -109,6 +112,58 @@ def test_the_rest_study_counts_the_actuators_dead_time_in_the_blind_bound():
     assert row["stable"] and row["max_over_bound"] <= 2.0
     ideal = load_scenario("paper-delay").with_overrides(actuator_delay_s=0.3)
     assert blind_delay_s(ideal) == pytest.approx(0.3)
+
+
+def _run_with_controller(scenario):
+    """Run like ``run_case``; (trace, outcome, the controller at the end, RMS of the true deviation)."""
+    from agent.engine import run
+
+    built = build_case(scenario, "lqr+actuator")
+    trace, outcome, _ = run(built.case)
+    return trace, outcome, built.case.controller, float(np.sqrt(np.mean(np.asarray(trace.lateral_deviation_m) ** 2)))
+
+
+def _commonroad_rear_ratio():
+    """The CommonRoad car's axle balance as the controller's model can hold it: its c_r / c_f (one tyre on both
+    axles, stiffness proportional to the axle load) over eq21's (the mass hypotheses scale c_f / m)."""
+    from agent.params import EQ21 as eq21
+    from agent.tyre_plants import equivalent_linear_params
+
+    car = equivalent_linear_params(eq21, eq21.nominal_mass_kg)
+    return (car.cornering_stiffness_rear_npr / car.cornering_stiffness_front_npr) / (
+        eq21.cornering_stiffness_rear_npr / eq21.cornering_stiffness_front_npr)
+
+
+REAR_STEP = math.log(REAR_FACTORS[1] / REAR_FACTORS[0])
+
+
+@pytest.mark.parametrize("corner", list(CORNERS))
+def test_it_tracks_the_commonroad_car_to_centimetres_at_every_corner(corner):
+    """CommonRoad's single-track drift model (Pacejka tyres, neutral steer: not the controller's eq21 car, whose rear
+    axle is 2.6 x stiffer than its front): stable, RMS <= 0.02 m, and the identified rear stiffness moves towards
+    the car's (0.32 x eq21's at eq21's c_f) where the evidence is strong, at 90 km/h."""
+    pytest.importorskip("vehiclemodels")
+    trace, outcome, controller, rms = _run_with_controller(_real_car(corner, plant="commonroad-std"))
+    assert outcome.status == "ok", outcome
+    assert rms <= 0.02, rms
+    truth = _commonroad_rear_ratio()
+    assert truth == pytest.approx(0.32, abs=0.01)
+    error = abs(math.log(controller.rear_stiffness_estimate / truth)) / REAR_STEP  # in grid steps
+    # measured: c 0.30 (the nearest hypothesis), d 0.42 (two steps short); at 50 km/h the evidence stays below the
+    # rear's threshold and it keeps 1 x (the mass hypotheses absorb the balance: RMS ~5 mm)
+    if CORNERS[corner][0] == 90:
+        assert error <= (1.0 if corner == "c" else 2.0) + 1e-9, controller.rear_stiffness_estimate
+    else:
+        assert truth <= controller.rear_stiffness_estimate <= 1.0
+
+
+@pytest.mark.parametrize("corner", ["b", "d"])
+def test_it_keeps_the_rear_stiffness_of_the_eq21_car(corner):
+    """On the nonlinear eq21 car the balance is the controller's own: the rear hypothesis stays at 1 x."""
+    trace, outcome, controller, rms = _run_with_controller(_real_car(corner, plant="nonlinear"))
+    assert outcome.status == "ok"
+    assert controller.rear_stiffness_estimate == 1.0
+    assert rms <= 0.005, rms
 
 
 @pytest.mark.sumo
