@@ -1,10 +1,10 @@
 """``lqr+actuator``: LQ preview control on a predictor with the steering actuator in its model; the round-trip
-delay, the actuator's lag and the car's mass identified online by banks of hypotheses.
+delay, the actuator's lag, the car's mass and its axle balance identified online by banks of hypotheses.
 
 Why: a real drive-by-wire car has a steering actuator between the CAN bus and the tyres (Autoware's sample
 vehicle: 0.24 s dead time, a first-order lag of 0.27 s) and noisy sensors (1 cm, 1e-4 rad).  ``lqr+predictor``
 predicts over the delay but knows no lag, and diverges; ``pd+pdob`` survives but is slow.  This controller is
-told neither the actuator's parameters nor the mass.
+told neither the actuator's parameters nor the mass nor the tyres.
 
 Structure (u: the command before the CAN bus; z = (dpsi, y) measured; rho(s): the road's curvature)::
 
@@ -13,7 +13,8 @@ Structure (u: the command before the CAN bus; z = (dpsi, y) measured; rho(s): th
           steering-equivalent disturbance d):
             - every delay n = 0 .. N_max at the current (tau, mass)    -> N^ (the dead time and the CAN delay)
             - every lag of TAU_GRID_S, each with the delays near N^    -> tau^ (with the delay it trades for)
-            - every mass 0.5 .. 4 x nominal at (N^, tau^)              -> m^ (refined by a parabola)
+            - every (mass 0.5 .. 4 x nominal, rear cornering stiffness 0.25 .. 1.68 x nominal) at (N^, tau^)
+                                                                       -> m^ (refined by a parabola), c_r^
           scored by the forgotten sum of squared innovations in units of the measured noise
       --> the control filter on the chosen model (a 7th state: an offset of the measured heading, so that
           y is offset-free with a wrong mass or a heading bias) --> x^(k|k)
@@ -31,11 +32,18 @@ Structure (u: the command before the CAN bus; z = (dpsi, y) measured; rho(s): th
   delay and mass have held for ``SETTLE_LAG_S`` (right after a first response a heavier car and a slower lag
   explain it alike).  On a steady start the noise-driven commands and a small held dither (``dither_rad``) excite
   the hypotheses.
+- The axle balance: the mass hypotheses scale both axles' stiffness over the mass alike, and a car that is not the
+  nominal one (CommonRoad's single-track model runs one tyre on both axles: neutral steer, its c_r / c_f 0.32 x
+  eq21's) needs a rear stiffness of its own.  Mass and rear stiffness are one bank of pairs: a quiet steady state
+  shows chiefly m / c_r (the steady side-slip), so the pairs along m / c_r = const score alike within a few units
+  on the eq21 car, and a move of the rear stiffness needs ``rear_evidence`` (1000: the eq21 car keeps 1 x; the
+  CommonRoad car at 90 km/h finds 0.30-0.42 x, at 50 km/h the evidence stays below it and the mass absorbs the
+  balance).  Each step moves to the best of the 3 x 3 neighbouring pairs.
 - The command is limited to +-``max_steer_rad``; the bank sees what was sent.  The controller does not know the
   actuator's angle or rate limits; its commands stay far inside Autoware's (1 rad, 5 rad/s) on the paper's roads.
 
-The per-sample work is a few numpy operations on a (~430, 6) bank; models, gains and prediction powers are
-computed when a (speed, mass, lag) is first visited.  The Riccati equations are solved here (structure-preserving
+The per-sample work is a few numpy operations on a (~700, 6) bank; models, gains and prediction powers are
+computed when a (speed, mass, lag, rear stiffness) is first visited.  The Riccati equations are solved here (structure-preserving
 doubling, numpy only); the tests check them against python-control.
 """
 
@@ -292,7 +300,8 @@ class _Control:
 
 
 class ActuatorLQR:
-    """LQ preview control with the steering actuator in the model; delay, lag and mass identified (module doc).
+    """LQ preview control with the steering actuator in the model; delay, lag, mass and rear stiffness identified
+    (module doc).
 
     Parameters
     ----------
@@ -317,12 +326,15 @@ class ActuatorLQR:
     lag_evidence, near_evidence, far_evidence : float
         Cost differences (chi-square units) that move the lag, the delay by up to ``NEAR_STEPS`` samples, and
         farther (the first response of a rest start moves it at once).
+    rear_evidence : float
+        Cost difference that moves the rear cornering stiffness (the mass moves on ``EVIDENCE``).
     prior_delay_s, prior_lag_s : float
         The delay [s] planned with while no command has shown, and the lag [s] assumed until identified.
-    identify_mass, identify_lag : bool
-        False: the nominal mass, no lag.
-    delay_s, time_constant_s, mass_kg : float or None
-        Tell it the delay [s], the lag [s] or the virtual mass [kg] (that part is then not identified).
+    identify_mass, identify_lag, identify_rear : bool
+        False: the nominal mass, no lag, the nominal rear stiffness.
+    delay_s, time_constant_s, mass_kg, rear_stiffness_factor : float or None
+        Tell it the delay [s], the lag [s], the virtual mass [kg] or the rear cornering stiffness relative to the
+        vehicle's (that part is then not identified).
     seed : int
         Seed of the dither.
     """
