@@ -42,7 +42,7 @@ CONFIGURED = {
     "pd+dob (designed, with-actuator)": ("pd+dob", {**DESIGNED_PD, "nominal_model": "with-actuator"}),
 }
 STUDY_CONTROLLERS = ("pd", "pd+dob", "lqr", "stanley", "pd+pdob", "lqr+predictor", "pd (designed)",
-                     "pd+dob (designed, with-actuator)")
+                     "pd+dob (designed, with-actuator)", "lqr+actuator")
 WET_FRICTION = 0.5
 RUNGS = ("ideal", "+ sensors", "+ lag", "+ dead time", "+ limits", "+ Pacejka tyres", "+ mu = 0.5")
 _LAG_ONLY = AUTOWARE_SAMPLE.__class__("lag", time_constant_s=AUTOWARE_SAMPLE.time_constant_s)
