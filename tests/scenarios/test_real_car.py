@@ -167,9 +167,12 @@ def test_it_keeps_the_rear_stiffness_of_the_eq21_car(corner):
 
 
 @pytest.mark.sumo
-def test_it_tracks_the_real_car_in_sumo():
-    """The nonlinear single-track car hosted by libsumo, the hardest corner."""
-    result = run_case(_real_car("d", host="sumo"), "lqr+actuator")
+@pytest.mark.parametrize("plant", ["nonlinear", "commonroad-std"])
+def test_it_tracks_the_real_car_in_sumo(plant):
+    """The nonlinear single-track car and CommonRoad's hosted by libsumo, the hardest corner."""
+    if plant == "commonroad-std":
+        pytest.importorskip("vehiclemodels")
+    result = run_case(_real_car("d", host="sumo", plant=plant), "lqr+actuator")
     assert result.stable, result.summary["event"]
-    assert result.summary["host"] == "sumo" and result.summary["plant"] == "nonlinear"
+    assert result.summary["host"] == "sumo" and result.summary["plant"] == plant
     assert result.rms_lateral_m <= 0.02
