@@ -130,8 +130,9 @@ def findings(rows: list[dict]) -> list[str]:
         pd_unstable = [d for d in delays if by[(corner, "pd", d)]["stable"] is False]
         if pd_unstable:
             stable_below = [d for d in delays if d < pd_unstable[0]]
-            out.append(f"{corner}: PD alone is stable up to {max(stable_below) if stable_below else 'no'} s and "
-                       f"unstable from {pd_unstable[0]:g} s of delay.")
+            out.append(f"{corner}: PD alone is stable up to {max(stable_below):g} s and unstable from "
+                       f"{pd_unstable[0]:g} s of delay." if stable_below else
+                       f"{corner}: PD alone is unstable at every delay studied (from {pd_unstable[0]:g} s).")
     cdob = [r for r in rows if r["controller"] == "pd+cdob"]
     if cdob:
         drifted = [r for r in cdob if r["stable"] is False]

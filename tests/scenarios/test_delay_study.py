@@ -208,3 +208,10 @@ def test_without_delay_a_smith_predictor_told_it_is_its_pd_and_the_identified_on
         identified = run_case(corner, "pd+smith")
         assert np.max(identified.trace.delay_estimate_s) >= 1.0  # told nothing, it "finds" a second of delay
         assert identified.rms_lateral_m > 10 * pd.rms_lateral_m
+
+
+def test_a_pd_unstable_at_every_delay_is_said_so():
+    """"PD alone is stable up to no s" was the sentence when the PD diverged at the first delay of the study."""
+    rows = delay_study((0.3,), load_scenario("real-car"), points=[("nominal", 60.0, 2000.0)], controllers=("pd",))
+    assert rows[0]["stable"] is False
+    assert "nominal: PD alone is unstable at every delay studied (from 0.3 s)." in findings(rows)
