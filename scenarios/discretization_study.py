@@ -380,7 +380,7 @@ def findings(report) -> list[str]:
             rel = max(abs(a / b - 1.0) for m in methods for a, b in zip(dob[m], dob["zoh"]) if b)
             lines.append(f"At {ts0:g} ms the method hardly matters: every method's PD+DOB RMS is within "
                          f"{100 * rel:.2g}% of ZOH's at every corner.")
-    limits, cdob, pd = report["limits"], report["cdob_limits"], report["pd_limit"]
+    limits, pd = report["limits"], report["pd_limit"]
     order = sorted(methods, key=lambda m: -(_limit_value(limits[m]) or -1.0))
     lines.append("Largest sampling time with the DOB loop stable at all four corners: "
                  + ", ".join(f"{m} {_limit_text(limits[m])}" for m in order) + f"; PD alone: {_limit_text(pd)}.")
