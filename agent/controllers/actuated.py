@@ -54,6 +54,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from agent.controllers.contract import option_in_range
 from agent.discretize import zoh_state_space
 from agent.errors import InputError
 from agent.model import path_frame_matrices, steady_cornering
@@ -81,13 +82,6 @@ NOISE_FLOOR = (3e-5, 1e-3)  # the least noise of (dpsi [rad], y [m]) the hypothe
 PREVIEW_MAX_STEPS = 600  # the longest curvature preview beyond the predicted sample [samples]
 HEADING_WALK = 1e-8  # [rad^2 per sample] the control filter's random walk of the heading: it keeps the filter's
 #                      heading gain moderate, which a delay or lag that is a little off needs (tested)
-
-
-def _number(name: str, value, low: float, high: float, low_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not (
-            (value > low if low_open else value >= low) and value <= high):
-        raise InputError(f"{name}: must be in {'(' if low_open else '['}{low:g}, {high:g}] (got {value!r})")
-    return float(value)
 
 
 # -- models and gains (pure functions of the parameters) -------------------------------------------------------
@@ -351,37 +345,37 @@ class ActuatorLQR:
                  mass_kg: float | None = None, rear_stiffness_factor: float | None = None, seed: int = 1) -> None:
         dt = context.sample_time_s
         self.dt = dt
-        max_delay_s = _number("max_delay_s", max_delay_s, 0.0, 3.0)
+        max_delay_s = option_in_range("max_delay_s", max_delay_s, 0.0, 3.0)
         self.max_steps = int(round(max_delay_s / dt))
-        self._weights = (_number("q_heading", q_heading, 0.0, 1e9), _number("q_lateral", q_lateral, 0.0, 1e9),
-                         _number("r_steer", r_steer, 0.0, 1e9, low_open=True),
-                         _number("r_rate", r_rate, 0.0, 1e12, low_open=True))
-        self._robust_delay = _number("robust_delay_s", robust_delay_s, dt, 10.0)
-        self.dither_rad = _number("dither_rad", dither_rad, 0.0, 0.1)
-        self._dither_hold = max(1, int(round(_number("dither_hold_s", dither_hold_s, 0.0, 10.0) / dt)))
-        self.forgetting = 1.0 - dt / _number("memory_s", memory_s, dt, 1e6)
-        heading = _number("heading_noise_rad", heading_noise_rad, 0.0, 1.0, low_open=True)
-        position = _number("position_noise_m", position_noise_m, 0.0, 10.0, low_open=True)
-        self.noise = _Noise(heading, position, _number("disturbance_rate", disturbance_rate, 0.0, 10.0,
+        self._weights = (option_in_range("q_heading", q_heading, 0.0, 1e9), option_in_range("q_lateral", q_lateral, 0.0, 1e9),
+                         option_in_range("r_steer", r_steer, 0.0, 1e9, low_open=True),
+                         option_in_range("r_rate", r_rate, 0.0, 1e12, low_open=True))
+        self._robust_delay = option_in_range("robust_delay_s", robust_delay_s, dt, 10.0)
+        self.dither_rad = option_in_range("dither_rad", dither_rad, 0.0, 0.1)
+        self._dither_hold = max(1, int(round(option_in_range("dither_hold_s", dither_hold_s, 0.0, 10.0) / dt)))
+        self.forgetting = 1.0 - dt / option_in_range("memory_s", memory_s, dt, 1e6)
+        heading = option_in_range("heading_noise_rad", heading_noise_rad, 0.0, 1.0, low_open=True)
+        position = option_in_range("position_noise_m", position_noise_m, 0.0, 10.0, low_open=True)
+        self.noise = _Noise(heading, position, option_in_range("disturbance_rate", disturbance_rate, 0.0, 10.0,
                                                        low_open=True), dt)
-        self.control_noise = _Noise(heading, position, _number("control_disturbance_rate", control_disturbance_rate,
+        self.control_noise = _Noise(heading, position, option_in_range("control_disturbance_rate", control_disturbance_rate,
                                                                0.0, 10.0, low_open=True), dt, HEADING_WALK)
-        self.max_steer = _number("max_steer_rad", max_steer_rad, 0.0, 1.5, low_open=True)
-        self._lag_evidence = _number("lag_evidence", lag_evidence, EVIDENCE, 1e9)
-        self._near_evidence = _number("near_evidence", near_evidence, EVIDENCE, 1e9)
-        self._far_evidence = _number("far_evidence", far_evidence, EVIDENCE, 1e9)
-        self._rear_evidence = _number("rear_evidence", rear_evidence, EVIDENCE, 1e9)
+        self.max_steer = option_in_range("max_steer_rad", max_steer_rad, 0.0, 1.5, low_open=True)
+        self._lag_evidence = option_in_range("lag_evidence", lag_evidence, EVIDENCE, 1e9)
+        self._near_evidence = option_in_range("near_evidence", near_evidence, EVIDENCE, 1e9)
+        self._far_evidence = option_in_range("far_evidence", far_evidence, EVIDENCE, 1e9)
+        self._rear_evidence = option_in_range("rear_evidence", rear_evidence, EVIDENCE, 1e9)
         self.seed = int(seed)
         self._vehicle = context.vehicle
         nominal_mass = self._vehicle.nominal_mass_kg / self._vehicle.nominal_friction
         if mass_kg is not None:
-            nominal_mass = _number("mass_kg", mass_kg, 100.0, 1e5)
+            nominal_mass = option_in_range("mass_kg", mass_kg, 100.0, 1e5)
         factors = MASS_FACTORS if identify_mass and mass_kg is None else (1.0,)
         self._masses = nominal_mass * np.array(factors)
         self._log_masses = np.log(self._masses)
         self._nominal_mass_index = factors.index(1.0)
         if rear_stiffness_factor is not None:
-            rears = (_number("rear_stiffness_factor", rear_stiffness_factor, 0.01, 100.0),)
+            rears = (option_in_range("rear_stiffness_factor", rear_stiffness_factor, 0.01, 100.0),)
         else:
             rears = REAR_FACTORS if identify_rear else (1.0,)
         self._rears = np.array(rears)
@@ -389,14 +383,14 @@ class ActuatorLQR:
         rear = self._vehicle.cornering_stiffness_rear_npr
         self._vehicles = [replace(self._vehicle, cornering_stiffness_rear_npr=rear * float(f)) for f in rears]
         if time_constant_s is not None:
-            self._taus = np.array([_number("time_constant_s", time_constant_s, 0.0, 5.0)])
+            self._taus = np.array([option_in_range("time_constant_s", time_constant_s, 0.0, 5.0)])
         else:
             self._taus = np.array(TAU_GRID_S if identify_lag else (0.0,))
-        self._prior_tau = _number("prior_lag_s", prior_lag_s, 0.0, 5.0)
+        self._prior_tau = option_in_range("prior_lag_s", prior_lag_s, 0.0, 5.0)
         if delay_s is not None:
-            delay_s = _number("delay_s", delay_s, 0.0, max_delay_s)
+            delay_s = option_in_range("delay_s", delay_s, 0.0, max_delay_s)
         self._delays = np.arange(self.max_steps + 1) if delay_s is None else np.array([int(round(delay_s / dt))])
-        prior = _number("prior_delay_s", prior_delay_s, 0.0, max_delay_s)
+        prior = option_in_range("prior_delay_s", prior_delay_s, 0.0, max_delay_s)
         self._prior_delay = int(np.argmin(np.abs(self._delays * dt - prior)))
         self._width = 2 * WINDOW_STEPS + 1 if len(self._delays) > 1 else 1
         self._smoothing = dt / SMOOTHING_S

@@ -43,11 +43,13 @@ model-regulation checks of eq. 13 set it).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+from agent.errors import InputError
 from agent.params import VehicleParams
 
-__all__ = ["Measurement", "ControllerContext", "HOOKS"]
+__all__ = ["Measurement", "ControllerContext", "HOOKS", "option_in_range"]
 
 HOOKS = ("warm_start", "schedule_speed", "estimate", "delay_estimate_s")
 
@@ -118,3 +120,18 @@ class ControllerContext:
     vehicle: VehicleParams
     nominal_speed_mps: float
     road: object
+
+
+def option_in_range(name: str, value, low: float, high: float, low_open: bool = False) -> float:
+    """A controller option checked at construction: ``value`` as a float if it is a finite number in [low, high]
+    (or (low, high] with ``low_open``).
+
+    Raises
+    ------
+    InputError
+        ``name: must be in [low, high] (got value)``, one line for the user.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not (
+            (value > low if low_open else value >= low) and value <= high):
+        raise InputError(f"{name}: must be in {'(' if low_open else '['}{low:g}, {high:g}] (got {value!r})")
+    return float(value)

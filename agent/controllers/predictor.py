@@ -44,9 +44,9 @@ import math
 
 import numpy as np
 
+from agent.controllers.contract import option_in_range
 from agent.controllers.pdob import road_models
 from agent.discretize import zoh_state_space
-from agent.errors import InputError
 from agent.filters import DigitalFilter
 from agent.model import path_frame_matrices, steady_cornering
 from agent.plants import SpeedCells
@@ -59,13 +59,6 @@ STRONG_RATIO, STRONG_FLOOR = 0.05, 1e-3  # "explains them almost perfectly": 20 
 JUMP_M, JUMP_RAD = 0.25, 0.1  # |dy|, |dpsi| in one sample beyond these is a jump, not motion
 MASS_QUANTUM = 1.005  # the control model's mass is kept on a grid of 0.5% steps
 DITHER_SHAPE = (0.25, -0.5, 0.25)
-
-
-def _number(name: str, value, low: float, high: float, low_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not (
-            (value > low if low_open else value >= low) and value <= high):
-        raise InputError(f"{name}: must be in {'(' if low_open else '['}{low:g}, {high:g}] (got {value!r})")
-    return float(value)
 
 
 def _augmented(ad: np.ndarray, b_u: np.ndarray, b_rho: np.ndarray):
@@ -155,18 +148,18 @@ class DelayPredictorLQR:
                  max_steer_rad: float = 0.5, seed: int = 1) -> None:
         dt = context.sample_time_s
         self.dt = dt
-        max_delay_s = _number("max_delay_s", max_delay_s, 0.0, 5.0)
+        max_delay_s = option_in_range("max_delay_s", max_delay_s, 0.0, 5.0)
         self.max_steps = int(round(max_delay_s / dt))
         if delay_s is not None:
-            delay_s = _number("delay_s", delay_s, 0.0, max_delay_s)
+            delay_s = option_in_range("delay_s", delay_s, 0.0, max_delay_s)
         self._told = None if delay_s is None else int(round(delay_s / dt))
-        self._weights = (_number("q_lateral", q_lateral, 0.0, 1e9), _number("q_heading", q_heading, 0.0, 1e9),
-                         _number("r_steer", r_steer, 0.0, 1e9, low_open=True))
-        self.dither_rad = _number("dither_rad", dither_rad, 0.0, 0.1)
-        self.forgetting = 1.0 - dt / _number("memory_s", memory_s, dt, 1e6)
-        self.switch_margin = _number("switch_margin", switch_margin, 0.0, 0.99)
-        self._rate = _number("disturbance_rate", disturbance_rate, 0.0, 10.0, low_open=True)
-        self.max_steer = _number("max_steer_rad", max_steer_rad, 0.0, 1.5, low_open=True)
+        self._weights = (option_in_range("q_lateral", q_lateral, 0.0, 1e9), option_in_range("q_heading", q_heading, 0.0, 1e9),
+                         option_in_range("r_steer", r_steer, 0.0, 1e9, low_open=True))
+        self.dither_rad = option_in_range("dither_rad", dither_rad, 0.0, 0.1)
+        self.forgetting = 1.0 - dt / option_in_range("memory_s", memory_s, dt, 1e6)
+        self.switch_margin = option_in_range("switch_margin", switch_margin, 0.0, 0.99)
+        self._rate = option_in_range("disturbance_rate", disturbance_rate, 0.0, 10.0, low_open=True)
+        self.max_steer = option_in_range("max_steer_rad", max_steer_rad, 0.0, 1.5, low_open=True)
         self.seed = int(seed)
         vehicle = context.vehicle
         self._vehicle = vehicle
