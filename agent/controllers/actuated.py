@@ -43,8 +43,8 @@ Structure (u: the command before the CAN bus; z = (dpsi, y) measured; rho(s): th
   actuator's angle or rate limits; its commands stay far inside Autoware's (1 rad, 5 rad/s) on the paper's roads.
 
 The per-sample work is a few numpy operations on a (~700, 6) bank; models, gains and prediction powers are
-computed when a (speed, mass, lag, rear stiffness) is first visited.  The Riccati equations are solved here (structure-preserving
-doubling, numpy only); the tests check them against python-control.
+computed when a (speed, mass, lag, rear stiffness) is first visited.  The Riccati equations are solved here
+(structure-preserving doubling, numpy only); the tests check them against python-control.
 """
 
 from __future__ import annotations
@@ -347,7 +347,8 @@ class ActuatorLQR:
         self.dt = dt
         max_delay_s = option_in_range("max_delay_s", max_delay_s, 0.0, 3.0)
         self.max_steps = int(round(max_delay_s / dt))
-        self._weights = (option_in_range("q_heading", q_heading, 0.0, 1e9), option_in_range("q_lateral", q_lateral, 0.0, 1e9),
+        self._weights = (option_in_range("q_heading", q_heading, 0.0, 1e9),
+                         option_in_range("q_lateral", q_lateral, 0.0, 1e9),
                          option_in_range("r_steer", r_steer, 0.0, 1e9, low_open=True),
                          option_in_range("r_rate", r_rate, 0.0, 1e12, low_open=True))
         self._robust_delay = option_in_range("robust_delay_s", robust_delay_s, dt, 10.0)
@@ -356,10 +357,10 @@ class ActuatorLQR:
         self.forgetting = 1.0 - dt / option_in_range("memory_s", memory_s, dt, 1e6)
         heading = option_in_range("heading_noise_rad", heading_noise_rad, 0.0, 1.0, low_open=True)
         position = option_in_range("position_noise_m", position_noise_m, 0.0, 10.0, low_open=True)
-        self.noise = _Noise(heading, position, option_in_range("disturbance_rate", disturbance_rate, 0.0, 10.0,
-                                                       low_open=True), dt)
-        self.control_noise = _Noise(heading, position, option_in_range("control_disturbance_rate", control_disturbance_rate,
-                                                               0.0, 10.0, low_open=True), dt, HEADING_WALK)
+        rate = option_in_range("disturbance_rate", disturbance_rate, 0.0, 10.0, low_open=True)
+        control_rate = option_in_range("control_disturbance_rate", control_disturbance_rate, 0.0, 10.0, low_open=True)
+        self.noise = _Noise(heading, position, rate, dt)
+        self.control_noise = _Noise(heading, position, control_rate, dt, HEADING_WALK)
         self.max_steer = option_in_range("max_steer_rad", max_steer_rad, 0.0, 1.5, low_open=True)
         self._lag_evidence = option_in_range("lag_evidence", lag_evidence, EVIDENCE, 1e9)
         self._near_evidence = option_in_range("near_evidence", near_evidence, EVIDENCE, 1e9)

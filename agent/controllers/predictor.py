@@ -153,7 +153,8 @@ class DelayPredictorLQR:
         if delay_s is not None:
             delay_s = option_in_range("delay_s", delay_s, 0.0, max_delay_s)
         self._told = None if delay_s is None else int(round(delay_s / dt))
-        self._weights = (option_in_range("q_lateral", q_lateral, 0.0, 1e9), option_in_range("q_heading", q_heading, 0.0, 1e9),
+        self._weights = (option_in_range("q_lateral", q_lateral, 0.0, 1e9),
+                         option_in_range("q_heading", q_heading, 0.0, 1e9),
                          option_in_range("r_steer", r_steer, 0.0, 1e9, low_open=True))
         self.dither_rad = option_in_range("dither_rad", dither_rad, 0.0, 0.1)
         self.forgetting = 1.0 - dt / option_in_range("memory_s", memory_s, dt, 1e6)
