@@ -37,8 +37,12 @@ class DobdriveError(Exception):
         self.details = details
 
 
-class InputError(DobdriveError):
-    """A value out of its documented range (a model, filter or path argument)."""
+class InputError(DobdriveError, ValueError):
+    """A value out of its documented range (a model, filter or path argument).
+
+    Also a :class:`ValueError`, as python-control's errors subclass the built-ins: ``except ValueError``
+    in a user's script catches it.
+    """
 
 
 class ScenarioError(InputError):

@@ -4,6 +4,9 @@ A controller is named by
 
 - a built-in name (``pd``, ``pd+dob``, ``pd+cdob``, ``pd+pdob``, ``pd+smith``,
   ``stanley``, ``lqr``, ``lqr+predictor``, ``lqr+actuator``), which is only a short name for a dotted path below;
+- the name of an installed plug-in: an entry point in the group ``dobdrive.controllers``
+  (``[project.entry-points."dobdrive.controllers"]`` in the plug-in's ``pyproject.toml``,
+  ``its-name = "package.module:ClassName"``); a built-in name wins over a plug-in of the same name;
 - ``package.module:ClassName`` (importable from ``sys.path``); or
 - ``path/to/file.py:ClassName`` (a file, loaded by path; a relative path is
   taken from the current folder).
@@ -21,6 +24,7 @@ import hashlib
 import importlib
 import importlib.util
 import inspect
+import pkgutil
 import sys
 import tomllib
 import traceback
@@ -33,6 +37,8 @@ __all__ = [
     "Builtin",
     "BUILTINS",
     "controller_names",
+    "ENTRY_POINT_GROUP",
+    "plugin_controllers",
     "ControllerSpec",
     "resolve_controller",
     "load_controller_class",
@@ -77,6 +83,20 @@ BUILTINS: dict[str, Builtin] = {
 }
 
 
+ENTRY_POINT_GROUP = "dobdrive.controllers"
+
+
+def plugin_controllers() -> dict[str, str]:
+    """Installed plug-in controllers: entry-point name -> ``"package.module:ClassName"``.
+
+    Read from the installed distributions' metadata each time (no import of the plug-ins); a plug-in
+    named like a built-in is left out (the built-in wins).
+    """
+    from importlib.metadata import entry_points
+
+    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name not in BUILTINS}
+
+
 def controller_names() -> list[str]:
     """The built-in names, in registry order."""
     return list(BUILTINS)
@@ -93,7 +113,8 @@ class ControllerSpec:
     scenario_fields: tuple[tuple[str, str], ...] = ()
 
 
-_ALLOWED = ("a built-in (" + ", ".join(BUILTINS) + "), package.module:ClassName or path/to/file.py:ClassName")
+_ALLOWED = ("a built-in (" + ", ".join(BUILTINS) + "), an installed plug-in's name, package.module:ClassName or "
+            "path/to/file.py:ClassName")
 
 
 def resolve_controller(text) -> ControllerSpec:
@@ -105,7 +126,11 @@ def resolve_controller(text) -> ControllerSpec:
         entry = BUILTINS[text]
         return ControllerSpec(text, text, entry.target, True, entry.scenario_fields)
     if ":" not in text:
-        raise ControllerSpecError(f"controller: unknown controller {text!r} (allowed: {_ALLOWED})")
+        plugins = plugin_controllers()
+        if text in plugins:
+            return ControllerSpec(text, text, plugins[text], False)
+        installed = f"; installed plug-ins: {', '.join(sorted(plugins))}" if plugins else ""
+        raise ControllerSpecError(f"controller: unknown controller {text!r} (allowed: {_ALLOWED}{installed})")
     where, _, class_name = text.rpartition(":")
     if not class_name.isidentifier() or not where:
         raise ControllerSpecError(f"controller: {text!r} must end in :ClassName (allowed: {_ALLOWED})")
@@ -151,13 +176,16 @@ def load_controller_class(spec: ControllerSpec) -> type:
         module = _import_file(Path(module_part))
     else:
         try:
-            module = importlib.import_module(module_part)
+            module = importlib.import_module(module_part)  # its own errors apart from a missing class
         except ModuleNotFoundError as exc:
             raise ControllerSpecError(f"controller: cannot import {module_part!r} ({exc})") from None
         except (Exception, SystemExit) as exc:
             raise ControllerBuildError(f"controller: importing {module_part} raised {type(exc).__name__}: {exc}",
                                        traceback.format_exc()) from None
-    cls = getattr(module, class_name, None)
+    try:
+        cls = getattr(module, class_name) if module_part.endswith(".py") else pkgutil.resolve_name(spec.target)
+    except AttributeError:
+        cls = None
     if cls is None or not inspect.isclass(cls):
         raise ControllerSpecError(f"controller: {module_part} has no class {class_name!r}")
     for method in ("reset", "step"):

@@ -92,3 +92,66 @@ def test_options_are_toml_scalars(text, expected):
 def test_bad_options(text, message):
     with pytest.raises(ControllerSpecError, match=message):
         parse_option(text)
+
+
+def _tiny_plugin_wheel(folder):
+    """A real wheel, built here by hand (no build backend needed): package ``tiny_dobdrive_plugin`` with the
+    example PD (``scenarios/examples/my_pd.py``) and one entry point ``tiny-pd`` in ``dobdrive.controllers``."""
+    import base64
+    import hashlib
+    import zipfile
+    from pathlib import Path
+
+    source = (Path(__file__).parents[2] / "scenarios" / "examples" / "my_pd.py").read_text()
+    dist = "tiny_dobdrive_plugin-0.1.dist-info"
+    files = {
+        "tiny_dobdrive_plugin/__init__.py": source,
+        f"{dist}/METADATA": "Metadata-Version: 2.1\nName: tiny-dobdrive-plugin\nVersion: 0.1\n",
+        f"{dist}/WHEEL": "Wheel-Version: 1.0\nGenerator: dobdrive-tests\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+        f"{dist}/entry_points.txt": "[dobdrive.controllers]\ntiny-pd = tiny_dobdrive_plugin:MyPD\n",
+    }
+    record = []
+    for name, text in files.items():
+        digest = base64.urlsafe_b64encode(hashlib.sha256(text.encode()).digest()).rstrip(b"=").decode()
+        record.append(f"{name},sha256={digest},{len(text.encode())}")
+    files[f"{dist}/RECORD"] = "\n".join(record + [f"{dist}/RECORD,,"]) + "\n"
+    wheel = Path(folder) / "tiny_dobdrive_plugin-0.1-py3-none-any.whl"
+    with zipfile.ZipFile(wheel, "w") as archive:
+        for name, text in files.items():
+            archive.writestr(name, text)
+    return wheel  # pathlib.Path
+
+
+def test_an_installed_plugin_is_a_controller_by_its_entry_point_name(tmp_path):
+    """A package a user installs (pip, into a folder on PYTHONPATH) makes ``--controller tiny-pd`` work: the same
+    run as the built-in ``pd`` it copies, and as its class named by ``module:Class``."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from conftest import run_dobdrive
+
+    site = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target", str(site),
+                    str(_tiny_plugin_wheel(tmp_path))], check=True, capture_output=True, text=True)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")]))}
+    rms = {}
+    for name in ("tiny-pd", "tiny_dobdrive_plugin:MyPD", "pd"):
+        done = run_dobdrive("run", "--host", "none", "--duration-s", "20", "--controller", name, "--json",
+                            "--no-progress", env=env)
+        assert done.returncode == 0, done.stderr
+        rms[name] = json.loads(done.stdout)["rms_lateral_m"]
+    assert rms["tiny-pd"] == rms["tiny_dobdrive_plugin:MyPD"]
+    assert rms["tiny-pd"] == pytest.approx(rms["pd"], rel=1e-9)
+    wrong = run_dobdrive("run", "--host", "none", "--controller", "tiny-pdx", "--no-progress", env=env)
+    assert wrong.returncode == 2 and "Traceback" not in wrong.stderr
+    assert wrong.stderr.strip().splitlines()[-1].startswith("dobdrive: error: controller: unknown controller 'tiny-pdx'")
+    assert "installed plug-ins: tiny-pd" in wrong.stderr
+
+
+def test_input_errors_are_value_errors():
+    """As python-control's exceptions subclass the built-ins, a user's ``except ValueError`` catches bad input."""
+    assert issubclass(InputError, ValueError) and issubclass(ControllerSpecError, ValueError)
+    with pytest.raises(ValueError, match="controller: unknown controller"):
+        resolve_controller("no-such-controller")
