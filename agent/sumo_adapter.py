@@ -84,6 +84,13 @@ def sumo_binary(gui: bool = False) -> str:
 
 
 INSERT_WAIT_STEPS = 500  # steps the ego's insertion may wait for its spot to clear
+# moveToXY's search radius [m] for the lane it maps the ego onto (SUMO's default: 100 m).  SUMO scores every lane
+# of every edge within it (a pass over each lane's shape points), so the radius sets what a call costs; a lane
+# farther than this cannot be the match while the ego is within 2.65 m of its own lane (the lane width plus the
+# vehicle width, halved: beyond that SUMO puts the ego off the road whichever lane it matched).
+MATCH_RADIUS_M = 20.0
+LEADER_RANGE_M = 200.0  # the leader subscription's look-ahead [m]
+NO_LEADER = ("", -1.0)  # (leader id, gap [m]) when there is none
 
 
 class SumoAdapter:
@@ -114,6 +121,7 @@ class SumoAdapter:
         self._moved = False  # a moveToXY waits for the next step
         self._k = None  # the module with the TraCI constants
         self._ego_vars = ()
+        self.leader_subscribed = False
         self._decel: dict[str, float] = {}
 
     # -- life cycle -----------------------------------------------------------
@@ -121,10 +129,7 @@ class SumoAdapter:
         """Start the simulation (one per process)."""
         if _ACTIVE["adapter"] is not None:
             raise SumoError("sumo: a simulation is already running in this process (libsumo allows one); close it first")
-        args = ["-c", self.config_file, "--seed", "1"]
-        if self.sublane_resolution_m:
-            args += ["--lateral-resolution", f"{self.sublane_resolution_m:g}"]
-        args += list(self.extra_args)
+        args = self.command_args()
         if self.gui:
             import traci
             import traci.constants
@@ -151,6 +156,13 @@ class SumoAdapter:
         self.departed = 0  # vehicles inserted so far (the ego included)
         _ACTIVE["adapter"] = self
         return self
+
+    def command_args(self) -> list[str]:
+        """SUMO's command-line options for this simulation (after the binary's name)."""
+        args = ["-c", self.config_file, "--seed", "1"]
+        if self.sublane_resolution_m:
+            args += ["--lateral-resolution", f"{self.sublane_resolution_m:g}"]
+        return args + list(self.extra_args)
 
     def close(self) -> None:
         """Close the simulation (safe to call twice).
@@ -205,8 +217,15 @@ class SumoAdapter:
         return out
 
     # -- the ego ----------------------------------------------------------------
-    def add_ego(self, edges, lane_index: int, front_position_m: float, speed_mps: float, type_id: str = "ego") -> None:
-        """Insert the ego on a route through ``edges`` and hand its motion to us (no SUMO speed or lane-change control)."""
+    def add_ego(self, edges, lane_index: int, front_position_m: float, speed_mps: float, type_id: str = "ego",
+                leader: bool = True) -> None:
+        """Insert the ego on a route through ``edges`` and hand its motion to us (no SUMO speed or lane-change control).
+
+        Its position, angle and lane are read with the getters (libsumo) or subscribed (sumo-gui over TraCI);
+        with ``leader`` its leader is subscribed (within
+        :data:`LEADER_RANGE_M`), which a world without other vehicles does not need
+        (:meth:`subscribe_leader` adds it later).
+        """
         sumo = self._sumo
         route_id = "dobdrive_ego_route"
         try:
@@ -227,8 +246,16 @@ class SumoAdapter:
         else:
             raise SumoError(f"route: the ego could not be inserted on {edges[0]} lane {lane_index} within "
                             f"{INSERT_WAIT_STEPS} steps (the spot stays occupied)")
-        sumo.vehicle.subscribe(self.EGO, self._ego_vars)
-        sumo.vehicle.subscribeLeader(self.EGO, 200.0)
+        if self.gui:  # over TraCI one subscription read beats three round trips; in-process, the getters are cheaper
+            sumo.vehicle.subscribe(self.EGO, self._ego_vars)
+        self.leader_subscribed = False
+        if leader:
+            self.subscribe_leader()
+
+    def subscribe_leader(self) -> None:
+        """Subscribe the ego's leader (id, gap [m]) within :data:`LEADER_RANGE_M`; :meth:`ego` reads it."""
+        self._sumo.vehicle.subscribeLeader(self.EGO, LEADER_RANGE_M)
+        self.leader_subscribed = True
 
     def subscribe_traffic(self, radius_m: float = 150.0) -> None:
         """Context subscription: position, speed and angle of every vehicle within ``radius_m`` of the ego."""
@@ -246,14 +273,25 @@ class SumoAdapter:
                 for vid, v in results.items() if vid != self.EGO]
 
     def ego(self) -> tuple[float, float, float, str, tuple]:
-        """(front x [m], front y [m], SUMO angle [deg], lane id, (leader id, gap [m])) from the subscriptions."""
-        sumo = self._sumo
-        result = sumo.vehicle.getSubscriptionResults(self.EGO)
-        if not result:
-            raise SumoError("ego: it is no longer in the simulation")
+        """(front x [m], front y [m], SUMO angle [deg], lane id, (leader id, gap [m]); ("", -1) without a leader or
+        its subscription)."""
+        vehicle = self._sumo.vehicle
+        ego = self.EGO
         k = self._k
-        position = result[k.VAR_POSITION]
-        return position[0], position[1], result[k.VAR_ANGLE], result[k.VAR_LANE_ID], result.get(k.VAR_LEADER) or ("", -1.0)
+        if self.gui:
+            result = vehicle.getSubscriptionResults(ego)
+            if not result:
+                raise SumoError("ego: it is no longer in the simulation")
+            position = result[k.VAR_POSITION]
+            return position[0], position[1], result[k.VAR_ANGLE], result[k.VAR_LANE_ID], result.get(k.VAR_LEADER) or NO_LEADER
+        try:
+            x, y = vehicle.getPosition(ego)
+            angle, lane = vehicle.getAngle(ego), vehicle.getLaneID(ego)
+        except Exception:  # noqa: BLE001 - libsumo's TraCIException: an unknown vehicle
+            raise SumoError("ego: it is no longer in the simulation") from None
+        if self.leader_subscribed:
+            return x, y, angle, lane, vehicle.getSubscriptionResults(ego).get(k.VAR_LEADER) or NO_LEADER
+        return x, y, angle, lane, NO_LEADER
 
     def speed_of(self, vehicle_id: str) -> float:
         """Speed of another vehicle [m/s]."""
@@ -278,7 +316,7 @@ class SumoAdapter:
     def move_ego(self, front_x_m: float, front_y_m: float, sumo_angle_deg: float) -> None:
         """Place the ego exactly (front bumper, SUMO angle); takes effect at the next step."""
         self._sumo.vehicle.moveToXY(vehID=self.EGO, edgeID="", laneIndex=-1, x=front_x_m, y=front_y_m,
-                                    angle=sumo_angle_deg, keepRoute=2)
+                                    angle=sumo_angle_deg, keepRoute=2, matchThreshold=MATCH_RADIUS_M)
         self._moved = True
 
     def set_ego_speed(self, speed_mps: float) -> None:
@@ -308,15 +346,21 @@ class SumoAdapter:
             sumo.vehicle.unsubscribe(ego)
             started = time.process_time()
             for x, y, angle in front_poses:
-                move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2)
+                move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2,
+                     matchThreshold=MATCH_RADIUS_M)
                 step()
             return time.process_time() - started
         read, set_speed = sumo.vehicle.getSubscriptionResults, sumo.vehicle.setPreviousSpeed
+        position, heading, lane = sumo.vehicle.getPosition, sumo.vehicle.getAngle, sumo.vehicle.getLaneID
         colliding, teleporting = sumo.simulation.getCollidingVehiclesNumber, sumo.simulation.getStartingTeleportNumber
         started = time.process_time()
         for (x, y, angle), speed in zip(front_poses, speeds):
+            position(ego)
+            heading(ego)
+            lane(ego)
             read(ego)
-            move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2)
+            move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2,
+                 matchThreshold=MATCH_RADIUS_M)
             step()
             set_speed(ego, speed)
             colliding()

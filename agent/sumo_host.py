@@ -2,12 +2,15 @@
 
 Per sample (the engine's steps, see :mod:`agent.engine`):
 
-1. measure -- the ego's pose from SUMO (subscription), front bumper -> CG,
-   projected on the route's lane centre line: arc length s, lateral offset e,
-   heading error dpsi and y = e + l_s sin(dpsi) (eq. 1); the crosswind of the
-   zone polygon that contains the CG; the leader.
-4. move    -- ``moveToXY(..., keepRoute=2)`` with the plant's new front-bumper pose.
-5. step    -- ``simulation.step()``, then ``setPreviousSpeed`` with the true speed.
+1. measure -- the ego's pose and lane from SUMO (the getters; a subscription in
+   sumo-gui), front bumper -> CG, projected on the route's lane centre line:
+   arc length s, lateral offset e, heading error dpsi and y = e + l_s sin(dpsi)
+   (eq. 1); the crosswind of the zone polygon that contains the CG; the leader
+   (subscribed in traffic).
+4. move    -- ``moveToXY(..., keepRoute=2)`` with the plant's new front-bumper pose
+   (lanes matched within :data:`agent.sumo_adapter.MATCH_RADIUS_M`).
+5. step    -- ``simulation.step()``, then in traffic ``setPreviousSpeed`` with the
+   true speed and the incident counters.
 
 The ego's speed in traffic follows its leader with SUMO's own car-following
 model for the ego's vType (``vehicle.getFollowSpeed``, the default) or with
@@ -80,6 +83,12 @@ class SumoHost:
         sumo-gui over TraCI; the view follows the ego.
     sublane_resolution_m : float or None
         SUMO's sublane model, so that others see the ego's lateral position.
+    traffic : bool
+        Other vehicles may drive in this world (the default).  ``False`` for a world known to hold the ego
+        alone (a generated network without background traffic, where SUMO never teleports): no leader
+        subscription, no incident queries and no ``setPreviousSpeed`` (sumo-gui still gets it), since there is
+        no leader to follow, nobody to follow the ego and a collision needs another vehicle; should a vehicle
+        other than the ego be inserted all the same, all three start then.
     """
 
     name = "sumo"
@@ -88,7 +97,7 @@ class SumoHost:
                  dt: float, *, closed: bool = True, longitudinal: str = "sumo", zone_count: int | None = None,
                  lane_check: bool = True, route_length_m: float | None = None, gui: bool = False,
                  sublane_resolution_m: float | None = None, laps: int = 1, traffic_radius_m: float = 0.0,
-                 net_folder: str = "", screenshot=None, lane_ids=None) -> None:
+                 net_folder: str = "", screenshot=None, lane_ids=None, traffic: bool = True) -> None:
         self.adapter = SumoAdapter(config_file, sublane_resolution_m=sublane_resolution_m, gui=gui,
                                    extra_args=("--step-length", f"{dt:g}"))
         self.track = track
@@ -111,6 +120,8 @@ class SumoHost:
         self.lane_check = lane_check
         self.end_m = float(route_length_m) if route_length_m is not None else math.inf
         self.traffic_radius_m = traffic_radius_m
+        self.traffic = bool(traffic)
+        self._alone = False  # no other vehicle so far in a world declared without traffic
         self.net_folder = net_folder
         # sumo-gui: (path [.png], run time t [s]) of one shot of the view, written by sumo-gui under a temporary
         # name and renamed when the run closes
@@ -152,7 +163,9 @@ class SumoHost:
             s_track = self.track.project(x, y)[0]
             route, offset, edge_length, lane = self._route_from(s_track)
             depart = min(max(offset + self.cg_to_front, 1.0), max(edge_length - 1.0, 0.1))
-            adapter.add_ego(route, lane, depart, self.set_speed)
+            adapter.add_ego(route, lane, depart, self.set_speed, leader=self.traffic)
+            self._alone = not self.traffic
+            self._check_alone()
             zones = [{"id": p["id"], "shape": p["shape"], "force_n": float(p["params"]["force_n"] or 0.0)}
                      for p in adapter.polygons("crosswind")]
             if self.zone_count is not None and len(zones) != self.zone_count:
@@ -232,9 +245,23 @@ class SumoHost:
         x, y, heading = plant.pose()
         self._move(x, y, heading)
 
+    def _check_alone(self) -> bool:
+        """True while the ego is the only vehicle ever inserted in a world declared without traffic; at the
+        first other vehicle the leader subscription starts (and the incident queries with it)."""
+        if self._alone and self.adapter.departed > 1:
+            self._alone = False
+            self.adapter.subscribe_leader()
+        return self._alone
+
     def step(self) -> None:
         adapter = self.adapter
         adapter.step()
+        if self._alone and self._check_alone():
+            # nobody reads the ego's speed in SUMO (no one follows it, and its placement is moveToXY's), but
+            # sumo-gui shows it
+            if adapter.gui:
+                adapter.set_ego_speed(self._next_speed)
+            return
         adapter.set_ego_speed(self._next_speed)
         colliding, teleporting = adapter.incident_counts()
         if colliding or teleporting:

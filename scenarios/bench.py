@@ -130,23 +130,92 @@ def _startup(repeat: int, quick: bool, work: str, progress) -> dict:
             "walls_s": walls}
 
 
+# The floor libsumo alone sets under `dobdrive table2` (a whole process, no dobdrive code): per load (a JSON file)
+# SUMO started with the host's own options, the ego inserted on the host's route, then per step one moveToXY with
+# the host's arguments along the ego lane's centre line at the run's speed and one simulationStep; closed.  It
+# prints the steps it made and the lane the ego ended on (a check that it drove where table2's ego drives).
+LIBSUMO_FLOOR_SCRIPT = """\
+import json, math, sys
+import libsumo
+with open(sys.argv[1]) as handle:
+    loads, steps, lanes = json.load(handle), 0, []
+for load in loads:
+    libsumo.simulation.start(["sumo", *load["args"]])
+    shape = []
+    for edge in load["edges"]:
+        shape.extend(libsumo.lane.getShape(edge + "_" + str(load["lane"])))
+    libsumo.route.add("floor", load["edges"] * load["laps"])
+    libsumo.vehicle.add("ego", "floor", depart="now", departLane=str(load["lane"]), departPos="1")
+    libsumo.vehicle.setSpeedMode("ego", 0)
+    libsumo.vehicle.setLaneChangeMode("ego", 0)
+    while "ego" not in libsumo.vehicle.getIDList():
+        libsumo.simulation.step()
+    move, step, radius = libsumo.vehicle.moveToXY, libsumo.simulation.step, load["match_radius_m"]
+    ahead, i, n, advance = 1.0, 0, len(shape), load["speed_mps"] * load["dt"]
+    for _ in range(load["steps"]):
+        ahead += advance
+        while True:
+            (x0, y0), (x1, y1) = shape[i], shape[(i + 1) % n]
+            length = math.hypot(x1 - x0, y1 - y0)
+            if ahead <= length:
+                break
+            ahead -= length
+            i = (i + 1) % n
+        f = ahead / length
+        move(vehID="ego", edgeID="", laneIndex=-1, x=x0 + f * (x1 - x0), y=y0 + f * (y1 - y0),
+             angle=(90.0 - math.degrees(math.atan2(y1 - y0, x1 - x0))) % 360.0, keepRoute=2, matchThreshold=radius)
+        step()
+        steps += 1
+    lanes.append(libsumo.vehicle.getLaneID("ego"))
+    libsumo.simulation.close()
+print(json.dumps({"steps": steps, "lanes": lanes}))
+"""
+
+
+def table2_floor_loads(scenario_name: str = "paper-ellipse", controllers=("pd", "pd+dob")) -> list[dict]:
+    """What :data:`LIBSUMO_FLOOR_SCRIPT` loads for ``dobdrive table2``: one entry per run (operating point x
+    controller) with the SUMO host's own options, route edges and laps, ego lane, speed [m/s], sample time [s],
+    steps, and moveToXY's match radius [m]."""
+    from agent.sumo_adapter import MATCH_RADIUS_M
+    from scenarios.api import build_case
+    from scenarios.config import load_scenario
+
+    loads = []
+    for case in load_scenario(scenario_name).with_overrides(host="sumo").case_scenarios():
+        for controller in controllers:
+            built = build_case(case, controller).case
+            host = built.host
+            loads.append({"args": host.adapter.command_args(), "edges": [edge for edge, _, _ in host.edges],
+                          "laps": host.laps + 1, "lane": host.lane_index, "speed_mps": host.set_speed,
+                          "dt": host.dt, "steps": built.steps, "match_radius_m": MATCH_RADIUS_M})
+    return loads
+
+
+def libsumo_floor_command(loads: list[dict], folder: str) -> list[str]:
+    """The command that runs :data:`LIBSUMO_FLOOR_SCRIPT` on ``loads`` (the script and the loads written into
+    ``folder``)."""
+    script, loads_file = os.path.join(folder, "libsumo_floor.py"), os.path.join(folder, "libsumo_floor.json")
+    Path(script).write_text(LIBSUMO_FLOOR_SCRIPT)
+    Path(loads_file).write_text(json.dumps(loads))
+    return [sys.executable, script, loads_file]
+
+
 def _setup(repeat: int, quick: bool, work: str, progress) -> dict:
     dobdrive = _dobdrive()
+    loads = table2_floor_loads()
+    floor = libsumo_floor_command(loads, work)
     walls = _interleaved({
         "none": dobdrive + ["table2", "--host", "none", "--no-progress"],
         "sumo": dobdrive + ["table2", "--no-progress"],
+        "floor": floor,
     }, max(1, repeat if not quick else 1), work)
-    none_s, sumo_s = _median(walls["none"]), _median(walls["sumo"])
-    out = {"table2_none_s": none_s, "table2_sumo_s": sumo_s, "table2_ratio": sumo_s / none_s, "walls_s": walls}
-    # the floor libsumo alone sets: bare stepping (one moveToXY per step) in table2's own world
-    from scenarios.config import load_scenario
-
-    world = load_scenario("paper-ellipse").with_overrides(host="sumo", start="rest")
-    bare_us = _median(_side_by_side(world, 1 if quick else 2)["bare"])
-    floor = TABLE2_STEPS * bare_us * 1e-6
-    out.update({"bare_step_us": bare_us, "libsumo_floor_s": floor, "libsumo_floor_ratio": (none_s + floor) / none_s,
-                "libsumo_share": floor / sumo_s})
-    return out
+    none_s, sumo_s, floor_s = _median(walls["none"]), _median(walls["sumo"]), _median(walls["floor"])
+    # ratios of each repeat's neighbours (a drifting load cancels), then the median
+    floor_ratios = [s / (n + f) for n, s, f in zip(walls["none"], walls["sumo"], walls["floor"])]
+    return {"table2_none_s": none_s, "table2_sumo_s": sumo_s, "table2_ratio": sumo_s / none_s,
+            "libsumo_floor_s": floor_s, "floor_steps": sum(load["steps"] for load in loads), "floor_loads": len(loads),
+            "table2_floor_ratio": _median(floor_ratios), "libsumo_floor_ratio": (none_s + floor_s) / none_s,
+            "libsumo_share": floor_s / sumo_s, "walls_s": walls}
 
 
 def _loop(repeat: int, quick: bool, work: str, progress) -> dict:

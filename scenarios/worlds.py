@@ -107,6 +107,8 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
             lane_check = True
         world = {"lane_error_m": files.max_lane_error_m}
         folder = str(files.folder)
+    # a generated network without background traffic holds the ego alone (and never teleports: time-to-teleport -1)
+    traffic = scenario.path_kind == "sumo" or bool(scenario.traffic_vehicles)
     distance = scenario.duration_s * scenario.speed_mps
     laps = int(math.ceil(distance / track.length_m)) + 2 if closed else 1
     host = SumoHost(config_file, track, origin, spans, lane, params, scenario.speed_mps, dt, closed=closed,
@@ -114,5 +116,5 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
                     route_length_m=road_end_m(road), gui=gui,
                     sublane_resolution_m=scenario.sublane_resolution_m or None, laps=laps,
                     traffic_radius_m=10_000.0 if traffic_every else 0.0, net_folder=folder, screenshot=screenshot,
-                    lane_ids=lane_ids)
+                    lane_ids=lane_ids, traffic=traffic)
     return host, world
