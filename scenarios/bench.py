@@ -8,9 +8,10 @@ project holds itself to:
     a whole ``dobdrive run --host none`` process (60 s simulated) and ``dobdrive
     --help`` against ``python -c "import numpy, scipy.linalg"``.
 ``setup``
-    ``dobdrive table2`` on the SUMO host against ``dobdrive table2 --host none``,
-    beside the floor libsumo alone sets (48,000 steps of one ``moveToXY`` and one
-    ``simulationStep``, from the ``hosted`` part).
+    ``dobdrive table2`` on the SUMO host against ``dobdrive table2 --host none``
+    plus the floor libsumo alone sets: a script without dobdrive code making
+    table2's 8 loads and 48,000 steps of one ``moveToXY`` and one
+    ``simulationStep`` (SUMO's default match radius; once more with the host's).
 ``loop``
     the engine's loop without a world (steps/s) and the batched sweep core
     (case-steps/s), in this process.
@@ -63,6 +64,8 @@ BOUNDS = {
     "startup.run_ratio": (2.0, "a whole 60 s `dobdrive run --host none` / `python -c 'import numpy, scipy.linalg'`"),
     "startup.help_ratio": (1.0, "`dobdrive --help` / `python -c 'import numpy, scipy.linalg'`"),
     "setup.table2_ratio": (2.0, "`dobdrive table2` (SUMO) / `dobdrive table2 --host none`"),
+    "setup.table2_floor_ratio": (1.25, "`dobdrive table2` (SUMO) / (`table2 --host none` + the libsumo floor: its 8 "
+                                       "loads, 48,000 x one moveToXY + one simulationStep, no dobdrive code)"),
     "batch.mc2000_ratio": (4.0, "2,000-case Monte Carlo sweep / one `dobdrive run --host none`"),
     "batch.mc10000_s": (10.0, "10,000-case Monte Carlo sweep, whole process [s] ('in seconds')"),
     "hosted.ratio": (1.15, "SUMO-hosted loop / bare libsumo stepping with one moveToXY (20 vehicles)"),
@@ -77,7 +80,6 @@ SOAK_SUMMARY_KEYS = ("status", "steps", "rms_lateral_m", "max_lateral_m", "zone_
                      "min_speed_kmh")
 
 MC_RANGES = ["speed_kmh=50:90", "mass_kg=1600:3200", "friction=0.5:1", "wind_n=0:1000"]
-TABLE2_STEPS = 4 * 2 * 6000  # four corners x two controllers x 60 s at 10 ms
 
 
 def _dobdrive() -> list[str]:
@@ -131,9 +133,10 @@ def _startup(repeat: int, quick: bool, work: str, progress) -> dict:
 
 
 # The floor libsumo alone sets under `dobdrive table2` (a whole process, no dobdrive code): per load (a JSON file)
-# SUMO started with the host's own options, the ego inserted on the host's route, then per step one moveToXY with
-# the host's arguments along the ego lane's centre line at the run's speed and one simulationStep; closed.  It
-# prints the steps it made and the lane the ego ended on (a check that it drove where table2's ego drives).
+# SUMO started with the host's own options, the ego inserted on the host's route, then per step one
+# moveToXY(keepRoute=2) along the ego lane's centre line at the run's speed (with the load's match radius, or
+# SUMO's default of 100 m where it has none) and one simulationStep; closed.  It prints the steps it made and the
+# lane the ego ended on in each load (a check that it drove where table2's ego drives).
 LIBSUMO_FLOOR_SCRIPT = """\
 import json, math, sys
 import libsumo
@@ -150,7 +153,8 @@ for load in loads:
     libsumo.vehicle.setLaneChangeMode("ego", 0)
     while "ego" not in libsumo.vehicle.getIDList():
         libsumo.simulation.step()
-    move, step, radius = libsumo.vehicle.moveToXY, libsumo.simulation.step, load["match_radius_m"]
+    move, step = libsumo.vehicle.moveToXY, libsumo.simulation.step
+    options = {"matchThreshold": load["match_radius_m"]} if load.get("match_radius_m") else {}
     ahead, i, n, advance = 1.0, 0, len(shape), load["speed_mps"] * load["dt"]
     for _ in range(load["steps"]):
         ahead += advance
@@ -163,7 +167,7 @@ for load in loads:
             i = (i + 1) % n
         f = ahead / length
         move(vehID="ego", edgeID="", laneIndex=-1, x=x0 + f * (x1 - x0), y=y0 + f * (y1 - y0),
-             angle=(90.0 - math.degrees(math.atan2(y1 - y0, x1 - x0))) % 360.0, keepRoute=2, matchThreshold=radius)
+             angle=(90.0 - math.degrees(math.atan2(y1 - y0, x1 - x0))) % 360.0, keepRoute=2, **options)
         step()
         steps += 1
     lanes.append(libsumo.vehicle.getLaneID("ego"))
@@ -172,10 +176,11 @@ print(json.dumps({"steps": steps, "lanes": lanes}))
 """
 
 
-def table2_floor_loads(scenario_name: str = "paper-ellipse", controllers=("pd", "pd+dob")) -> list[dict]:
+def table2_floor_loads(scenario_name: str = "paper-ellipse", controllers=("pd", "pd+dob"),
+                       own_radius: bool = False) -> list[dict]:
     """What :data:`LIBSUMO_FLOOR_SCRIPT` loads for ``dobdrive table2``: one entry per run (operating point x
-    controller) with the SUMO host's own options, route edges and laps, ego lane, speed [m/s], sample time [s],
-    steps, and moveToXY's match radius [m]."""
+    controller) with the SUMO host's own options, route edges and laps, ego lane, speed [m/s], sample time [s]
+    and steps; with ``own_radius`` also the match radius the host gives moveToXY [m] (else SUMO's default)."""
     from agent.sumo_adapter import MATCH_RADIUS_M
     from scenarios.api import build_case
     from scenarios.config import load_scenario
@@ -187,35 +192,40 @@ def table2_floor_loads(scenario_name: str = "paper-ellipse", controllers=("pd", 
             host = built.host
             loads.append({"args": host.adapter.command_args(), "edges": [edge for edge, _, _ in host.edges],
                           "laps": host.laps + 1, "lane": host.lane_index, "speed_mps": host.set_speed,
-                          "dt": host.dt, "steps": built.steps, "match_radius_m": MATCH_RADIUS_M})
+                          "dt": host.dt, "steps": built.steps, "match_radius_m": MATCH_RADIUS_M if own_radius else None})
     return loads
 
 
-def libsumo_floor_command(loads: list[dict], folder: str) -> list[str]:
+def libsumo_floor_command(loads: list[dict], folder: str, name: str = "libsumo_floor") -> list[str]:
     """The command that runs :data:`LIBSUMO_FLOOR_SCRIPT` on ``loads`` (the script and the loads written into
-    ``folder``)."""
-    script, loads_file = os.path.join(folder, "libsumo_floor.py"), os.path.join(folder, "libsumo_floor.json")
+    ``folder`` as ``<name>.py`` and ``<name>.json``)."""
+    script, loads_file = os.path.join(folder, f"{name}.py"), os.path.join(folder, f"{name}.json")
     Path(script).write_text(LIBSUMO_FLOOR_SCRIPT)
     Path(loads_file).write_text(json.dumps(loads))
     return [sys.executable, script, loads_file]
 
 
 def _setup(repeat: int, quick: bool, work: str, progress) -> dict:
+    """``table2`` in SUMO against ``table2 --host none`` and the floor libsumo alone sets (two floors: moveToXY as
+    SUMO's defaults have it, the figure with the bound, and with the host's own match radius)."""
     dobdrive = _dobdrive()
     loads = table2_floor_loads()
-    floor = libsumo_floor_command(loads, work)
     walls = _interleaved({
         "none": dobdrive + ["table2", "--host", "none", "--no-progress"],
         "sumo": dobdrive + ["table2", "--no-progress"],
-        "floor": floor,
+        "floor": libsumo_floor_command(loads, work),
+        "own_floor": libsumo_floor_command(table2_floor_loads(own_radius=True), work, "libsumo_own_floor"),
     }, max(1, repeat if not quick else 1), work)
     none_s, sumo_s, floor_s = _median(walls["none"]), _median(walls["sumo"]), _median(walls["floor"])
-    # ratios of each repeat's neighbours (a drifting load cancels), then the median
-    floor_ratios = [s / (n + f) for n, s, f in zip(walls["none"], walls["sumo"], walls["floor"])]
+    own_s = _median(walls["own_floor"])
+    # ratios of each round's neighbours (a drifting load cancels), then the median
+    rounds = list(zip(walls["none"], walls["sumo"], walls["floor"], walls["own_floor"]))
     return {"table2_none_s": none_s, "table2_sumo_s": sumo_s, "table2_ratio": sumo_s / none_s,
-            "libsumo_floor_s": floor_s, "floor_steps": sum(load["steps"] for load in loads), "floor_loads": len(loads),
-            "table2_floor_ratio": _median(floor_ratios), "libsumo_floor_ratio": (none_s + floor_s) / none_s,
-            "libsumo_share": floor_s / sumo_s, "walls_s": walls}
+            "libsumo_floor_s": floor_s, "libsumo_own_floor_s": own_s, "floor_loads": len(loads),
+            "floor_steps": sum(load["steps"] for load in loads),
+            "table2_floor_ratio": _median([s / (n + f) for n, s, f, _ in rounds]),
+            "table2_own_floor_ratio": _median([s / (n + o) for n, s, _, o in rounds]),
+            "libsumo_floor_ratio": (none_s + floor_s) / none_s, "libsumo_share": floor_s / sumo_s, "walls_s": walls}
 
 
 def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
@@ -503,10 +513,10 @@ def _text(report: dict) -> str:
     figure_lines = {
         "startup": lambda r: [f"startup  run --host none {r['run_s']:.2f} s, --help {r['help_s']:.2f} s, "
                               f"import numpy, scipy.linalg {r['imports_s']:.2f} s"],
-        "setup": lambda r: [f"setup    table2: SUMO {r['table2_sumo_s']:.2f} s, none {r['table2_none_s']:.2f} s"
-                            + (f"; libsumo alone (48,000 bare steps of {r['bare_step_us']:.0f} us) {r['libsumo_floor_s']:.2f} s = "
-                               f"{r['libsumo_share']:.0%} of the SUMO run, so no SUMO table2 can be below "
-                               f"{r['libsumo_floor_ratio']:.1f}x" if "libsumo_floor_s" in r else "")],
+        "setup": lambda r: [f"setup    table2: SUMO {r['table2_sumo_s']:.2f} s, none {r['table2_none_s']:.2f} s; "
+                            f"libsumo alone ({r['floor_loads']} loads, {r['floor_steps']:,} x moveToXY + step) "
+                            f"{r['libsumo_floor_s']:.2f} s, {r['libsumo_own_floor_s']:.2f} s with the host's match "
+                            f"radius (SUMO / (none + that floor) {r['table2_own_floor_ratio']:.2f}x)"],
         "loop": lambda r: [f"loop     engine {r['engine_steps_per_s'] / 1e3:.0f} k steps/s "
                            f"({r['engine_step_us']:.1f} us/step); batch {r['batch_case_steps_per_s'] / 1e6:.1f} M "
                            f"case-steps/s over {r['batch_runs']} runs; the real car: "

@@ -8,7 +8,10 @@ network and route (:mod:`sumo_net.imports`).
 
 from __future__ import annotations
 
+import copy
 import math
+from functools import lru_cache
+from pathlib import Path
 
 from agent.engine import road_end_m
 from agent.errors import ScenarioError
@@ -67,6 +70,21 @@ def net_build_command(scenario: Scenario, out: str) -> str:
     return " ".join(parts)
 
 
+@lru_cache(maxsize=8)
+def _lane_track_of(net_file: str, mtime_ns: int, size: int, edges: tuple, lane: int):
+    geometry = route_geometry(net_file, edges, lane)
+    return geometry, PolylineTrack(geometry.points, closed=geometry.closed)
+
+
+def _lane_track(net_file, edges, lane: int):
+    """The ego lane's centre line along ``edges`` (:func:`sumo_net.routes.route_geometry`) and the track measured
+    against it, built once per network file in a process (``table2`` runs eight cases on one network); the track
+    is a copy of its own (its projection hint is per run)."""
+    stat = Path(net_file).stat()
+    geometry, track = _lane_track_of(str(net_file), stat.st_mtime_ns, stat.st_size, tuple(edges), int(lane))
+    return geometry, copy.copy(track)
+
+
 def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gui: bool = False,
               progress=None, screenshot=None) -> tuple[SumoHost, dict]:
     """The SUMO host for a scenario and what its summary reports about the world."""
@@ -92,7 +110,7 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
             files = read_network(net_dir, expect=config, rebuild_hint=net_build_command(scenario, str(net_dir)))
         else:
             files = cached_network(config, progress=progress)
-        geometry = route_geometry(files.net, files.edges, scenario.ego_lane)
+        geometry, lane_track = _lane_track(files.net, files.edges, scenario.ego_lane)
         closed = geometry.closed
         spans = geometry.spans
         lane = scenario.ego_lane
@@ -101,7 +119,7 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
         if scenario.path_kind == "double-lane-change":
             track, origin, lane_check = road.track(), 0.0, False  # measured against the reference, across lanes
         else:
-            track = PolylineTrack(geometry.points, closed=closed)
+            track = lane_track
             x0, y0 = (float(v[0]) for v in road.point_at([0.0]))
             origin = track.project(x0, y0)[0]
             lane_check = True
