@@ -196,12 +196,17 @@ class RunOutputs:
                 self.trace.sink(controller) if self.trace is not None else None]
 
     def close(self) -> list[str]:
-        """Finish every output; the failure lines not printed yet."""
+        """Finish every output; the failure lines not printed yet.  Interrupted while it publishes (a second
+        SIGTERM), what is not published yet is dropped: no temporary file stays behind."""
         failures = []
-        if self.live is not None:
-            failures += self.live.close()
-        if self.trace is not None:
-            failures += self.trace.close()
+        try:
+            if self.live is not None:
+                failures += self.live.close()
+            if self.trace is not None:
+                failures += self.trace.close()
+        except BaseException:
+            self.abort()
+            raise
         return [line for line in failures if line not in self._told]
 
     @property
