@@ -64,8 +64,8 @@ BOUNDS = {
     "startup.run_ratio": (2.0, "a whole 60 s `dobdrive run --host none` / `python -c 'import numpy, scipy.linalg'`"),
     "startup.help_ratio": (1.0, "`dobdrive --help` / `python -c 'import numpy, scipy.linalg'`"),
     "setup.table2_ratio": (2.0, "`dobdrive table2` (SUMO) / `dobdrive table2 --host none`"),
-    "setup.table2_floor_ratio": (1.25, "`dobdrive table2` (SUMO) / (`table2 --host none` + the libsumo floor: its 8 "
-                                       "loads, 48,000 x one moveToXY + one simulationStep, no dobdrive code)"),
+    "setup.table2_floor_ratio": (1.25, ("`dobdrive table2` (SUMO) / (`table2 --host none` + the libsumo floor: its 8 "
+                                        "loads, 48,000 x one moveToXY + one simulationStep, no dobdrive code)")),
     "batch.mc2000_ratio": (4.0, "2,000-case Monte Carlo sweep / one `dobdrive run --host none`"),
     "batch.mc10000_s": (10.0, "10,000-case Monte Carlo sweep, whole process [s] ('in seconds')"),
     "hosted.ratio": (1.15, "SUMO-hosted loop / bare libsumo stepping with one moveToXY (20 vehicles)"),
@@ -513,10 +513,10 @@ def _text(report: dict) -> str:
     figure_lines = {
         "startup": lambda r: [f"startup  run --host none {r['run_s']:.2f} s, --help {r['help_s']:.2f} s, "
                               f"import numpy, scipy.linalg {r['imports_s']:.2f} s"],
-        "setup": lambda r: [f"setup    table2: SUMO {r['table2_sumo_s']:.2f} s, none {r['table2_none_s']:.2f} s; "
-                            f"libsumo alone ({r['floor_loads']} loads, {r['floor_steps']:,} x moveToXY + step) "
-                            f"{r['libsumo_floor_s']:.2f} s, {r['libsumo_own_floor_s']:.2f} s with the host's match "
-                            f"radius (SUMO / (none + that floor) {r['table2_own_floor_ratio']:.2f}x)"],
+        "setup": lambda r: [(f"setup    table2: SUMO {r['table2_sumo_s']:.2f} s, none {r['table2_none_s']:.2f} s; "
+                             f"libsumo alone ({r['floor_loads']} loads, {r['floor_steps']:,} x moveToXY + step) "
+                             f"{r['libsumo_floor_s']:.2f} s, {r['libsumo_own_floor_s']:.2f} s with the host's match "
+                             f"radius (SUMO / (none + that floor) {r['table2_own_floor_ratio']:.2f}x)")],
         "loop": lambda r: [f"loop     engine {r['engine_steps_per_s'] / 1e3:.0f} k steps/s "
                            f"({r['engine_step_us']:.1f} us/step); batch {r['batch_case_steps_per_s'] / 1e6:.1f} M "
                            f"case-steps/s over {r['batch_runs']} runs; the real car: "

@@ -114,3 +114,25 @@ def test_the_libsumo_floor_script_drives_table2s_lane_without_dobdrive_code(tmp_
     report = json.loads(report)
     assert report["steps"] == 600 and len(report["lanes"]) == 2
     assert all(lane.endswith("_0") for lane in report["lanes"])  # on the ego's lane at the end of each load
+
+
+def test_bench_setup_reports_table2_against_none_plus_the_floor_measured_in_the_same_run():
+    from conftest import run_dobdrive
+
+    from scenarios.bench import BOUNDS
+
+    done = run_dobdrive("bench", "--quick", "--repeat", "1", "--only", "setup", "--json", "--no-progress", check=True)
+    report = json.loads(done.stdout)
+    assert report["errors"] == {}
+    setup = report["parts"]["setup"]
+    walls = setup["walls_s"]
+    assert set(walls) == {"none", "sumo", "floor", "own_floor"} and all(len(v) == 1 for v in walls.values())
+    assert setup["floor_loads"] == 8 and setup["floor_steps"] == 48_000
+    (none,), (sumo,), (floor,), (own,) = walls["none"], walls["sumo"], walls["floor"], walls["own_floor"]
+    assert setup["table2_floor_ratio"] == pytest.approx(sumo / (none + floor))
+    assert setup["table2_own_floor_ratio"] == pytest.approx(sumo / (none + own))
+    checks = {c["figure"]: c for c in report["checks"]}
+    assert set(checks) == {"setup.table2_ratio", "setup.table2_floor_ratio"}
+    check = checks["setup.table2_floor_ratio"]
+    assert check["bound"] == BOUNDS["setup.table2_floor_ratio"][0] == 1.25
+    assert check["ok"] == (check["value"] <= 1.25)
