@@ -527,7 +527,7 @@ def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, r
                 from scenarios.recording import LiveRecording
 
                 recording = LiveRecording(None, case, file_path=files[name],
-                                          planned_samples=len(controllers) * case.steps)
+                                          planned_samples=len(controllers) * case.steps, controllers=controllers)
             try:
                 for controller in controllers:
                     sink = recording.sink(controller, case.actuator_delay_s) if recording else None

@@ -35,6 +35,7 @@ from scenarios.cli_options import (  # the argument types and the option groups 
     add_real_car_options as _add_real_car_options,
     add_route_options as _add_route_options,
     add_point_options as _add_point_options,
+    add_web_options as _add_web_options,
 )
 
 EXIT_FAILED = 1
@@ -90,6 +91,7 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--view", action="store_true", help="spawn the rerun viewer and stream the run into it as it goes")
     run.add_argument("--connect", metavar="URL",
                      help="stream the run into a running viewer or server (e.g. rerun+http://127.0.0.1:9876/proxy)")
+    _add_web_options(run)
     run.add_argument("--realtime", type=_finite_float("realtime"), metavar="FACTOR",
                      help="pace the run to the wall clock (1.0 real time, 0.5 half speed)")
     run.add_argument("--gui", action="store_true", help="SUMO host: run in sumo-gui (TraCI), the view following the ego")
@@ -116,6 +118,7 @@ def _build_parser() -> argparse.ArgumentParser:
     view.add_argument("file", help="a .rrd recording")
     view.add_argument("--png", metavar="FILE.png",
                       help="no viewer: draw what the recording holds into a PNG (the headless preview)")
+    _add_web_options(view)
 
     net = sub.add_parser("net", help="SUMO networks: build the built-in roads, import OpenDRIVE")
     net_sub = net.add_subparsers(dest="net_command", required=True, parser_class=_Parser, metavar="NET_COMMAND")
@@ -394,6 +397,10 @@ def cmd_run(args) -> int:
         raise ScenarioError(f"realtime: must be in [0.01, 100] (got {given(args.realtime)})")
     if args.view and args.connect:
         raise ScenarioError("view: --view spawns a viewer, --connect streams to one that runs; give one of them")
+    if args.web and (args.view or args.connect):
+        raise ScenarioError(f"web: --web serves the viewer in a browser, {'--view' if args.view else '--connect'} "
+                            f"streams to a native one; give one of them")
+    web_ports(args)
     scenario = _scenario_from_args(args)
     names = _check_controllers(scenario, _unique(args.controller or [scenario.controller]))
     if args.gui:
@@ -417,7 +424,7 @@ def cmd_run(args) -> int:
     from scenarios.outputs import RunOutputs
     from scenarios.progress import stdout_to_stderr
 
-    outputs = RunOutputs(args, scenario, record, trace_path)  # written while the runs go (never held in memory)
+    outputs = RunOutputs(args, scenario, record, trace_path, names)  # written while the runs go (never held in memory)
     progress = _progress(args)
     results = []
     every = max(1, int(round(1.0 / (args.spatial_hz * scenario.sample_time_s)))) if outputs.records else 0
@@ -435,6 +442,8 @@ def cmd_run(args) -> int:
         outputs.abort()
         raise
     failures = outputs.close()
+    if any(r.summary["status"] == "interrupted" for r in results):
+        outputs.stop_web()
     _warn(w for r in results for w in r.warnings)
     if args.json:
         summaries = [{k: v for k, v in r.summary.items() if k != "error_traceback"} for r in results]
@@ -457,9 +466,59 @@ def cmd_run(args) -> int:
         where = " (the recording holds what was simulated)" if outputs.recording_written else ""
         print(f"dobdrive: interrupted{where}", file=sys.stderr)
         return _interrupted_status()
-    if failed:
-        return EXIT_FAILED
-    return EXIT_OUTPUT_FAILED if failures or outputs.live and outputs.live.failures else 0
+    status = EXIT_FAILED if failed else EXIT_OUTPUT_FAILED if failures or outputs.live and outputs.live.failures else 0
+    if outputs.web_server is not None:
+        return serve_until_interrupted(outputs.web_server, outputs.web_address, "the runs are in the viewer")
+    return status
+
+
+def web_ports(args) -> tuple[int, int] | None:
+    """The ports ``--web`` serves on (a free one for 0), checked free on 127.0.0.1; None without ``--web``.
+
+    Sets ``args.web_ports`` for the command that serves.  Bad input (one line, exit 2): a port option without
+    ``--web``, a port in use, the same port twice."""
+    if not args.web:
+        for name in ("web_port", "grpc_port"):
+            if getattr(args, name) is not None:
+                raise ScenarioError(f"{name}: serves the web viewer; give --web as well")
+        args.web_ports = None
+        return None
+    from scenarios.recording import GRPC_PORT, WEB_PORT, free_port, port_in_use
+
+    ports = []
+    for name, default in (("web_port", WEB_PORT), ("grpc_port", GRPC_PORT)):
+        port = getattr(args, name)
+        port = default if port is None else port
+        if port == 0:
+            port = free_port()
+            while port in ports:
+                port = free_port()
+        elif port_in_use(port):
+            raise ScenarioError(f"{name}: port {port} is in use on 127.0.0.1; give another with "
+                                f"--{name.replace('_', '-')} PORT (0: a free one)")
+        ports.append(port)
+    if ports[0] == ports[1]:
+        raise ScenarioError(f"grpc_port: must differ from web_port (both {ports[0]})")
+    args.web_ports = tuple(ports)
+    return args.web_ports
+
+
+def serve_until_interrupted(server, address: tuple[int, int], what: str) -> int:
+    """Keep the web viewer up until Ctrl-C (130) or SIGTERM (143); 3 if its server ends by itself."""
+    import time
+
+    from scenarios.recording import stop_receiver, web_url
+
+    print(f"web: {what} at {web_url(*address)}; serving until Ctrl-C", file=sys.stderr, flush=True)
+    try:
+        while server.poll() is None:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        stop_receiver(server, settle_s=0.0)
+        print("dobdrive: interrupted (the web viewer is stopped)", file=sys.stderr)
+        return _interrupted_status()
+    print(f"dobdrive: web: rerun's web server ended by itself (status {server.returncode})", file=sys.stderr)
+    return EXIT_OUTPUT_FAILED
 
 
 def _print_run(result) -> None:
@@ -586,7 +645,17 @@ def cmd_view(args) -> int:
     )
 
     png = check_writable(args.png, "png", suffixes=(".png",)) if args.png else None
+    if png and args.web:
+        raise ScenarioError("web: --web serves the recording to a browser, --png draws it into a file; give one of them")
     check_recording(args.file)
+    address = web_ports(args)
+    if address:
+        from scenarios.outputs import announce_web
+        from scenarios.recording import serve_web
+
+        server = serve_web(*address, recording=args.file)
+        announce_web(address)
+        return serve_until_interrupted(server, address, f"{args.file} is in the viewer")
     if png:
         print(render_preview(args.file, png))
         return 0

@@ -7,7 +7,7 @@ import argparse
 from agent.errors import DobdriveError
 
 __all__ = ["int_at_least", "finite_float", "sample_time", "PLANT_CHOICES", "controller_list", "add_case_options",
-           "add_real_car_options", "add_route_options", "add_point_options"]
+           "add_real_car_options", "add_route_options", "add_point_options", "add_web_options"]
 
 
 # -- argument types ---------------------------------------------------------------------------------------
@@ -118,3 +118,13 @@ def add_point_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sensor-delay-s", type=finite_float("sensor_delay_s"), help="sensor (CAN) delay [s]")
     parser.add_argument("--wind-n", type=finite_float("wind_n"), help="crosswind force in every zone of the scenario [N]")
     parser.add_argument("--start", choices=("rest", "steady-state"), help="start at rest or in steady-state cornering")
+
+
+def add_web_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--web", action="store_true",
+                        help="serve rerun's web viewer on 127.0.0.1 (open the printed URL in a browser, here or through "
+                             "an SSH tunnel); it stays up until Ctrl-C")
+    parser.add_argument("--web-port", type=int_at_least("web_port", 0, 65535), metavar="PORT",
+                        help="with --web: the viewer page's port (default 9090; 0: a free one)")
+    parser.add_argument("--grpc-port", type=int_at_least("grpc_port", 0, 65535), metavar="PORT",
+                        help="with --web: the port the page takes the data from (default 9876; 0: a free one)")

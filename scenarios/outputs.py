@@ -22,7 +22,7 @@ from agent.engine import Trace
 from agent.errors import RecordingError, ScenarioError
 from scenarios.files import atomic_temporary, publish
 
-__all__ = ["TRACE_FILE_BLOCK_S", "TraceFile", "RunOutputs", "open_live"]
+__all__ = ["TRACE_FILE_BLOCK_S", "TraceFile", "RunOutputs", "open_live", "announce_web"]
 
 TRACE_FILE_BLOCK_S = 160.0  # simulated time per Parquet row group [s] (16,000 rows at 10 ms)
 
@@ -140,15 +140,17 @@ class _TraceSink:
         pass
 
 
-def open_live(args, scenario, record):
+def open_live(args, scenario, record, controllers=()):
     """The rerun recording ``run`` writes while it goes: a file (``--rerun``), a stream (``--view`` spawns a viewer,
     ``--connect URL`` streams into one that runs), or both; None when none is asked for."""
-    if not (args.view or args.connect or record):
+    if not (args.view or args.connect or record or getattr(args, "web", False)):
         return None
     from scenarios.recording import LiveRecording, free_port, spawn_viewer
 
     url = None
-    if args.view:
+    if getattr(args, "web", False):
+        url = f"rerun+http://127.0.0.1:{args.web_ports[1]}/proxy"  # the server RunOutputs started
+    elif args.view:
         if not _has_display():
             raise RecordingError("view: no display (DISPLAY is not set); stream to a viewer elsewhere with --connect URL, "
                                  "or write --rerun FILE.rrd and draw it with `dobdrive view FILE.rrd --png out.png`")
@@ -161,9 +163,19 @@ def open_live(args, scenario, record):
         url = args.connect
         if not url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
             raise ScenarioError(f"connect: {url!r} must be a rerun URL (rerun+http://HOST:PORT/proxy)")
-    runs = len(args.controller or [scenario.controller])
+    controllers = list(controllers) or list(args.controller or [scenario.controller])
     return LiveRecording(url, scenario, file_path=record, spatial_hz=args.spatial_hz,
-                         planned_samples=runs * scenario.steps)
+                         planned_samples=len(controllers) * scenario.steps, controllers=controllers)
+
+
+def announce_web(address: tuple[int, int]) -> None:
+    """Where to open the web viewer, here and through an SSH tunnel (stderr)."""
+    from scenarios.recording import web_url
+
+    web, grpc = address
+    print(f"web: open {web_url(web, grpc)} in a browser (rerun's web viewer, on 127.0.0.1 only)\n"
+          f"web: from another machine: ssh -L {web}:127.0.0.1:{web} -L {grpc}:127.0.0.1:{grpc} USER@THIS_HOST, "
+          f"then open the same URL there", file=sys.stderr, flush=True)
 
 
 def _has_display() -> bool:
@@ -173,8 +185,19 @@ def _has_display() -> bool:
 class RunOutputs:
     """The outputs of one ``dobdrive run`` (recording, stream, trace file), their sinks and their failures."""
 
-    def __init__(self, args, scenario, record, trace_path) -> None:
-        self.live = open_live(args, scenario, record)
+    def __init__(self, args, scenario, record, trace_path, controllers=()) -> None:
+        self.web_server = None  # --web: rerun's web viewer (its page and the gRPC proxy the run streams into)
+        self.web_address = getattr(args, "web_ports", None)
+        if getattr(args, "web", False):
+            from scenarios.recording import serve_web
+
+            self.web_server = serve_web(*self.web_address)
+            announce_web(self.web_address)
+        try:
+            self.live = open_live(args, scenario, record, controllers)
+        except BaseException:
+            self.stop_web()
+            raise
         self.trace = None
         try:
             self.trace = TraceFile(trace_path) if trace_path else None
@@ -213,8 +236,17 @@ class RunOutputs:
     def trace_written(self) -> bool:
         return self.trace is not None and self.trace.failure is None
 
+    def stop_web(self) -> None:
+        """Stop the ``--web`` server (a run that was interrupted, or failed to start)."""
+        server, self.web_server = self.web_server, None
+        if server is not None:
+            from scenarios.recording import stop_receiver
+
+            stop_receiver(server, settle_s=0.0)
+
     def abort(self) -> None:
-        if self.live is not None:
+        if getattr(self, "live", None) is not None:
             self.live.abort()
-        if self.trace is not None:
+        if getattr(self, "trace", None) is not None:
             self.trace.abort()
+        self.stop_web()

@@ -22,6 +22,7 @@ reached, is a failure of that output, never of the runs.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import subprocess
@@ -37,7 +38,8 @@ from scenarios.files import atomic_temporary, publish, write_atomically
 
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
            "check_recording", "render_preview", "spawn_viewer", "blueprint", "free_port", "start_receiver",
-           "stop_receiver", "probe_server", "abandoned_streams", "preview_figure"]
+           "stop_receiver", "probe_server", "abandoned_streams", "preview_figure", "plots", "follow_view",
+           "serve_web", "web_url", "port_in_use", "WEB_PORT", "GRPC_PORT"]
 
 SIGNALS = (
     ("lateral_deviation_m", "lateral deviation [m]"),
@@ -75,27 +77,88 @@ def run_label(controller: str, delay_s: float = 0.0) -> str:
     return re.sub(r"[^A-Za-z0-9_\-]", "_", label)
 
 
-def blueprint(labels=()):
-    """The default layout: the top-down road beside the time series."""
+FOLLOW_HALF_SPAN_M = (100.0, 12.0)  # the follow view shows at least +-100 m along the road and +-12 m across it
+FOLLOW_CHORD_M = 10.0  # the follow view is turned to the road's chord from 10 m behind the ego to 10 m ahead
+OTHER_LENGTH_M, OTHER_WIDTH_M = 4.6, 1.8  # the other vehicles are drawn as the built-in networks' car (SUMO's
+#                                           front position and angle; a vehicle of another size is drawn as this car)
+DRAW_ORDER = {"zones": 10.0, "friction_zones": 11.0, "lane_edges": 20.0, "reference": 21.0, "trail": 30.0,
+              "traffic": 40.0, "ego": 50.0}  # 2D draw order, larger on top: the ego over all, the zones under all
+RATE_AT_LIMIT_REL = 1e-6  # a step's mean steering rate within this (relative) of the actuator's limit is at it
+
+
+def _shade(color, towards_white: float = 0.55):
+    """A lighter shade of an RGB colour (the measured or commanded twin of a run's signal)."""
+    return tuple(round(c + (255 - c) * towards_white) for c in color)
+
+
+def plots(scenario=None) -> list[tuple[str, list[str]]]:
+    """The time series of the default blueprint: (title, entity expressions), one plot each.
+
+    The realism signals join them when the scenario has them: the measured lateral deviation in the
+    deviation's plot (sensors that are not ideal), the commanded and actual front-wheel angle in one plot with
+    the samples where the actuator's rate is at its limit marked (an actuator that is not ideal), the friction
+    under the tyres (friction zones).  Every signal is recorded either way (``/signals/<signal>/<run>``).
+    """
+    sensors = getattr(scenario, "sensors", None)
+    actuator = getattr(scenario, "actuator", None)
+    measured = sensors is not None and not getattr(sensors, "ideal", True)
+    actuated = actuator is not None and not getattr(actuator, "ideal", True)
+    deviation = ["/signals/lateral_deviation_m/**"] + (["/signals/measured_lateral_deviation_m/**"] if measured else [])
+    out = [("lateral deviation, true and measured [m]" if measured else "lateral deviation [m]", deviation),
+           ("steering angle [rad]", ["/signals/steering_rad/**"])]
+    if actuated:
+        marks = ["/signals/rate_at_limit/**"] if math.isfinite(actuator.rate_limit_rps) else []
+        title = "front-wheel angle, commanded and actual [rad]" + (" (x: rate at its limit)" if marks else "")
+        out.append((title, ["/signals/command_rad/**", "/signals/front_wheel_angle_rad/**"] + marks))
+    out += [(title, [f"/signals/{key}/**"]) for key, title in SIGNALS
+            if key in ("yaw_rate_rps", "speed_kmh", "wind_force_n", "observer_estimate")]
+    if getattr(scenario, "friction_zones", ()):
+        out.append(("friction under the tyres", ["/signals/friction/**"]))
+    return out
+
+
+def follow_view(label: str, name: str | None = None):
+    """A top-down view that follows the ego of run ``label``: its origin is the frame ``/world/<label>/follow/view``
+    at the ego's CG, turned so that the road runs from left to right (the direction of travel) at every frame,
+    so fixed visual bounds of ``FOLLOW_HALF_SPAN_M`` around it keep the ego at the centre at any time, and the
+    road along the view's long side; the road, the zones, the run's ego (its box at its true heading: its angle
+    to the lane is its heading error), its trail and the traffic around it are drawn in that frame."""
     import rerun.blueprint as rrb
 
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            # the space is the root, so that the y flip logged on /world (log_static) applies: rerun's 2D views draw
-            # y downwards (image convention) and ignore view coordinates; the road is drawn with y up
-            rrb.Spatial2DView(origin="/", contents="/world/**", name="road (top-down)"),
-            rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{key}", name=title) for key, title in SIGNALS]),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
-    )
+    half_x, half_y = FOLLOW_HALF_SPAN_M
+    return rrb.Spatial2DView(
+        origin=f"/world/{label}/follow/view",
+        contents=["/world/road/**", "/world/zones/**", "/world/friction_zones/**", f"/world/{label}/**",
+                  f"/world/traffic/{label}/**"],
+        name=name or f"{label}: following the ego",
+        visual_bounds=rrb.VisualBounds2D(x_range=[-half_x, half_x], y_range=[-half_y, half_y]))
 
 
-def _box(x, y, heading):
-    """Closed outline (5, 2) of the ego's box around its CG (arrays of poses give (n, 5, 2))."""
+def blueprint(labels=(), scenario=None):
+    """The default layout: across the top, the view following each run's ego (a strip along the road; several
+    runs one above the other, up to three, else one tab each); below it the whole road (top-down) beside the
+    time series (:func:`plots`, two columns)."""
+    import rerun.blueprint as rrb
+
+    # the whole road's space is the root, so that the y flip logged on /world (log_static) applies: rerun's 2D
+    # views draw y downwards (image convention) and ignore view coordinates; the road is drawn with y up
+    whole = rrb.Spatial2DView(origin="/", contents="/world/**", name="road (top-down)")
+    series = [rrb.TimeSeriesView(origin="/signals", contents=contents, name=title) for title, contents in plots(scenario)]
+    below = rrb.Horizontal(whole, rrb.Grid(*series, grid_columns=2), column_shares=[1, 2])
+    follows = [follow_view(label) for label in labels]
+    if not follows:
+        return rrb.Blueprint(below, collapse_panels=True)
+    followers = follows[0] if len(follows) == 1 else rrb.Vertical(*follows) if len(follows) <= 3 else rrb.Tabs(*follows)
+    return rrb.Blueprint(rrb.Vertical(followers, below, row_shares=[2 if len(follows) == 1 else 3, 3]),
+                         collapse_panels=True)
+
+
+def _box(x, y, heading, front=EGO_LENGTH_M - CG_TO_REAR_M, rear=-CG_TO_REAR_M, width=EGO_WIDTH_M):
+    """Closed outline (5, 2) of a vehicle's box, ``front`` and ``rear`` [m] along its heading from (x, y) (the
+    ego's around its CG by default; arrays of poses give (n, 5, 2))."""
     x, y, heading = np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.asarray(heading, dtype=float)
     c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
-    front, rear, half = EGO_LENGTH_M - CG_TO_REAR_M, -CG_TO_REAR_M, EGO_WIDTH_M / 2
+    half = width / 2
     along = np.array([front, rear, rear, front, front])
     across = np.array([half, half, -half, -half, half])
     return np.stack([x[..., None] + c * along - s * across, y[..., None] + s * along + c * across], axis=-1)
@@ -134,16 +197,18 @@ def log_static(rec, road, scenario, net_file: str | None) -> None:
     else:
         t = road.heading_at(s)
         lines = [np.column_stack([x - np.sin(t) * off, y + np.cos(t) * off]) for off in (1.75, -1.75)]
-    rec.log("world/road/lane_edges", rr.LineStrips2D(lines, colors=[(150, 150, 150)], radii=[0.15]), static=True)
-    rec.log("world/road/reference", rr.LineStrips2D([np.column_stack([x, y])], colors=[(90, 90, 90)], radii=[0.05]),
-            static=True)
-    bands = [(f"world/zones/{z.name or 'zone'}", z, 5.0, (0, 120, 255, 70), f"crosswind {z.force_n:g} N")
+    rec.log("world/road/lane_edges", rr.LineStrips2D(lines, colors=[(150, 150, 150)], radii=[0.15],
+                                                     draw_order=DRAW_ORDER["lane_edges"]), static=True)
+    rec.log("world/road/reference", rr.LineStrips2D([np.column_stack([x, y])], colors=[(90, 90, 90)], radii=[0.05],
+                                                    draw_order=DRAW_ORDER["reference"]), static=True)
+    bands = [(f"world/zones/{z.name or 'zone'}", z, 5.0, (45, 55, 100), f"crosswind {z.force_n:g} N", "zones")
              for z in scenario.crosswind]
-    bands += [(f"world/friction_zones/{z.name or 'zone'}", z, 4.0, (150, 90, 40, 90), f"friction {z.friction:g}")
-              for z in scenario.friction_zones]
-    for entity, zone, radius, color, label in bands:
+    bands += [(f"world/friction_zones/{z.name or 'zone'}", z, 4.0, (150, 90, 40, 90), f"friction {z.friction:g}",
+               "friction_zones") for z in scenario.friction_zones]
+    for entity, zone, radius, color, label, kind in bands:
         band = np.column_stack(road.point_at(np.linspace(zone.start_m, zone.end_m, 200)))
-        rec.log(entity, rr.LineStrips2D([band], radii=[radius], colors=[color], labels=[label]), static=True)
+        rec.log(entity, rr.LineStrips2D([band], radii=[radius], colors=[color], labels=[label],
+                                        draw_order=DRAW_ORDER[kind]), static=True)
 
 
 class RunChannels:
@@ -155,7 +220,8 @@ class RunChannels:
     every frame's data is one array and each block is one ``send_columns``.
     """
 
-    def __init__(self, rec, label: str, controller: str, road, dt: float, spatial_every: int) -> None:
+    def __init__(self, rec, label: str, controller: str, road, dt: float, spatial_every: int,
+                 rate_limit_rps: float = math.inf) -> None:
         import rerun as rr
 
         self.rr = rr
@@ -164,6 +230,8 @@ class RunChannels:
         self.road = road
         self.dt = dt
         self.every = max(1, int(spatial_every))
+        self.rate_limit_rps = rate_limit_rps  # the actuator's (inf: none, nothing to mark)
+        self._last_angle = None  # the front-wheel angle at the last sample sent [rad]
         color = COLORS.get(controller, (200, 200, 200))
         frame_s = self.every * dt
         self.trail_stride = max(1, int(round(TRAIL_POINT_S / frame_s)))  # frames between trail points
@@ -171,10 +239,24 @@ class RunChannels:
         self._frames_xy = np.zeros((0, 2))  # the ego's position at the last frames (as many as a trail reaches)
         self._frames_before = 0  # frames before the first one held
         self._traffic_sent = 0  # the sample up to which the other vehicles were sent
+        # the twin of a signal (measured beside true, commanded beside actual) in a lighter shade, named apart
+        twins = {"measured_lateral_deviation_m": "measured", "command_rad": "commanded", "front_wheel_angle_rad": "actual"}
         for key, _ in SIGNALS:
-            rec.log(f"signals/{key}/{label}", rr.SeriesLines(names=label, colors=[color]), static=True)
+            shade = _shade(color) if key in ("measured_lateral_deviation_m", "command_rad") else color
+            name = f"{label} {twins[key]}" if key in twins else label
+            rec.log(f"signals/{key}/{label}", rr.SeriesLines(names=name, colors=[shade]), static=True)
+        if math.isfinite(rate_limit_rps):
+            rec.log(f"signals/rate_at_limit/{label}", rr.SeriesPoints(names=f"{label} rate at its limit", colors=[color],
+                                                                      markers="cross", marker_sizes=[3.0]), static=True)
         for part, radius in (("ego", 0.12), ("trail", 0.25)):  # style once; the blocks carry geometry only
-            rec.log(f"world/{label}/{part}", rr.LineStrips2D.from_fields(colors=[color], radii=[radius]), static=True)
+            rec.log(f"world/{label}/{part}", rr.LineStrips2D.from_fields(colors=[color], radii=[radius],
+                                                                          draw_order=DRAW_ORDER[part]), static=True)
+        rec.log(f"world/traffic/{label}", rr.Points2D.from_fields(draw_order=DRAW_ORDER["traffic"]), static=True)
+        rec.log(f"world/traffic/{label}/boxes", rr.LineStrips2D.from_fields(
+            colors=[(230, 200, 60)], radii=[0.1], draw_order=DRAW_ORDER["traffic"]), static=True)
+        # the follow view's frame: /world/<label>/follow is at the ego's CG (a translation per frame, the world's
+        # axes); its child flips y back, so that the view, drawn y downwards as every 2D view, has y up
+        rec.log(f"world/{label}/follow/view", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
 
     def _pose(self, trace, frames: np.ndarray, start: int, stop: int):
         """CG x, y [m] and heading [rad] at the frames (absolute sample numbers in ``start .. stop - 1``)."""
@@ -227,14 +309,65 @@ class RunChannels:
                              columns=rr.LineStrips2D.columns(strips=_box(x, y, heading)).partition(ones))
             rec.send_columns(f"world/{self.label}/trail", indexes=times,
                              columns=rr.LineStrips2D.columns(strips=trails).partition(ones))
+            turn = 0.5 * self._road_direction(trace.window("arc_length_m", start, stop)[frames - start])
+            quaternions = np.column_stack([np.zeros_like(turn), np.zeros_like(turn), np.sin(turn), np.cos(turn)])
+            rec.send_columns(f"world/{self.label}/follow", indexes=times,
+                             columns=rr.Transform3D.columns(translation=np.column_stack([x, y, np.zeros_like(x)]),
+                                                            quaternion=quaternions))
+        if math.isfinite(self.rate_limit_rps):
+            self._rate_marks(trace, start, stop)
+        self._traffic(trace, stop)
+
+    def _road_direction(self, arc_length_m: np.ndarray) -> np.ndarray:
+        """The direction [rad] of the road's chord from ``FOLLOW_CHORD_M`` behind to as far ahead of each arc
+        length (smooth on any road, a polyline's too; clipped at an open road's ends)."""
+        road = self.road
+        behind, ahead = arc_length_m - FOLLOW_CHORD_M, arc_length_m + FOLLOW_CHORD_M
+        if not road.closed:
+            behind, ahead = np.clip(behind, 0.0, road.length_m), np.clip(ahead, 0.0, road.length_m)
+        (x0, y0), (x1, y1) = road.point_at(behind), road.point_at(ahead)
+        return np.arctan2(np.asarray(y1) - y0, np.asarray(x1) - x0)
+
+    def _rate_marks(self, trace, start: int, stop: int) -> None:
+        """Mark the samples [start, stop) whose step moved the front wheels at the actuator's rate limit (the
+        step's mean rate, from the angle at its end and at the sample before, within ``RATE_AT_LIMIT_REL``)."""
+        rr = self.rr
+        angle = trace.window("front_wheel_angle_rad", start, stop)
+        before = self._last_angle
+        self._last_angle = float(angle[-1])
+        previous = np.concatenate([[angle[0] if before is None else before], angle[:-1]])
+        at = np.abs(angle - previous) >= (1.0 - RATE_AT_LIMIT_REL) * self.rate_limit_rps * self.dt
+        if before is None:
+            at[0] = False  # the first sample of the run has no step before it here
+        if at.any():
+            ks = np.arange(start, stop)[at]
+            self.rec.send_columns(f"signals/rate_at_limit/{self.label}",
+                                  indexes=[rr.TimeColumn("sim_time", duration=ks * self.dt)],
+                                  columns=rr.Scalars.columns(scalars=angle[at]))
+
+    def _traffic(self, trace, stop: int) -> None:
+        """The other vehicles up to sample ``stop``: their front positions (points), and boxes of the built-in
+        networks' car behind them at their heading."""
+        rr = self.rr
         traffic = [(k, v) for k, v in trace.traffic if self._traffic_sent <= k < stop]
         self._traffic_sent = stop
-        if traffic:
-            ks = np.asarray([k for k, _ in traffic])
-            counts = [len(v) for _, v in traffic]
-            flat = np.asarray([(px, py) for _, v in traffic for (_, px, py, _) in v], dtype=float).reshape(-1, 2)
-            rec.send_columns(f"world/traffic/{self.label}", indexes=[rr.TimeColumn("sim_time", duration=ks * self.dt)],
-                             columns=rr.Points2D.columns(positions=flat).partition(counts))
+        if not traffic:
+            return
+        ks = np.asarray([k for k, _ in traffic])
+        counts = [len(v) for _, v in traffic]
+        poses = np.asarray([(px, py, angle) for _, v in traffic for (_, px, py, angle) in v], dtype=float).reshape(-1, 3)
+        index = [rr.TimeColumn("sim_time", duration=ks * self.dt)]
+        self.rec.send_columns(f"world/traffic/{self.label}", indexes=index,
+                              columns=rr.Points2D.columns(positions=poses[:, :2]).partition(counts))
+        heading = np.radians(90.0 - poses[:, 2])  # SUMO's angle: degrees clockwise from north
+        boxes = _box(poses[:, 0], poses[:, 1], heading, front=0.0, rear=-OTHER_LENGTH_M, width=OTHER_WIDTH_M)
+        self.rec.send_columns(f"world/traffic/{self.label}/boxes", indexes=index,
+                              columns=rr.LineStrips2D.columns(strips=boxes).partition(counts))
+
+
+def _rate_limit(scenario) -> float:
+    """The steering actuator's rate limit [rad/s] (inf: none)."""
+    return float(getattr(getattr(scenario, "actuator", None), "rate_limit_rps", math.inf))
 
 
 def _spatial_every(spatial_hz: float, dt: float) -> int:
@@ -266,12 +399,13 @@ def write_recording(results, path, spatial_hz: float = 20.0, application_id: str
     temporary = atomic_temporary(path, ".rrd.tmp")
     rec = rr.RecordingStream(application_id, recording_id=f"{first.scenario.name}-{'-'.join(labels)}")
     try:
-        rec.save(temporary, default_blueprint=blueprint(labels))
+        rec.save(temporary, default_blueprint=blueprint(labels, first.scenario))
         log_static(rec, first.road, first.scenario, _net_file(first.summary))
         every = _spatial_every(spatial_hz, dt)
         for result, label in zip(results, labels):
             if result.trace.steps:
-                RunChannels(rec, label, result.controller, result.road, dt, every).block(result.trace, 0, result.trace.steps)
+                RunChannels(rec, label, result.controller, result.road, dt, every,
+                            _rate_limit(result.scenario)).block(result.trace, 0, result.trace.steps)
         try:
             rec.flush(timeout_sec=FILE_FLUSH_TIMEOUT_S)
         except RuntimeError as exc:
@@ -300,13 +434,22 @@ def _file_failure(path: Path, exc: BaseException) -> str:
     return f"rerun: cannot write {str(path)!r} ({reason}){kept}"
 
 
-def _unique_labels(results) -> list[str]:
-    labels, seen = [], {}
-    for result in results:
-        label = run_label(result.controller, result.summary.get("actuator_delay_s") or 0.0)
+def _distinct(labels) -> list[str]:
+    """Labels made distinct in order: the second ``pd`` is ``pd_2``."""
+    out, seen = [], {}
+    for label in labels:
         seen[label] = seen.get(label, 0) + 1
-        labels.append(label if seen[label] == 1 else f"{label}_{seen[label]}")
-    return labels
+        out.append(label if seen[label] == 1 else f"{label}_{seen[label]}")
+    return out
+
+
+def _unique_labels(results) -> list[str]:
+    return _distinct(run_label(r.controller, r.summary.get("actuator_delay_s") or 0.0) for r in results)
+
+
+def _labels_of(controllers, delay_s: float) -> list[str]:
+    """The labels :meth:`LiveRecording.sink` gives runs of these controllers, in this order, at this delay."""
+    return _distinct(run_label(controller, delay_s) for controller in controllers)
 
 
 def _net_file(summary: dict) -> str | None:
@@ -336,13 +479,14 @@ class LiveRecording:
     failure is one line in :attr:`failures` (the stream's also in
     :attr:`stream_error` as soon as it is known), and the runs go on.
 
+    ``controllers`` (the runs to come, in order): the default blueprint gets a view following each one's ego.
     ``planned_samples`` (every run's samples together): above
     ``FOOTER_MAX_SAMPLES`` the file is written without rerun's footer, whose
     manifest of chunks would otherwise grow in memory with the recording.
     """
 
     def __init__(self, url: str | None, scenario, file_path: Path | None = None, spatial_hz: float = 20.0,
-                 application_id: str = "dobdrive", planned_samples: int | None = None) -> None:
+                 application_id: str = "dobdrive", planned_samples: int | None = None, controllers=()) -> None:
         import rerun as rr
 
         self.rr = rr
@@ -355,6 +499,7 @@ class LiveRecording:
         self.footer = None  # whether the file gets rerun's footer (None: no file)
         self._streams = []  # (kind, RecordingStream): "stream" and/or "file"
         self._temporary = atomic_temporary(self.file_path, ".rrd.tmp") if self.file_path else None
+        layout = blueprint(_labels_of(controllers, scenario.actuator_delay_s), scenario)
         recording_id = f"{scenario.name}-live-{time.time_ns()}"
         try:
             if url:
@@ -366,7 +511,7 @@ class LiveRecording:
                     # wake-ups)
                     batching = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=LIVE_SEND_WALL_S))
                     stream = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batching)
-                    stream.set_sinks(rr.GrpcSink(url), default_blueprint=blueprint())
+                    stream.set_sinks(rr.GrpcSink(url), default_blueprint=layout)
                     self._streams.append(("stream", stream))
                 else:
                     self.stream_error = f"connect: cannot stream to {url} ({reason}); the runs go on without it"
@@ -377,7 +522,7 @@ class LiveRecording:
                 # file; `rerun rrd optimize` can add a footer afterwards)
                 footer = planned_samples is None or planned_samples <= FOOTER_MAX_SAMPLES
                 file_stream = rr.RecordingStream(application_id, recording_id=recording_id)
-                file_stream.set_sinks(rr.FileSink(self._temporary, write_footer=footer), default_blueprint=blueprint())
+                file_stream.set_sinks(rr.FileSink(self._temporary, write_footer=footer), default_blueprint=layout)
                 self.footer = footer
                 self._streams.append(("file", file_stream))
         except Exception as exc:  # noqa: BLE001 - a malformed URL
@@ -529,7 +674,8 @@ class _LiveSink:
             live._static_done = True
         every = _spatial_every(live.spatial_hz, dt)
         now = time.perf_counter()
-        self._lanes = [{"channels": RunChannels(stream, self.label, self.controller, case.road, dt, every),
+        rate_limit = _rate_limit(live.scenario)
+        self._lanes = [{"channels": RunChannels(stream, self.label, self.controller, case.road, dt, every, rate_limit),
                         "pending": 0, "live": kind == "stream", "last_send": now} for kind, stream in live._streams]
 
     def samples(self, trace, start: int, stop: int) -> None:
@@ -568,6 +714,40 @@ def spawn_viewer(port: int) -> subprocess.Popen:
     process = subprocess.Popen([_viewer_binary(), "--port", str(port), "--bind", "127.0.0.1", "--hide-welcome-screen"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     return _listening(process, port, "view: the rerun viewer")
+
+
+WEB_PORT, GRPC_PORT = 9090, 9876  # rerun's defaults: the web viewer's page (HTTP) and its data (gRPC proxy)
+
+
+def port_in_use(port: int) -> bool:
+    """True when a TCP port cannot be bound on 127.0.0.1 (something listens there, or on every address)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError:
+            return True
+    return False
+
+
+def web_url(web_port: int, grpc_port: int) -> str:
+    """The address to open in a browser: the web viewer's page, told where its data is."""
+    from urllib.parse import quote
+
+    return f"http://127.0.0.1:{web_port}/?url={quote(f'rerun+http://127.0.0.1:{grpc_port}/proxy', safe='')}"
+
+
+def serve_web(web_port: int, grpc_port: int, recording=None) -> subprocess.Popen:
+    """rerun's web viewer on 127.0.0.1 only: its page on ``web_port`` (HTTP) and a gRPC proxy on ``grpc_port``
+    that holds what is streamed into it (``rerun+http://127.0.0.1:GRPC_PORT/proxy``) or the ``recording`` file,
+    for every browser that opens the page (no browser is started).  Returns once both ports accept
+    connections; stop it with :func:`stop_receiver`."""
+    command = [_viewer_binary(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+               "--web-viewer-port", str(web_port)] + ([str(recording)] if recording else [])
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    _listening(process, grpc_port, "web: rerun's gRPC server")
+    return _listening(process, web_port, "web: rerun's web viewer")
 
 
 def free_port() -> int:
