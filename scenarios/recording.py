@@ -39,7 +39,7 @@ from scenarios.files import atomic_temporary, publish, write_atomically
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
            "check_recording", "render_preview", "spawn_viewer", "blueprint", "free_port", "start_receiver",
            "stop_receiver", "probe_server", "abandoned_streams", "preview_figure", "plots", "follow_view",
-           "serve_web", "web_url", "port_in_use", "WEB_PORT", "GRPC_PORT"]
+           "serve_web", "web_url", "port_in_use", "WEB_PORT", "GRPC_PORT", "blueprint_views", "push_recording"]
 
 SIGNALS = (
     ("lateral_deviation_m", "lateral deviation [m]"),
@@ -740,14 +740,46 @@ def web_url(web_port: int, grpc_port: int) -> str:
 
 def serve_web(web_port: int, grpc_port: int, recording=None) -> subprocess.Popen:
     """rerun's web viewer on 127.0.0.1 only: its page on ``web_port`` (HTTP) and a gRPC proxy on ``grpc_port``
-    that holds what is streamed into it (``rerun+http://127.0.0.1:GRPC_PORT/proxy``) or the ``recording`` file,
-    for every browser that opens the page (no browser is started).  Returns once both ports accept
-    connections; stop it with :func:`stop_receiver`."""
+    that holds what is streamed into it (``rerun+http://127.0.0.1:GRPC_PORT/proxy``; with ``recording``, that
+    .rrd file, its default blueprint too), for every browser that opens the page (no browser is started).
+    Returns once both ports accept connections (and the file is handed over); stop it with :func:`stop_receiver`.
+
+    The file is pushed into the proxy rather than given to ``rerun`` to serve: rerun's server of a file keeps
+    a core half busy once a browser has been there, for as long as it runs (measured: 60% of a core).
+    """
     command = [_viewer_binary(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
-               "--web-viewer-port", str(web_port)] + ([str(recording)] if recording else [])
+               "--web-viewer-port", str(web_port)]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    _listening(process, grpc_port, "web: rerun's gRPC server")
-    return _listening(process, web_port, "web: rerun's web viewer")
+    try:
+        _listening(process, grpc_port, "web: rerun's gRPC server")
+        _listening(process, web_port, "web: rerun's web viewer")
+        if recording:
+            push_recording(recording, f"rerun+http://127.0.0.1:{grpc_port}/proxy")
+    except BaseException:
+        stop_receiver(process, settle_s=0.0)
+        raise
+    return process
+
+
+def push_recording(path, url: str) -> None:
+    """Send a recording file, its data and its blueprint, into a rerun gRPC proxy at ``url`` (which keeps it
+    for every viewer that connects)."""
+    import rerun as rr
+    import rerun.chunk as rrc
+    import rerun_bindings
+    from rerun.recording_stream import RecordingStream
+
+    reader = rrc.RrdReader(str(path))
+    for entry in reader.recordings():
+        stream = rr.RecordingStream(entry.application_id, recording_id=entry.recording_id, send_properties=False)
+        stream.set_sinks(rr.GrpcSink(url))
+        rr.send_chunks(reader.stream(store=entry), recording=stream)
+        stream.flush(timeout_sec=FILE_FLUSH_TIMEOUT_S)
+    for entry in reader.blueprints():  # as rerun's own Blueprint.connect_grpc sends one (rerun-sdk 0.41)
+        layout = RecordingStream._from_native(rerun_bindings.new_blueprint(
+            application_id=entry.application_id, make_default=False, make_thread_default=False, default_enabled=True))
+        rr.send_chunks(reader.stream(store=entry), recording=layout)
+        rerun_bindings.connect_grpc_blueprint(url, True, True, layout.to_native())
 
 
 def free_port() -> int:
@@ -851,6 +883,26 @@ def read_signal(path, signal: str, label: str) -> tuple[np.ndarray, np.ndarray]:
     t = np.concatenate(times)
     order = np.argsort(t, kind="stable")
     return t[order], np.concatenate(values)[order]
+
+
+def blueprint_views(path) -> dict[str, dict]:
+    """The views of a recording's default blueprint, read back from the .rrd: {display name: {"origin",
+    "contents" (the entity expressions), "bounds" (a 2D view's visual bounds, or None)}}."""
+    import rerun.chunk as rrc
+
+    reader = rrc.RrdReader(str(path))
+    fields: dict[str, dict] = {}
+    for entry in reader.blueprints():
+        for chunk in reader.stream(store=entry):
+            batch = chunk.to_record_batch()
+            view = "/".join(chunk.entity_path.split("/")[:3])
+            for column, key in (("ViewBlueprint:display_name", "name"), ("ViewBlueprint:space_origin", "origin"),
+                                ("ViewContents:query", "contents"), ("VisualBounds2D:range", "bounds")):
+                if column in batch.schema.names:
+                    value = batch.column(column).to_pylist()[-1]
+                    fields.setdefault(view, {})[key] = value if key == "contents" else value[0]
+    return {f["name"]: {"origin": f.get("origin"), "contents": f.get("contents", []), "bounds": f.get("bounds")}
+            for f in fields.values() if "name" in f}
 
 
 def entity_paths(path) -> set[str]:
