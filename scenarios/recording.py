@@ -82,7 +82,7 @@ FOLLOW_CHORD_M = 10.0  # the follow view is turned to the road's chord from 10 m
 OTHER_LENGTH_M, OTHER_WIDTH_M = 4.6, 1.8  # the other vehicles are drawn as the built-in networks' car (SUMO's
 #                                           front position and angle; a vehicle of another size is drawn as this car)
 DRAW_ORDER = {"zones": 10.0, "friction_zones": 11.0, "lane_edges": 20.0, "reference": 21.0, "trail": 30.0,
-              "traffic": 40.0, "ego": 50.0}  # 2D draw order, larger on top: the ego over all, the zones under all
+              "traffic": 40.0, "ego": 50.0, "where": 60.0}  # 2D draw order, larger on top: the ego over all, the zones under all
 RATE_AT_LIMIT_REL = 1e-6  # a step's mean steering rate within this (relative) of the actuator's limit is at it
 
 
@@ -129,7 +129,7 @@ def follow_view(label: str, name: str | None = None):
     return rrb.Spatial2DView(
         origin=f"/world/{label}/follow/view",
         contents=["/world/road/**", "/world/zones/**", "/world/friction_zones/**", f"/world/{label}/**",
-                  f"/world/traffic/{label}/**"],
+                  f"- /world/{label}/where", f"/world/traffic/{label}/**"],
         name=name or f"{label}: following the ego",
         visual_bounds=rrb.VisualBounds2D(x_range=[-half_x, half_x], y_range=[-half_y, half_y]))
 
@@ -251,6 +251,9 @@ class RunChannels:
         for part, radius in (("ego", 0.12), ("trail", 0.25)):  # style once; the blocks carry geometry only
             rec.log(f"world/{label}/{part}", rr.LineStrips2D.from_fields(colors=[color], radii=[radius],
                                                                           draw_order=DRAW_ORDER[part]), static=True)
+        # where the ego is, as a dot of a fixed size on screen: the whole road's view shows it at any zoom
+        rec.log(f"world/{label}/where", rr.Points2D.from_fields(colors=[color], radii=[rr.Radius.ui_points(5.0)],
+                                                                draw_order=DRAW_ORDER["where"]), static=True)
         rec.log(f"world/traffic/{label}", rr.Points2D.from_fields(draw_order=DRAW_ORDER["traffic"]), static=True)
         rec.log(f"world/traffic/{label}/boxes", rr.LineStrips2D.from_fields(
             colors=[(230, 200, 60)], radii=[0.1], draw_order=DRAW_ORDER["traffic"]), static=True)
@@ -309,6 +312,8 @@ class RunChannels:
                              columns=rr.LineStrips2D.columns(strips=_box(x, y, heading)).partition(ones))
             rec.send_columns(f"world/{self.label}/trail", indexes=times,
                              columns=rr.LineStrips2D.columns(strips=trails).partition(ones))
+            rec.send_columns(f"world/{self.label}/where", indexes=times,
+                             columns=rr.Points2D.columns(positions=np.column_stack([x, y])))
             turn = 0.5 * self._road_direction(trace.window("arc_length_m", start, stop)[frames - start])
             quaternions = np.column_stack([np.zeros_like(turn), np.zeros_like(turn), np.sin(turn), np.cos(turn)])
             rec.send_columns(f"world/{self.label}/follow", indexes=times,

@@ -9,7 +9,6 @@ the other vehicles' boxes are yellow (230, 200, 60).
 import glob
 import os
 import re
-import shutil
 import signal
 import subprocess
 import time
@@ -142,12 +141,13 @@ def _descendants(pid: int) -> list[int]:
 
 
 def _serving(command, tmp_path, name):
-    """Start a `dobdrive ... --web` and wait until it serves; (process, URL, (web port, gRPC port), stderr file)."""
+    """Start a `dobdrive ... --web` and wait until it prints where to open it; (process, URL, (web port, gRPC
+    port), stderr file)."""
     err = tmp_path / f"{name}.err"
     process = subprocess.Popen(dobdrive_command(*command), stdout=subprocess.DEVNULL, stderr=open(err, "w"),
                                start_new_session=True)
     deadline = time.monotonic() + 120
-    while "serving until Ctrl-C" not in err.read_text():
+    while "then open the same URL there" not in err.read_text():
         assert process.poll() is None, err.read_text()
         assert time.monotonic() < deadline, err.read_text()
         time.sleep(0.2)
@@ -180,7 +180,8 @@ def test_the_web_viewer_serves_the_run_and_the_file_to_a_real_browser_on_loopbac
     sync_api = pytest.importorskip("playwright.sync_api", reason="gui tier: playwright is not installed (pip install "
                                                                  "playwright; the test extra has it)")
     record = tmp_path / "web.rrd"
-    run_args = ["run", "--scenario", "traffic-loop", "--duration-s", "30", "--web", "--web-port", "0",
+    # paced (15 s of wall time): the browser sees the run while it goes
+    run_args = ["run", "--scenario", "traffic-loop", "--duration-s", "30", "--realtime", "2", "--web", "--web-port", "0",
                 "--grpc-port", "0", "--rerun", str(record), "--json"]
     with sync_api.sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_FLAGS)
@@ -196,6 +197,15 @@ def test_the_web_viewer_serves_the_run_and_the_file_to_a_real_browser_on_loopbac
                     page = browser.new_page(viewport={"width": 1600, "height": 900})
                     page.goto(url)
                     pixels = _sees_the_ego(page, tmp_path / f"{name}.png")
+                    if name == "run":  # live: the ego was on screen before the run ended
+                        assert "serving until Ctrl-C" not in err.read_text(), err.read_text()
+                        deadline = time.monotonic() + 60
+                        while "serving until Ctrl-C" not in err.read_text() and time.monotonic() < deadline:
+                            time.sleep(0.2)
+                        assert "web: the runs are in the viewer at" in err.read_text(), err.read_text()
+                    elif os.environ.get("DOBDRIVE_WEB_SHOT"):  # the README's picture of the web viewer, loaded
+                        time.sleep(10.0)
+                        page.screenshot(path=os.environ["DOBDRIVE_WEB_SHOT"])
                     page.close()
                     assert pixels[..., :3].std() > 0.05  # not a blank page
                     length, centre = _box_length_px(pixels[: int(0.4 * pixels.shape[0])])
@@ -212,5 +222,3 @@ def test_the_web_viewer_serves_the_run_and_the_file_to_a_real_browser_on_loopbac
                 assert not _listening_on(ports)  # the server is gone with it
         finally:
             browser.close()
-    if os.environ.get("DOBDRIVE_WEB_SHOT"):  # the README's picture of the web viewer comes from here
-        shutil.copy(tmp_path / "run.png", os.environ["DOBDRIVE_WEB_SHOT"])
