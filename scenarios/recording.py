@@ -769,12 +769,16 @@ def serve_web(web_port: int, grpc_port: int, recording=None) -> subprocess.Popen
 def push_recording(path, url: str) -> None:
     """Send a recording file, its data and its blueprint, into a rerun gRPC proxy at ``url`` (which keeps it
     for every viewer that connects)."""
+    import warnings
+
     import rerun as rr
     import rerun.chunk as rrc
     import rerun_bindings
     from rerun.recording_stream import RecordingStream
 
-    reader = rrc.RrdReader(str(path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "no footer": a long recording is read by scanning it (LiveRecording)
+        reader = rrc.RrdReader(str(path))
     for entry in reader.recordings():
         stream = rr.RecordingStream(entry.application_id, recording_id=entry.recording_id, send_properties=False)
         stream.set_sinks(rr.GrpcSink(url))

@@ -12,7 +12,13 @@ import pytest
 from conftest import run_dobdrive
 
 from scenarios import load_scenario, run_case
-from scenarios.recording import FOLLOW_HALF_SPAN_M, blueprint_views, plots, write_recording
+from scenarios.recording import (
+    FOLLOW_HALF_SPAN_M,
+    blueprint_views,
+    entity_paths,
+    plots,
+    write_recording,
+)
 
 
 def _temporal(path, entity: str, column: str) -> tuple[np.ndarray, list]:
@@ -72,13 +78,7 @@ def test_the_follow_view_holds_every_ego_box_at_its_centre_along_the_road(tmp_pa
             cg = corners.mean(axis=0) + 0.25 * nose / np.hypot(*nose)
             assert np.hypot(*cg) < 1e-3
             assert np.degrees(abs(np.arctan2(nose[1], nose[0]))) < 2.0  # the car drives along x (rightwards)
-    assert "/world/pd/follow/view" in {e for e in _entity_paths(path)}
-
-
-def _entity_paths(path):
-    from scenarios.recording import entity_paths
-
-    return entity_paths(path)
+    assert "/world/pd/follow/view" in entity_paths(path)
 
 
 def test_the_road_runs_along_the_follow_view_at_every_frame(tmp_path):

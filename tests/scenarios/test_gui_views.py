@@ -144,8 +144,9 @@ def _serving(command, tmp_path, name):
     """Start a `dobdrive ... --web` and wait until it prints where to open it; (process, URL, (web port, gRPC
     port), stderr file)."""
     err = tmp_path / f"{name}.err"
-    process = subprocess.Popen(dobdrive_command(*command), stdout=subprocess.DEVNULL, stderr=open(err, "w"),
-                               start_new_session=True)
+    with open(err, "w") as handle:  # the child writes into its own copy of the descriptor
+        process = subprocess.Popen(dobdrive_command(*command), stdout=subprocess.DEVNULL, stderr=handle,
+                                   start_new_session=True)
     deadline = time.monotonic() + 120
     while "then open the same URL there" not in err.read_text():
         assert process.poll() is None, err.read_text()
@@ -171,23 +172,36 @@ def _sees_the_ego(page, shot, timeout_s: float = 90.0) -> np.ndarray:
         time.sleep(2.0)
 
 
+def _stopped_by_ctrl_c(process, err, ports, message: str) -> None:
+    """Ctrl-C in its terminal: status 130, ``message`` said, no traceback, and nothing listens on the ports."""
+    os.killpg(process.pid, signal.SIGINT)
+    process.wait(timeout=30)
+    text = err.read_text()
+    assert process.returncode == 130, text
+    assert message in text and "Traceback" not in text, text
+    time.sleep(0.5)
+    assert not _listening_on(ports)  # the server is gone with it
+
+
 def test_the_web_viewer_serves_the_run_and_the_file_to_a_real_browser_on_loopback_only(tmp_path):
     """`run --web` and `view FILE --web`: rerun's web viewer on 127.0.0.1 (every socket its server listens on),
-    the URL printed with its SSH tunnel, the run streamed into it, a headless Chromium that opens the URL shows
-    the follow view with the ego's box (its screenshot non-blank), and Ctrl-C stops it: 130, the ports closed."""
+    the URL printed with its SSH tunnel, the run streamed into it live (a headless Chromium that opens the URL
+    while the run goes shows the follow view with the ego's box, the screenshot non-blank), and Ctrl-C stops
+    it, during the run or after it: 130, the ports closed."""
     if not os.path.exists(CHROMIUM):
         pytest.skip("gui tier: Chromium is not installed (apt-get install chromium; .ci/run installs it)")
     sync_api = pytest.importorskip("playwright.sync_api", reason="gui tier: playwright is not installed (pip install "
                                                                  "playwright; the test extra has it)")
     record = tmp_path / "web.rrd"
-    # paced (15 s of wall time): the browser sees the run while it goes
-    run_args = ["run", "--scenario", "traffic-loop", "--duration-s", "30", "--realtime", "2", "--web", "--web-port", "0",
-                "--grpc-port", "0", "--rerun", str(record), "--json"]
+    # paced at real time for 10 min: the run is still going when the browser shows it (it gives up after 90 s),
+    # and Ctrl-C ends it there
+    run_args = ["run", "--scenario", "traffic-loop", "--duration-s", "600", "--realtime", "1", "--web",
+                "--web-port", "0", "--grpc-port", "0", "--rerun", str(record), "--json"]
+    view_args = ["view", str(record), "--web", "--web-port", "0", "--grpc-port", "0"]
     with sync_api.sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_FLAGS)
         try:
-            for name, command in (("run", run_args), ("view", ["view", str(record), "--web", "--web-port", "0",
-                                                                "--grpc-port", "0"])):
+            for name, command in (("run", run_args), ("view", view_args)):
                 process, url, ports, err = _serving(command, tmp_path, name)
                 try:
                     server = [p for p in _descendants(process.pid) if p != process.pid]
@@ -197,12 +211,8 @@ def test_the_web_viewer_serves_the_run_and_the_file_to_a_real_browser_on_loopbac
                     page = browser.new_page(viewport={"width": 1600, "height": 900})
                     page.goto(url)
                     pixels = _sees_the_ego(page, tmp_path / f"{name}.png")
-                    if name == "run":  # live: the ego was on screen before the run ended
-                        assert "serving until Ctrl-C" not in err.read_text(), err.read_text()
-                        deadline = time.monotonic() + 60
-                        while "serving until Ctrl-C" not in err.read_text() and time.monotonic() < deadline:
-                            time.sleep(0.2)
-                        assert "web: the runs are in the viewer at" in err.read_text(), err.read_text()
+                    if name == "run":  # live: the run has not ended (it cannot have: 600 s paced)
+                        assert process.poll() is None and "serving until Ctrl-C" not in err.read_text()
                     elif os.environ.get("DOBDRIVE_WEB_SHOT"):  # the README's picture of the web viewer, loaded
                         time.sleep(10.0)
                         page.screenshot(path=os.environ["DOBDRIVE_WEB_SHOT"])
@@ -213,12 +223,16 @@ def test_the_web_viewer_serves_the_run_and_the_file_to_a_real_browser_on_loopbac
                     assert abs(centre - pixels.shape[1] / 2) < 0.05 * pixels.shape[1]
                     assert _mask(pixels, (150, 150, 150), 10).sum() > 500  # the lane edges
                 finally:
-                    os.killpg(process.pid, signal.SIGINT)  # Ctrl-C in its terminal
-                    process.wait(timeout=30)
-                assert process.returncode == 130, err.read_text()
-                assert "dobdrive: interrupted (the web viewer is stopped)" in err.read_text()
-                assert "Traceback" not in err.read_text()
-                time.sleep(0.5)
-                assert not _listening_on(ports)  # the server is gone with it
+                    _stopped_by_ctrl_c(process, err, ports, "dobdrive: interrupted (" if name == "run" else
+                                       "dobdrive: interrupted (the web viewer is stopped)")
         finally:
             browser.close()
+    # a run that ends: its results are printed, and the viewer stays up until Ctrl-C
+    process, _, ports, err = _serving(["run", "--duration-s", "2", "--web", "--web-port", "0", "--grpc-port", "0",
+                                       "--no-progress"], tmp_path, "after")
+    deadline = time.monotonic() + 120
+    while "serving until Ctrl-C" not in err.read_text():
+        assert process.poll() is None and time.monotonic() < deadline, err.read_text()
+        time.sleep(0.2)
+    assert _listening_on(ports) == set(ports)
+    _stopped_by_ctrl_c(process, err, ports, "dobdrive: interrupted (the web viewer is stopped)")
