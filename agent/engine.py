@@ -42,7 +42,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.controllers.contract import ControllerContext, Measurement
+from agent.controllers.contract import ControllerContext, Measurement, deviation_step
+from agent.filters import DelayLine
 from agent.model import steady_cornering
 from agent.plants import PathFramePlant
 from agent.road import LeadInRoad, ZonesAlongRoad, zones_along
@@ -600,10 +601,13 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     measure, host_move, host_step, next_speed = host.measure, host.move, host.step, host.next_speed
     plant_step = plant.step
     ctrl_step = controller.step
+    fast_step = deviation_step(controller)  # the same command from (y, r): no Measurement per sample
     schedule = getattr(controller, "schedule_speed", None)
     has_estimate = hasattr(controller, "estimate")
     has_delay = hasattr(controller, "delay_estimate_s")
-    act_step = case.actuator_delay.step
+    actuator = case.actuator_delay
+    act_step = None if type(actuator) is DelayLine and actuator.steps == 0 else actuator.step
+    static = type(host) is NoHost  # no world to move or step, the speed constant
     sensor = case.sensor_delay
     sen_step = sensor.step if getattr(sensor, "steps", 0) else None
     limit = float(case.divergence_limit_m)
@@ -650,17 +654,22 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
             ref = reference[k] if reference is not None and k >= 0 else 0.0
             if sensed is not None:  # the controller sees the sensor's values; the trace keeps the truth
                 e_m, dpsi_m, y_m, valid = sensed(k, e, dpsi)
-                m = Measurement(t + time_offset_s, y_m, e_m, dpsi_m, s, speed, ref, valid)
             else:
-                y_m = y
-                m = Measurement(t + time_offset_s, y, e, dpsi, s, speed, ref)
-            if sen_step is not None:
-                m = sen_step(m)
+                y_m, e_m, dpsi_m, valid = y, e, dpsi, True
+            if sen_step is not None or fast_step is None:
+                m = Measurement(t + time_offset_s, y_m, e_m, dpsi_m, s, speed, ref, valid)
+                if sen_step is not None:
+                    m = sen_step(m)
             if schedule is not None and speed != scheduled_speed:
                 schedule(speed)
                 scheduled_speed = speed
             try:
-                command = ctrl_step(m)
+                if fast_step is None:
+                    command = ctrl_step(m)
+                elif sen_step is None:
+                    command = fast_step(y_m, ref)
+                else:
+                    command = fast_step(m.lateral_deviation_m, m.lateral_reference_m)
             except (Exception, SystemExit) as exc:  # the controller is the user's code: its failure (sys.exit too)
                 # ends the run, as a result
                 outcome = Outcome("controller error", f"controller {_controller_name(controller)} raised at "
@@ -676,15 +685,19 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                 outcome = Outcome("controller error", f"controller {_controller_name(controller)} returned a "
                                   f"non-finite steering command ({command}) at t = {t:.2f} s", t)
                 break
-            steering = act_step(command)
+            steering = act_step(command) if act_step is not None else command
             if friction_at is not None:
                 mu = friction_at(s)
                 if set_friction is not None:
                     set_friction(mu)
-            speed_next = next_speed(speed)
-            plant_step(steering, wind, speed if speed > 0.1 else 0.1, speed_next)
-            host_move(plant)
-            host_step()
+            if static:  # NoHost: next_speed is the speed itself, move and step do nothing
+                plant_step(steering, wind, speed if speed > 0.1 else 0.1, speed)
+                speed_next = speed
+            else:
+                speed_next = next_speed(speed)
+                plant_step(steering, wind, speed if speed > 0.1 else 0.1, speed_next)
+                host_move(plant)
+                host_step()
             if k >= 0:
                 j = k - base
                 y_log[j] = y

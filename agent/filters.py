@@ -7,6 +7,8 @@ few multiply-adds on Python floats.
 
 from __future__ import annotations
 
+from functools import cache
+
 from agent.discretize import DiscreteTF
 from agent.errors import InputError
 
@@ -33,8 +35,38 @@ def df2t_state_space(tf: DiscreteTF) -> tuple[list, list, list, float]:
     return a_rows, b_col, c_row, b0
 
 
+@cache
+def _unrolled_step(order: int):
+    """``DigitalFilter.step`` for one order as straight-line code, generated once per order.
+
+    The arithmetic is the transposed direct form II's, term by term in the same
+    order as the loop it replaces (so the samples are the same bits); only the
+    loop, its indexing and its tuple unpacking are gone.
+    """
+    if order == 0:
+        body = ["    return self._b0 * value"]
+    else:
+        s = [f"s{i}" for i in range(order)]
+        b = [f"b{i + 1}" for i in range(order)]
+        a = [f"a{i + 1}" for i in range(order)]
+        terms = [f"{b[i]} * value - {a[i]} * out + {s[i + 1]}" for i in range(order - 1)]
+        terms.append(f"{b[-1]} * value - {a[-1]} * out")
+        body = [f"    {', '.join(s)}, = self._state",
+                f"    {', '.join(b)}, = self._num",
+                f"    {', '.join(a)}, = self._den",
+                "    out = self._b0 * value + s0",
+                f"    self._state = [{', '.join(terms)}]",
+                "    return out"]
+    source = "def step(self, value):\n" + "\n".join(body) + "\n"
+    namespace: dict = {}
+    exec(compile(source, f"<DigitalFilter.step, order {order}>", "exec"), namespace)  # noqa: S102 - our own text
+    return namespace["step"]
+
+
 class DigitalFilter:
     """y[k] = G(z) x[k], transposed direct form II.
+
+    ``step`` is straight-line code for the filter's order (:func:`_unrolled_step`), bound to the instance.
 
     Parameters
     ----------
@@ -42,23 +74,37 @@ class DigitalFilter:
         Proper transfer function (monic denominator).
     """
 
-    __slots__ = ("tf", "_b0", "_taps", "_state", "_n")
-
     def __init__(self, tf: DiscreteTF) -> None:
+        self._n = tf.order
+        self._set_coefficients(tf)
+        self._state = [0.0] * self._n
+        self.step = _unrolled_step(self._n).__get__(self)
+
+    def _set_coefficients(self, tf: DiscreteTF) -> None:
         self.tf = tf
         self._b0 = tf.num[0]
-        self._n = tf.order
-        # (b_i, a_i) for i = 1..n
-        self._taps = tuple(zip(tf.num[1:], tf.den[1:]))
-        self._state = [0.0] * self._n
+        self._num = tuple(tf.num[1:])  # b_1 .. b_n
+        self._den = tuple(tf.den[1:])  # a_1 .. a_n
+
+    @property
+    def _taps(self) -> tuple:
+        """(b_i, a_i) for i = 1..n."""
+        return tuple(zip(self._num, self._den))
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("step", None)  # the bound generated function is made again on unpickling
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.step = _unrolled_step(self._n).__get__(self)
 
     def retune(self, tf: DiscreteTF) -> None:
         """Swap the coefficients for another filter of the same order, keeping the state (gain scheduling)."""
         if tf.order != self._n:
             raise InputError(f"filter: retune needs order {self._n} (got {tf.order})")
-        self.tf = tf
-        self._b0 = tf.num[0]
-        self._taps = tuple(zip(tf.num[1:], tf.den[1:]))
+        self._set_coefficients(tf)
 
     def reset(self, input_value: float = 0.0) -> None:
         """Reset to rest, or to the steady state for a constant ``input_value``.
@@ -75,8 +121,7 @@ class DigitalFilter:
                 # s_{n-1} = b_n x - a_n y ; s_{i-1} = b_i x - a_i y + s_i
                 acc = 0.0
                 for i in range(n - 1, -1, -1):
-                    b_i, a_i = self._taps[i]
-                    acc = b_i * input_value - a_i * out + acc
+                    acc = self._num[i] * input_value - self._den[i] * out + acc
                     state[i] = acc
         self._state = state
 
@@ -84,19 +129,9 @@ class DigitalFilter:
         """Next output of a strictly proper filter, before its input is known."""
         return self._state[0] if self._n else 0.0
 
-    def step(self, value: float) -> float:
+    def step(self, value: float) -> float:  # (replaced per instance by the unrolled code of its order)
         """Feed one input sample; return the output sample."""
-        state = self._state
-        out = self._b0 * value + (state[0] if self._n else 0.0)
-        n = self._n
-        taps = self._taps
-        for i in range(n - 1):
-            b_i, a_i = taps[i]
-            state[i] = b_i * value - a_i * out + state[i + 1]
-        if n:
-            b_n, a_n = taps[n - 1]
-            state[n - 1] = b_n * value - a_n * out
-        return out
+        return _unrolled_step(self._n)(self, value)
 
 
 class DelayLine:

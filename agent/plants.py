@@ -262,10 +262,9 @@ class PathFramePlant:
         beta, r, dpsi, y = self.state
         # compensated (Kahan) sum: at constant speed s_k stays k * V * dt rounded once, not k times
         increment = 0.5 * (speed_mps + next_speed_mps) * self.dt - self._arc_carry
-        road = self._road
         s = self.arc_length_m
         step_curvature = self._step_curvature
-        rho = step_curvature(s, s + increment) if step_curvature is not None else road.curvature_at(s)
+        rho = step_curvature(s, s + increment) if step_curvature is not None else self._curvature_at(s)
         u, w = steering_rad, wind_force_n
         self.state = [
             a00 * beta + a01 * r + a02 * dpsi + a03 * y + b00 * u + b01 * rho + b02 * w,
@@ -273,8 +272,8 @@ class PathFramePlant:
             a20 * beta + a21 * r + a22 * dpsi + a23 * y + b20 * u + b21 * rho + b22 * w,
             a30 * beta + a31 * r + a32 * dpsi + a33 * y + b30 * u + b31 * rho + b32 * w,
         ]
-        total = self.arc_length_m + increment
-        self._arc_carry = (total - self.arc_length_m) - increment
+        total = s + increment
+        self._arc_carry = (total - s) - increment
         self.arc_length_m = total
 
     @property
@@ -286,13 +285,15 @@ class PathFramePlant:
     def road(self, road) -> None:
         self._road = road
         self._step_curvature = getattr(road, "step_curvature", None)
+        lookup = getattr(road, "float_curvature", None)  # the road's float lookup itself, one call a step
+        self._curvature_at = lookup() if lookup is not None else road.curvature_at
 
     def _road_input(self, speed_mps: float, next_speed_mps: float) -> tuple[float, float]:
         """(curvature held over the step, the step's arc-length increment) with the compensated sum's carry."""
         increment = 0.5 * (speed_mps + next_speed_mps) * self.dt - self._arc_carry
         step_curvature = self._step_curvature
         s = self.arc_length_m
-        rho = step_curvature(s, s + increment) if step_curvature is not None else self._road.curvature_at(s)
+        rho = step_curvature(s, s + increment) if step_curvature is not None else self._curvature_at(s)
         return rho, increment
 
     def _advance_arc(self, increment: float) -> None:

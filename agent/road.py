@@ -193,6 +193,13 @@ class _AnalyticRoad:
             return table.at(arc_length_m)
         return self.curvature_along(np.asarray(arc_length_m, dtype=float))
 
+    def float_curvature(self):
+        """The function ``curvature_at`` calls for a float arc length [m] -> [1/m] (the table's own lookup, or
+        ``curvature_at`` itself where a road answers floats another way): for callers that look up every step."""
+        if type(self).curvature_at is _AnalyticRoad.curvature_at:
+            return _shared_table(self).at
+        return self.curvature_at
+
     def curvature_table(self) -> _CurvatureTable:
         """The table behind scalar ``curvature_at`` lookups (the batched sweep reads it vectorised)."""
         return _shared_table(self)

@@ -33,6 +33,13 @@ Optional hooks, used by the engine when present (looked up with ``getattr``):
     estimate (a DOB's d^ [rad], a CDOB's correction [m]).
 ``delay_estimate_s``
     A float attribute: the controller's estimate of the round-trip delay [s], recorded.
+``step_deviation(lateral_deviation_m, lateral_reference_m) -> float``
+    For a controller whose ``step(m)`` reads only ``m.lateral_deviation_m`` and
+    ``m.lateral_reference_m``: the same command from those two floats, so the
+    engine builds no :class:`Measurement` per sample (the paper's PD, DOB and
+    CDOB have it).  Used only when the class that defines ``step`` defines it
+    too (:func:`deviation_step`): a subclass that overrides ``step`` alone keeps
+    its own ``step``.
 
 Sign conventions: lateral deviations and offsets are positive to the left of
 the road's direction of travel, headings are mathematical (counter-clockwise
@@ -49,9 +56,9 @@ from dataclasses import dataclass
 from agent.errors import InputError
 from agent.params import VehicleParams
 
-__all__ = ["Measurement", "ControllerContext", "HOOKS", "option_in_range"]
+__all__ = ["Measurement", "ControllerContext", "HOOKS", "option_in_range", "deviation_step"]
 
-HOOKS = ("warm_start", "schedule_speed", "estimate", "delay_estimate_s")
+HOOKS = ("warm_start", "schedule_speed", "estimate", "delay_estimate_s", "step_deviation")
 
 
 class Measurement:
@@ -135,3 +142,19 @@ def option_in_range(name: str, value, low: float, high: float, low_open: bool = 
             (value > low if low_open else value >= low) and value <= high):
         raise InputError(f"{name}: must be in {'(' if low_open else '['}{low:g}, {high:g}] (got {value!r})")
     return float(value)
+
+
+def deviation_step(controller):
+    """The controller's bound ``step_deviation`` hook, or None.
+
+    None too when the class whose ``step`` the controller uses does not define
+    ``step_deviation`` itself (a subclass that overrides ``step`` alone): the
+    hook is a faster ``step``, never a different one.
+    """
+    hook = getattr(controller, "step_deviation", None)
+    if hook is None:
+        return None
+    for klass in type(controller).__mro__:
+        if "step" in klass.__dict__:
+            return hook if "step_deviation" in klass.__dict__ else None
+    return None

@@ -208,6 +208,13 @@ class PD:
         """Steering command [rad]."""
         return self.control(m.lateral_reference_m - m.lateral_deviation_m)
 
+    def step_deviation(self, lateral_deviation_m: float, lateral_reference_m: float = 0.0) -> float:
+        """:meth:`step` on the two values it reads (y, r [m]), with no measurement object: the engine's hook."""
+        error = lateral_reference_m - lateral_deviation_m
+        out = self._kp * error + self._kd * (error - self._last_error)
+        self._last_error = error
+        return out
+
     def state_space(self):
         """(A, B, C, D) from y to u (r = 0) in this object's own state, the last error: for the batched sweep."""
         return (np.zeros((1, 1)), np.array([-1.0]), np.array([-self._kd]), -(self._kp + self._kd))
@@ -424,12 +431,21 @@ class PDDOB(_Observer):
 
     def step(self, m) -> float:
         """Steering command [rad]."""
-        y = m.lateral_deviation_m
-        u1 = self.pd.control(m.lateral_reference_m - y)
+        return self.step_deviation(m.lateral_deviation_m, m.lateral_reference_m)
+
+    def step_deviation(self, lateral_deviation_m: float, lateral_reference_m: float = 0.0) -> float:
+        """:meth:`step` on the two values it reads (y, r [m]), with no measurement object: the engine's hook."""
+        y = lateral_deviation_m
+        pd = self.pd
+        error = lateral_reference_m - y
+        u1 = pd._kp * error + pd._kd * (error - pd._last_error)  # PD.control, inline
+        pd._last_error = error
         qy = self._q_over_gn.step(y)
+        q_u = self._q_u
+        pending = q_u._state[0] if q_u._n else 0.0  # q_u.output(), inline
         # u = u1 - qy + (q0 u + state) -> u (1 - q0) = u1 - qy + state
-        u = (u1 - qy + self._q_u.output()) / (1.0 - self._q0) if self._q0 else u1 - qy + self._q_u.output()
-        qu = self._q_u.step(u)
+        u = (u1 - qy + pending) / (1.0 - self._q0) if self._q0 else u1 - qy + pending
+        qu = q_u.step(u)
         self.estimate = qy - qu
         return u
 
@@ -500,10 +516,14 @@ class PDCDOB(_Observer):
 
     def step(self, m) -> float:
         """Steering command [rad] for the measured (delayed) deviation."""
-        y = m.lateral_deviation_m
+        return self.step_deviation(m.lateral_deviation_m, m.lateral_reference_m)
+
+    def step_deviation(self, lateral_deviation_m: float, lateral_reference_m: float = 0.0) -> float:
+        """:meth:`step` on the two values it reads (y, r [m]), with no measurement object: the engine's hook."""
+        y = lateral_deviation_m
         # y_fb = y - Q y + Q G_n u, with Q G_n u = g0 u + state
         partial = self._q_gn_u.output() - self._q_y.step(y)
-        error_known = m.lateral_reference_m - y - partial
+        error_known = lateral_reference_m - y - partial
         if self._g0:
             pd = self.pd
             u = (self._c0 * error_known - pd._kd * pd._last_error) / (1.0 + self._c0 * self._g0)
