@@ -12,11 +12,14 @@ project holds itself to:
     beside the floor libsumo alone sets (48,000 steps of one ``moveToXY`` and one
     ``simulationStep``, from the ``hosted`` part).
 ``loop``
-    the engine's loop without a world (steps/s) and the batched sweep core
-    (case-steps/s), in this process.
+    the engine's loop without a world (steps/s) against the plain-float floor
+    (:mod:`scenarios.bench_floor`: the same per-step work in plain Python, no
+    dobdrive objects), interleaved, and the batched sweep core (case-steps/s),
+    in this process.
 ``batch``
-    a 2,000-case Monte Carlo ``dobdrive sweep`` process against one ``dobdrive
-    run`` process, and the 10,000-case one in seconds.
+    a 2,000-case and a 10,000-case Monte Carlo ``dobdrive sweep`` process
+    against one ``dobdrive run`` process, interleaved (the 10,000-case one in
+    seconds too).
 ``hosted``
     the SUMO-hosted loop (20 vehicles) against bare libsumo stepping with one
     ``moveToXY`` per step along the very poses the hosted run produced, and
@@ -65,6 +68,9 @@ BOUNDS = {
     "setup.table2_ratio": (2.0, "`dobdrive table2` (SUMO) / `dobdrive table2 --host none`"),
     "batch.mc2000_ratio": (4.0, "2,000-case Monte Carlo sweep / one `dobdrive run --host none`"),
     "batch.mc10000_s": (10.0, "10,000-case Monte Carlo sweep, whole process [s] ('in seconds')"),
+    "batch.mc10000_ratio": (6.0, "10,000-case Monte Carlo sweep (20,000 runs) / one `dobdrive run --host none`"),
+    "loop.engine_floor_ratio": (2.0, "engine step without a world / the plain-float loop doing its work "
+                                     "(paper-ellipse, pd+dob)"),
     "hosted.ratio": (1.15, "SUMO-hosted loop / bare libsumo stepping with one moveToXY (20 vehicles)"),
     "hosted.python_share": (0.25, "share of the SUMO-hosted loop that is the project's own Python"),
     "stream.ratio": (1.2, "a SUMO-hosted run streamed live to rerun / the same run without (CPU time of the process)"),
@@ -156,12 +162,18 @@ def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
     from scenarios.config import load_scenario
     from scenarios.sweep import Range, SweepSpec, case_scenario
 
+    from scenarios.bench_floor import floor_inputs, plain_float_loop
+
     scenario = load_scenario("paper-ellipse")
-    rates = []
-    for _ in range(repeat):
+    rates, floor_us, ratios = [], [], []
+    for _ in range(max(repeat, 3)):  # the engine and the plain-float floor, one after the other, each repeat
         case = build_case(scenario, "pd+dob").case
+        inputs = floor_inputs(case)
         trace, outcome, _ = run(case)
+        _, floor_wall = plain_float_loop(inputs, case.steps)
         rates.append(case.steps / trace.extra["loop_wall_s"])
+        floor_us.append(1e6 * floor_wall / case.steps)
+        ratios.append(trace.extra["loop_wall_s"] / floor_wall)
     # the real car's path (issue 24): a lag only (the exact ZOH with the angle a state), and the whole Autoware
     # actuator with its sensors (a stable controller: pd+pdob)
     real = {}
@@ -185,6 +197,7 @@ def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
         run_batch(cases)
         batch_rates.append(sum(c.steps for c in cases) / (time.perf_counter() - started))
     return {"engine_steps_per_s": _median(rates), "engine_step_us": 1e6 / _median(rates),
+            "floor_step_us": _median(floor_us), "engine_floor_ratio": _median(ratios),
             "batch_runs": len(cases), "batch_case_steps_per_s": _median(batch_rates),
             "actuator_lag_steps_per_s": real["lag"], "actuator_autoware_steps_per_s": real["autoware"]}
 
@@ -195,15 +208,18 @@ def _batch(repeat: int, quick: bool, work: str, progress) -> dict:
     out_file = os.path.join(work, "mc.parquet")
     sweep = dobdrive + ["sweep", "--scenario", "paper-crosswind", "--samples", str(samples), "--ranges", *MC_RANGES,
                         "--out", out_file, "--force", "--no-progress"]
-    walls = _interleaved({"run": dobdrive + ["run", "--host", "none", "--no-progress"], "mc": sweep}, repeat, work)
+    commands = {"run": dobdrive + ["run", "--host", "none", "--no-progress"], "mc": sweep}
+    if not quick:  # the 10,000-case sweep (20,000 runs) interleaved with the same single runs
+        commands["mc10000"] = dobdrive + ["sweep", "--scenario", "paper-crosswind", "--samples", "10000", "--ranges",
+                                          *MC_RANGES, "--out", os.path.join(work, "mc10k.parquet"), "--force",
+                                          "--no-progress"]
+    walls = _interleaved(commands, repeat, work)
     out = {"mc_samples": samples, "run_s": _median(walls["run"]), "mc_s": _median(walls["mc"]),
            f"mc{samples}_ratio": _median(walls["mc"]) / _median(walls["run"]), "walls_s": walls}
     if not quick:
-        big = dobdrive + ["sweep", "--scenario", "paper-crosswind", "--samples", "10000", "--ranges", *MC_RANGES,
-                          "--out", os.path.join(work, "mc10k.parquet"), "--force", "--no-progress"]
-        tens = [_timed(big, work) for _ in range(max(1, min(repeat, 3)))]
-        out["mc10000_s"] = _median(tens)
-        out["mc10000_walls_s"] = tens
+        out["mc10000_s"] = _median(walls["mc10000"])
+        out["mc10000_ratio"] = out["mc10000_s"] / out["run_s"]
+        out["mc10000_walls_s"] = walls["mc10000"]
     return out
 
 
@@ -439,12 +455,14 @@ def _text(report: dict) -> str:
                                f"{r['libsumo_share']:.0%} of the SUMO run, so no SUMO table2 can be below "
                                f"{r['libsumo_floor_ratio']:.1f}x" if "libsumo_floor_s" in r else "")],
         "loop": lambda r: [f"loop     engine {r['engine_steps_per_s'] / 1e3:.0f} k steps/s "
-                           f"({r['engine_step_us']:.1f} us/step); batch {r['batch_case_steps_per_s'] / 1e6:.1f} M "
+                           f"({r['engine_step_us']:.1f} us/step, the plain-float floor {r['floor_step_us']:.1f} us: "
+                           f"{r['engine_floor_ratio']:.2f}x); batch {r['batch_case_steps_per_s'] / 1e6:.1f} M "
                            f"case-steps/s over {r['batch_runs']} runs; the real car: "
                            f"{r['actuator_lag_steps_per_s'] / 1e3:.0f} k steps/s with a lag, "
                            f"{r['actuator_autoware_steps_per_s'] / 1e3:.0f} k with Autoware's actuator and sensors"],
         "batch": lambda r: [f"batch    {r['mc_samples']}-case Monte Carlo {r['mc_s']:.2f} s, one run {r['run_s']:.2f} s"
-                            + (f"; 10,000 cases {r['mc10000_s']:.1f} s" if "mc10000_s" in r else "")],
+                            + (f"; 10,000 cases (20,000 runs) {r['mc10000_s']:.2f} s = {r['mc10000_ratio']:.1f} runs"
+                               if "mc10000_s" in r else "")],
         "hosted": lambda r: [f"hosted   {r['hosted_step_us']:.0f} us/step hosted, {r['bare_step_us']:.0f} us bare "
                              f"(step + moveToXY), {r['libsumo_calls_step_us']:.0f} us all libsumo calls, "
                              f"{r['python_step_us']:.0f} us the project's Python ({r['vehicles']} vehicles)"],

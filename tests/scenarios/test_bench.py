@@ -30,12 +30,13 @@ def test_bench_json_gives_every_figure_with_its_bound_and_the_load():
     assert hosted["vehicles"] == 20 and hosted["steps"] == 1000
     assert hosted["bare_step_us"] > 0 and hosted["hosted_step_us"] > 0 and 0 <= hosted["python_share"] <= 1
     assert parts["loop"]["engine_steps_per_s"] > 0 and parts["loop"]["batch_case_steps_per_s"] > 0
+    assert parts["loop"]["floor_step_us"] > 0 and parts["loop"]["engine_floor_ratio"] > 0
     stream = parts["stream"]
     assert stream["streamed_cpu_s"] > 0 and stream["none_streamed_cpu_s"] > 0
     assert stream["streamed_wall_s"] > 0 and stream["wall_ratio"] > 0
     checks = {c["figure"]: c for c in report["checks"]}
     expected = {"startup.run_ratio", "startup.help_ratio", "hosted.ratio", "hosted.python_share", "stream.ratio",
-                "soak.none_rss_ratio", "soak.sumo_rss_ratio"}
+                "soak.none_rss_ratio", "soak.sumo_rss_ratio", "loop.engine_floor_ratio"}
     assert set(checks) == expected
     for name, check in checks.items():
         assert check["bound"] == BOUNDS[name][0]
@@ -55,3 +56,27 @@ def test_bench_text_and_bad_input():
     for args, message in ((["--only", "warp"], "invalid choice"), (["--repeat", "0"], "repeat")):
         bad = dobdrive("bench", *args)
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_the_plain_float_floor_does_the_engines_work():
+    """Issue 27: the bench's floor is the same per-step work as the engine's step, not a similar one: on
+    paper-ellipse under pd+dob both loops give the same samples (to 1e-12)."""
+    import numpy as np
+
+    from agent.engine import run
+    from scenarios.api import build_case
+    from scenarios.bench_floor import floor_inputs, plain_float_loop
+    from scenarios.config import load_scenario
+
+    case = build_case(load_scenario("paper-ellipse"), "pd+dob").case
+    inputs = floor_inputs(case)
+    trace, outcome, _ = run(case)
+    channels, wall = plain_float_loop(inputs, case.steps)
+    assert outcome.status == "ok" and wall > 0
+    for name, channel in (("y", "lateral_deviation_m"), ("e", "lateral_offset_m"), ("dpsi", "heading_error_rad"),
+                          ("s", "arc_length_m"), ("u", "steering_rad"), ("estimate", "observer_estimate"),
+                          ("yaw_rate", "yaw_rate_rps")):
+        engine = getattr(trace, channel)
+        assert len(channels[name]) == len(engine) == case.steps
+        np.testing.assert_allclose(channels[name], engine, rtol=1e-12, atol=1e-12 * np.max(np.abs(engine)))
+    assert np.max(np.abs(trace.lateral_deviation_m)) > 0.01  # a run that moved (the comparison means something)
