@@ -28,6 +28,8 @@ from agent.errors import InputError
 from agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S, steering_to_deviation_tf
 
 __all__ = [
+    "expm_many",
+    "zoh_state_space_many",
     "PAPER_SAMPLE_TIME_S",
     "SAMPLE_TIME_RANGE_S",
     "DISCRETIZATIONS",
@@ -246,6 +248,55 @@ def expm(a_matrix: np.ndarray) -> np.ndarray:
     for _ in range(squarings):
         result = result @ result
     return result
+
+
+def expm_many(matrices: np.ndarray) -> np.ndarray:
+    """:func:`expm` of a stack of small square matrices (shape (count, n, n)), vectorised over the stack.
+
+    Each matrix gets the scaling :func:`expm` would give it alone and the same
+    Pade [13/13] approximant; the products run on the whole stack (so a result
+    may differ from :func:`expm`'s in the last bits, not more).
+    """
+    a = np.asarray(matrices, dtype=float)
+    if a.ndim != 3 or a.shape[1] != a.shape[2]:
+        raise InputError(f"expm_many: needs a stack of square matrices (got shape {a.shape})")
+    if not np.all(np.isfinite(a)):
+        raise InputError("expm_many: the matrices must be finite")
+    if a.shape[0] == 0:
+        return a.copy()
+    norms = np.abs(a).sum(axis=1).max(axis=1)  # the 1-norm of each matrix
+    squarings = np.zeros(len(a), dtype=np.int64)
+    big = norms > _THETA13
+    squarings[big] = np.ceil(np.log2(norms[big] / _THETA13)).astype(np.int64)
+    a = a / (2.0 ** squarings)[:, None, None]
+    b = _PADE13
+    identity = np.eye(a.shape[1])
+    a2 = a @ a
+    a4 = a2 @ a2
+    a6 = a4 @ a2
+    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * identity)
+    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * identity
+    result = np.linalg.solve(v - u, v + u)
+    for done in range(int(squarings.max())):
+        more = squarings > done
+        if more.all():
+            result = result @ result
+        else:
+            result[more] = result[more] @ result[more]
+    return result
+
+
+def zoh_state_space_many(a_matrices: np.ndarray, b_matrices: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`zoh_state_space` of a stack of systems (shapes (count, n, n) and (count, n, m)): (Ad, Bd) stacks."""
+    a_matrices = np.asarray(a_matrices, dtype=float)
+    b_matrices = np.asarray(b_matrices, dtype=float)
+    count, n_states = a_matrices.shape[:2]
+    n_inputs = b_matrices.shape[2]
+    augmented = np.zeros((count, n_states + n_inputs, n_states + n_inputs))
+    augmented[:, :n_states, :n_states] = a_matrices
+    augmented[:, :n_states, n_states:] = b_matrices
+    phi = expm_many(augmented * dt)
+    return phi[:, :n_states, :n_states].copy(), phi[:, :n_states, n_states:].copy()
 
 
 def _monic(num_s, den_s) -> tuple[np.ndarray, np.ndarray]:

@@ -38,11 +38,11 @@ from functools import lru_cache
 import numpy as np
 
 from agent.actuator import IDEAL, ActuatorParams, advance_angle, target_angle
-from agent.discretize import zoh_state_space
+from agent.discretize import zoh_state_space, zoh_state_space_many
 from agent.model import path_frame_matrices, with_steering_lag
 from agent.params import VehicleParams
 
-__all__ = ["SpeedCells", "PathFramePlant", "GlobalSingleTrack", "Steering", "MIN_SCHEDULED_SPEED_MPS",
+__all__ = ["SpeedCells", "PathFramePlant", "path_frame_matrices_many", "GlobalSingleTrack", "Steering", "MIN_SCHEDULED_SPEED_MPS",
            "ACTUATOR_SUBSTEPS"]
 
 MIN_SCHEDULED_SPEED_MPS = 2.0
@@ -337,6 +337,42 @@ class PathFramePlant:
     @property
     def yaw_rate_rps(self) -> float:
         return self.state[1]
+
+
+def path_frame_matrices_many(plants, speeds_mps) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:meth:`PathFramePlant.matrices` of many plants at once, (Ad, Bd) per plant in order.
+
+    The speed cells of plants without a lag are discretised together
+    (:func:`agent.discretize.zoh_state_space_many`: one stacked matrix
+    exponential per distinct car, equal to a plant's own to the last bits);
+    a plant with a lag answers itself.  For the batched sweep, which builds
+    thousands of cars.
+    """
+    out: list = [None] * len(plants)
+    keys: dict = {}
+    pending = []
+    for j, (plant, speed) in enumerate(zip(plants, speeds_mps)):
+        if plant.steering is not None and plant.actuator.time_constant_s > 0.0:
+            out[j] = plant.matrices(speed)
+            continue
+        cell_speed = plant.cells.speed_of(plant.cells.index(speed))
+        key = (plant.params, cell_speed, plant.virtual_mass_kg, plant.wind_arm_m, plant.friction, plant.dt)
+        if key not in keys:
+            keys[key] = len(keys)
+        pending.append((j, keys[key]))
+    if keys:
+        continuous = [path_frame_matrices(params, speed, mass, arm, mu) for params, speed, mass, arm, mu, _ in keys]
+        by_dt: dict = {}
+        for index, key in enumerate(keys):
+            by_dt.setdefault(key[5], []).append(index)
+        ad_all, bd_all = np.empty((len(keys), 4, 4)), np.empty((len(keys), 4, 3))
+        for dt, members in by_dt.items():
+            ad, bd = zoh_state_space_many(np.array([continuous[i][0] for i in members]),
+                                          np.array([continuous[i][1] for i in members]), dt)
+            ad_all[members], bd_all[members] = ad, bd
+        for j, index in pending:
+            out[j] = (ad_all[index], bd_all[index])
+    return out
 
 
 def _global_matrices(params: VehicleParams, speed_mps: float, virtual_mass_kg: float, wind_arm_m: float,

@@ -238,8 +238,10 @@ class _Built:
 
 def build_case(scenario: Scenario, controller: str | None = None, *, reference_m=None, net_dir=None,
                traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
-               progress=None, road=None, screenshot=None, trace_tail: int | None = TRACE_TAIL_SAMPLES) -> _Built:
-    """Assemble the engine's parts for one run (nothing runs yet); ``trace_tail``: see :func:`run_case`."""
+               progress=None, road=None, screenshot=None, trace_tail: int | None = TRACE_TAIL_SAMPLES,
+               warnings: bool = True) -> _Built:
+    """Assemble the engine's parts for one run (nothing runs yet); ``trace_tail``: see :func:`run_case`;
+    ``warnings=False``: skip :func:`case_warnings` (the batched sweep, whose rows carry none)."""
     if scenario.host != "sumo" and net_dir:
         raise ScenarioError("net_dir: a prebuilt network is used by the SUMO host only (host = sumo)")
     if gui and scenario.host != "sumo":
@@ -296,7 +298,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
                 reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m, trace_tail,
                 SLOWED_FRACTION_OF_SET_SPEED * speed, _sensor(scenario), scenario.friction,
                 FrictionAlongRoad(scenario.friction_zones, road, scenario.friction) if scenario.friction_zones else None)
-    return _Built(case, spec, plant_kind, case_warnings(scenario, road), world)
+    return _Built(case, spec, plant_kind, case_warnings(scenario, road) if warnings else [], world)
 
 
 @dataclass

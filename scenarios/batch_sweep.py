@@ -10,14 +10,36 @@ per-case engine.  Every row names its ``path``: ``batch`` or ``engine``.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import time
 
 from agent.batch import batchable, run_batch
 from scenarios.api import build_case
 
-__all__ = ["run_batchable", "BATCH_BLOCK"]
+__all__ = ["run_batchable", "BATCH_BLOCK", "paused_gc"]
 
 BATCH_BLOCK = 4096  # runs stepped together at most (bounds the memory of the road inputs)
+
+
+@contextlib.contextmanager
+def paused_gc():
+    """No automatic cyclic garbage collection inside (restored after, and the young generations collected).
+
+    Building tens of thousands of scenarios and cases allocates millions of
+    objects that all stay alive: the collector's automatic passes would scan
+    the growing heap again and again (half of the build time of a
+    10,000-case sweep).  Nothing is lost: reference counting frees as usual,
+    and the cycles made inside are collected when the block ends.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.collect(1)
 
 
 def run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
@@ -25,6 +47,11 @@ def run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
     to ``on_rows`` (a list); return the tasks that need the engine.  ``case_scenarios[case_id]`` is the case's
     scenario; ``summary_row(case_id, controller, params, summary, path, wall_s)`` makes a row."""
 
+    with paused_gc():
+        return _run_batchable(case_scenarios, tasks, on_rows, summary_row)
+
+
+def _run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
     rest, pending = [], []
     for task in tasks:
         case_id, controller, params = task
@@ -34,7 +61,7 @@ def run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
             continue
         started = time.perf_counter()
         try:
-            built = build_case(scenario, controller)
+            built = build_case(scenario, controller, warnings=False)  # a batched row carries no warnings
         except Exception:  # noqa: BLE001 - the engine path reports it as the run's error row
             rest.append(task)
             continue
@@ -45,6 +72,7 @@ def run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
         if len(pending) >= BATCH_BLOCK:
             _flush(pending, on_rows, summary_row)
             pending = []
+            gc.collect(1)  # the block's cycles (its plants' speed-cell closures), young: the scan is short
     if pending:
         _flush(pending, on_rows, summary_row)
     return rest

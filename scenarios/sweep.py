@@ -255,12 +255,15 @@ def case_scenario(base: Scenario, params: dict) -> Scenario:
 
 def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> list[Scenario]:
     """Build every case's scenario once, so a bad value fails before anything runs; returns them."""
+    from scenarios.batch_sweep import paused_gc
+
     out = []
-    for case in cases:
-        try:
-            out.append(case_scenario(base, case))
-        except DobdriveError as exc:
-            raise ScenarioError(f"{exc} [in case {json.dumps(case)}]") from None
+    with paused_gc():  # thousands of scenarios that all stay alive: no collector passes over them meanwhile
+        for case in cases:
+            try:
+                out.append(case_scenario(base, case))
+            except DobdriveError as exc:
+                raise ScenarioError(f"{exc} [in case {json.dumps(case)}]") from None
     return out
 
 

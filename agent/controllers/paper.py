@@ -409,25 +409,7 @@ class PDDOB(_Observer):
         """
         if self._schedules:
             return None  # a speed-scheduled nominal model is not time-invariant
-        kp, kd = self.pd._kp, self.pd._kd
-        filters, inputs, (g, q) = _filter_blocks(self._q_over_gn.tf, self._q_u.tf)
-        n = 1 + filters.shape[0]
-        scale = 1.0 / (1.0 - self._q0)
-        g0 = self._q_over_gn.tf.num[0]
-        c = np.zeros(n)
-        c[0] = -kd * scale
-        c[1 + g.start] = -scale
-        c[1 + q.start] = scale
-        d = (-(kp + kd) - g0) * scale
-        a = np.zeros((n, n))
-        a[1:, 1:] = filters
-        b = np.zeros(n)
-        b[0] = -1.0
-        b[1 + g.start:1 + g.stop] = inputs[0]
-        b_q = inputs[1]
-        a[1 + q.start:1 + q.stop, :] += np.outer(b_q, c)
-        b[1 + q.start:1 + q.stop] += b_q * d
-        return a, b, c, d
+        return _dob_realisation(self.pd._kp, self.pd._kd, self._q_over_gn.tf, self._q_u.tf)
 
     def step(self, m) -> float:
         """Steering command [rad]."""
@@ -448,6 +430,32 @@ class PDDOB(_Observer):
         qu = q_u.step(u)
         self.estimate = qy - qu
         return u
+
+
+@lru_cache(maxsize=256)
+def _dob_realisation(kp: float, kd: float, q_over_gn: DiscreteTF, q_u: DiscreteTF) -> tuple:
+    """:meth:`PDDOB.state_space` of these gains and filters, computed once (read-only arrays: a sweep realises
+    thousands of DOBs on the same ones)."""
+    filters, inputs, (g, q) = _filter_blocks(q_over_gn, q_u)
+    n = 1 + filters.shape[0]
+    scale = 1.0 / (1.0 - q_u.num[0])
+    g0 = q_over_gn.num[0]
+    c = np.zeros(n)
+    c[0] = -kd * scale
+    c[1 + g.start] = -scale
+    c[1 + q.start] = scale
+    d = (-(kp + kd) - g0) * scale
+    a = np.zeros((n, n))
+    a[1:, 1:] = filters
+    b = np.zeros(n)
+    b[0] = -1.0
+    b[1 + g.start:1 + g.stop] = inputs[0]
+    b_q = inputs[1]
+    a[1 + q.start:1 + q.stop, :] += np.outer(b_q, c)
+    b[1 + q.start:1 + q.stop] += b_q * d
+    for array in (a, b, c):
+        array.setflags(write=False)
+    return a, b, c, d
 
 
 class PDCDOB(_Observer):
