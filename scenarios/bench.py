@@ -69,8 +69,7 @@ BOUNDS = {
     "batch.mc2000_ratio": (4.0, "2,000-case Monte Carlo sweep / one `dobdrive run --host none`"),
     "batch.mc10000_s": (10.0, "10,000-case Monte Carlo sweep, whole process [s] ('in seconds')"),
     "batch.mc10000_ratio": (6.0, "10,000-case Monte Carlo sweep (20,000 runs) / one `dobdrive run --host none`"),
-    "loop.engine_floor_ratio": (2.0, "engine step without a world / the plain-float loop doing its work "
-                                     "(paper-ellipse, pd+dob)"),
+    "loop.engine_floor_ratio": (2.0, "engine step without a world / the plain-float loop doing its work (pd+dob)"),
     "hosted.ratio": (1.15, "SUMO-hosted loop / bare libsumo stepping with one moveToXY (20 vehicles)"),
     "hosted.python_share": (0.25, "share of the SUMO-hosted loop that is the project's own Python"),
     "stream.ratio": (1.2, "a SUMO-hosted run streamed live to rerun / the same run without (CPU time of the process)"),
@@ -159,10 +158,9 @@ def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
     from agent.batch import run_batch
     from agent.engine import run
     from scenarios.api import build_case
+    from scenarios.bench_floor import floor_inputs, plain_float_loop
     from scenarios.config import load_scenario
     from scenarios.sweep import Range, SweepSpec, case_scenario
-
-    from scenarios.bench_floor import floor_inputs, plain_float_loop
 
     scenario = load_scenario("paper-ellipse")
     rates, floor_us, ratios = [], [], []
