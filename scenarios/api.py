@@ -239,9 +239,14 @@ class _Built:
 def build_case(scenario: Scenario, controller: str | None = None, *, reference_m=None, net_dir=None,
                traffic_every: int = 0, sink=None, realtime_factor: float | None = None, gui: bool = False,
                progress=None, road=None, screenshot=None, trace_tail: int | None = TRACE_TAIL_SAMPLES,
-               warnings: bool = True) -> _Built:
+               warnings: bool = True, shared: dict | None = None) -> _Built:
     """Assemble the engine's parts for one run (nothing runs yet); ``trace_tail``: see :func:`run_case`;
-    ``warnings=False``: skip :func:`case_warnings` (the batched sweep, whose rows carry none)."""
+    ``warnings=False``: skip :func:`case_warnings` (the batched sweep, whose rows carry none).
+
+    ``shared``: a dict kept for the cases of one scenario (its controllers), which then share one plant and
+    one host, made by the first: for the batched sweep, which only reads them.  Cases built so must never
+    be run by the engine (they would step the same plant).
+    """
     if scenario.host != "sumo" and net_dir:
         raise ScenarioError("net_dir: a prebuilt network is used by the SUMO host only (host = sumo)")
     if gui and scenario.host != "sumo":
@@ -279,16 +284,23 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
         "kp", "kd", "pd_form", "nominal_model", "discretization", "pdob_kp", "pdob_kd", "dither_rad",
         "pdob_q_bandwidth_rps", "pdob_learn_rate", "identification_max_s")}
     instance = build_controller(spec, cls, context, select_options(spec, cls, scenario_values, options))
-    plant = _plant(scenario, plant_kind, road)
+    plant = shared.get("plant") if shared is not None else None
+    if plant is None:
+        plant = _plant(scenario, plant_kind, road)
     warmup = _warmup_plant(scenario, plant_kind, road) if scenario.start == "steady-state" else None
     world = {}
-    if scenario.host == "sumo":
+    if shared is not None and "host" in shared:
+        host = shared["host"]
+    elif scenario.host == "sumo":
         from scenarios.worlds import sumo_host
 
         host, world = sumo_host(scenario, road, net_dir=net_dir, traffic_every=traffic_every, gui=gui,
                                 progress=progress, screenshot=screenshot)
     else:
         host = _no_host(scenario, road)
+    if shared is not None:
+        shared.setdefault("plant", plant)
+        shared.setdefault("host", host)
     if reference_m is not None:
         reference_m = [float(v) for v in np.asarray(reference_m, dtype=float)]
         if len(reference_m) < scenario.steps:

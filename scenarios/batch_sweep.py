@@ -53,6 +53,7 @@ def run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
 
 def _run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
     rest, pending = [], []
+    shared_for, shared = None, {}
     for task in tasks:
         case_id, controller, params = task
         scenario = case_scenarios[case_id]
@@ -61,7 +62,10 @@ def _run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
             continue
         started = time.perf_counter()
         try:
-            built = build_case(scenario, controller, warnings=False)  # a batched row carries no warnings
+            if scenario is not shared_for:  # the controllers of one case share its plant and host (read only)
+                shared_for, shared = scenario, {}
+            # (a batched row carries no warnings)
+            built = build_case(scenario, controller, warnings=False, shared=shared)
         except Exception:  # noqa: BLE001 - the engine path reports it as the run's error row
             rest.append(task)
             continue

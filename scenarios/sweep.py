@@ -242,15 +242,13 @@ def case_scenario(base: Scenario, params: dict) -> Scenario:
     for name in ("traffic_vehicles", "lanes", "ego_lane", "traffic_seed", "delay_seed", "route_lane"):
         if name in plain:
             plain[name] = int(round(plain[name]))
-    scenario = base.with_overrides(**plain)
-    if "wind_n" in params:
+    if "wind_n" in params:  # (no other parameter sets the zones: both go in one validated copy)
         from dataclasses import replace
 
-        if not scenario.crosswind:
+        if not base.crosswind:
             raise ScenarioError(f"wind_n: scenario {base.name!r} has no crosswind zone to set")
-        zones = tuple(replace(z, force_n=float(params["wind_n"])) for z in scenario.crosswind)
-        scenario = scenario.with_overrides(crosswind=zones)
-    return scenario
+        plain["crosswind"] = tuple(replace(z, force_n=float(params["wind_n"])) for z in base.crosswind)
+    return base.with_overrides(**plain)
 
 
 def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> list[Scenario]:

@@ -116,3 +116,29 @@ def test_batch_equals_engine_with_every_discretisation(method):
         if ref["status"] == "ok":
             assert_allclose(row.rms_lateral_m, ref["rms_lateral_m"], rtol=RTOL)
             assert_allclose(row.max_lateral_m, ref["max_lateral_m"], rtol=RTOL)
+
+
+def test_cases_that_share_their_plant_and_host_give_the_same_rows(cases):
+    """The batched sweep builds a case's controllers on one shared plant and host (issue 27): the same rows,
+    to the bit, as cases built apart."""
+    shared_built = []
+    for scenario, controller in GRID:
+        shared_built.append(build_case(scenario, controller, warnings=False, shared={}).case)
+    pairs = {}
+    for scenario, controller in GRID[:8]:
+        parts = pairs.setdefault(id(scenario), {})
+        shared_built.append(build_case(scenario, controller, shared=parts).case)
+    rows = run_batch(shared_built[:len(GRID)] + shared_built[len(GRID):], processes=1)
+    apart = run_batch(cases + cases[:8], processes=1)
+    assert [(r.status, r.rms_lateral_m, r.max_lateral_m, r.unstable_at_s) for r in rows] == \
+        [(r.status, r.rms_lateral_m, r.max_lateral_m, r.unstable_at_s) for r in apart]
+
+
+def test_a_shared_plant_is_one_object_for_the_controllers_of_a_scenario():
+    scenario = GRID[0][0]
+    parts = {}
+    first = build_case(scenario, "pd", shared=parts).case
+    second = build_case(scenario, "pd+dob", shared=parts).case
+    alone = build_case(scenario, "pd+dob").case
+    assert first.plant is second.plant and first.host is second.host and alone.plant is not first.plant
+    assert first.controller is not second.controller

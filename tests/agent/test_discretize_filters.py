@@ -256,3 +256,57 @@ def test_expm_matches_scipy_and_exact_cases():
     assert_allclose(expm(np.diag([-50.0, 0.0, 2.0])), np.diag(np.exp([-50.0, 0.0, 2.0])), rtol=20 * EPS, atol=0)
     with pytest.raises(InputError, match="expm: needs a square matrix"):
         expm(np.zeros((2, 3)))
+
+
+def test_expm_many_equals_expm_matrix_by_matrix():
+    """Issue 27: the batched sweep discretises thousands of cars as one stack; each result is expm's own (the
+    same scaling and approximant), on matrices that need no scaling and matrices that need many squarings."""
+    from agent.discretize import expm, expm_many, zoh_state_space, zoh_state_space_many
+
+    rng = np.random.default_rng(7)
+    stack = rng.normal(size=(40, 6, 6)) * rng.uniform(0.01, 50.0, size=(40, 1, 1))
+    many = expm_many(stack)
+    for matrix, result in zip(stack, many):
+        single = expm(matrix)
+        assert np.max(np.abs(result - single)) <= 1e-13 * np.max(np.abs(single))
+    a, b = rng.normal(size=(5, 4, 4)), rng.normal(size=(5, 4, 3))
+    ad, bd = zoh_state_space_many(a, b, 0.01)
+    for j in range(5):
+        ad1, bd1 = zoh_state_space(a[j], b[j], 0.01)
+        assert_allclose(ad[j], ad1, rtol=1e-13, atol=1e-15)
+        assert_allclose(bd[j], bd1, rtol=1e-13, atol=1e-15)
+    with pytest.raises(InputError, match="square"):
+        expm_many(np.zeros((2, 3, 4)))
+
+
+@pytest.mark.parametrize("order", [0, 1, 2, 3, 5, 7])
+def test_the_unrolled_filter_step_is_the_transposed_direct_form_loop(order):
+    """DigitalFilter.step is generated straight-line code per order (issue 27); it gives the very samples of
+    the transposed direct form II loop, also after pickling and after a retune."""
+    import pickle
+
+    rng = np.random.default_rng(order)
+    den = np.poly(rng.uniform(-0.9, 0.9, size=order)) if order else np.array([1.0])
+    tf = DiscreteTF.from_coefficients(tuple(rng.normal(size=order + 1)), tuple(den), 0.01)
+    num, den = list(tf.num), list(tf.den)
+
+    def reference(inputs, state):
+        out = []
+        for x in inputs:
+            y = num[0] * x + (state[0] if order else 0.0)
+            for i in range(order - 1):
+                state[i] = num[i + 1] * x - den[i + 1] * y + state[i + 1]
+            if order:
+                state[order - 1] = num[order] * x - den[order] * y
+            out.append(y)
+        return out
+
+    inputs = rng.normal(size=50).tolist()
+    filt = DigitalFilter(tf)
+    state = [0.0] * order
+    assert [filt.step(x) for x in inputs[:25]] == reference(inputs[:25], state)
+    copy = pickle.loads(pickle.dumps(filt))
+    assert [copy.step(x) for x in inputs[25:]] == reference(inputs[25:], list(state))
+    assert [filt.step(x) for x in inputs[25:]] == reference(inputs[25:], state)
+    filt.retune(tf)  # the same coefficients: the state is kept, the samples go on
+    assert filt.step(0.5) == reference([0.5], state)[0]

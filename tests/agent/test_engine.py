@@ -220,3 +220,29 @@ def test_the_summary_is_computed_online_and_exactly_whatever_the_trace_keeps():
     # the old in-memory formula (pairwise summation) agrees to its own rounding: a relative error below
     # log2(n) eps ~ 1.6e-15 for 20,000 positive terms, halved by the square root
     assert s["rms_lateral_m"] == pytest.approx(float(np.sqrt(np.mean(y * y))), rel=1e-14)
+
+
+def test_the_fast_step_hook_is_used_only_where_it_is_the_same_step():
+    """Issue 27: the engine calls ``step_deviation(y, r)`` instead of ``step(m)`` (no Measurement per sample)
+    only when the class whose ``step`` runs defines the hook too; it gives the same command as ``step``."""
+    from agent.controllers.contract import Measurement, deviation_step
+    from agent.controllers.paper import PD, PDCDOB, PDDOB
+    from agent.engine import run
+    from scenarios.api import build_case
+
+    class Zero(PD):  # a user's subclass that overrides step alone keeps its own step
+        def step(self, m):
+            return 0.0
+
+    context = build_case(load_scenario("paper-ellipse"), "pd").case.context
+    assert deviation_step(Zero(context)) is None and deviation_step(object()) is None
+    for cls in (PD, PDDOB, PDCDOB):
+        fast, plain = cls(context), cls(context)
+        assert deviation_step(fast) is not None
+        for k in range(200):
+            y, r = 0.05 * math.sin(0.03 * k), (0.01 if k > 100 else 0.0)
+            assert fast.step_deviation(y, r) == plain.step(Measurement(k * 0.01, y, 0.0, 0.0, 0.0, 20.0, r))
+    case = build_case(load_scenario("paper-ellipse").with_overrides(duration_s=2.0), "pd").case
+    case.controller = Zero(case.context)
+    trace, outcome, _ = run(case)
+    assert outcome.status == "ok" and not np.any(trace.steering_rad)
