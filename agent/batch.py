@@ -246,7 +246,6 @@ class _Group:
         self.p, self.p_next = np.zeros((n_p + 3, count)), np.zeros((n_p + 3, count))
         self.z, self.w = np.zeros((n_c + 1, count)), np.zeros((n_c + 1, count))
         self.y = np.empty((chunk_steps, count))
-        self._states = None  # the undelayed chunk's buffers, made on its first chunk
         if delayed:
             self.act = np.array([case.actuator_delay.steps for case in cases])
             self.sen = np.array([case.sensor_delay.steps for case in cases])
@@ -270,10 +269,6 @@ class _Group:
 
     def run_chunk(self, k0: int, kappa: np.ndarray, wind: np.ndarray) -> None:
         """Step ``len(kappa)`` samples from sample ``k0``."""
-        if not self.delayed:
-            self._run_undelayed(kappa, wind)
-            self._account(k0, len(kappa))
-            return
         n_c, n_p = self.n_c, self.n_p
         p, p_next, z, w, y_chunk = self.p, self.p_next, self.z, self.w, self.y
         plant, m, shared = self.plant, self.m, self.shared
@@ -310,45 +305,6 @@ class _Group:
             z, w = w, z
         self.p, self.p_next, self.z, self.w = p, p_next, z, w
         self._account(k0, len(kappa))
-
-    def _run_undelayed(self, kappa: np.ndarray, wind: np.ndarray) -> None:
-        """The chunk without CAN delays: the road's and the wind's terms of every sample first (whole-chunk
-        products), then per sample one controller product and one plant product on [x_p; u].
-
-        The chunk's plant states are rows of one buffer (sample i's state is ``states[i]``), so the
-        measurements y = x_p[3] need no copy per sample.
-        """
-        n_c, n_p = self.n_c, self.n_p
-        samples = len(kappa)
-        plant, m, shared = self.plant, self.m, self.shared
-        if self._states is None:
-            count = len(self.index)
-            self._states = np.zeros((len(self.y) + 1, n_p + 1, count))
-            self._forcing = np.empty((len(self.y), n_p, count))
-            self._wind_terms = np.empty((len(self.y), n_p, count))
-            self._a_u = np.ascontiguousarray(plant[:, :n_p + 1])  # [A_p | B_u] per run
-        forcing, wind_terms, states = self._forcing[:samples], self._wind_terms[:samples], self._states
-        np.multiply(plant[None, :, n_p + 1], kappa[:, None, :], out=forcing)  # B_rho rho_k
-        np.multiply(plant[None, :, n_p + 2], wind[:, None, :], out=wind_terms)  # B_w F_k
-        forcing += wind_terms
-        states[0, :n_p] = self.p[:n_p]
-        a_u, z, w = self._a_u, self.z, self.w
-        einsum, matmul, copyto = np.einsum, np.matmul, np.copyto
-        for i in range(samples):
-            x = states[i]
-            copyto(z[n_c], x[3])
-            if shared:
-                matmul(m, z, out=w)
-            else:
-                einsum("ijn,jn->in", m, z, out=w)
-            copyto(x[n_p], w[n_c])
-            following = states[i + 1, :n_p]
-            einsum("ijn,jn->in", a_u, x, out=following)
-            following += forcing[i]
-            z, w = w, z
-        self.z, self.w = z, w
-        self.y[:samples] = states[:samples, 3]
-        self.p[:n_p] = states[samples, :n_p]
 
     def _account(self, k0: int, samples: int) -> None:
         """Divergence, sum of squares and maximum of the chunk's measurements."""
