@@ -608,6 +608,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     actuator = case.actuator_delay
     act_step = None if type(actuator) is DelayLine and actuator.steps == 0 else actuator.step
     static = type(host) is NoHost  # no world to move or step, the speed constant
+    static_speed = max(0.1, case.speed_mps)  # the speed the plant is stepped at without a world (>= 0.1 m/s)
     sensor = case.sensor_delay
     sen_step = sensor.step if getattr(sensor, "steps", 0) else None
     limit = float(case.divergence_limit_m)
@@ -690,8 +691,8 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                 mu = friction_at(s)
                 if set_friction is not None:
                     set_friction(mu)
-            if static:  # NoHost: next_speed is the speed itself, move and step do nothing
-                plant_step(steering, wind, speed if speed > 0.1 else 0.1, speed)
+            if static:  # NoHost: the speed is constant (next_speed is itself), move and step do nothing
+                plant_step(steering, wind, static_speed, speed)
                 speed_next = speed
             else:
                 speed_next = next_speed(speed)
