@@ -41,7 +41,7 @@ import numpy as np
 
 from agent.engine import NoHost
 from agent.filters import DelayLine
-from agent.plants import PathFramePlant
+from agent.plants import PathFramePlant, path_frame_matrices_many
 from agent.road import wrap_lap
 
 __all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS"]
@@ -217,8 +217,9 @@ class _Group:
         self.delayed = delayed
         n_p = self.n_p = _plant_states(cases[0])  # 4, or 5 with the actuator's lag (the front-wheel angle)
         plant = np.empty((n_p, n_p + 3, count))  # [A_p | B_u B_rho B_w]
-        for j, case in enumerate(cases):
-            ad, bd = case.plant.matrices(case.speed_mps)  # the engine's own plant object
+        # the engine's own plant objects' matrices, discretised together (one stacked exponential)
+        matrices = path_frame_matrices_many([case.plant for case in cases], [case.speed_mps for case in cases])
+        for j, (ad, bd) in enumerate(matrices):
             plant[:, :n_p, j], plant[:, n_p:, j] = ad, bd
         self.plant = plant
 
@@ -432,10 +433,14 @@ def _run_same_dt(cases, dt: float) -> list[BatchRow]:
     horizon = max(case.steps for case in cases)
     chunk_steps = min(CHUNK_STEPS, horizon)
     groups = []
+    keys: dict[int, tuple] = {}  # id of a realisation -> its key (controllers share memoised realisations)
     for (_, delayed, _), index in layout.items():
         distinct: dict[tuple, list[int]] = {}
         for j in index:
-            distinct.setdefault(_realisation_key(realisations[j]), []).append(j)
+            key = keys.get(id(realisations[j]))
+            if key is None:
+                key = keys[id(realisations[j])] = _realisation_key(realisations[j])
+            distinct.setdefault(key, []).append(j)
         # a few distinct controllers: one shared product each; many: one group with a product per run
         parts = list(distinct.values()) if len(distinct) <= MAX_SHARED_GROUPS else [index]
         for part in parts:
