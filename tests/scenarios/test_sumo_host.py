@@ -265,16 +265,20 @@ def test_a_run_closed_between_its_move_and_its_step_leaves_libsumo_usable():
 
 
 def _signal_after_progress(command, marker: str, sig, timeout_s: float = 120.0):
-    """Start ``command``, send ``sig`` once its progress bar on stderr shows ``marker``; (status, stdout, stderr)."""
+    """Start ``command``, send ``sig`` once its progress bar on stderr shows ``marker`` (``"| K/N"``) or a later
+    count (the bar redraws at most ten times a second, so it may go from K - 1 to K + 1); (status, stdout, stderr)."""
+    import re
     import threading
 
+    done, total = (int(part) for part in marker.split()[-1].split("/"))
+    counts = re.compile(rb"\| (\d+)/" + str(total).encode() + rb"\b")
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     seen, err = threading.Event(), bytearray()
 
     def read():
         while chunk := proc.stderr.read1(4096):
             err.extend(chunk)
-            if marker.encode() in err:
+            if any(int(count) >= done for count in counts.findall(err)):
                 seen.set()
 
     reader = threading.Thread(target=read, daemon=True)
