@@ -237,17 +237,22 @@ def expm(a_matrix: np.ndarray) -> np.ndarray:
     norm = float(np.linalg.norm(a, 1))
     squarings = max(0, int(np.ceil(np.log2(norm / _THETA13)))) if norm > _THETA13 else 0
     a = a / 2.0**squarings
+    result = _pade13(a)
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+def _pade13(a: np.ndarray) -> np.ndarray:
+    """The [13/13] Pade approximant of e^A for a scaled matrix, or a stack of them (shape (..., n, n))."""
     b = _PADE13
-    identity = np.eye(a.shape[0])
+    identity = np.eye(a.shape[-1])
     a2 = a @ a
     a4 = a2 @ a2
     a6 = a4 @ a2
     u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * identity)
     v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * identity
-    result = np.linalg.solve(v - u, v + u)
-    for _ in range(squarings):
-        result = result @ result
-    return result
+    return np.linalg.solve(v - u, v + u)
 
 
 def expm_many(matrices: np.ndarray) -> np.ndarray:
@@ -269,14 +274,7 @@ def expm_many(matrices: np.ndarray) -> np.ndarray:
     big = norms > _THETA13
     squarings[big] = np.ceil(np.log2(norms[big] / _THETA13)).astype(np.int64)
     a = a / (2.0 ** squarings)[:, None, None]
-    b = _PADE13
-    identity = np.eye(a.shape[1])
-    a2 = a @ a
-    a4 = a2 @ a2
-    a6 = a4 @ a2
-    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * identity)
-    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * identity
-    result = np.linalg.solve(v - u, v + u)
+    result = _pade13(a)
     for done in range(int(squarings.max())):
         more = squarings > done
         if more.all():
