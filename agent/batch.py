@@ -43,6 +43,7 @@ from agent.engine import NoHost
 from agent.filters import DelayLine
 from agent.plants import PathFramePlant, path_frame_matrices_many
 from agent.road import wrap_lap
+from agent.status import RunStatus
 
 __all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS"]
 
@@ -342,11 +343,11 @@ class _Group:
         for j in range(len(self.index)):
             if self.ended[j] >= 0:
                 t = self.ended[j] * dt
-                out.append(BatchRow("unstable", False, f"unstable at t = {t:.2f} s", float(t), None, None,
+                out.append(BatchRow(RunStatus.UNSTABLE, False, f"unstable at t = {t:.2f} s", float(t), None, None,
                                     int(self.ended[j]), wall))
             else:
                 n = int(self.steps[j])
-                out.append(BatchRow("ok", True, None, None, float(np.sqrt(self.sum_y2[j] / n)), float(self.max_y[j]),
+                out.append(BatchRow(RunStatus.OK, True, None, None, float(np.sqrt(self.sum_y2[j] / n)), float(self.max_y[j]),
                                     n, wall))
         return out
 

@@ -48,6 +48,7 @@ from agent.model import steady_cornering
 from agent.plants import PathFramePlant
 from agent.road import LeadInRoad, ZonesAlongRoad, zones_along
 from agent.stats import RunStatistics
+from agent.status import DIVERGED, RunStatus
 
 __all__ = ["Case", "Trace", "Outcome", "NoHost", "OffRoadWatch", "Sinks", "run", "road_end_note", "pose_on_road",
            "WARMUP_S", "STATUSES", "OFF_ROAD_CONFIRM_STEPS", "OPEN_ROAD_END_MARGIN_M", "road_end_m",
@@ -55,7 +56,7 @@ __all__ = ["Case", "Trace", "Outcome", "NoHost", "OffRoadWatch", "Sinks", "run",
 
 WARMUP_S = 60.0  # constant-curvature warm-up of a steady-state start [s]
 WARMUP_SETTLED_M = 1e-5  # change of the 1 s mean of y between the last two seconds that counts as settled [m]
-STATUSES = ("ok", "unstable", "left the road", "interrupted", "controller error")
+STATUSES = tuple(status.value for status in RunStatus if status is not RunStatus.ERROR)  # a run's statuses
 TRACE_TAIL_SAMPLES = 60_000  # samples a run keeps in memory by default: 10 min at 10 ms (every sample streams on)
 TRACE_BLOCK_SAMPLES = 8192  # samples the loop writes into plain lists before they become arrays (a run of up to
 #                             82 s at 10 ms is one block: converted once, after the loop, as it always was)
@@ -154,7 +155,7 @@ class Case:
 class Outcome:
     """How a run ended."""
 
-    status: str = "ok"  # one of STATUSES
+    status: RunStatus = RunStatus.OK
     event: str | None = None  # the sentence for humans ("unstable at t = 3.14 s")
     at_s: float | None = None  # when it ended early [s] (negative: in the lead-in)
     details: str | None = None  # the traceback of a controller that raised
@@ -164,9 +165,9 @@ class Outcome:
     def stable(self) -> bool | None:
         """True when the run went to its end, False when it diverged or left the road, None when
         it was interrupted or the controller failed (nothing is known about stability then)."""
-        if self.status == "ok":
+        if self.status == RunStatus.OK:
             return True
-        if self.status in ("unstable", "left the road"):
+        if self.status in DIVERGED:
             return False
         return None
 
@@ -341,7 +342,7 @@ class OffRoadWatch:
             return None
         t0, x0, y0 = self._since
         where = " in the lead-in" if t0 < 0 else ""
-        return Outcome("left the road", f"left the road{where} at t = {t0:.2f} s, (x, y) = ({x0:.1f}, {y0:.1f}) m", t0)
+        return Outcome(RunStatus.LEFT_ROAD, f"left the road{where} at t = {t0:.2f} s, (x, y) = ({x0:.1f}, {y0:.1f}) m", t0)
 
 
 OPEN_ROAD_END_MARGIN_M = 10.0  # a run on an open road ends this far before the road ends (every host) [m]
@@ -422,7 +423,7 @@ class NoHost:
         if self.surface is not None:
             self._watch_surface(plant, pose, time_s)
         if s >= self._end_m and self.event is None:
-            self.event = Outcome("ok", None, time_s, note=road_end_note(time_s, self._end_m))
+            self.event = Outcome(RunStatus.OK, None, time_s, note=road_end_note(time_s, self._end_m))
         return s, e, dpsi, y, self._zones.force_at(s), pose
 
     def _watch_surface(self, plant, pose, time_s: float) -> None:
@@ -498,13 +499,13 @@ def _warm_start(case: Case, s_start: float) -> tuple[tuple, str]:
     warm.host.open(plant)
     trace, outcome = _loop(warm, steps, 0, time_offset_s=-WARMUP_S - case.lead_in_steps * dt)
     trace.finish()
-    if outcome.status == "ok":
+    if outcome.status == RunStatus.OK:
         second = int(round(1.0 / dt))
         y = trace.lateral_deviation_m
         settled = abs(np.mean(y[-second:]) - np.mean(y[-2 * second:-second])) < WARMUP_SETTLED_M
         start = (tuple(plant.state), plant.steering_angle_rad), ("steady state (settled)" if settled
                                                                  else f"after a {WARMUP_S:g} s warm-up (still settling)")
-    elif outcome.status == "interrupted":
+    elif outcome.status == RunStatus.INTERRUPTED:
         raise KeyboardInterrupt
     else:
         fresh()
@@ -646,7 +647,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
             t = k * dt
             s, e, dpsi, y, wind, pose = measure(plant, t)
             if not (-limit <= y <= limit):
-                outcome = Outcome("unstable", (f"diverged in the lead-in at t = {t:.2f} s" if k < 0
+                outcome = Outcome(RunStatus.UNSTABLE, (f"diverged in the lead-in at t = {t:.2f} s" if k < 0
                                                else f"unstable at t = {t:.2f} s"), t)
                 break
             if host.event is not None:  # left the road, or the route ended (a result with a note)
@@ -673,17 +674,17 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
                     command = fast_step(m.lateral_deviation_m, m.lateral_reference_m)
             except (Exception, SystemExit) as exc:  # the controller is the user's code: its failure (sys.exit too)
                 # ends the run, as a result
-                outcome = Outcome("controller error", f"controller {_controller_name(controller)} raised at "
+                outcome = Outcome(RunStatus.CONTROLLER_ERROR, f"controller {_controller_name(controller)} raised at "
                                   f"t = {t:.2f} s: {type(exc).__name__}: {exc}", t, traceback.format_exc())
                 break
             if type(command) is not float:
                 if isinstance(command, bool) or not isinstance(command, (int, float, np.floating, np.integer)):
-                    outcome = Outcome("controller error", f"controller {_controller_name(controller)} returned "
+                    outcome = Outcome(RunStatus.CONTROLLER_ERROR, f"controller {_controller_name(controller)} returned "
                                       f"{type(command).__name__} {command!r:.40} at t = {t:.2f} s, not a number", t)
                     break
                 command = float(command)
             if not (-_FINITE < command < _FINITE):
-                outcome = Outcome("controller error", f"controller {_controller_name(controller)} returned a "
+                outcome = Outcome(RunStatus.CONTROLLER_ERROR, f"controller {_controller_name(controller)} returned a "
                                   f"non-finite steering command ({command}) at t = {t:.2f} s", t)
                 break
             steering = act_step(command) if act_step is not None else command
@@ -740,7 +741,7 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
             k = steps
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was simulated
         t = max(k, 0) * dt
-        outcome = Outcome("interrupted", f"interrupted at t = {t:.2f} s", t)
+        outcome = Outcome(RunStatus.INTERRUPTED, f"interrupted at t = {t:.2f} s", t)
     trace.n = max(k, 0, trace.base)  # samples 0 .. k-1 were recorded (k = steps when the run went to its end)
     trace.extra["loop_wall_s"] = time.perf_counter() - wall0
     trace.extra["loop_cpu_s"] = time.process_time() - cpu0  # (benchmarks: not inflated by other processes)

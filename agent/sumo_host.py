@@ -37,6 +37,7 @@ from agent.sumo_adapter import (
     front_bumper_to_cg,
     heading_to_sumo_deg,
 )
+from agent.status import RunStatus
 
 __all__ = ["SumoHost", "FRONT_OVERHANG_M", "LEAD_IN_S"]
 
@@ -208,7 +209,7 @@ class SumoHost:
         if lane_id and self.lane_check and time_s >= 0.0 and not self._on_own_lane(lane_id):
             self.counts["lane_violations"] += 1
         if s >= self.end_m and self.event is None:
-            self.event = Outcome("ok", None, time_s, note=road_end_note(time_s, self.end_m))
+            self.event = Outcome(RunStatus.OK, None, time_s, note=road_end_note(time_s, self.end_m))
         self._leader = leader
         zones = self.zones
         wind = zones.force_at(cg_x, cg_y) if zones is not None else 0.0

@@ -38,6 +38,7 @@ from agent.road import (
     clothoid_highway_road,
     double_lane_change_road,
 )
+from agent.status import DIVERGED, FAILED, RunStatus
 from scenarios.config import Scenario
 
 __all__ = [
@@ -369,14 +370,14 @@ class CaseResult:
         for name in ("actuator", "sensors"):
             if not getattr(self.scenario, name).ideal:
                 head += f" ({name} {s[name]})"
-        if s["status"] in ("unstable", "left the road", "controller error"):
+        if s["status"] in FAILED:
             return f"{head}: {s['event']}"
         text = f"{head}: RMS {fmt_m(s['rms_lateral_m'])}, max {fmt_m(s['max_lateral_m'])}"
         if s.get("measured_rms_lateral_m") is not None:
             text += f" (true deviation; as measured RMS {fmt_m(s['measured_rms_lateral_m'])})"
         if s.get("zone_rms_lateral_m") is not None:
             text += f"; in the wind zones RMS {fmt_m(s['zone_rms_lateral_m'])}, max {fmt_m(s['zone_max_lateral_m'])}"
-        if s["status"] == "interrupted":
+        if s["status"] == RunStatus.INTERRUPTED:
             text += f" ({s['event']}: over the {s['steps']} samples simulated)"
         return text
 
@@ -399,7 +400,7 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
     it simulated.
     """
     stats = trace.stats  # over every sample simulated, exactly (the trace itself may hold only the last ones)
-    measured = outcome.status in ("ok", "interrupted") and stats.samples > 0
+    measured = outcome.status in (RunStatus.OK, RunStatus.INTERRUPTED) and stats.samples > 0
     in_zone = measured and bool(scenario.crosswind) and stats.zone_samples > 0
     summary = {
         "scenario": scenario.name,
@@ -420,11 +421,11 @@ def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: 
         "plant": plant,
         "status": outcome.status,
         "stable": outcome.stable,
-        "interrupted": outcome.status == "interrupted",
-        "unstable_at_s": outcome.at_s if outcome.status in ("unstable", "left the road") else None,
+        "interrupted": outcome.status == RunStatus.INTERRUPTED,
+        "unstable_at_s": outcome.at_s if outcome.status in DIVERGED else None,
         "event": outcome.event,
         "note": outcome.note,
-        "error": outcome.event if outcome.status == "controller error" else None,
+        "error": outcome.event if outcome.status == RunStatus.CONTROLLER_ERROR else None,
         "rms_lateral_m": stats.rms_m if measured else None,
         "max_lateral_m": stats.max_abs_m if measured else None,
         "zone_rms_lateral_m": stats.zone_rms_m if in_zone else None,
@@ -502,7 +503,7 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
 def finished(result: CaseResult) -> CaseResult:
     """``result``, unless Ctrl-C or SIGTERM interrupted it: then :class:`agent.errors.RunInterrupted` (a loop
     of runs stops where the interrupt came, as a single run does)."""
-    if result.summary["status"] == "interrupted":
+    if result.summary["status"] == RunStatus.INTERRUPTED:
         raise RunInterrupted()
     return result
 
@@ -608,9 +609,9 @@ def _table_cell(entry) -> str:
     if entry is None:
         return "-"  # not run (interrupted before)
     status = entry["status"]
-    if status in ("unstable", "left the road"):
+    if status in DIVERGED:
         return f"{status} t={entry['unstable_at_s']:.1f}s"
-    if status == "controller error":
+    if status == RunStatus.CONTROLLER_ERROR:
         return "controller error"
     return fmt_m(entry["rms_lateral_m"]).removesuffix(" m")
 

@@ -24,6 +24,7 @@ from agent.errors import (
     ScenarioError,
     given,
 )
+from agent.status import FAILED, RunStatus
 
 from scenarios.cli_options import (  # the argument types and the option groups several commands share
     int_at_least as _int_at_least,
@@ -436,13 +437,13 @@ def cmd_run(args) -> int:
                                   sink=sinks if sinks.sinks else None, realtime_factor=args.realtime, gui=args.gui,
                                   progress=progress, screenshot=screenshot)
                 results.append(result)
-                if result.summary["status"] == "interrupted":
+                if result.summary["status"] == RunStatus.INTERRUPTED:
                     break
     except BaseException:
         outputs.abort()
         raise
     failures = outputs.close()
-    if any(r.summary["status"] == "interrupted" for r in results):
+    if any(r.summary["status"] == RunStatus.INTERRUPTED for r in results):
         outputs.stop_web()
     _warn(w for r in results for w in r.warnings)
     if args.json:
@@ -457,12 +458,12 @@ def cmd_run(args) -> int:
             print(f"trace: {trace_path} ({outputs.trace.rows:,} rows)")
     for line in failures:  # the results are printed; each output that failed is one line
         print(f"dobdrive: {line}", file=sys.stderr)
-    failed = [r for r in results if r.summary["status"] == "controller error"]
+    failed = [r for r in results if r.summary["status"] == RunStatus.CONTROLLER_ERROR]
     for result in failed:
         print(f"dobdrive: {result.summary['event']}", file=sys.stderr)
         if result.summary.get("error_traceback"):
             print(result.summary["error_traceback"].rstrip(), file=sys.stderr)
-    if any(r.summary["status"] == "interrupted" for r in results):
+    if any(r.summary["status"] == RunStatus.INTERRUPTED for r in results):
         where = " (the recording holds what was simulated)" if outputs.recording_written else ""
         print(f"dobdrive: interrupted{where}", file=sys.stderr)
         return _interrupted_status()
@@ -530,7 +531,7 @@ def _print_run(result) -> None:
     print(f"  {s['steps']} steps in {s['wall_s']:.3g} s (host {s['host']}, plant {s['plant']})")
     if "screenshot" in s:
         print(f"  screenshot: {s['screenshot']}" if s["screenshot"] else "  screenshot: sumo-gui drew none")
-    if s.get("event") and s["status"] not in ("unstable", "left the road", "controller error"):
+    if s.get("event") and s["status"] not in FAILED:
         print(f"  event: {s['event']}")
     if s.get("note"):
         print(f"  note: {s['note']}")

@@ -26,6 +26,7 @@ import time
 
 from agent.errors import RunInterrupted
 from agent.params import NOMINAL_POINT, PAPER_BOX
+from agent.status import RunStatus
 from scenarios.api import finished, fmt_m, run_case
 from scenarios.config import Scenario, load_scenario
 
@@ -178,11 +179,11 @@ def findings(rows: list[dict]) -> list[str]:
 def _cell(row) -> str:
     status = row["status"]
     lead_in = "lead-in" in (row["event"] or "")
-    if status == "unstable":
+    if status == RunStatus.UNSTABLE:
         return f"lead-in diverged t={row['unstable_at_s']:.1f}s" if lead_in else f"unstable t={row['unstable_at_s']:.1f}s"
-    if status == "left the road":
+    if status == RunStatus.LEFT_ROAD:
         return f"lead-in off road t={row['unstable_at_s']:.1f}s" if lead_in else f"off road t={row['unstable_at_s']:.1f}s"
-    if status == "controller error":
+    if status == RunStatus.CONTROLLER_ERROR:
         return "controller error"
     return f"{row['rms_lateral_m']:.2e}/{row['max_lateral_m']:.2e}"
 

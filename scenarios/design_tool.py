@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 
 from agent.errors import ScenarioError
+from agent.status import DIVERGED
 from scenarios.design_plants import design_plants
 from scenarios.files import check_writable
 
@@ -22,7 +23,7 @@ _NONLINEAR = (("angle_limit_rad", "angle limit", "rad"), ("rate_limit_rps", "rat
 def _cell(entry) -> str:
     from scenarios.api import fmt_m
 
-    if entry["status"] in ("unstable", "left the road"):
+    if entry["status"] in DIVERGED:
         return f"unstable at t = {entry['unstable_at_s']:.2f} s"
     return fmt_m(entry["rms_lateral_m"])
 

@@ -37,6 +37,7 @@ import numpy as np
 
 from agent.discretize import DISCRETIZATIONS, Q_CDOB_DEN_S, Q_DOB_DEN_S
 from agent.errors import InputError, ScenarioError
+from agent.status import RunStatus
 
 __all__ = ["run_study", "loop_radius", "loop_verdict", "jordan_at_one", "DEFAULT_SAMPLE_TIMES_S", "format_report", "plot", "findings"]
 
@@ -497,7 +498,7 @@ def format_report(report) -> str:
     for m in methods:
         cells = []
         for r in (r for r in report["table"] if r["method"] == m):
-            if r["dob_status"] != "ok" and r["dob_rms_m"] is None:
+            if r["dob_status"] != RunStatus.OK and r["dob_rms_m"] is None:
                 cells.append(f"{r['dob_status'][:19]:>19s}")
             else:
                 ratio = f"{r['ratio']:.3f}" if r["ratio"] is not None else "-"

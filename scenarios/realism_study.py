@@ -28,6 +28,7 @@ from agent.actuator import AUTOWARE_SAMPLE, IDEAL
 from agent.errors import RunInterrupted
 from agent.road import FrictionZone
 from agent.sensors import AUTOWARE_SAMPLE_SENSORS, IDEAL_SENSORS
+from agent.status import RunStatus
 from scenarios.api import finished, fmt_m, make_road, run_case
 from scenarios.config import Scenario, load_scenario
 
@@ -128,7 +129,7 @@ def _cell(row) -> str:
         return "-"
     if row["stable"] is False:
         return "unstable"
-    if row["status"] != "ok":
+    if row["status"] != RunStatus.OK:
         return row["status"]
     return fmt_m(row["rms_lateral_m"], 2).removesuffix(" m")
 

@@ -39,6 +39,7 @@ import numpy as np
 
 from agent.controllers.registry import resolve_controller
 from agent.errors import DobdriveError, ScenarioError
+from agent.status import DIVERGED, RunStatus
 from scenarios.config import Scenario, load_scenario, numeric_fields
 from scenarios.files import write_atomically
 
@@ -267,7 +268,7 @@ def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> list[S
 
 def error_row(base: Scenario, case_id: int, controller: str, params: dict, error: str, wall_s=None) -> dict:
     """The row of a run that did not finish: a crash, a dead worker, a lost task."""
-    return {"case_id": case_id, "controller": controller, **params, "status": "error", "stable": None,
+    return {"case_id": case_id, "controller": controller, **params, "status": RunStatus.ERROR, "stable": None,
             "rms_lateral_m": None, "max_lateral_m": None, "unstable_at_s": None, "event": None, "error": error,
             "host": base.host, "plant": base.plant, "path": "engine", "wall_s": wall_s}
 
@@ -819,8 +820,8 @@ def worst_cases(rows, controllers) -> dict:
         out[name] = {
             "runs": len(mine),
             "worst": max(stable, key=lambda r: r["rms_lateral_m"]) if stable else None,
-            "unstable": [r for r in mine if r.get("status") in ("unstable", "left the road")],
-            "errors": [r for r in mine if r.get("status") in ("error", "controller error")],
+            "unstable": [r for r in mine if r.get("status") in DIVERGED],
+            "errors": [r for r in mine if r.get("status") in (RunStatus.ERROR, RunStatus.CONTROLLER_ERROR)],
         }
     return out
 
