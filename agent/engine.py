@@ -6,7 +6,7 @@ Every sample k:
    error dpsi and y = e + l_s sin(dpsi) (eq. 1), and the crosswind where the car
    is.  Without a world (:class:`NoHost`) it reads the linear plant's path-frame
    state, or projects a global plant's pose on the road; the SUMO host
-   (:class:`agent.sumo_host.SumoHost`) projects the pose SUMO reports on the lane.
+   (:class:`dobdrive.agent.sumo_host.SumoHost`) projects the pose SUMO reports on the lane.
 2. control   -- the measurement passes the sensor's CAN delay, the controller
    returns a steering command, which passes the actuator's CAN delay.
 3. integrate -- the plant advances one sample at the host's speed (constant, or
@@ -16,16 +16,9 @@ Every sample k:
    online (exact RMS and maximum), live sinks (a recording, a trace file) see every sample in blocks, and
    memory holds only the last ``trace_tail`` samples (:class:`Trace`), so a run of a day fits.
 
-A host is any object with this protocol (both shipped hosts are)::
-
-    host.name                          # "none", "sumo"
-    host.placement() -> (track, origin_m)  # where path-frame states live in the world
-    host.open(plant)                   # start the world, insert the ego where the plant is
-    host.measure(plant) -> (s, e, dpsi, y, wind_n, pose or None)
-    host.event                         # None, or why the run must end now ("left the road at ...")
-    host.next_speed(speed_mps) -> float
-    host.move(plant); host.step()
-    host.close(); host.summary() -> dict; host.traffic_snapshot() -> list
+The parts meet through the protocols of :mod:`dobdrive.agent.protocols` (Controller, Plant,
+Host, Sink), the types of :class:`Case`; a controller's optional hooks are those of
+:data:`dobdrive.agent.controllers.contract.HOOKS`.
 
 The run's outcome is a result, never an exception: ``ok``, ``unstable`` (|y|
 beyond the limit or not finite), ``left the road``, ``interrupted`` (Ctrl-C,
@@ -38,17 +31,21 @@ from __future__ import annotations
 import math
 import time
 import traceback
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from agent.controllers.contract import ControllerContext, Measurement, deviation_step
-from agent.filters import DelayLine
-from agent.model import steady_cornering
-from agent.plants import PathFramePlant
-from agent.road import LeadInRoad, ZonesAlongRoad, zones_along
-from agent.stats import RunStatistics
-from agent.status import DIVERGED, RunStatus
+from dobdrive.agent.controllers.contract import ControllerContext, Measurement, hooks_of
+from dobdrive.agent.delay import VariableDelayLine
+from dobdrive.agent.filters import DelayLine
+from dobdrive.agent.model import steady_cornering
+from dobdrive.agent.plants import PathFramePlant
+from dobdrive.agent.protocols import Controller, Host, Plant, Sink
+from dobdrive.agent.road import LeadInRoad, Road, ZonesAlongRoad, zones_along
+from dobdrive.agent.sensors import Sensor
+from dobdrive.agent.stats import RunStatistics
+from dobdrive.agent.status import DIVERGED, RunStatus
 
 __all__ = ["Case", "Trace", "Outcome", "NoHost", "OffRoadWatch", "Sinks", "run", "road_end_note", "pose_on_road",
            "WARMUP_S", "STATUSES", "OFF_ROAD_CONFIRM_STEPS", "OPEN_ROAD_END_MARGIN_M", "road_end_m",
@@ -65,20 +62,22 @@ _FINITE = 1e300
 
 @dataclass
 class Case:
-    """Everything one run needs, assembled before the loop (``scenarios.api.build_case`` does it from a scenario).
+    """Everything one run needs, assembled before the loop (``dobdrive.scenarios.api.build_case`` does it from a scenario).
 
     Attributes
     ----------
-    controller : object
-        A controller of the contract (:mod:`agent.controllers.contract`).
+    controller : Controller
+        A controller of the contract (:mod:`dobdrive.agent.controllers.contract`, :class:`dobdrive.agent.protocols.Controller`).
     controller_label : str
         Its name in tables and recordings.
     context : ControllerContext
         What the controller was built with (its ``road`` includes the lead-in arc of a steady start).
     road : Road
         The real road.
-    plant : PathFramePlant or GlobalSingleTrack
-    host : NoHost or SumoHost
+    plant : Plant
+        PathFramePlant, GlobalSingleTrack or a plant of your own (:class:`dobdrive.agent.protocols.Plant`).
+    host : Host
+        NoHost, SumoHost (:class:`dobdrive.agent.protocols.Host`).
     steps : int
         Recorded samples.
     actuator_delay, sensor_delay : DelayLine or VariableDelayLine
@@ -93,8 +92,8 @@ class Case:
         The path-frame model the steady start warms up on (on the lead-in arc).
     reference_m : sequence of float or None
         Lateral reference per recorded sample [m] (None: 0, follow the road).
-    sink : object or None
-        A live recorder: ``sink.start(case)``, ``sink.samples(trace, start, stop)`` every ``sink.block``
+    sink : Sink or None
+        A live recorder (:class:`dobdrive.agent.protocols.Sink`): ``sink.start(case)``, ``sink.samples(trace, start, stop)`` every ``sink.block``
         samples (it reads them with ``trace.window``), ``sink.finish()``; optionally ``sink.unsent_from()``,
         the first sample it has not sent yet (the trace keeps the samples until it has).
     realtime_factor : float or None
@@ -104,7 +103,7 @@ class Case:
     start_offset_m : float
         A lateral step at t = 0: the car starts this far to the left of where
         ``start`` puts it [m] (the controller is not told).
-    sensor : agent.sensors.Sensor or None
+    sensor : dobdrive.agent.sensors.Sensor or None
         What the controller measures (noise, bias, update rate, dropouts); None: the truth.
     friction : float
         The road's friction coefficient mu (recorded).
@@ -118,29 +117,29 @@ class Case:
         Samples below this speed count as slowed by traffic [m/s].
     """
 
-    controller: object
+    controller: Controller
     controller_label: str
     context: ControllerContext
-    road: object
-    plant: object
-    host: object
+    road: Road
+    plant: Plant
+    host: Host
     steps: int
-    actuator_delay: object
-    sensor_delay: object
+    actuator_delay: DelayLine | VariableDelayLine
+    sensor_delay: DelayLine | VariableDelayLine
     divergence_limit_m: float = 10.0
     start: str = "rest"
     lead_in_steps: int = 0
-    warmup_plant: object = None
-    reference_m: object = None
-    sink: object = None
+    warmup_plant: PathFramePlant | None = None
+    reference_m: Sequence[float] | None = None
+    sink: Sink | None = None
     realtime_factor: float | None = None
     traffic_every: int = 0
     start_offset_m: float = 0.0
     trace_tail: int | None = TRACE_TAIL_SAMPLES
     slow_speed_mps: float = 0.0
-    sensor: object = None
+    sensor: Sensor | None = None
     friction: float = 1.0
-    friction_at: object = None
+    friction_at: Callable[[float], float] | None = None
 
     @property
     def dt(self) -> float:
@@ -376,7 +375,7 @@ class NoHost:
         An open road's run ends where s reaches this [m] (default: the road's length).
     surface : object, optional
         The network's drivable area, ``surface.contains(x, y) -> bool`` for the front bumper (a SUMO route's
-        lanes, :class:`agent.geometry.LaneSurface`): the car leaves the road as in SUMO.
+        lanes, :class:`dobdrive.agent.geometry.LaneSurface`): the car leaves the road as in SUMO.
     cg_to_front_m : float
         CG to front bumper [m] (with ``surface``).
     """
@@ -479,7 +478,7 @@ def _warm_start(case: Case, s_start: float) -> tuple[tuple, str]:
     e0 = -params.preview_distance_m * math.sin(dpsi0)
 
     def fresh():
-        hook = getattr(controller, "warm_start", None)
+        hook = hooks_of(controller).warm_start
         if hook is not None:
             hook(steering, rho0)
         else:
@@ -602,10 +601,10 @@ def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tupl
     measure, host_move, host_step, next_speed = host.measure, host.move, host.step, host.next_speed
     plant_step = plant.step
     ctrl_step = controller.step
-    fast_step = deviation_step(controller)  # the same command from (y, r): no Measurement per sample
-    schedule = getattr(controller, "schedule_speed", None)
-    has_estimate = hasattr(controller, "estimate")
-    has_delay = hasattr(controller, "delay_estimate_s")
+    hooks = hooks_of(controller)
+    fast_step = hooks.step_deviation  # the same command from (y, r): no Measurement per sample
+    schedule = hooks.schedule_speed
+    has_estimate, has_delay = hooks.estimate, hooks.delay_estimate_s
     actuator = case.actuator_delay
     act_step = None if type(actuator) is DelayLine and actuator.steps == 0 else actuator.step
     static = type(host) is NoHost  # no world to move or step, the speed constant

@@ -1,4 +1,4 @@
-"""The ``dobdrive`` command line: a thin layer over the Python API (:mod:`scenarios.api` and the studies).
+"""The ``dobdrive`` command line: a thin layer over the Python API (:mod:`dobdrive.scenarios.api` and the studies).
 
 Bad input ends with one line ``dobdrive: error: FIELD: ...`` on stderr and exit
 status 2, never a traceback.  Ctrl-C ends with status 130 and SIGTERM with 143,
@@ -17,20 +17,21 @@ import os
 import signal
 import sys
 
-from agent.errors import (
+from dobdrive.agent.choices import (BATCH_MODES, BENCH_PARTS, BUILT_PLANTS, DISCRETIZATIONS, HOSTS, PD_FORMS, START_MODES,
+                                    WEIGHT_METHODS)
+from dobdrive.agent.errors import (
     DobdriveError,
     OutputError,
     RecordingError,
     ScenarioError,
     given,
 )
-from agent.status import FAILED, RunStatus
+from dobdrive.agent.status import FAILED, RunStatus
 
-from scenarios.cli_options import (  # the argument types and the option groups several commands share
+from dobdrive.scenarios.cli_options import (  # the argument types and the option groups several commands share
     int_at_least as _int_at_least,
     finite_float as _finite_float,
     sample_time as _sample_time,
-    PLANT_CHOICES,
     controller_list as _controller_names,
     add_case_options as _add_case_options,
     add_real_car_options as _add_real_car_options,
@@ -112,7 +113,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     figures = sub.add_parser("figures", help="write the paper's Figures 8-19 and Table II as PNG files")
     figures.add_argument("--out", default="figures", help="folder (created; default: %(default)s)")
-    figures.add_argument("--host", choices=("none", "sumo"), default="none", help="simulation host (default: none)")
+    figures.add_argument("--host", choices=HOSTS, default="none", help="simulation host (default: none)")
     figures.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
 
     view = sub.add_parser("view", help="open a recording in the rerun viewer (or draw it into a PNG)")
@@ -139,7 +140,7 @@ def _build_parser() -> argparse.ArgumentParser:
     disc = sub.add_parser("discretize", help="print the discretised nominal plant and Q filters")
     disc.add_argument("--sample-time-s", type=_sample_time(), default=0.01,
                       help="Ts in [1e-4, 0.1] s (default: %(default)s)")
-    disc.add_argument("--discretization", choices=("zoh", "tustin", "backward", "al-alaoui"), default="zoh",
+    disc.add_argument("--discretization", choices=DISCRETIZATIONS, default="zoh",
                       help="method for Q_DOB, Q_CDOB and G_n (default: zoh, the paper's)")
     disc.add_argument("--json", action="store_true", help="print JSON: descending powers of z, den monic")
 
@@ -151,13 +152,13 @@ def _build_parser() -> argparse.ArgumentParser:
     study.add_argument("--scenario", default="paper-delay", help="scenario (default: %(default)s)")
     study.add_argument("--controller", nargs="+", metavar="CONTROLLER",
                        help="controllers (default: pd pd+cdob pd+pdob pd+smith lqr+predictor)")
-    study.add_argument("--start", choices=("steady-state", "rest"), default=None,
+    study.add_argument("--start", choices=START_MODES, default=None,
                        help="start in steady-state cornering (the scenario's) or at rest (the blind bound is reported)")
     study.add_argument("--offset-m", type=_finite_float("offset_m"), default=None, metavar="D",
                        help="a lateral offset step: the car starts D m to the left, in [-5, 5] (default: none)")
-    study.add_argument("--host", choices=("none", "sumo"), default="none", help="simulation host (default: none)")
-    study.add_argument("--plant", choices=PLANT_CHOICES, help="lateral plant with --host sumo (default: nonlinear)")
-    study.add_argument("--discretization", choices=("zoh", "tustin", "backward", "al-alaoui"),
+    study.add_argument("--host", choices=HOSTS, default="none", help="simulation host (default: none)")
+    study.add_argument("--plant", choices=BUILT_PLANTS, help="lateral plant with --host sumo (default: nonlinear)")
+    study.add_argument("--discretization", choices=DISCRETIZATIONS,
                        help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
     _add_real_car_options(study)
     _add_route_options(study)
@@ -170,8 +171,8 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="controllers (default: the built-ins and the designed PD, PD+DOB)")
     real.add_argument("--scenario", default="paper-ellipse", help="whose cases are the corners (default: %(default)s)")
     real.add_argument("--rungs", nargs="+", metavar="RUNG", help="a part of the ladder (default: all seven)")
-    real.add_argument("--start", choices=("rest", "steady-state"), help="start (default: the scenario's)")
-    real.add_argument("--host", choices=("none", "sumo"), help="simulation host (default: the scenario's)")
+    real.add_argument("--start", choices=START_MODES, help="start (default: the scenario's)")
+    real.add_argument("--host", choices=HOSTS, help="simulation host (default: the scenario's)")
     real.add_argument("--workers", type=_int_at_least("workers", 1, 64), default=min(2, os.cpu_count() or 1),
                       help="processes (default: 2, or 1 on one core)")
     real.add_argument("--plot", metavar="FILE.png", help="write a PNG of controllers x rungs")
@@ -198,14 +199,14 @@ def _build_parser() -> argparse.ArgumentParser:
     des = sub.add_parser("design", help="robust PD design in the (kd, kp) parameter space (Section V, Figs. 8-10)")
     des.add_argument("--params", metavar="NAME|FILE.toml",
                      help="derive the plant(s) from this parameter set (default: the published G_n of eq. 21/23)")
-    des.add_argument("--pd-form", choices=("backward", "backward-ts"), default="backward", help="PD form (default: %(default)s)")
+    des.add_argument("--pd-form", choices=PD_FORMS, default="backward", help="PD form (default: %(default)s)")
     des.add_argument("--pm", type=_finite_float("pm"), nargs=2, metavar=("MIN", "MAX"), default=[20.0, 80.0],
                      help="phase-margin range [deg] (default: 20 80)")
     des.add_argument("--ws", type=_finite_float("ws"), nargs=3, metavar=("L", "H", "W"), default=[0.5, 4.0, 5.0],
                      help="sensitivity weight (l_s, h_s, w_s [rad/s]) (default: 0.5 4 5)")
     des.add_argument("--wt", type=_finite_float("wt"), nargs=3, metavar=("L", "H", "W"), default=[0.2, 1.8, 120.0],
                      help="complementary-sensitivity weight (l_T, h_T, w_T [rad/s]) (default: 0.2 1.8 120)")
-    des.add_argument("--weights", choices=("analog", "tustin", "zoh"), default="analog",
+    des.add_argument("--weights", choices=WEIGHT_METHODS, default="analog",
                      help="how the weights meet the digital loop (default: %(default)s, |W(jw)|)")
     des.add_argument("--vertices", action="store_true", help="robust design: intersect the regions of the box's corners a-d")
     des.add_argument("--box-grid", type=_int_at_least("box_grid", 0, 50), default=0, metavar="N",
@@ -244,19 +245,19 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seed", type=_int_at_least("seed", 0), default=0, help="Monte Carlo seed (default: %(default)s)")
     sw.add_argument("--ranges", nargs="+", metavar="NAME=MIN:MAX", help="Monte Carlo: uniform ranges")
     sw.add_argument("--params", metavar="NAME|FILE.toml", help="vehicle parameter set (default: the scenario's)")
-    sw.add_argument("--pd-form", choices=("backward", "backward-ts"), help="PD form")
+    sw.add_argument("--pd-form", choices=PD_FORMS, help="PD form")
     sw.add_argument("--kp", type=_finite_float("kp"), help="PD proportional gain [rad/m]")
     sw.add_argument("--kd", type=_finite_float("kd"), help="PD derivative gain")
-    sw.add_argument("--discretization", choices=("zoh", "tustin", "backward", "al-alaoui"),
+    sw.add_argument("--discretization", choices=DISCRETIZATIONS,
                     help="the observers' discretisation")
     sw.add_argument("--duration-s", type=_finite_float("duration_s"), help="simulated time per case [s]")
-    sw.add_argument("--host", choices=("none", "sumo"), help="simulation host (default: the scenario's)")
-    sw.add_argument("--plant", choices=PLANT_CHOICES, help="lateral plant")
+    sw.add_argument("--host", choices=HOSTS, help="simulation host (default: the scenario's)")
+    sw.add_argument("--plant", choices=BUILT_PLANTS, help="lateral plant")
     _add_real_car_options(sw)
     _add_route_options(sw)
     sw.add_argument("--workers", type=_int_at_least("workers", 1), metavar="K",
                     help="local worker processes (default: the number of cores; at most 4 x the cores)")
-    sw.add_argument("--batch", choices=("auto", "off"), default="auto",
+    sw.add_argument("--batch", choices=BATCH_MODES, default="auto",
                     help="auto: linear time-invariant cases run as one vectorised batch; off: every case by the engine")
     sw.add_argument("--cluster", metavar="ADDRESS", help="run on the Dask scheduler at ADDRESS (e.g. tcp://10.0.0.5:8786)")
     sw.add_argument("--out", metavar="FILE", help="results file, .parquet or .csv (written in chunks as runs finish)")
@@ -271,7 +272,7 @@ def _build_parser() -> argparse.ArgumentParser:
                        help="interleaved repeats of each measurement, medians reported (default: %(default)s)")
     bench.add_argument("--quick", action="store_true", help="fewer, shorter measurements (a smoke test)")
     bench.add_argument("--only", nargs="+", metavar="PART",
-                       choices=("startup", "setup", "loop", "batch", "hosted", "stream", "sweep", "soak"),
+                       choices=BENCH_PARTS,
                        help="measure only these parts")
     bench.add_argument("--soak-full", action="store_true",
                        help="soak: the day without SUMO and the SUMO traffic-loop for an hour (default: 1 h and 10 min)")
@@ -291,19 +292,19 @@ def _build_parser() -> argparse.ArgumentParser:
 # -- helpers ----------------------------------------------------------------------------------------------
 
 def _progress(args):
-    from scenarios.progress import Progress
+    from dobdrive.scenarios.progress import Progress
 
     return Progress(not getattr(args, "no_progress", False))
 
 
 def _controller_options(args) -> dict:
-    from agent.controllers.registry import parse_option
+    from dobdrive.agent.controllers.registry import parse_option
 
     return dict(parse_option(text) for text in getattr(args, "controller_option", []) or [])
 
 
 def _scenario_from_args(args):
-    from scenarios.config import load_scenario, nested_overrides, route_overrides
+    from dobdrive.scenarios.config import load_scenario, nested_overrides, route_overrides
 
     scenario = load_scenario(args.scenario)
     overrides = {
@@ -347,8 +348,8 @@ def _scenario_from_args(args):
 
 def _check_controllers(scenario, names: list[str]) -> list[str]:
     """Resolve and import every controller once, before anything runs; check the explicit options."""
-    from agent.controllers.registry import check_explicit_options
-    from scenarios.api import controller_class
+    from dobdrive.agent.controllers.registry import check_explicit_options
+    from dobdrive.scenarios.api import controller_class
 
     loaded = [controller_class(scenario, name) for name in names]
     check_explicit_options(loaded, dict(scenario.controller_options))
@@ -388,7 +389,7 @@ def _interrupted_status() -> int:
 # -- run ----------------------------------------------------------------------------------------------------
 
 def cmd_run(args) -> int:
-    from scenarios.files import check_writable
+    from dobdrive.scenarios.files import check_writable
 
     record = check_writable(args.rerun, "rerun", suffixes=(".rrd",)) if args.rerun else None
     trace_path = check_writable(args.trace, "trace", suffixes=(".parquet",)) if args.trace else None
@@ -420,10 +421,10 @@ def cmd_run(args) -> int:
         shot = check_writable(args.screenshot, "screenshot", suffixes=(".png",))
         at = scenario.duration_s / 2 if args.screenshot_at is None else args.screenshot_at
         screenshot = (shot.resolve(), at)
-    from agent.engine import Sinks
-    from scenarios.api import run_case
-    from scenarios.outputs import RunOutputs
-    from scenarios.progress import stdout_to_stderr
+    from dobdrive.agent.engine import Sinks
+    from dobdrive.scenarios.api import run_case
+    from dobdrive.scenarios.outputs import RunOutputs
+    from dobdrive.scenarios.progress import stdout_to_stderr
 
     outputs = RunOutputs(args, scenario, record, trace_path, names)  # written while the runs go (never held in memory)
     progress = _progress(args)
@@ -484,7 +485,7 @@ def web_ports(args) -> tuple[int, int] | None:
                 raise ScenarioError(f"{name}: serves the web viewer; give --web as well")
         args.web_ports = None
         return None
-    from scenarios.recording import GRPC_PORT, WEB_PORT, free_port, port_in_use
+    from dobdrive.scenarios.recording import GRPC_PORT, WEB_PORT, free_port, port_in_use
 
     ports = []
     for name, default in (("web_port", WEB_PORT), ("grpc_port", GRPC_PORT)):
@@ -508,7 +509,7 @@ def serve_until_interrupted(server, address: tuple[int, int], what: str) -> int:
     """Keep the web viewer up until Ctrl-C (130) or SIGTERM (143); 3 if its server ends by itself."""
     import time
 
-    from scenarios.recording import stop_receiver, web_url
+    from dobdrive.scenarios.recording import stop_receiver, web_url
 
     print(f"web: {what} at {web_url(*address)}; serving until Ctrl-C", file=sys.stderr, flush=True)
     try:
@@ -549,10 +550,10 @@ def _print_run(result) -> None:
 def cmd_table2(args) -> int:
     import time
 
-    from agent.errors import RunInterrupted
-    from scenarios.api import controller_class, format_table2, table_rows
-    from scenarios.files import check_output_folder
-    from scenarios.progress import stdout_to_stderr
+    from dobdrive.agent.errors import RunInterrupted
+    from dobdrive.scenarios.api import controller_class, format_table2, table_rows
+    from dobdrive.scenarios.files import check_output_folder
+    from dobdrive.scenarios.progress import stdout_to_stderr
 
     record_dir = check_output_folder(args.rerun, "rerun") if args.rerun else None
     scenario = _scenario_from_args(args)
@@ -586,7 +587,7 @@ def cmd_table2(args) -> int:
 # -- the other commands ---------------------------------------------------------------------------------------
 
 def cmd_discretize(args) -> int:
-    from agent.discretize import published_gn_z, q_cdob_z, q_dob_z
+    from dobdrive.agent.discretize import published_gn_z, q_cdob_z, q_dob_z
 
     dt, method = args.sample_time_s, args.discretization
     out = {"Gn_z": published_gn_z(dt, method).as_dict(), "Q_dob_z": q_dob_z(dt, method).as_dict(),
@@ -602,13 +603,13 @@ def cmd_discretize(args) -> int:
 
 
 def cmd_design(args) -> int:
-    from scenarios.design_tool import run_design
+    from dobdrive.scenarios.design_tool import run_design
 
     return run_design(args)
 
 
 def cmd_sweep(args) -> int:
-    from scenarios.sweep import run_sweep_command
+    from dobdrive.scenarios.sweep import run_sweep_command
 
     code = run_sweep_command(args, _controller_options(args))
     return _interrupted_status() if code == EXIT_INTERRUPTED else code
@@ -625,8 +626,8 @@ def _with_progress(module: str, function: str):
 
 
 def cmd_figures(args) -> int:
-    from scenarios.figures import write_figures
-    from scenarios.files import check_output_folder
+    from dobdrive.scenarios.figures import write_figures
+    from dobdrive.scenarios.files import check_output_folder
 
     out = check_output_folder(args.out, "out", create=True)
     for path in write_figures(out, host=args.host, progress=_progress(args)):
@@ -637,8 +638,8 @@ def cmd_figures(args) -> int:
 def cmd_view(args) -> int:
     import subprocess
 
-    from scenarios.files import check_writable
-    from scenarios.recording import (
+    from dobdrive.scenarios.files import check_writable
+    from dobdrive.scenarios.recording import (
         _viewer_binary,
         check_recording,
         free_port,
@@ -651,8 +652,8 @@ def cmd_view(args) -> int:
     check_recording(args.file)
     address = web_ports(args)
     if address:
-        from scenarios.outputs import announce_web
-        from scenarios.recording import serve_web
+        from dobdrive.scenarios.outputs import announce_web
+        from dobdrive.scenarios.recording import serve_web
 
         server = serve_web(*address, recording=args.file)
         announce_web(address)
@@ -667,7 +668,7 @@ def cmd_view(args) -> int:
 
 
 def cmd_params(args) -> int:
-    from scenarios.vehicles import describe_params
+    from dobdrive.scenarios.vehicles import describe_params
 
     text, data = describe_params(args.name, args.speed_kmh)
     print(json.dumps(data) if args.json else text)
@@ -675,11 +676,11 @@ def cmd_params(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2,
-            "discretize": cmd_discretize, "bench": _with_progress("scenarios.bench", "run_bench"),
-            "delay-study": _with_progress("scenarios.delay_study", "run_delay_study_command"), "net": _with_progress("scenarios.net_command", "run_net_command"),
+            "discretize": cmd_discretize, "bench": _with_progress("dobdrive.scenarios.bench", "run_bench"),
+            "delay-study": _with_progress("dobdrive.scenarios.delay_study", "run_delay_study_command"), "net": _with_progress("dobdrive.scenarios.net_command", "run_net_command"),
             "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params,
-            "discretization-study": _with_progress("scenarios.discretization_study", "run_command"),
-            "realism-study": _with_progress("scenarios.realism_study", "run_command")}
+            "discretization-study": _with_progress("dobdrive.scenarios.discretization_study", "run_command"),
+            "realism-study": _with_progress("dobdrive.scenarios.realism_study", "run_command")}
 
 
 def _version() -> str:
@@ -694,7 +695,7 @@ def _version() -> str:
 def main(argv=None) -> int:
     """Entry point of the ``dobdrive`` console script."""
     status = _main(argv)
-    recording = sys.modules.get("scenarios.recording")
+    recording = sys.modules.get("dobdrive.scenarios.recording")
     if recording is not None and recording.abandoned_streams():  # rerun would wait at exit for a server that
         sys.stdout.flush()  # stopped answering, as long as it lives: everything is written, so end now
         sys.stderr.flush()

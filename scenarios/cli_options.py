@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 
-from agent.errors import DobdriveError
+from dobdrive.agent.choices import (BUILT_PLANTS, DISCRETIZATIONS, HOSTS, LONGITUDINAL_MODELS, NOMINAL_MODELS, PD_FORMS,
+                                    START_MODES)
+from dobdrive.agent.errors import DobdriveError
 
-__all__ = ["int_at_least", "finite_float", "sample_time", "PLANT_CHOICES", "controller_list", "add_case_options",
+__all__ = ["int_at_least", "finite_float", "sample_time", "controller_list", "add_case_options",
            "add_real_car_options", "add_route_options", "add_point_options", "add_web_options"]
 
 
@@ -43,7 +45,7 @@ def finite_float(name: str):
 
 def sample_time(name: str = "sample_time_s"):
     def parse(text: str) -> float:
-        from agent.discretize import check_sample_time
+        from dobdrive.agent.discretize import check_sample_time
 
         value = finite_float(name)(text)
         try:
@@ -54,11 +56,10 @@ def sample_time(name: str = "sample_time_s"):
     return parse
 
 
-PLANT_CHOICES = ("linear", "nonlinear", "commonroad-std")  # scenarios.config.PLANTS without "auto"
 
 
 def controller_list() -> str:
-    from agent.controllers.registry import controller_names
+    from dobdrive.agent.controllers.registry import controller_names
 
     return ", ".join(controller_names())
 
@@ -68,20 +69,20 @@ def add_case_options(parser: argparse.ArgumentParser, default_scenario: str = "p
                         help="a shipped scenario name or a .toml path (default: %(default)s)")
     parser.add_argument("--params", metavar="NAME|FILE.toml",
                         help="vehicle parameter set: eq21, table1, or a TOML parameter file (default: the scenario's)")
-    parser.add_argument("--pd-form", choices=("backward", "backward-ts"), help="PD form of the paper's controllers")
+    parser.add_argument("--pd-form", choices=PD_FORMS, help="PD form of the paper's controllers")
     parser.add_argument("--kp", type=finite_float("kp"), help="PD proportional gain [rad/m]")
     parser.add_argument("--kd", type=finite_float("kd"), help="PD derivative gain [rad/m] (backward) or [rad s/m]")
-    parser.add_argument("--nominal-model", choices=("published", "params", "scheduled", "with-actuator"),
+    parser.add_argument("--nominal-model", choices=NOMINAL_MODELS,
                         help="the observers' nominal model G_n (with-actuator: pd+dob only, behind a nominal actuator)")
-    parser.add_argument("--discretization", choices=("zoh", "tustin", "backward", "al-alaoui"),
+    parser.add_argument("--discretization", choices=DISCRETIZATIONS,
                         help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
     parser.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
                         help="an option for the controllers (VALUE a TOML scalar; repeatable)")
     parser.add_argument("--duration-s", type=finite_float("duration_s"), help="simulated time [s]")
-    parser.add_argument("--host", choices=("none", "sumo"), help="simulation host")
-    parser.add_argument("--plant", choices=PLANT_CHOICES,
+    parser.add_argument("--host", choices=HOSTS, help="simulation host")
+    parser.add_argument("--plant", choices=BUILT_PLANTS,
                         help="lateral plant (default: linear without SUMO, nonlinear with SUMO)")
-    parser.add_argument("--longitudinal", choices=("sumo", "idm"),
+    parser.add_argument("--longitudinal", choices=LONGITUDINAL_MODELS,
                         help="SUMO host: the ego's speed in traffic from SUMO's car-following model or our IDM")
     parser.add_argument("--vehicles", type=int_at_least("vehicles", 0, 500), help="background vehicles (built-in roads)")
     parser.add_argument("--sublane", type=finite_float("sublane_resolution_m"), metavar="RES_M",
@@ -117,7 +118,7 @@ def add_point_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--delay-s", type=finite_float("actuator_delay_s"), help="actuator (CAN) delay [s]")
     parser.add_argument("--sensor-delay-s", type=finite_float("sensor_delay_s"), help="sensor (CAN) delay [s]")
     parser.add_argument("--wind-n", type=finite_float("wind_n"), help="crosswind force in every zone of the scenario [N]")
-    parser.add_argument("--start", choices=("rest", "steady-state"), help="start at rest or in steady-state cornering")
+    parser.add_argument("--start", choices=START_MODES, help="start at rest or in steady-state cornering")
 
 
 def add_web_options(parser: argparse.ArgumentParser) -> None:

@@ -4,10 +4,10 @@ A scenario file has the sections ``[path]``, ``[vehicle]`` (with an optional
 inline ``[vehicle.params]`` car), ``[controller]`` (with optional
 ``[controller.options]``), ``[simulation]``, ``[traffic]``, optional
 ``[actuator]`` (the steering actuator: ``preset`` and/or its fields, see
-:mod:`agent.actuator`), ``[sensors]`` (:mod:`agent.sensors`), ``[[crosswind]]``
+:mod:`dobdrive.agent.actuator`), ``[sensors]`` (:mod:`dobdrive.agent.sensors`), ``[[crosswind]]``
 and ``[[friction_zone]]`` zones and optional ``[[cases]]`` (operating points,
 e.g. the four corners of Table II).  Unknown keys and values out of range raise
-:class:`agent.errors.ScenarioError` with a one-line message naming the field
+:class:`dobdrive.agent.errors.ScenarioError` with a one-line message naming the field
 and the allowed range.  Relative paths in a file (``params``, ``net_file``,
 ``route_file``, ``route_files``) are taken from the file's folder.
 """
@@ -20,15 +20,16 @@ from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
 
-from agent.controllers.registry import resolve_controller
-from agent.actuator import ACTUATOR_FIELDS, IDEAL, ActuatorParams, actuator_from_spec
-from agent.delay import DELAY_PROFILES
-from agent.discretize import DISCRETIZATIONS, SAMPLE_TIME_RANGE_S
-from agent.errors import DobdriveError, ScenarioError, given
-from agent.geometry import LANE_TOLERANCE_M, MAX_LANE_TOLERANCE_M
-from agent.params import MIN_FRICTION, MIN_MASS_KG, MIN_SPEED_KMH, MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
-from agent.road import CrosswindZone, EllipseRoad, FrictionZone, check_zones_on_road
-from agent.sensors import IDEAL_SENSORS, SENSOR_FIELDS, SensorParams, sensors_from_spec
+from dobdrive.agent.controllers.registry import resolve_controller
+from dobdrive.agent.actuator import ACTUATOR_FIELDS, IDEAL, ActuatorParams, actuator_from_spec
+from dobdrive.agent.choices import (BUILTIN_ROADS, DELAY_PROFILES, DISCRETIZATIONS, HOSTS, LONGITUDINAL_MODELS,
+                                    NOMINAL_MODELS, PATH_KINDS, PD_FORMS, PLANTS, START_MODES)
+from dobdrive.agent.discretize import SAMPLE_TIME_RANGE_S
+from dobdrive.agent.errors import DobdriveError, ScenarioError, given
+from dobdrive.agent.geometry import LANE_TOLERANCE_M, MAX_LANE_TOLERANCE_M
+from dobdrive.agent.params import MIN_FRICTION, MIN_MASS_KG, MIN_SPEED_KMH, MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
+from dobdrive.agent.road import CrosswindZone, EllipseRoad, FrictionZone, check_zones_on_road
+from dobdrive.agent.sensors import IDEAL_SENSORS, SENSOR_FIELDS, SensorParams, sensors_from_spec
 
 __all__ = [
     "NOMINAL_MODELS",
@@ -41,7 +42,7 @@ __all__ = [
     "LONGITUDINAL_MODELS",
     "MAX_SAMPLES",
     "MAX_DURATION_S",
-    "Case",
+    "OperatingPoint",
     "Scenario",
     "scenario_from_dict",
     "available_scenarios",
@@ -49,21 +50,13 @@ __all__ = [
     "numeric_fields",
 ]
 
-NOMINAL_MODELS = ("published", "params", "scheduled", "with-actuator")  # with-actuator: pd+dob only
-PD_FORMS = ("backward", "backward-ts")
-BUILTIN_ROADS = ("double-lane-change", "clothoid-highway")
-PATH_KINDS = ("ellipse", "straight", "sumo", *BUILTIN_ROADS)
-START_MODES = ("rest", "steady-state")
-HOSTS = ("none", "sumo")
-PLANTS = ("auto", "linear", "nonlinear", "commonroad-std")
-LONGITUDINAL_MODELS = ("sumo", "idm")
 MAX_DURATION_S = 604_800.0  # longest run: a week (memory is bounded: the trace keeps a tail, the summary is online)
 MAX_SAMPLES = 60_480_000  # ... and at most a week's samples at 10 ms (a run's time grows with its samples)
 
 
 @dataclass(frozen=True)
-class Case:
-    """One operating point of a scenario (a row of Table II)."""
+class OperatingPoint:
+    """One operating point of a scenario (a row of Table II): its name, speed and mass (a ``[[cases]]`` entry)."""
 
     name: str
     speed_kmh: float
@@ -281,7 +274,7 @@ class Scenario:
     friction_zones: tuple[FrictionZone, ...] = ()  # [[friction_zone]]: arc-length ranges of another mu (wet, icy)
     actuator: ActuatorParams | str = IDEAL  # [actuator]: the steering actuator (a preset name, or its fields)
     sensors: SensorParams | str = IDEAL_SENSORS  # [sensors]: what the controller measures
-    cases: tuple[Case, ...] = ()
+    cases: tuple[OperatingPoint, ...] = ()
 
     def __post_init__(self) -> None:
         self._check_fields(_SCHEMA)
@@ -580,7 +573,7 @@ def _nested_from_dict(section: str, value, base_dir: Path | None):
         raise ScenarioError(str(exc)) from None
 
 
-def _case_from_dict(index: int, case: dict) -> Case:
+def _case_from_dict(index: int, case: dict) -> OperatingPoint:
     allowed = {"name", "speed_kmh", "mass_kg"}
     for key in case:
         if key not in allowed:
@@ -591,11 +584,11 @@ def _case_from_dict(index: int, case: dict) -> Case:
     name = case.get("name", f"case{index}")
     if not isinstance(name, str):
         raise ScenarioError(f"{prefix}name: must be a string")
-    return Case(name, speed, mass)
+    return OperatingPoint(name, speed, mass)
 
 
 def _builtin_dir():
-    return resources.files("scenarios") / "data"
+    return resources.files("dobdrive.scenarios") / "data"
 
 
 def available_scenarios() -> list[str]:

@@ -32,9 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.errors import OutputError, RecordingError
-from agent.params import KMH_PER_MPS
-from scenarios.files import atomic_temporary, publish, write_atomically
+from dobdrive.agent.engine import Trace
+from dobdrive.agent.errors import OutputError, RecordingError
+from dobdrive.agent.params import KMH_PER_MPS
+from dobdrive.scenarios.files import atomic_temporary, publish, write_atomically
 
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
            "check_recording", "render_preview", "spawn_viewer", "blueprint", "free_port", "start_receiver",
@@ -167,7 +168,7 @@ def _box(x, y, heading, front=EGO_LENGTH_M - CG_TO_REAR_M, rear=-CG_TO_REAR_M, w
 @lru_cache(maxsize=4)
 def _network_lane_edges(net_file: str):
     """Both borders of every lane of a network (read once per file)."""
-    from sumo_net.builder import lane_shapes
+    from dobdrive.sumo_net.builder import lane_shapes
 
     width = 3.5
     edges = []
@@ -265,7 +266,7 @@ class RunChannels:
         """CG x, y [m] and heading [rad] at the frames (absolute sample numbers in ``start .. stop - 1``)."""
         pick = frames - start
         if trace.pose_x is not None:
-            return tuple(trace.window(name, start, stop)[pick] for name in ("pose_x", "pose_y", "pose_heading"))
+            return tuple(trace.window(name, start, stop)[pick] for name in Trace.POSE)
         s = trace.window("arc_length_m", start, stop)[pick]
         e = trace.window("lateral_offset_m", start, stop)[pick]
         dpsi = trace.window("heading_error_rad", start, stop)[pick]
@@ -386,7 +387,7 @@ def write_recording(results, path, spatial_hz: float = 20.0, application_id: str
     truncated, and an interrupted write leaves nothing behind.  Each trace must
     hold its whole run (a longer run keeps only its tail: record it while it
     runs, :class:`LiveRecording` with ``url=None``).  A write that fails (a full
-    disk) raises :class:`agent.errors.OutputError` with one line naming the file.
+    disk) raises :class:`dobdrive.agent.errors.OutputError` with one line naming the file.
     """
     import rerun as rr
 

@@ -13,7 +13,7 @@ def _modules() -> dict[str, Path]:
     for package in PACKAGES:
         for path in (REPO / package).rglob("*.py"):
             parts = path.relative_to(REPO).with_suffix("").parts
-            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            name = ".".join(("dobdrive",) + (parts[:-1] if parts[-1] == "__init__" else parts))
             out[name] = path
     return out
 
@@ -85,7 +85,7 @@ def test_only_the_adapter_talks_to_sumo_and_nothing_edits_sys_path():
                 imported |= {alias.name.split(".")[0] for alias in node.names}
             elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
                 imported.add(node.module.split(".")[0])
-        if name != "agent.sumo_adapter":
+        if name != "dobdrive.agent.sumo_adapter":
             assert not imported & {"libsumo", "traci"}, name
         assert "sys.path.insert" not in text and "sys.path.append" not in text, name
 
@@ -93,9 +93,47 @@ def test_only_the_adapter_talks_to_sumo_and_nothing_edits_sys_path():
 def test_the_agent_package_knows_no_scenario_and_the_cli_holds_no_study():
     modules = _modules()
     for name, path in modules.items():
-        if name.startswith("agent"):
-            assert not any(dep.startswith(("scenarios", "sumo_net")) for dep in _imports(path, name, modules)), name
+        if name.startswith("dobdrive.agent"):
+            assert not any(dep.startswith(("dobdrive.scenarios", "dobdrive.sumo_net")) for dep in _imports(path, name, modules)), name
     cli = (REPO / "scenarios" / "cli.py").read_text(encoding="utf-8")
     for marker in ("def write_atomically", "def check_writable", "perf_counter() - t0) / ", "design_region(", "LocalPool"):
         assert marker not in cli, marker
     assert len(cli.splitlines()) < 800
+
+
+def test_one_import_name_every_package_folder_mapped_under_dobdrive():
+    """``pip install`` adds only ``dobdrive``: pyproject lists every package folder under it, and the
+    installed distribution (built by setuptools from that table) names ``dobdrive`` as its one top-level."""
+    import tomllib
+    from importlib import metadata
+
+    setuptools = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
+    folders = {".".join(("dobdrive",) + init.parent.relative_to(REPO).parts)
+               for package in PACKAGES for init in (REPO / package).rglob("__init__.py")}
+    assert set(setuptools["packages"]) == folders
+    assert setuptools["package-dir"] == {f"dobdrive.{package}": package for package in PACKAGES}
+    assert all(key.startswith("dobdrive.") for key in setuptools["package-data"])
+    assert metadata.distribution("dobdrive").read_text("top_level.txt").split() == ["dobdrive"]
+    entry_points = {ep.value.partition(":")[0].split(".")[0] for ep in metadata.entry_points(group="console_scripts")
+                    if ep.dist and ep.dist.name == "dobdrive"}
+    assert entry_points == {"dobdrive"}
+
+
+def test_no_list_of_choices_is_written_twice():
+    """The choice lists live in ``dobdrive.agent.choices``; no module writes one of them out again (in any
+    order), and no two modules write the same list of three or more names."""
+    from dobdrive.agent import choices
+
+    known = {frozenset(getattr(choices, name)): name for name in choices.__all__}
+    seen: dict[frozenset, str] = {}
+    for name, path in _modules().items():
+        if name == "dobdrive.agent.choices":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Tuple) and len(node.elts) >= 2 and all(
+                    isinstance(e, ast.Constant) and isinstance(e.value, str) for e in node.elts):
+                values = frozenset(e.value for e in node.elts)
+                assert values not in known, f"{name}:{node.lineno} writes choices.{known[values]} again"
+                if len(values) >= 3 and seen.get(values, name) != name:
+                    raise AssertionError(f"{name}:{node.lineno} and {seen[values]} write {sorted(values)}")
+                seen.setdefault(values, name)

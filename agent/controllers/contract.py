@@ -53,12 +53,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from agent.errors import InputError
-from agent.params import VehicleParams
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.params import VehicleParams
 
-__all__ = ["Measurement", "ControllerContext", "HOOKS", "option_in_range", "deviation_step"]
+__all__ = ["Measurement", "ControllerContext", "HOOKS", "Hooks", "hooks_of", "option_in_range", "deviation_step"]
 
-HOOKS = ("warm_start", "schedule_speed", "estimate", "delay_estimate_s", "step_deviation")
+HOOKS = ("warm_start", "schedule_speed", "estimate", "delay_estimate_s", "step_deviation")  # documented above
 
 
 class Measurement:
@@ -120,7 +120,7 @@ class ControllerContext:
     road : Road
         The road ahead: ``road.curvature_at(arc_length_m)`` [1/m] (a float in, a
         float out), ``road.point_at``, ``road.heading_at``, ``road.length_m``,
-        ``road.closed`` (see :mod:`agent.road`).
+        ``road.closed`` (see :mod:`dobdrive.agent.road`).
     """
 
     sample_time_s: float
@@ -158,3 +158,32 @@ def deviation_step(controller):
         if "step" in klass.__dict__:
             return hook if "step_deviation" in klass.__dict__ else None
     return None
+
+
+@dataclass(frozen=True)
+class Hooks:
+    """The optional hooks (:data:`HOOKS`, documented in this module's docstring) one controller has.
+
+    Attributes
+    ----------
+    warm_start, schedule_speed : callable or None
+        The bound methods, or None where the controller has none.
+    estimate, delay_estimate_s : bool
+        Whether the controller has these attributes (the engine reads them after every step).
+    step_deviation : callable or None
+        :func:`deviation_step` of the controller.
+    """
+
+    warm_start: object = None
+    schedule_speed: object = None
+    estimate: bool = False
+    delay_estimate_s: bool = False
+    step_deviation: object = None
+
+
+def hooks_of(controller) -> Hooks:
+    """The hooks of :data:`HOOKS` that ``controller`` has: the one place the engine looks them up."""
+    return Hooks(warm_start=getattr(controller, "warm_start", None),
+                 schedule_speed=getattr(controller, "schedule_speed", None),
+                 estimate=hasattr(controller, "estimate"), delay_estimate_s=hasattr(controller, "delay_estimate_s"),
+                 step_deviation=deviation_step(controller))
