@@ -38,8 +38,6 @@ class Controller(Protocol):
 class Plant(Protocol):
     """The car's lateral dynamics, advanced one sample at a time (:mod:`dobdrive.agent.plants`)."""
 
-    dt: float  #: the sample time [s]
-
     def start_at(self, path_state, arc_length_m: float, track=None, origin_m: float = 0.0,
                  steering_rad: float = 0.0) -> None:
         """Put the car at ``path_state`` = (beta [rad], r [rad/s], dpsi [rad], y [m]) at ``arc_length_m`` [m]."""

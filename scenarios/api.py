@@ -15,6 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from dobdrive.agent.choices import PLANTS
 from dobdrive.agent.controllers.contract import ControllerContext
 from dobdrive.agent.controllers.registry import (
     build_controller,
@@ -200,6 +201,15 @@ def _plant(scenario: Scenario, kind: str, road, params=None):
     if kind == "linear":
         return PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction,
                               scenario.actuator)
+    if kind not in PLANTS:  # an installed plug-in (validated by the scenario)
+        from dobdrive.agent.plant_plugins import build_plugin_plant
+
+        try:
+            return build_plugin_plant(kind, params=params, virtual_mass_kg=scenario.mass_kg, sample_time_s=dt,
+                                      speed_mps=speed, wind_arm_m=scenario.wind_arm_m, friction=scenario.friction,
+                                      actuator=scenario.actuator)
+        except InputError as exc:  # reported as scenario content
+            raise ScenarioError(str(exc)) from None
     if kind == "commonroad-std":
         from dobdrive.agent.tyre_plants import CommonRoadSingleTrack
 

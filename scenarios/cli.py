@@ -17,7 +17,7 @@ import os
 import signal
 import sys
 
-from dobdrive.agent.choices import (BATCH_MODES, BENCH_PARTS, BUILT_PLANTS, DISCRETIZATIONS, HOSTS, PD_FORMS, START_MODES,
+from dobdrive.agent.choices import (BATCH_MODES, BENCH_PARTS, DISCRETIZATIONS, HOSTS, PD_FORMS, START_MODES,
                                     WEIGHT_METHODS)
 from dobdrive.agent.errors import (
     DobdriveError,
@@ -38,6 +38,7 @@ from dobdrive.scenarios.cli_options import (  # the argument types and the optio
     add_route_options as _add_route_options,
     add_point_options as _add_point_options,
     add_web_options as _add_web_options,
+    PLANT_HELP as _PLANT_HELP,
 )
 
 EXIT_FAILED = 1
@@ -157,7 +158,7 @@ def _build_parser() -> argparse.ArgumentParser:
     study.add_argument("--offset-m", type=_finite_float("offset_m"), default=None, metavar="D",
                        help="a lateral offset step: the car starts D m to the left, in [-5, 5] (default: none)")
     study.add_argument("--host", choices=HOSTS, default="none", help="simulation host (default: none)")
-    study.add_argument("--plant", choices=BUILT_PLANTS, help="lateral plant with --host sumo (default: nonlinear)")
+    study.add_argument("--plant", metavar="PLANT", help=_PLANT_HELP + " (with --host sumo; default: nonlinear)")
     study.add_argument("--discretization", choices=DISCRETIZATIONS,
                        help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
     _add_real_car_options(study)
@@ -252,7 +253,7 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="the observers' discretisation")
     sw.add_argument("--duration-s", type=_finite_float("duration_s"), help="simulated time per case [s]")
     sw.add_argument("--host", choices=HOSTS, help="simulation host (default: the scenario's)")
-    sw.add_argument("--plant", choices=BUILT_PLANTS, help="lateral plant")
+    sw.add_argument("--plant", metavar="PLANT", help=_PLANT_HELP)
     _add_real_car_options(sw)
     _add_route_options(sw)
     sw.add_argument("--workers", type=_int_at_least("workers", 1), metavar="K",

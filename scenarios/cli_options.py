@@ -8,7 +8,10 @@ from dobdrive.agent.choices import (BUILT_PLANTS, DISCRETIZATIONS, HOSTS, LONGIT
                                     START_MODES)
 from dobdrive.agent.errors import DobdriveError
 
-__all__ = ["int_at_least", "finite_float", "sample_time", "controller_list", "add_case_options",
+PLANT_HELP = ("lateral plant: " + ", ".join(BUILT_PLANTS)
+              + " or an installed plug-in's name (entry points dobdrive.plants)")
+
+__all__ = ["PLANT_HELP", "int_at_least", "finite_float", "sample_time", "controller_list", "add_case_options",
            "add_real_car_options", "add_route_options", "add_point_options", "add_web_options"]
 
 
@@ -80,8 +83,8 @@ def add_case_options(parser: argparse.ArgumentParser, default_scenario: str = "p
                         help="an option for the controllers (VALUE a TOML scalar; repeatable)")
     parser.add_argument("--duration-s", type=finite_float("duration_s"), help="simulated time [s]")
     parser.add_argument("--host", choices=HOSTS, help="simulation host")
-    parser.add_argument("--plant", choices=BUILT_PLANTS,
-                        help="lateral plant (default: linear without SUMO, nonlinear with SUMO)")
+    parser.add_argument("--plant", metavar="PLANT",
+                        help=PLANT_HELP + " (default: linear without SUMO, nonlinear with SUMO)")
     parser.add_argument("--longitudinal", choices=LONGITUDINAL_MODELS,
                         help="SUMO host: the ego's speed in traffic from SUMO's car-following model or our IDM")
     parser.add_argument("--vehicles", type=int_at_least("vehicles", 0, 500), help="background vehicles (built-in roads)")

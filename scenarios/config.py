@@ -103,7 +103,7 @@ _SCHEMA: dict[str, tuple] = {
     "start": ("simulation", "choice", START_MODES),
     "start_offset_m": ("simulation", "float", -5.0, 5.0, False, "m"),
     "host": ("simulation", "choice", HOSTS),
-    "plant": ("simulation", "choice", PLANTS),
+    "plant": ("simulation", "plant"),  # PLANTS or an installed plug-in (dobdrive.agent.plant_plugins)
     "longitudinal": ("simulation", "choice", LONGITUDINAL_MODELS),
     "traffic_vehicles": ("traffic", "int", 0, 500),
     "traffic_speed_min_kmh": ("traffic", "float", 0.0, 200.0, True, "km/h"),
@@ -151,6 +151,8 @@ def _check_field(name: str, value, prefix: str = ""):
         if value not in spec[2]:
             raise ScenarioError(f"{label}: unknown value {value!r} (allowed: {', '.join(spec[2])})")
         return value
+    if kind == "plant":
+        return _check_plant(label, value)
     if kind == "float":
         return _check_float(label, value, *spec[2:])
     if kind == "int":
@@ -178,6 +180,18 @@ def _check_field(name: str, value, prefix: str = ""):
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value):
             raise ScenarioError(f"{label}: must be a route id or a list of edge ids")
         return tuple(value)
+    return value
+
+
+def _check_plant(label: str, value) -> str:
+    """A built-in plant, or an installed plug-in's name (the entry points are read only for another name)."""
+    if value in PLANTS:
+        return value
+    from dobdrive.agent.plant_plugins import plant_names
+
+    names = plant_names()
+    if not isinstance(value, str) or value not in names:
+        raise ScenarioError(f"{label}: unknown value {value!r} (allowed: {', '.join(names)})")
     return value
 
 
@@ -259,7 +273,7 @@ class Scenario:
     start: str = "rest"  # "rest" (zero state) or "steady-state" cornering
     start_offset_m: float = 0.0  # a lateral step at t = 0: the car starts this far left of where `start` puts it [m]
     host: str = "none"  # "none": the loop without SUMO; "sumo": SUMO hosts the ego
-    plant: str = "auto"  # "linear" path-frame, "nonlinear" global, "commonroad-std" (Pacejka tyres); auto: linear without SUMO, nonlinear with
+    plant: str = "auto"  # "linear" path-frame, "nonlinear" global, "commonroad-std" (Pacejka tyres), a plug-in's name; auto: linear without SUMO, nonlinear with
     longitudinal: str = "sumo"  # SUMO host in traffic: SUMO's car-following for the ego's vType, or "idm" (ours)
     traffic_vehicles: int = 0  # background vehicles on the built-in roads (SUMO host)
     traffic_speed_min_kmh: float = 60.0  # slowest background vehicle [km/h]

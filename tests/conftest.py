@@ -180,3 +180,37 @@ def unmount(folder) -> None:
     """Undo :func:`small_tmpfs_command`'s mount (root only; a namespace's mount is gone with its process)."""
     if os.geteuid() == 0:
         subprocess.run(["umount", str(folder)], capture_output=True)
+
+
+def plugin_wheel(folder, package: str, source: str, entry_points: str):
+    """A real wheel, built here by hand (no build backend needed): ``package`` (one ``__init__.py`` of
+    ``source``) with the ``entry_points.txt`` text given; returns its path."""
+    import base64
+    import hashlib
+    import zipfile
+    from pathlib import Path
+
+    dist = f"{package}-0.1.dist-info"
+    files = {
+        f"{package}/__init__.py": source,
+        f"{dist}/METADATA": f"Metadata-Version: 2.1\nName: {package.replace('_', '-')}\nVersion: 0.1\n",
+        f"{dist}/WHEEL": "Wheel-Version: 1.0\nGenerator: dobdrive-tests\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+        f"{dist}/entry_points.txt": entry_points,
+    }
+    record = []
+    for name, text in files.items():
+        digest = base64.urlsafe_b64encode(hashlib.sha256(text.encode()).digest()).rstrip(b"=").decode()
+        record.append(f"{name},sha256={digest},{len(text.encode())}")
+    files[f"{dist}/RECORD"] = "\n".join(record + [f"{dist}/RECORD,,"]) + "\n"
+    wheel = Path(folder) / f"{package}-0.1-py3-none-any.whl"
+    with zipfile.ZipFile(wheel, "w") as archive:
+        for name, text in files.items():
+            archive.writestr(name, text)
+    return wheel
+
+
+def pip_install_target(wheel, site) -> dict:
+    """``pip install --target site wheel`` (offline, no dependencies); the environment that puts it on the path."""
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target", str(site),
+                    str(wheel)], check=True, capture_output=True, text=True)
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")]))}

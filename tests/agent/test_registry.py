@@ -95,47 +95,25 @@ def test_bad_options(text, message):
 
 
 def _tiny_plugin_wheel(folder):
-    """A real wheel, built here by hand (no build backend needed): package ``tiny_dobdrive_plugin`` with the
-    example PD (``scenarios/examples/my_pd.py``) and one entry point ``tiny-pd`` in ``dobdrive.controllers``."""
-    import base64
-    import hashlib
-    import zipfile
+    """The example PD (``scenarios/examples/my_pd.py``) as package ``tiny_dobdrive_plugin``, entry point ``tiny-pd``."""
     from pathlib import Path
 
+    from conftest import plugin_wheel
+
     source = (Path(__file__).parents[2] / "scenarios" / "examples" / "my_pd.py").read_text()
-    dist = "tiny_dobdrive_plugin-0.1.dist-info"
-    files = {
-        "tiny_dobdrive_plugin/__init__.py": source,
-        f"{dist}/METADATA": "Metadata-Version: 2.1\nName: tiny-dobdrive-plugin\nVersion: 0.1\n",
-        f"{dist}/WHEEL": "Wheel-Version: 1.0\nGenerator: dobdrive-tests\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
-        f"{dist}/entry_points.txt": "[dobdrive.controllers]\ntiny-pd = tiny_dobdrive_plugin:MyPD\n",
-    }
-    record = []
-    for name, text in files.items():
-        digest = base64.urlsafe_b64encode(hashlib.sha256(text.encode()).digest()).rstrip(b"=").decode()
-        record.append(f"{name},sha256={digest},{len(text.encode())}")
-    files[f"{dist}/RECORD"] = "\n".join(record + [f"{dist}/RECORD,,"]) + "\n"
-    wheel = Path(folder) / "tiny_dobdrive_plugin-0.1-py3-none-any.whl"
-    with zipfile.ZipFile(wheel, "w") as archive:
-        for name, text in files.items():
-            archive.writestr(name, text)
-    return wheel  # pathlib.Path
+    return plugin_wheel(folder, "tiny_dobdrive_plugin", source, "[dobdrive.controllers]\ntiny-pd = tiny_dobdrive_plugin:MyPD\n")
 
 
 def test_an_installed_plugin_is_a_controller_by_its_entry_point_name(tmp_path):
     """A package a user installs (pip, into a folder on PYTHONPATH) makes ``--controller tiny-pd`` work: the same
     run as the built-in ``pd`` it copies, and as its class named by ``module:Class``."""
     import json
-    import os
-    import subprocess
-    import sys
 
     from conftest import run_dobdrive
 
-    site = tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target", str(site),
-                    str(_tiny_plugin_wheel(tmp_path))], check=True, capture_output=True, text=True)
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")]))}
+    from conftest import pip_install_target
+
+    env = pip_install_target(_tiny_plugin_wheel(tmp_path), tmp_path / "site")
     rms = {}
     for name in ("tiny-pd", "tiny_dobdrive_plugin:MyPD", "pd"):
         done = run_dobdrive("run", "--host", "none", "--duration-s", "20", "--controller", name, "--json",
