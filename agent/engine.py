@@ -594,163 +594,230 @@ def _controller_name(controller) -> str:
     return type(controller).__name__
 
 
-def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tuple[Trace, Outcome]:
-    """The loop itself: ``lead`` unrecorded samples (k < 0), then ``steps`` recorded ones."""
-    dt = case.dt
-    host, plant, controller = case.host, case.plant, case.controller
-    measure, host_move, host_step, next_speed = host.measure, host.move, host.step, host.next_speed
-    plant_step = plant.step
-    ctrl_step = controller.step
+class _Stop(Exception):
+    """Ends the loop with an outcome: the controller raised, exited or returned no finite number."""
+
+    def __init__(self, outcome: Outcome) -> None:
+        super().__init__(outcome.event)
+        self.outcome = outcome
+
+
+def _checked_command(command, controller, time_s: float) -> float:
+    """A command that is not a finite float: the float it stands for (a numpy or integer number), or :class:`_Stop`."""
+    name = _controller_name(controller)
+    if isinstance(command, bool) or not isinstance(command, (int, float, np.floating, np.integer)):
+        raise _Stop(Outcome(RunStatus.CONTROLLER_ERROR, f"controller {name} returned {type(command).__name__} "
+                                                        f"{command!r:.40} at t = {time_s:.2f} s, not a number", time_s))
+    command = float(command)
+    if not (-_FINITE < command < _FINITE):
+        raise _Stop(Outcome(RunStatus.CONTROLLER_ERROR, f"controller {name} returned a non-finite steering command "
+                                                        f"({command}) at t = {time_s:.2f} s", time_s))
+    return command
+
+
+def _control_stage(case: Case, time_offset_s: float):
+    """Step 2 as one callable: ``control(k, t, s, e, dpsi, y, speed) -> (command [rad], measured y [m])``.
+
+    The sensor (what the controller sees; the trace keeps the truth), the sensor's CAN delay, the speed
+    schedule and the controller (by its ``step_deviation`` hook where it is the same step: no
+    :class:`Measurement` per sample); a command that is not a finite number ends the run (:class:`_Stop`).
+    """
+    controller = case.controller
     hooks = hooks_of(controller)
-    fast_step = hooks.step_deviation  # the same command from (y, r): no Measurement per sample
-    schedule = hooks.schedule_speed
-    has_estimate, has_delay = hooks.estimate, hooks.delay_estimate_s
-    actuator = case.actuator_delay
-    act_step = None if type(actuator) is DelayLine and actuator.steps == 0 else actuator.step
-    static = type(host) is NoHost  # no world to move or step, the speed constant
-    static_speed = max(0.1, case.speed_mps)  # the speed the plant is stepped at without a world (>= 0.1 m/s)
-    sensor = case.sensor_delay
-    sen_step = sensor.step if getattr(sensor, "steps", 0) else None
-    limit = float(case.divergence_limit_m)
+    fast_step, schedule, ctrl_step = hooks.step_deviation, hooks.schedule_speed, controller.step
+    sen_step = case.sensor_delay.step if getattr(case.sensor_delay, "steps", 0) else None
     reference = case.reference_m
     sensed = case.sensor.measure if case.sensor is not None else None
-    friction_at, mu = case.friction_at, case.friction
+    scheduled_speed = case.speed_mps
+
+    def control(k, t, s, e, dpsi, y, speed):
+        nonlocal scheduled_speed
+        ref = reference[k] if reference is not None and k >= 0 else 0.0
+        valid = True
+        if sensed is not None:
+            e, dpsi, y, valid = sensed(k, e, dpsi)
+        if sen_step is not None or fast_step is None:
+            m = Measurement(t + time_offset_s, y, e, dpsi, s, speed, ref, valid)
+            if sen_step is not None:
+                m = sen_step(m)
+        if schedule is not None and speed != scheduled_speed:
+            schedule(speed)
+            scheduled_speed = speed
+        try:
+            if fast_step is None:
+                command = ctrl_step(m)
+            elif sen_step is None:
+                command = fast_step(y, ref)
+            else:
+                command = fast_step(m.lateral_deviation_m, m.lateral_reference_m)
+        except (Exception, SystemExit) as exc:  # the controller is the user's code: its failure (sys.exit too)
+            raise _Stop(Outcome(RunStatus.CONTROLLER_ERROR, f"controller {_controller_name(controller)} raised at "
+                                f"t = {t:.2f} s: {type(exc).__name__}: {exc}", t, traceback.format_exc())) from None
+        if type(command) is not float or not (-_FINITE < command < _FINITE):
+            command = _checked_command(command, controller, t)
+        return command, y
+
+    return control
+
+
+def _grip_stage(case: Case):
+    """``grip(s) -> mu`` where friction zones lie on the road (handed to a plant with a grip limit), else None."""
+    friction_at = case.friction_at
+    if friction_at is None:
+        return None
+    set_friction = getattr(case.plant, "set_friction", None)
+    if set_friction is None:
+        return friction_at
+
+    def grip(s):
+        mu = friction_at(s)
+        set_friction(mu)
+        return mu
+
+    return grip
+
+
+def _world_stage(host, plant):
+    """Steps 3-5 with a world: ``advance(steering, wind, speed) -> next speed``: the plant at the host's speed
+    (at least 0.1 m/s), then the host places the ego and steps its world; None without one (``NoHost``)."""
+    if type(host) is NoHost:
+        return None
+    plant_step, next_speed, host_move, host_step = plant.step, host.next_speed, host.move, host.step
+
+    def advance(steering, wind, speed):
+        speed_next = next_speed(speed)
+        plant_step(steering, wind, speed if speed > 0.1 else 0.1, speed_next)
+        host_move(plant)
+        host_step()
+        return speed_next
+
+    return advance
+
+
+def _record_stage(case: Case, steps: int):
+    """Step 6: (trace, ``record(k, s, e, dpsi, y, y_m, steering, command, speed, wind, mu, pose)``, ``close(k)``).
+
+    ``record`` writes sample ``k`` into the trace's lists, the other vehicles every ``traffic_every`` samples,
+    feeds the live sink every ``sink.block`` samples, seals a full block, and paces to the wall clock;
+    ``close(k)`` counts the samples recorded (k = steps: all) and flushes and finishes the sink.
+    """
+    host, plant, controller, sink = case.host, case.plant, case.controller, case.sink
+    hooks = hooks_of(controller)
+    has_estimate, has_delay = hooks.estimate, hooks.delay_estimate_s
     # the front-wheel angle: the plant's state where it has one (an actuator, CommonRoad's model), else the command
     actuated = hasattr(plant, "steering_angle_rad") and getattr(plant, "steering", True) is not None
-    set_friction = getattr(plant, "set_friction", None) if friction_at is not None else None
     world = not isinstance(host, NoHost) or not isinstance(plant, PathFramePlant)
-    trace = Trace(steps, dt, world, case.trace_tail, case.slow_speed_mps)
-    block_len, base = trace.block_len, 0
+    trace = Trace(steps, case.dt, world, case.trace_tail, case.slow_speed_mps)
     y_log, e_log, dpsi_log, s_log = (trace.lateral_deviation_m, trace.lateral_offset_m, trace.heading_error_rad,
                                      trace.arc_length_m)
     u_log, cmd_log, est_log, dly_log = trace.steering_rad, trace.command_rad, trace.observer_estimate, trace.delay_estimate_s
     v_log, w_log, r_log = trace.speed_mps, trace.wind_force_n, trace.yaw_rate_rps
     angle_log, measured_log, mu_log = trace.front_wheel_angle_rad, trace.measured_lateral_deviation_m, trace.friction
     px_log, py_log, ph_log = trace.pose_x, trace.pose_y, trace.pose_heading
-    sink = case.sink
+    block_len, traffic_every, pace, dt = trace.block_len, case.traffic_every, case.realtime_factor, case.dt
     block = int(getattr(sink, "block", 0)) if sink is not None else 0
-    flushed = 0
+    base = flushed = 0
+    pace_origin = None
     if sink is not None:  # what a sink has not taken yet stays in memory until it has
         sink_unsent = getattr(sink, "unsent_from", None)
         trace.keep_from = ((lambda: min(flushed, sink_unsent())) if sink_unsent is not None else (lambda: flushed))
-    traffic_every = case.traffic_every
-    pace = case.realtime_factor
-    outcome = Outcome()
-    speed = case.speed_mps
-    scheduled_speed = speed
-    k = -lead
-    wall0 = pace_origin = time.perf_counter()
-    cpu0 = time.process_time()
+
+    def record(k, s, e, dpsi, y, y_m, steering, command, speed, wind, mu, pose):
+        nonlocal base, flushed, pace_origin
+        j = k - base
+        y_log[j] = y
+        e_log[j] = e
+        dpsi_log[j] = dpsi
+        s_log[j] = s
+        u_log[j] = steering
+        cmd_log[j] = command
+        v_log[j] = speed
+        w_log[j] = wind
+        r_log[j] = plant.yaw_rate_rps
+        angle_log[j] = plant.steering_angle_rad if actuated else steering
+        measured_log[j] = y_m
+        mu_log[j] = mu
+        if has_estimate:
+            est_log[j] = controller.estimate
+        if has_delay:
+            dly_log[j] = controller.delay_estimate_s
+        if pose is not None and px_log is not None:
+            px_log[j], py_log[j], ph_log[j] = pose
+        if traffic_every and k % traffic_every == 0:
+            trace.traffic.append((k, host.traffic_snapshot()))
+        if block and k + 1 - flushed >= block:
+            trace.n = k + 1
+            sink.samples(trace, flushed, k + 1)
+            flushed = k + 1
+        if j + 1 == block_len and k + 1 < steps:  # the lists are full, more follow: a block of arrays
+            trace.n = k + 1
+            trace.seal()
+            base = k + 1
+        if pace:  # paced from the first recorded sample (after the lead-in)
+            if pace_origin is None:
+                pace_origin = time.perf_counter()
+            ahead = (k + 1) * dt / pace - (time.perf_counter() - pace_origin)
+            if ahead > 0.002:
+                time.sleep(ahead)
+
+    def close(k: int) -> None:
+        trace.n = max(k, 0, trace.base)  # samples 0 .. k-1 were recorded (k = steps when the run went to its end)
+        trace.extra["has_estimate"] = has_estimate
+        trace.extra["has_delay_estimate"] = has_delay
+        if sink is not None and block:
+            if hasattr(sink, "flush"):
+                sink.flush(trace)
+            elif trace.n > flushed:
+                sink.samples(trace, flushed, trace.n)
+        if sink is not None and hasattr(sink, "finish"):
+            sink.finish()
+
+    return trace, record, close
+
+
+def _ended_early(k: int, t: float, y: float, limit: float, host) -> Outcome:
+    """Step 1 says stop: |y| beyond the limit (or not finite), else the host's event (left the road, road's end)."""
+    if not (-limit <= y <= limit):
+        return Outcome(RunStatus.UNSTABLE, f"diverged in the lead-in at t = {t:.2f} s" if k < 0
+                       else f"unstable at t = {t:.2f} s", t)
+    return host.event
+
+
+def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tuple[Trace, Outcome]:
+    """The loop itself: ``lead`` unrecorded samples (k < 0), then ``steps`` recorded ones, each the module's steps."""
+    dt, host, plant, limit, mu = case.dt, case.host, case.plant, float(case.divergence_limit_m), case.friction
+    measure, plant_step, control, grip = host.measure, plant.step, _control_stage(case, time_offset_s), _grip_stage(case)
+    delay = None if type(case.actuator_delay) is DelayLine and case.actuator_delay.steps == 0 else case.actuator_delay.step
+    advance = _world_stage(host, plant)
+    trace, record, close = _record_stage(case, steps)
+    speed, static_speed, k, outcome = case.speed_mps, max(0.1, case.speed_mps), -lead, Outcome()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
         for k in range(-lead, steps):
             t = k * dt
-            s, e, dpsi, y, wind, pose = measure(plant, t)
-            if not (-limit <= y <= limit):
-                outcome = Outcome(RunStatus.UNSTABLE, (f"diverged in the lead-in at t = {t:.2f} s" if k < 0
-                                               else f"unstable at t = {t:.2f} s"), t)
+            s, e, dpsi, y, wind, pose = measure(plant, t)  # 1. measure
+            if not (-limit <= y <= limit) or host.event is not None:
+                outcome = _ended_early(k, t, y, limit, host)
                 break
-            if host.event is not None:  # left the road, or the route ended (a result with a note)
-                outcome = host.event
-                break
-            ref = reference[k] if reference is not None and k >= 0 else 0.0
-            if sensed is not None:  # the controller sees the sensor's values; the trace keeps the truth
-                e_m, dpsi_m, y_m, valid = sensed(k, e, dpsi)
-            else:
-                y_m, e_m, dpsi_m, valid = y, e, dpsi, True
-            if sen_step is not None or fast_step is None:
-                m = Measurement(t + time_offset_s, y_m, e_m, dpsi_m, s, speed, ref, valid)
-                if sen_step is not None:
-                    m = sen_step(m)
-            if schedule is not None and speed != scheduled_speed:
-                schedule(speed)
-                scheduled_speed = speed
-            try:
-                if fast_step is None:
-                    command = ctrl_step(m)
-                elif sen_step is None:
-                    command = fast_step(y_m, ref)
-                else:
-                    command = fast_step(m.lateral_deviation_m, m.lateral_reference_m)
-            except (Exception, SystemExit) as exc:  # the controller is the user's code: its failure (sys.exit too)
-                # ends the run, as a result
-                outcome = Outcome(RunStatus.CONTROLLER_ERROR, f"controller {_controller_name(controller)} raised at "
-                                  f"t = {t:.2f} s: {type(exc).__name__}: {exc}", t, traceback.format_exc())
-                break
-            if type(command) is not float:
-                if isinstance(command, bool) or not isinstance(command, (int, float, np.floating, np.integer)):
-                    outcome = Outcome(RunStatus.CONTROLLER_ERROR, f"controller {_controller_name(controller)} returned "
-                                      f"{type(command).__name__} {command!r:.40} at t = {t:.2f} s, not a number", t)
-                    break
-                command = float(command)
-            if not (-_FINITE < command < _FINITE):
-                outcome = Outcome(RunStatus.CONTROLLER_ERROR, f"controller {_controller_name(controller)} returned a "
-                                  f"non-finite steering command ({command}) at t = {t:.2f} s", t)
-                break
-            steering = act_step(command) if act_step is not None else command
-            if friction_at is not None:
-                mu = friction_at(s)
-                if set_friction is not None:
-                    set_friction(mu)
-            if static:  # NoHost: the speed is constant (next_speed is itself), move and step do nothing
+            command, y_m = control(k, t, s, e, dpsi, y, speed)  # 2. control
+            steering = delay(command) if delay is not None else command  # the actuator's CAN delay
+            if grip is not None:
+                mu = grip(s)
+            if advance is None:  # 3. integrate: no world to move or step, the speed constant (>= 0.1 m/s)
                 plant_step(steering, wind, static_speed, speed)
                 speed_next = speed
-            else:
-                speed_next = next_speed(speed)
-                plant_step(steering, wind, speed if speed > 0.1 else 0.1, speed_next)
-                host_move(plant)
-                host_step()
-            if k >= 0:
-                j = k - base
-                y_log[j] = y
-                e_log[j] = e
-                dpsi_log[j] = dpsi
-                s_log[j] = s
-                u_log[j] = steering
-                cmd_log[j] = command
-                v_log[j] = speed
-                w_log[j] = wind
-                r_log[j] = plant.yaw_rate_rps
-                angle_log[j] = plant.steering_angle_rad if actuated else steering
-                measured_log[j] = y_m
-                mu_log[j] = mu
-                if has_estimate:
-                    est_log[j] = controller.estimate
-                if has_delay:
-                    dly_log[j] = controller.delay_estimate_s
-                if pose is not None and px_log is not None:
-                    px_log[j], py_log[j], ph_log[j] = pose
-                if traffic_every and k % traffic_every == 0:
-                    trace.traffic.append((k, host.traffic_snapshot()))
-                if block and k + 1 - flushed >= block:
-                    trace.n = k + 1
-                    sink.samples(trace, flushed, k + 1)
-                    flushed = k + 1
-                if j + 1 == block_len and k + 1 < steps:  # the lists are full, more follow: a block of arrays
-                    trace.n = k + 1
-                    trace.seal()
-                    base = k + 1
-                if pace:
-                    ahead = (k + 1) * dt / pace - (time.perf_counter() - pace_origin)
-                    if ahead > 0.002:
-                        time.sleep(ahead)
-            elif k == -1:
-                pace_origin = time.perf_counter()  # pacing starts at t = 0, after the lead-in
+            else:  # 3. integrate, 4. move, 5. step
+                speed_next = advance(steering, wind, speed)
+            if k >= 0:  # 6. record
+                record(k, s, e, dpsi, y, y_m, steering, command, speed, wind, mu, pose)
             speed = speed_next
         else:
             k = steps
+    except _Stop as stop:  # the controller failed: a result
+        outcome = stop.outcome
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was simulated
-        t = max(k, 0) * dt
-        outcome = Outcome(RunStatus.INTERRUPTED, f"interrupted at t = {t:.2f} s", t)
-    trace.n = max(k, 0, trace.base)  # samples 0 .. k-1 were recorded (k = steps when the run went to its end)
+        outcome = Outcome(RunStatus.INTERRUPTED, f"interrupted at t = {max(k, 0) * dt:.2f} s", max(k, 0) * dt)
     trace.extra["loop_wall_s"] = time.perf_counter() - wall0
     trace.extra["loop_cpu_s"] = time.process_time() - cpu0  # (benchmarks: not inflated by other processes)
-    trace.extra["has_estimate"] = has_estimate
-    trace.extra["has_delay_estimate"] = has_delay
-    if sink is not None and block:
-        if hasattr(sink, "flush"):
-            sink.flush(trace)
-        elif trace.n > flushed:
-            sink.samples(trace, flushed, trace.n)
-    if sink is not None and hasattr(sink, "finish"):
-        sink.finish()
+    close(k)
     return trace, outcome

@@ -137,3 +137,18 @@ def test_no_list_of_choices_is_written_twice():
                 if len(values) >= 3 and seen.get(values, name) != name:
                     raise AssertionError(f"{name}:{node.lineno} and {seen[values]} write {sorted(values)}")
                 seen.setdefault(values, name)
+
+
+def test_the_engine_loop_is_its_steps_on_one_screen():
+    """``engine._loop`` reads as the documented steps in at most 40 lines; checking the command and recording
+    are named helpers beside it."""
+    import inspect
+
+    from dobdrive.agent import engine
+
+    source = inspect.getsource(engine._loop)
+    assert len(source.splitlines()) <= 40
+    for step in ("1. measure", "2. control", "3. integrate", "4. move, 5. step", "6. record"):
+        assert step in source, step
+    for helper in ("_control_stage", "_record_stage", "_world_stage", "_grip_stage", "_checked_command"):
+        assert callable(getattr(engine, helper)), helper
