@@ -24,6 +24,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from dobdrive.agent.errors import ParamsError, given
+from dobdrive.agent.validation import in_range, number
 
 __all__ = [
     "MIN_SPEED_KMH",
@@ -169,16 +170,9 @@ def params_from_mapping(data, prefix: str = "params.", name: str | None = None) 
     for key, (low, high, low_open, unit) in _FIELD_RANGES.items():
         if key not in data:
             raise ParamsError(f"{prefix}{key}: missing ({unit or 'dimensionless'})")
-        value = data[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParamsError(f"{prefix}{key}: must be a number (got {value!r})")
-        value = float(value)
-        ok = (value > low if low_open else value >= low) and value <= high and math.isfinite(value)
-        if not ok:
-            bracket = "(" if low_open else "["
-            unit_text = f" {unit}" if unit else ""
-            raise ParamsError(f"{prefix}{key}: must be in {bracket}{low:g}, {high:g}]{unit_text} (got {given(value)})")
-        values[key] = value
+        value = number(f"{prefix}{key}", data[key], ParamsError)
+        values[key] = in_range(f"{prefix}{key}", value, low, high, low_open=low_open, unit=unit, error=ParamsError,
+                               show=given)
     return VehicleParams(**values)
 
 

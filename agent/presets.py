@@ -10,12 +10,12 @@ fault is one :class:`dobdrive.agent.errors.InputError` line naming the section a
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import fields, replace
 from pathlib import Path
 
 from dobdrive.agent.errors import InputError
+from dobdrive.agent.validation import in_range, key_values
 
 __all__ = ["section_from_spec", "check_range"]
 
@@ -32,15 +32,7 @@ def section_from_spec(spec, *, section: str, presets: dict, ideal, integers=()):
     base, rest = ideal, words
     if "=" not in str(words[0]):
         base, rest = _base(str(words[0]), section, presets, ideal, integers), words[1:]
-    changes = {}
-    for word in rest:
-        key, sep, value = str(word).partition("=")
-        if not sep:
-            raise InputError(f"{section}: {word!r} is not KEY=VALUE (a preset or file comes first)")
-        try:
-            changes[key.strip()] = float(value)
-        except ValueError:
-            raise InputError(f"{section}.{key.strip()}: must be a number (got {value.strip()!r})") from None
+    changes = dict(key_values(section, rest))
     if not changes:
         return base
     name = "custom" if base is ideal else f"{base.name.rstrip('+')}+"
@@ -82,8 +74,4 @@ def _from_mapping(data, base, name: str, section: str, integers):
 def check_range(section: str, key: str, value, low: float, high: float, unit: str, high_open: bool = False) -> None:
     """:class:`InputError` unless ``value`` is a finite number in [low, high] (or [low, high)): ``section.key: must
     be in [low, high] unit (got value)``."""
-    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
-    if not ok or value < low or value > high or (high_open and value == high):
-        bracket = ")" if high_open else "]"
-        raise InputError(f"{section}.{key}: must be in [{low:g}, {high:g}{bracket}{' ' + unit if unit else ''} "
-                         f"(got {value!r})")
+    in_range(f"{section}.{key}", value, low, high, high_open=high_open, unit=unit)

@@ -30,6 +30,7 @@ from dobdrive.agent.geometry import LANE_TOLERANCE_M, MAX_LANE_TOLERANCE_M
 from dobdrive.agent.params import MIN_FRICTION, MIN_MASS_KG, MIN_SPEED_KMH, MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
 from dobdrive.agent.road import CrosswindZone, EllipseRoad, FrictionZone, check_zones_on_road
 from dobdrive.agent.sensors import IDEAL_SENSORS, SENSOR_FIELDS, SensorParams, sensors_from_spec
+from dobdrive.agent.validation import in_range, key_values, number
 
 __all__ = [
     "NOMINAL_MODELS",
@@ -132,15 +133,7 @@ def numeric_fields() -> list[str]:
 
 
 def _check_float(name: str, value, low: float, high: float, low_open: bool, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{name}: must be a number (got {value!r})")
-    value = float(value)
-    lo_ok = value > low if low_open else value >= low
-    unit_txt = f" {unit}" if unit else ""
-    if not (math.isfinite(value) and lo_ok and value <= high):
-        bracket = "(" if low_open else "["
-        raise ScenarioError(f"{name}: must be in {bracket}{low:g}, {high:g}]{unit_txt} (got {given(value)})")
-    return value
+    return in_range(name, number(name, value, ScenarioError), low, high, low_open=low_open, unit=unit, error=ScenarioError, show=given)
 
 
 def _check_field(name: str, value, prefix: str = ""):
@@ -658,16 +651,7 @@ def nested_overrides(section: str, words) -> dict:
     words = list(words)
     if "=" not in words[0]:
         return {section: words}
-    out = {}
-    for word in words:
-        key, sep, value = word.partition("=")
-        if not sep:
-            raise ScenarioError(f"{section}: {word!r} is not KEY=VALUE (a preset or file comes first)")
-        try:
-            out[f"{section}.{key.strip()}"] = float(value)
-        except ValueError:
-            raise ScenarioError(f"{section}.{key.strip()}: must be a number (got {value.strip()!r})") from None
-    return out
+    return {f"{section}.{key}": value for key, value in key_values(section, words, ScenarioError)}
 
 
 def route_overrides(args) -> dict:

@@ -27,17 +27,14 @@ import math
 import numpy as np
 
 from dobdrive.agent.discretize import zoh_state_space
-from dobdrive.agent.errors import InputError
 from dobdrive.agent.model import path_frame_matrices, steady_cornering
+from dobdrive.agent.validation import positive
 
 __all__ = ["Stanley", "LQR"]
 
 
 def _positive(name: str, value, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or (
-            value < 0 if allow_zero else value <= 0):
-        raise InputError(f"{name}: must be a {'non-negative' if allow_zero else 'positive'} number (got {value!r})")
-    return float(value)
+    return positive(name, value, allow_zero)
 
 
 class Stanley:

@@ -50,11 +50,10 @@ model-regulation checks of eq. 13 set it).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from dobdrive.agent.errors import InputError
 from dobdrive.agent.params import VehicleParams
+from dobdrive.agent.validation import in_range
 
 __all__ = ["Measurement", "ControllerContext", "HOOKS", "Hooks", "hooks_of", "option_in_range", "deviation_step"]
 
@@ -138,10 +137,7 @@ def option_in_range(name: str, value, low: float, high: float, low_open: bool = 
     InputError
         ``name: must be in [low, high] (got value)``, one line for the user.
     """
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not (
-            (value > low if low_open else value >= low) and value <= high):
-        raise InputError(f"{name}: must be in {'(' if low_open else '['}{low:g}, {high:g}] (got {value!r})")
-    return float(value)
+    return in_range(name, value, low, high, low_open=low_open)
 
 
 def deviation_step(controller):

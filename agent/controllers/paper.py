@@ -53,6 +53,7 @@ from dobdrive.agent.choices import NOMINAL_MODELS, PD_FORMS
 from dobdrive.agent.filters import DigitalFilter, df2t_state_space
 from dobdrive.agent.params import MPS_PER_KMH
 from dobdrive.agent.plants import SpeedCells
+from dobdrive.agent.validation import number
 
 __all__ = ["PD_FORMS", "NOMINAL_MODELS", "PAPER_KP", "PAPER_KD", "PDGains", "PD", "PDDOB", "PDCDOB",
            "FilterSchedule", "nominal_model_z", "WITH_ACTUATOR_Q_TIME_CONSTANT_S", "with_actuator_nominal",
@@ -81,9 +82,7 @@ class PDGains:
         if self.form not in PD_FORMS:
             raise InputError(f"pd_form: unknown form {self.form!r} (allowed: {', '.join(PD_FORMS)})")
         for name in ("kp", "kd"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
-                raise InputError(f"{name}: must be a number (got {value!r})")
+            number(name, getattr(self, name), nan_ok=False)
 
     def derivative_gain(self, dt: float) -> float:
         """kd' of C(z) = kp + kd' (1 - z^-1)."""
@@ -297,10 +296,7 @@ def _with_actuator_setup(context, discretization, q_filter, nominal_time_constan
     for key, value, default in (("nominal_time_constant_s", nominal_time_constant_s, AUTOWARE_SAMPLE.time_constant_s),
                                 ("nominal_dead_time_s", nominal_dead_time_s, AUTOWARE_SAMPLE.dead_time_s),
                                 ("q_time_constant_s", q_time_constant_s, WITH_ACTUATOR_Q_TIME_CONSTANT_S)):
-        value = default if value is None else value
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
-            raise InputError(f"{key}: must be a number (got {value!r})")
-        values[key] = float(value)
+        values[key] = number(key, default if value is None else value, nan_ok=False)
     if not 0.0 < values["q_time_constant_s"] <= 10.0:
         raise InputError(f"q_time_constant_s: must be in (0, 10] s (got {values['q_time_constant_s']:g})")
     try:
