@@ -55,6 +55,7 @@ from dataclasses import replace
 import numpy as np
 
 from dobdrive.agent.controllers.contract import option_in_range
+from dobdrive.agent.controllers.predictor import HistoryHooks
 from dobdrive.agent.discretize import zoh_state_space
 from dobdrive.agent.errors import InputError
 from dobdrive.agent.model import path_frame_matrices, steady_cornering
@@ -293,7 +294,7 @@ class _Control:
         return gains
 
 
-class ActuatorLQR:
+class ActuatorLQR(HistoryHooks):
     """LQ preview control with the steering actuator in the model; delay, lag, mass and rear stiffness identified
     (module doc).
 
@@ -448,18 +449,6 @@ class ActuatorLQR:
         if delay <= self._robust_delay:
             return 1.0
         return 0.9 ** round(math.log((self._robust_delay / delay) ** 2) / math.log(0.9))
-
-    # -- contract -------------------------------------------------------------------------------------------
-    def reset(self) -> None:
-        self._fill(0.0, 0.0)
-
-    def warm_start(self, steering_rad: float, curvature_1pm: float) -> None:
-        """Hook: every hypothesis in steady cornering with the steady steering in the command history."""
-        self._fill(steering_rad, curvature_1pm)
-
-    def schedule_speed(self, speed_mps: float) -> None:
-        """Hook: the models of the speed cell of ``speed_mps``."""
-        self.speed = float(speed_mps)
 
     def _fill(self, command: float, curvature_1pm: float) -> None:
         self._u = np.full(2 * self._size, float(command))

@@ -51,7 +51,7 @@ from dobdrive.agent.filters import DigitalFilter
 from dobdrive.agent.model import path_frame_matrices, steady_cornering
 from dobdrive.agent.plants import SpeedCells
 
-__all__ = ["DelayPredictorLQR"]
+__all__ = ["DelayPredictorLQR", "HistoryHooks"]
 
 SCHEDULE_RATIO = 0.02  # speed cells of the scheduled models (relative width)
 EVIDENCE = 2.0  # (1 mm)^2: the least absolute improvement of the innovation sums that moves an estimate
@@ -125,7 +125,23 @@ class _Control:
         self.g_u_sum = np.cumsum(self.g_u, axis=0)  # sum_{j<=J} A^j B_u: a constant d over the horizon
 
 
-class DelayPredictorLQR:
+class HistoryHooks:
+    """The contract of a controller whose state is its command history (``_fill(command, curvature)``) and
+    whose models follow ``speed``: the LQR with the delay predictor, and the one with the actuator model."""
+
+    def reset(self) -> None:
+        self._fill(0.0, 0.0)
+
+    def warm_start(self, steering_rad: float, curvature_1pm: float) -> None:
+        """Hook: every hypothesis in steady cornering, the command history full of the steady steering."""
+        self._fill(steering_rad, curvature_1pm)
+
+    def schedule_speed(self, speed_mps: float) -> None:
+        """Hook: the models of the speed cell of ``speed_mps``."""
+        self.speed = float(speed_mps)
+
+
+class DelayPredictorLQR(HistoryHooks):
     """LQR on a delay predictor; delay and mass identified by banks of hypotheses (see the module docstring).
 
     Options: ``delay_s`` (tell it the round-trip delay [s] and skip the delay
@@ -207,18 +223,6 @@ class DelayPredictorLQR:
         step = int(round(log_mass / math.log(MASS_QUANTUM)))
         if abs(step - self._mass_step) >= 2:
             self._mass_step = step
-
-    # -- contract -------------------------------------------------------------------------------------------
-    def reset(self) -> None:
-        self._fill(0.0, 0.0)
-
-    def warm_start(self, steering_rad: float, curvature_1pm: float) -> None:
-        """Hook: every hypothesis in steady cornering, the command history full of the steady steering."""
-        self._fill(steering_rad, curvature_1pm)
-
-    def schedule_speed(self, speed_mps: float) -> None:
-        """Hook: the models of the speed cell of ``speed_mps``."""
-        self.speed = float(speed_mps)
 
     def _fill(self, command: float, curvature_1pm: float) -> None:
         self._u = np.full(2 * self._size, float(command))  # u[j] at j % size and at j % size + size
