@@ -39,17 +39,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent import batch_kernel
 from agent.engine import NoHost
 from agent.filters import DelayLine
 from agent.plants import PathFramePlant, path_frame_matrices_many
 from agent.road import wrap_lap
 from agent.status import RunStatus
 
-__all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS"]
+__all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS", "KERNELS"]
 
 CHUNK_STEPS = 100  # samples whose road inputs are evaluated at once (per case: curvature and wind)
 FORK_MIN_RUNS = 1000  # a batch this large is split over two processes (Linux)
 MAX_SHARED_GROUPS = 8  # distinct controller realisations stepped as separate shared-matrix groups
+KERNELS = ("auto", "compiled", "numpy")  # the time loop: compiled when it was built (auto), or either one
 
 
 def batchable(case) -> bool:
@@ -129,6 +131,27 @@ class _Drives:
                 self._whole_road.add(road_key)
             self.layouts.append((zones, _members(m, count), np.asarray(m) * (width + 1), road_key))
         self._forces = forces.ravel()
+
+    def tables(self) -> tuple | None:
+        """The drives as the compiled loop reads them (:func:`agent.batch_kernel.step_runs`: roads, tables,
+        zones, edges, forces), or None when a road has no curvature table (the numpy loop's lookups)."""
+        roads, zones = np.zeros((len(self.members), 5)), np.zeros((len(self.members), 3))
+        tables, starts, edges, forces = [], {}, [], []
+        for d, (road, layout, _) in enumerate(self.members):
+            table = getattr(road, "curvature_table", None)
+            if table is None:
+                return None
+            values, last, inverse = table().arrays()
+            key = _key(road)
+            if key not in starts:
+                starts[key] = sum(len(v) for v in tables)
+                tables.append(values)
+            roads[d] = (self.ds[d], float(road.length_m) if road.closed else 0.0, starts[key], last, inverse)
+            if layout.active:
+                zones[d] = (layout.lap_m or 0.0, len(edges), len(layout.edges))
+                edges.extend(layout.edges)
+                forces.extend(layout.forces)
+        return roads, np.concatenate(tables), zones, np.array(edges, dtype=float), np.array(forces, dtype=float)
 
     def chunk(self, samples: int) -> tuple[np.ndarray, np.ndarray]:
         """Curvature and wind of every drive for the next ``samples`` samples: arrays (samples, drives)."""
@@ -334,6 +357,21 @@ class _Group:
             self.sum_y2 += np.einsum("kn,kn->n", y_counted, y_counted)
             np.maximum(self.max_y, np.abs(y_counted).max(axis=0), out=self.max_y)
 
+    def run_compiled(self, drive_of_run: np.ndarray, tables: tuple) -> None:
+        """All samples of every run at once in the compiled loop (:func:`agent.batch_kernel.step_runs`);
+        ``tables``: :meth:`_Drives.tables`."""
+        count = len(self.index)
+        plant = np.ascontiguousarray(self.plant.transpose(2, 0, 1))
+        if self.shared:
+            m, m_of_run = self.m[None], np.zeros(count, dtype=np.int64)
+        else:
+            m, m_of_run = np.ascontiguousarray(self.m.transpose(2, 0, 1)), np.arange(count)
+        none = np.zeros(count, dtype=np.int64)
+        act, sen = (self.act, self.sen) if self.delayed else (none, none)
+        self.sum_y2, self.max_y, self.ended = batch_kernel.step_runs(
+            plant, m, m_of_run, drive_of_run[self.index], self.steps, self.limits, act, sen, *tables, CHUNK_STEPS)
+        self.active = self.ended < 0
+
     def alive(self, k: int) -> bool:
         """Whether any run still has samples from sample ``k`` on."""
         return bool(np.any(self.active & (k < self.steps)))
@@ -352,7 +390,7 @@ class _Group:
         return out
 
 
-def run_batch(cases, processes: int | None = None) -> list[BatchRow]:
+def run_batch(cases, processes: int | None = None, kernel: str = "auto") -> list[BatchRow]:
     """Run batchable cases (:func:`batchable`) together; one :class:`BatchRow` per case, in order.
 
     Cases may differ in everything (speed, mass, friction, wind, gains, delays,
@@ -363,7 +401,13 @@ def run_batch(cases, processes: int | None = None) -> list[BatchRow]:
     count, at most 2 on Linux, where a forked child inherits the cases; 1
     elsewhere).  Every run is computed alone in its column, so the rows do not
     depend on how the batch is split.
+
+    ``kernel``: the time loop (:data:`KERNELS`): ``auto`` runs the compiled one (:mod:`agent.batch_kernel`)
+    when it was built and every road has a curvature table, else numpy's; ``compiled`` or ``numpy`` insist
+    on one.  The two agree to rounding (1e-12 relative).
     """
+    if kernel not in KERNELS:
+        raise ValueError(f"batch: kernel must be one of {', '.join(KERNELS)} (got {kernel!r})")
     by_dt: dict[float, list[int]] = {}
     for index, case in enumerate(cases):
         by_dt.setdefault(case.dt, []).append(index)
@@ -372,7 +416,10 @@ def run_batch(cases, processes: int | None = None) -> list[BatchRow]:
     rows: list[BatchRow | None] = [None] * len(cases)
     for dt, members in by_dt.items():
         part = [cases[i] for i in members]
-        done = _run_forked(part, dt) if processes > 1 and len(part) >= FORK_MIN_RUNS else _run_same_dt(part, dt)
+        if processes > 1 and len(part) >= FORK_MIN_RUNS:
+            done = _run_forked(part, dt, kernel)
+        else:
+            done = _run_same_dt(part, dt, kernel)
         for index, row in zip(members, done):
             rows[index] = row
     return rows
@@ -382,7 +429,7 @@ def _can_fork() -> bool:
     return sys.platform.startswith("linux") and hasattr(os, "fork")
 
 
-def _run_forked(cases, dt: float) -> list[BatchRow]:
+def _run_forked(cases, dt: float, kernel: str) -> list[BatchRow]:
     """Half of the runs in a forked child, half here; the child sends its rows back through a pipe."""
     half = len(cases) // 2
     if half % 2:
@@ -395,7 +442,7 @@ def _run_forked(cases, dt: float) -> list[BatchRow]:
         try:
             os.close(read_end)
             try:
-                payload = pickle.dumps(("rows", _run_same_dt(theirs, dt)))
+                payload = pickle.dumps(("rows", _run_same_dt(theirs, dt, kernel)))
             except Exception as exc:  # noqa: BLE001 - re-raised in the parent
                 payload = pickle.dumps(("error", exc))
             with os.fdopen(write_end, "wb") as pipe:
@@ -406,7 +453,7 @@ def _run_forked(cases, dt: float) -> list[BatchRow]:
             os._exit(status)
     os.close(write_end)
     try:
-        rows = _run_same_dt(mine, dt)
+        rows = _run_same_dt(mine, dt, kernel)
         with os.fdopen(read_end, "rb") as pipe:
             data = pipe.read()
     except BaseException:
@@ -424,7 +471,7 @@ def _run_forked(cases, dt: float) -> list[BatchRow]:
     return rows + value
 
 
-def _run_same_dt(cases, dt: float) -> list[BatchRow]:
+def _run_same_dt(cases, dt: float, kernel: str) -> list[BatchRow]:
     started = time.perf_counter()
     realisations = [case.controller.state_space() for case in cases]
     layout: dict[tuple, list[int]] = {}
@@ -448,6 +495,24 @@ def _run_same_dt(cases, dt: float) -> list[BatchRow]:
             groups.append(_Group([cases[j] for j in part], [realisations[j] for j in part], part, delayed,
                                  chunk_steps))
     drives = _Drives(cases, dt)
+    tables = drives.tables() if kernel == "compiled" or (kernel == "auto" and batch_kernel.available()) else None
+    if tables is None and kernel == "compiled":
+        raise ValueError("batch: the compiled loop needs roads with a curvature table")
+    if tables is not None:
+        for group in groups:
+            group.run_compiled(drives.of_run, tables)
+    else:
+        _run_numpy(groups, drives, horizon)
+    wall = (time.perf_counter() - started) / max(len(cases), 1)
+    rows: list[BatchRow | None] = [None] * len(cases)
+    for group in groups:
+        for j, row in zip(group.index, group.rows(dt, wall)):
+            rows[j] = row
+    return rows
+
+
+def _run_numpy(groups, drives: _Drives, horizon: int) -> None:
+    """The numpy time loop: every group one chunk of samples after the other."""
     alive = list(groups)
     starts = list(range(0, horizon, CHUNK_STEPS))
     # The next chunk's road inputs are looked up in a second thread while this chunk is stepped (numpy
@@ -465,9 +530,3 @@ def _run_same_dt(cases, dt: float) -> list[BatchRow]:
             if not alive:
                 upcoming.cancel()
                 break
-    wall = (time.perf_counter() - started) / max(len(cases), 1)
-    rows: list[BatchRow | None] = [None] * len(cases)
-    for group in groups:
-        for j, row in zip(group.index, group.rows(dt, wall)):
-            rows[j] = row
-    return rows

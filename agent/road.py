@@ -152,6 +152,11 @@ class _CurvatureTable:
         out = np.where((j < 0) | (pos < 0.0), values[0], out)
         return np.where(j > self._last, values[-1], out)
 
+    def arrays(self) -> tuple[np.ndarray, int, float]:
+        """What :meth:`at` reads: the values [1/m] on the grid, the last index it interpolates from, and
+        1 / the grid spacing [1/m] (for the batch's compiled loop, :mod:`agent.batch_kernel`)."""
+        return self._array, self._last, self._inverse_spacing
+
     def at(self, arc_length_m: float) -> float:
         x = arc_length_m % self.length_m if self.closed else arc_length_m
         pos = x * self._inverse_spacing

@@ -1,0 +1,227 @@
+/* The batch's time loop in C (agent/batch_kernel.py loads it with ctypes; agent/batch.py keeps the numpy loop).
+ *
+ * Each run is stepped through all its samples with the arithmetic of agent.batch's numpy loop: the compensated
+ * sum of V Ts for the arc length, the curvature table's linear interpolation, the crosswind zone lookup, the
+ * CAN delays as zero-started delay lines, [x_c+; u] = M [x_c; y_m] and x_p+ = [A_p, B_u, B_rho, B_w]
+ * [x_p; u_a; rho; F].  Only the order of the additions inside the two products differs from numpy's (each row
+ * is summed over its non-zero entries in column order), so a row agrees with the numpy loop's to rounding.
+ * Built without contraction (-ffp-contract=off): no fused multiply-adds.  LANES runs are stepped side by side
+ * (their products vectorise); a run that leaves its divergence limit stops counting there, its lane zeroed.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define LANES 4
+
+typedef double lanes_t __attribute__((vector_size(LANES * sizeof(double))));  /* one value of every lane */
+
+typedef struct {
+    int64_t runs, n_p, width, n_z, ring, chunk_steps;
+    const int64_t *p_ptr, *p_cols;     /* plant entries by row: row r is p_ptr[r] .. p_ptr[r + 1] - 1 */
+    const double *p_values;            /* (runs, entries) */
+    const int64_t *m_ptr, *m_cols;     /* controller entries by row */
+    const double *m_values;            /* (realisations, entries) */
+    const int64_t *m_of_run, *drive_of_run, *steps, *act, *sen;
+    const double *limits;
+    const double *roads;               /* (drives, 5): V Ts, lap (0: open), table start, table last, 1/spacing */
+    const double *tables;
+    const double *zones;               /* (drives, 3): zone lap (0: none), edge start, edge count */
+    const double *edges, *forces;
+    double *sum_y2, *max_y;
+    int64_t *ended;
+} batch_args;
+
+static double wrapped(double s, double lap) {  /* np.mod(s, lap) for s >= 0; s itself without a lap */
+    if (lap <= 0.0 || s < lap) return s;
+    if (s < 2.0 * lap) return s - lap;
+    return fmod(s, lap);
+}
+
+static double curvature(double x, const double *table, int64_t last, double inverse) {
+    double pos = x * inverse;
+    int64_t j = (int64_t)pos;  /* truncation, as int() */
+    if (j < 0 || pos < 0.0) return table[0];
+    if (j > last) return table[last + 1];
+    double frac = pos - (double)j;
+    return table[j] * (1.0 - frac) + table[j + 1] * frac;
+}
+
+static double wind(double x, const double *edges, const double *forces, int64_t count) {
+    int64_t segment = -1;
+    for (int64_t i = 0; i < count; i++)
+        if (edges[i] <= x) segment = i;
+    return segment >= 0 ? forces[segment] : 0.0;
+}
+
+/* out[r] = sum over row r's entries of values[e] * x[cols[e]] in every lane */
+static inline __attribute__((always_inline)) void products(int64_t rows, const int64_t *ptr, const int64_t *cols,
+                                                            const lanes_t *values, const lanes_t *x, lanes_t *out) {
+    for (int64_t r = 0; r < rows; r++) {
+        lanes_t acc = {0.0};
+#pragma GCC unroll 4
+        for (int64_t e = ptr[r]; e < ptr[r + 1]; e++) acc += values[e] * x[cols[e]];
+        out[r] = acc;
+    }
+}
+
+typedef struct {  /* one block's lanes */
+    lanes_t *pv, *mv, *p, *p_next, *z, *w, *y_ring, *u_ring;
+} block_state;
+
+static void zero_lane(lanes_t *array, int64_t rows, int l) {
+    for (int64_t r = 0; r < rows; r++) array[r][l] = 0.0;
+}
+
+typedef struct {  /* each lane's drive: road and crosswind */
+    lanes_t s, carry, ds;
+    double lap[LANES], inverse[LANES], zone_lap[LANES];
+    const double *table[LANES], *edges[LANES], *forces[LANES];
+    int64_t last[LANES], edge_count[LANES];
+} lane_drives;
+
+static void drives_of(const batch_args *a, const int64_t *drive, lane_drives *d) {
+    memset(d, 0, sizeof(*d));
+    for (int l = 0; l < LANES; l++) {
+        const double *road = a->roads + 5 * drive[l], *zone = a->zones + 3 * drive[l];
+        d->ds[l] = road[0];
+        d->lap[l] = road[1];
+        d->table[l] = a->tables + (int64_t)road[2];
+        d->last[l] = (int64_t)road[3];
+        d->inverse[l] = road[4];
+        d->zone_lap[l] = zone[0];
+        d->edges[l] = a->edges + (int64_t)zone[1];
+        d->forces[l] = a->forces + (int64_t)zone[1];
+        d->edge_count[l] = (int64_t)zone[2];
+    }
+}
+
+/* The road inputs of every lane at its arc length s (curvature, crosswind), then s advanced by V Ts */
+static inline __attribute__((always_inline)) void road_inputs(lane_drives *d, lanes_t *kappa, lanes_t *force) {
+    for (int l = 0; l < LANES; l++) {
+        double x = wrapped(d->s[l], d->lap[l]);
+        (*kappa)[l] = curvature(x, d->table[l], d->last[l], d->inverse[l]);
+        if (d->edge_count[l]) {
+            double xz = d->zone_lap[l] == d->lap[l] ? x : wrapped(d->s[l], d->zone_lap[l]);
+            (*force)[l] = wind(xz, d->edges[l], d->forces[l], d->edge_count[l]);
+        }
+    }
+    lanes_t increment = d->ds - d->carry;  /* the engine's compensated sum of V Ts */
+    lanes_t after = d->s + increment;
+    d->carry = (after - d->s) - increment;
+    d->s = after;
+}
+
+__attribute__((target_clones("avx2", "default")))
+static void step_block(const batch_args *a, int64_t first, int used, block_state *b) {
+    const int64_t n_p = a->n_p, width = a->width, n_z = a->n_z, ring = a->ring;
+    const int64_t p_entries = a->p_ptr[n_p], m_entries = a->m_ptr[n_z];
+    int64_t length[LANES] = {0}, drive[LANES] = {0}, act[LANES] = {0}, sen[LANES] = {0}, horizon = 0;
+    double total[LANES] = {0.0}, chunk[LANES] = {0.0};
+    double largest[LANES] = {0.0}, limit[LANES] = {0.0};
+    int live[LANES] = {0}, remaining = 0;
+    memset(b->pv, 0, sizeof(lanes_t) * p_entries);
+    memset(b->mv, 0, sizeof(lanes_t) * m_entries);
+    memset(b->p, 0, sizeof(lanes_t) * width);
+    memset(b->z, 0, sizeof(lanes_t) * n_z);
+    memset(b->y_ring, 0, sizeof(lanes_t) * ring);
+    memset(b->u_ring, 0, sizeof(lanes_t) * ring);
+    for (int l = 0; l < used; l++) {
+        int64_t j = first + l;
+        for (int64_t e = 0; e < p_entries; e++) b->pv[e][l] = a->p_values[j * p_entries + e];
+        for (int64_t e = 0; e < m_entries; e++) b->mv[e][l] = a->m_values[a->m_of_run[j] * m_entries + e];
+        length[l] = a->steps[j];
+        drive[l] = a->drive_of_run[j];
+        act[l] = a->act[j];
+        sen[l] = a->sen[j];
+        limit[l] = a->limits[j];
+        live[l] = length[l] > 0;
+        remaining += live[l];
+        if (length[l] > horizon) horizon = length[l];
+    }
+    for (int l = used; l < LANES; l++) drive[l] = drive[0];  /* an idle lane looks up a real drive */
+    lane_drives drives;
+    drives_of(a, drive, &drives);
+    int64_t slot = 0, in_chunk = 0;
+    lanes_t *y_now = b->p + 3, *y_m = b->z + n_z - 1, *u = b->w + n_z - 1, *u_a = b->p + n_p;
+    for (int64_t k = 0; k < horizon && remaining > 0; k++) {
+        for (int l = 0; l < used; l++) {
+            if (!live[l]) continue;
+            double y = (*y_now)[l], magnitude = fabs(y);
+            if (k >= length[l]) {
+                live[l] = 0;
+                remaining--;
+            } else if (!(magnitude <= limit[l])) {  /* NaN too */
+                a->ended[first + l] = k;
+                live[l] = 0;
+                remaining--;
+                zero_lane(b->p, width, l);  /* no overflow in the samples the lane still steps */
+                zero_lane(b->z, n_z, l);
+                zero_lane(b->y_ring, ring, l);
+                zero_lane(b->u_ring, ring, l);
+            } else {
+                chunk[l] += y * y;
+                if (magnitude > largest[l]) largest[l] = magnitude;
+            }
+        }
+        if (ring == 1) {  /* no delays */
+            *y_m = *y_now;
+        } else {
+            b->y_ring[slot] = *y_now;
+            for (int l = 0; l < LANES; l++) {
+                int64_t back = slot - sen[l];
+                (*y_m)[l] = k >= sen[l] ? b->y_ring[back < 0 ? back + ring : back][l] : 0.0;
+            }
+        }
+        road_inputs(&drives, b->p + n_p + 1, b->p + n_p + 2);
+        if (++in_chunk == a->chunk_steps) {  /* the numpy loop adds its sums of squares up chunk by chunk */
+            in_chunk = 0;
+            for (int l = 0; l < LANES; l++) {
+                total[l] += chunk[l];
+                chunk[l] = 0.0;
+            }
+        }
+        products(n_z, a->m_ptr, a->m_cols, b->mv, b->z, b->w);
+        if (ring == 1) {
+            *u_a = *u;
+        } else {
+            b->u_ring[slot] = *u;
+            for (int l = 0; l < LANES; l++) {
+                int64_t back = slot - act[l];
+                (*u_a)[l] = k >= act[l] ? b->u_ring[back < 0 ? back + ring : back][l] : 0.0;
+            }
+        }
+        products(n_p, a->p_ptr, a->p_cols, b->pv, b->p, b->p_next);
+        for (int64_t r = 0; r < n_p; r++) b->p[r] = b->p_next[r];
+        for (int64_t r = 0; r + 1 < n_z; r++) b->z[r] = b->w[r];
+        slot = slot + 1 < ring ? slot + 1 : 0;
+    }
+    for (int l = 0; l < used; l++) {
+        a->sum_y2[first + l] = total[l] + chunk[l];
+        a->max_y[first + l] = largest[l];
+    }
+}
+
+/* Step every run; returns 0, or -1 when the work space could not be allocated. */
+int batch_step_runs(const batch_args *a) {
+    const int64_t p_entries = a->p_ptr[a->n_p], m_entries = a->m_ptr[a->n_z];
+    int64_t count = p_entries + m_entries + a->width + a->n_p + 2 * a->n_z + 2 * a->ring;
+    lanes_t *space = NULL;
+    if (posix_memalign((void **)&space, sizeof(lanes_t), sizeof(lanes_t) * (size_t)count) != 0) return -1;
+    block_state b;
+    b.pv = space;
+    b.mv = b.pv + p_entries;
+    b.p = b.mv + m_entries;
+    b.p_next = b.p + a->width;
+    b.z = b.p_next + a->n_p;
+    b.w = b.z + a->n_z;
+    b.y_ring = b.w + a->n_z;
+    b.u_ring = b.y_ring + a->ring;
+    for (int64_t first = 0; first < a->runs; first += LANES) {
+        int64_t used = a->runs - first < LANES ? a->runs - first : LANES;
+        step_block(a, first, (int)used, &b);
+    }
+    free(space);
+    return 0;
+}
