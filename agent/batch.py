@@ -46,7 +46,7 @@ from agent.plants import PathFramePlant, path_frame_matrices_many
 from agent.road import wrap_lap
 from agent.status import RunStatus
 
-__all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS", "KERNELS"]
+__all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS", "KERNELS", "in_two_processes", "default_processes"]
 
 CHUNK_STEPS = 100  # samples whose road inputs are evaluated at once (per case: curvature and wind)
 FORK_MIN_RUNS = 1000  # a batch this large is split over two processes (Linux)
@@ -412,7 +412,7 @@ def run_batch(cases, processes: int | None = None, kernel: str = "auto") -> list
     for index, case in enumerate(cases):
         by_dt.setdefault(case.dt, []).append(index)
     if processes is None:
-        processes = min(2, os.cpu_count() or 1) if _can_fork() else 1
+        processes = default_processes()
     rows: list[BatchRow | None] = [None] * len(cases)
     for dt, members in by_dt.items():
         part = [cases[i] for i in members]
@@ -425,16 +425,28 @@ def run_batch(cases, processes: int | None = None, kernel: str = "auto") -> list
     return rows
 
 
+def default_processes() -> int:
+    """How many processes share a large batch: the CPU count, at most 2, on Linux (fork); 1 elsewhere."""
+    return min(2, os.cpu_count() or 1) if _can_fork() else 1
+
+
 def _can_fork() -> bool:
     return sys.platform.startswith("linux") and hasattr(os, "fork")
 
 
 def _run_forked(cases, dt: float, kernel: str) -> list[BatchRow]:
-    """Half of the runs in a forked child, half here; the child sends its rows back through a pipe."""
+    """Half of the runs in a forked child, half here."""
     half = len(cases) // 2
     if half % 2:
         half += 1  # keep a case's controllers (adjacent runs) together: they share their road inputs
     mine, theirs = cases[:half], cases[half:]
+    rows, value = in_two_processes(lambda: _run_same_dt(mine, dt, kernel), lambda: _run_same_dt(theirs, dt, kernel))
+    return rows + value
+
+
+def in_two_processes(here, there):
+    """``(here(), there())``, ``there`` computed in a forked child (Linux) at the same time; its result comes
+    back pickled through a pipe, an exception it raises is raised here."""
     read_end, write_end = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: compute, send, leave without running the parent's cleanup
@@ -442,7 +454,7 @@ def _run_forked(cases, dt: float, kernel: str) -> list[BatchRow]:
         try:
             os.close(read_end)
             try:
-                payload = pickle.dumps(("rows", _run_same_dt(theirs, dt, kernel)))
+                payload = pickle.dumps(("value", there()))
             except Exception as exc:  # noqa: BLE001 - re-raised in the parent
                 payload = pickle.dumps(("error", exc))
             with os.fdopen(write_end, "wb") as pipe:
@@ -453,7 +465,7 @@ def _run_forked(cases, dt: float, kernel: str) -> list[BatchRow]:
             os._exit(status)
     os.close(write_end)
     try:
-        rows = _run_same_dt(mine, dt, kernel)
+        mine = here()
         with os.fdopen(read_end, "rb") as pipe:
             data = pipe.read()
     except BaseException:
@@ -464,11 +476,11 @@ def _run_forked(cases, dt: float, kernel: str) -> list[BatchRow]:
         raise
     os.waitpid(pid, 0)
     if not data:
-        raise RuntimeError("batch: the forked half ended without its rows")
+        raise RuntimeError("batch: the forked half ended without its result")
     kind, value = pickle.loads(data)
     if kind == "error":
         raise value
-    return rows + value
+    return mine, value
 
 
 def _run_same_dt(cases, dt: float, kernel: str) -> list[BatchRow]:

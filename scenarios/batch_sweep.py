@@ -14,7 +14,7 @@ import contextlib
 import gc
 import time
 
-from agent.batch import batchable, run_batch
+from agent.batch import FORK_MIN_RUNS, batchable, default_processes, in_two_processes, run_batch
 from scenarios.api import build_case
 
 __all__ = ["run_batchable", "BATCH_BLOCK", "paused_gc"]
@@ -42,16 +42,42 @@ def paused_gc():
         gc.collect(1)
 
 
-def run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
+def run_batchable(case_scenarios, tasks, on_rows, summary_row, processes: int | None = None) -> list:
     """Run the batchable tasks [(case_id, controller, params)] as vectorised batches, hand each batch's rows
     to ``on_rows`` (a list); return the tasks that need the engine.  ``case_scenarios[case_id]`` is the case's
-    scenario; ``summary_row(case_id, controller, params, summary, path, wall_s)`` makes a row."""
+    scenario; ``summary_row(case_id, controller, params, summary, path, wall_s)`` makes a row.
 
+    ``processes``: as :func:`agent.batch.run_batch` (default: 2 on Linux).  Many tasks are split in two at
+    a case: the second half is built and run in a forked child (its rows handed on when it ends), the first
+    here.  Every run is computed alone, so the rows do not depend on the split; they come in task order.
+    """
+    if processes is None:
+        processes = default_processes()
     with paused_gc():
-        return _run_batchable(case_scenarios, tasks, on_rows, summary_row)
+        if processes < 2 or len(tasks) < FORK_MIN_RUNS:
+            return _run_batchable(case_scenarios, tasks, on_rows, summary_row, processes)
+        half = _case_boundary(tasks, len(tasks) // 2)
+        first, second = tasks[:half], tasks[half:]
+
+        def there():
+            rows: list = []
+            return rows, _run_batchable(case_scenarios, second, rows.extend, summary_row, 1)
+
+        rest, (rows, rest_there) = in_two_processes(
+            lambda: _run_batchable(case_scenarios, first, on_rows, summary_row, 1), there)
+        if rows:
+            on_rows(rows)
+        return rest + rest_there
 
 
-def _run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
+def _case_boundary(tasks, index: int) -> int:
+    """The first task at or after ``index`` that starts a new case (a case's controllers stay together)."""
+    while 0 < index < len(tasks) and tasks[index][0] == tasks[index - 1][0]:
+        index += 1
+    return index
+
+
+def _run_batchable(case_scenarios, tasks, on_rows, summary_row, processes: int) -> list:
     rest, pending = [], []
     shared_for, shared = None, {}
     for task in tasks:
@@ -74,16 +100,16 @@ def _run_batchable(case_scenarios, tasks, on_rows, summary_row) -> list:
         else:
             rest.append(task)
         if len(pending) >= BATCH_BLOCK:
-            _flush(pending, on_rows, summary_row)
+            _flush(pending, on_rows, summary_row, processes)
             pending = []
             gc.collect(1)  # the block's cycles (its plants' speed-cell closures), young: the scan is short
     if pending:
-        _flush(pending, on_rows, summary_row)
+        _flush(pending, on_rows, summary_row, processes)
     return rest
 
 
-def _flush(pending, on_rows, summary_row) -> None:
-    rows = run_batch([built.case for _, built, _ in pending])
+def _flush(pending, on_rows, summary_row, processes: int) -> None:
+    rows = run_batch([built.case for _, built, _ in pending], processes=processes)
     finished = []
     for ((case_id, controller, params), built, setup_s), row in zip(pending, rows):
         summary = {"status": row.status, "stable": row.stable, "rms_lateral_m": row.rms_lateral_m,
