@@ -33,7 +33,7 @@ class _Args(ctypes.Structure):
     """``batch_args`` of batch_step.c."""
 
     _fields_ = [(name, ctypes.c_int64) for name in ("runs", "n_p", "width", "n_z", "ring", "chunk_steps")] + [
-        ("p_ptr", _INT), ("p_cols", _INT), ("p_values", _FLOAT), ("m_ptr", _INT), ("m_cols", _INT),
+        ("p_values", _FLOAT), ("m_ptr", _INT), ("m_cols", _INT),
         ("m_values", _FLOAT), ("m_of_run", _INT), ("drive_of_run", _INT), ("steps", _INT), ("act", _INT),
         ("sen", _INT), ("limits", _FLOAT), ("roads", _FLOAT), ("tables", _FLOAT), ("zones", _FLOAT),
         ("edges", _FLOAT), ("forces", _FLOAT), ("sum_y2", _FLOAT), ("max_y", _FLOAT), ("ended", _INT)]
@@ -107,13 +107,13 @@ def step_runs(plant, m, m_of_run, drive_of_run, steps, limits, act, sen, roads, 
     if library is None:
         raise RuntimeError("batch: the compiled loop was not built (agent/batch_step.c; reinstall with a C compiler)")
     count, n_p, width = plant.shape
-    p_ptr, p_cols, p_values = _entries(plant)
+    p_values = np.ascontiguousarray(plant, dtype=float)
     m_ptr, m_cols, m_values = _entries(m)
     ints = [np.ascontiguousarray(v, dtype=np.int64) for v in (m_of_run, drive_of_run, steps, act, sen)]
     floats = [np.ascontiguousarray(v, dtype=float) for v in (limits, roads, tables, zones, edges, forces)]
     sum_y2, max_y, ended = np.zeros(count), np.zeros(count), np.full(count, -1, dtype=np.int64)
     ring = int(max(ints[3].max(initial=0), ints[4].max(initial=0))) + 1
-    keep = (p_ptr, p_cols, p_values, m_ptr, m_cols, m_values, *ints, *floats, sum_y2, max_y, ended)
+    keep = (p_values, m_ptr, m_cols, m_values, *ints, *floats, sum_y2, max_y, ended)
     args = _Args(count, n_p, width, m.shape[1], ring, chunk_steps,
                  *(_pointer(v, _FLOAT if v.dtype == float else _INT) for v in keep))
     if library.batch_step_runs(ctypes.byref(args)) != 0:

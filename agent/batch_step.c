@@ -13,14 +13,24 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define LANES 4
+#define LANES 4  /* one AVX2 register of doubles */
 
 typedef double lanes_t __attribute__((vector_size(LANES * sizeof(double))));  /* one value of every lane */
+typedef int64_t mask_t __attribute__((vector_size(LANES * sizeof(int64_t))));  /* a comparison: -1 (true) or 0 */
+
+static inline int any(mask_t m) {
+    int64_t r = 0;
+    for (int l = 0; l < LANES; l++) r |= m[l];
+    return r != 0;
+}
+
+static inline lanes_t where(mask_t m, lanes_t yes, lanes_t no) {
+    return (lanes_t)(((mask_t)yes & m) | ((mask_t)no & ~m));
+}
 
 typedef struct {
     int64_t runs, n_p, width, n_z, ring, chunk_steps;
-    const int64_t *p_ptr, *p_cols;     /* plant entries by row: row r is p_ptr[r] .. p_ptr[r + 1] - 1 */
-    const double *p_values;            /* (runs, entries) */
+    const double *p_values;            /* (runs, n_p, width): every entry (the plant is nearly dense) */
     const int64_t *m_ptr, *m_cols;     /* controller entries by row */
     const double *m_values;            /* (realisations, entries) */
     const int64_t *m_of_run, *drive_of_run, *steps, *act, *sen;
@@ -60,8 +70,19 @@ static inline __attribute__((always_inline)) void products(int64_t rows, const i
                                                             const lanes_t *values, const lanes_t *x, lanes_t *out) {
     for (int64_t r = 0; r < rows; r++) {
         lanes_t acc = {0.0};
-#pragma GCC unroll 4
         for (int64_t e = ptr[r]; e < ptr[r + 1]; e++) acc += values[e] * x[cols[e]];
+        out[r] = acc;
+    }
+}
+
+/* out[r] = sum over c of values[r width + c] * x[c] in every lane (dense) */
+static inline __attribute__((always_inline)) void dense_products(int64_t rows, int64_t width, const lanes_t *values,
+                                                                  const lanes_t *x, lanes_t *out) {
+    for (int64_t r = 0; r < rows; r++) {
+        lanes_t acc = {0.0};
+        const lanes_t *v = values + r * width;
+#pragma GCC unroll 8
+        for (int64_t c = 0; c < width; c++) acc += v[c] * x[c];
         out[r] = acc;
     }
 }
@@ -75,10 +96,9 @@ static void zero_lane(lanes_t *array, int64_t rows, int l) {
 }
 
 typedef struct {  /* each lane's drive: road and crosswind */
-    lanes_t s, carry, ds;
-    double lap[LANES], inverse[LANES], zone_lap[LANES];
+    lanes_t s, carry, ds, lap, inverse, zone_lap, end;  /* end: last + 1, where the interpolation stops */
     const double *table[LANES], *edges[LANES], *forces[LANES];
-    int64_t last[LANES], edge_count[LANES];
+    int64_t last[LANES], edge_count[LANES], edge_count_max;
 } lane_drives;
 
 static void drives_of(const batch_args *a, const int64_t *drive, lane_drives *d) {
@@ -94,18 +114,46 @@ static void drives_of(const batch_args *a, const int64_t *drive, lane_drives *d)
         d->edges[l] = a->edges + (int64_t)zone[1];
         d->forces[l] = a->forces + (int64_t)zone[1];
         d->edge_count[l] = (int64_t)zone[2];
+        d->end[l] = (double)(d->last[l] + 1);
+        if (d->edge_count[l] > d->edge_count_max) d->edge_count_max = d->edge_count[l];
     }
+}
+
+/* wrapped() of every lane: s - lap on the second lap, s on the first (or without a lap), fmod beyond */
+static inline __attribute__((always_inline)) lanes_t wrapped_lanes(lanes_t s, lanes_t lap) {
+    const lanes_t zero = {0.0};
+    mask_t has = lap > zero, beyond = has & (s >= lap + lap);
+    lanes_t x = s - where(has & (s >= lap), lap, zero);  /* s - 0 = s, and s - lap is exact below 2 lap */
+    if (any(beyond))
+        for (int l = 0; l < LANES; l++)
+            if (beyond[l]) x[l] = wrapped(s[l], lap[l]);
+    return x;
 }
 
 /* The road inputs of every lane at its arc length s (curvature, crosswind), then s advanced by V Ts */
 static inline __attribute__((always_inline)) void road_inputs(lane_drives *d, lanes_t *kappa, lanes_t *force) {
+    lanes_t x = wrapped_lanes(d->s, d->lap), pos = x * d->inverse, low, high;
+    const lanes_t zero = {0.0};
+    mask_t inside = (pos >= zero) & (pos < d->end);  /* then 0 <= int(pos) <= last */
+    mask_t j = __builtin_convertvector(pos, mask_t) & inside;
     for (int l = 0; l < LANES; l++) {
-        double x = wrapped(d->s[l], d->lap[l]);
-        (*kappa)[l] = curvature(x, d->table[l], d->last[l], d->inverse[l]);
-        if (d->edge_count[l]) {
-            double xz = d->zone_lap[l] == d->lap[l] ? x : wrapped(d->s[l], d->zone_lap[l]);
-            (*force)[l] = wind(xz, d->edges[l], d->forces[l], d->edge_count[l]);
+        low[l] = d->table[l][j[l]];
+        high[l] = d->table[l][j[l] + 1];
+    }
+    lanes_t frac = pos - __builtin_convertvector(j, lanes_t);
+    lanes_t k = low * (1.0 - frac) + high * frac;  /* as curvature() */
+    if (any(~inside))
+        for (int l = 0; l < LANES; l++)
+            if (!inside[l]) k[l] = curvature(x[l], d->table[l], d->last[l], d->inverse[l]);
+    *kappa = k;
+    if (d->edge_count_max > 0) {  /* the segment: how many edges lie at or before x, less one */
+        lanes_t xz = wrapped_lanes(d->s, d->zone_lap), edge;
+        mask_t segment = (mask_t){0} - 1;
+        for (int64_t i = 0; i < d->edge_count_max; i++) {
+            for (int l = 0; l < LANES; l++) edge[l] = i < d->edge_count[l] ? d->edges[l][i] : INFINITY;
+            segment -= edge <= xz;
         }
+        for (int l = 0; l < LANES; l++) (*force)[l] = segment[l] >= 0 ? d->forces[l][segment[l]] : 0.0;
     }
     lanes_t increment = d->ds - d->carry;  /* the engine's compensated sum of V Ts */
     lanes_t after = d->s + increment;
@@ -116,11 +164,12 @@ static inline __attribute__((always_inline)) void road_inputs(lane_drives *d, la
 __attribute__((target_clones("avx2", "default")))
 static void step_block(const batch_args *a, int64_t first, int used, block_state *b) {
     const int64_t n_p = a->n_p, width = a->width, n_z = a->n_z, ring = a->ring;
-    const int64_t p_entries = a->p_ptr[n_p], m_entries = a->m_ptr[n_z];
+    const int64_t p_entries = n_p * width, m_entries = a->m_ptr[n_z];
     int64_t length[LANES] = {0}, drive[LANES] = {0}, act[LANES] = {0}, sen[LANES] = {0}, horizon = 0;
-    double total[LANES] = {0.0}, chunk[LANES] = {0.0};
-    double largest[LANES] = {0.0}, limit[LANES] = {0.0};
-    int live[LANES] = {0}, remaining = 0;
+    const lanes_t zero = {0.0};
+    lanes_t total = zero, chunk = zero, largest = zero, limit_lanes = zero;
+    mask_t live_mask = {0}, length_lanes = {0};
+    int remaining = 0;
     memset(b->pv, 0, sizeof(lanes_t) * p_entries);
     memset(b->mv, 0, sizeof(lanes_t) * m_entries);
     memset(b->p, 0, sizeof(lanes_t) * width);
@@ -135,9 +184,10 @@ static void step_block(const batch_args *a, int64_t first, int used, block_state
         drive[l] = a->drive_of_run[j];
         act[l] = a->act[j];
         sen[l] = a->sen[j];
-        limit[l] = a->limits[j];
-        live[l] = length[l] > 0;
-        remaining += live[l];
+        limit_lanes[l] = a->limits[j];
+        length_lanes[l] = length[l];
+        live_mask[l] = length[l] > 0 ? -1 : 0;
+        remaining += length[l] > 0;
         if (length[l] > horizon) horizon = length[l];
     }
     for (int l = used; l < LANES; l++) drive[l] = drive[0];  /* an idle lane looks up a real drive */
@@ -146,25 +196,28 @@ static void step_block(const batch_args *a, int64_t first, int used, block_state
     int64_t slot = 0, in_chunk = 0;
     lanes_t *y_now = b->p + 3, *y_m = b->z + n_z - 1, *u = b->w + n_z - 1, *u_a = b->p + n_p;
     for (int64_t k = 0; k < horizon && remaining > 0; k++) {
-        for (int l = 0; l < used; l++) {
-            if (!live[l]) continue;
-            double y = (*y_now)[l], magnitude = fabs(y);
-            if (k >= length[l]) {
-                live[l] = 0;
-                remaining--;
-            } else if (!(magnitude <= limit[l])) {  /* NaN too */
-                a->ended[first + l] = k;
-                live[l] = 0;
-                remaining--;
-                zero_lane(b->p, width, l);  /* no overflow in the samples the lane still steps */
-                zero_lane(b->z, n_z, l);
-                zero_lane(b->y_ring, ring, l);
-                zero_lane(b->u_ring, ring, l);
-            } else {
-                chunk[l] += y * y;
-                if (magnitude > largest[l]) largest[l] = magnitude;
+        lanes_t y = *y_now, magnitude = (lanes_t)((mask_t)y & ~((mask_t){0} + INT64_MIN));  /* |y| */
+        mask_t counted = live_mask & (k < length_lanes), ok = magnitude <= limit_lanes;  /* NaN: not ok */
+        if (any(live_mask & ~counted) || any(counted & ~ok)) {  /* a lane ends here: one by one */
+            for (int l = 0; l < used; l++) {
+                if (!live_mask[l]) continue;
+                if (k >= length[l]) {
+                    live_mask[l] = 0;
+                    remaining--;
+                } else if (!ok[l]) {
+                    a->ended[first + l] = k;
+                    live_mask[l] = 0;
+                    remaining--;
+                    zero_lane(b->p, width, l);  /* no overflow in the samples the lane still steps */
+                    zero_lane(b->z, n_z, l);
+                    zero_lane(b->y_ring, ring, l);
+                    zero_lane(b->u_ring, ring, l);
+                }
             }
+            counted = live_mask;
         }
+        chunk += where(counted, y * y, zero);
+        largest = where(counted & (magnitude > largest), magnitude, largest);
         if (ring == 1) {  /* no delays */
             *y_m = *y_now;
         } else {
@@ -177,10 +230,8 @@ static void step_block(const batch_args *a, int64_t first, int used, block_state
         road_inputs(&drives, b->p + n_p + 1, b->p + n_p + 2);
         if (++in_chunk == a->chunk_steps) {  /* the numpy loop adds its sums of squares up chunk by chunk */
             in_chunk = 0;
-            for (int l = 0; l < LANES; l++) {
-                total[l] += chunk[l];
-                chunk[l] = 0.0;
-            }
+            total += chunk;
+            chunk = zero;
         }
         products(n_z, a->m_ptr, a->m_cols, b->mv, b->z, b->w);
         if (ring == 1) {
@@ -192,7 +243,7 @@ static void step_block(const batch_args *a, int64_t first, int used, block_state
                 (*u_a)[l] = k >= act[l] ? b->u_ring[back < 0 ? back + ring : back][l] : 0.0;
             }
         }
-        products(n_p, a->p_ptr, a->p_cols, b->pv, b->p, b->p_next);
+        dense_products(n_p, width, b->pv, b->p, b->p_next);
         for (int64_t r = 0; r < n_p; r++) b->p[r] = b->p_next[r];
         for (int64_t r = 0; r + 1 < n_z; r++) b->z[r] = b->w[r];
         slot = slot + 1 < ring ? slot + 1 : 0;
@@ -205,7 +256,7 @@ static void step_block(const batch_args *a, int64_t first, int used, block_state
 
 /* Step every run; returns 0, or -1 when the work space could not be allocated. */
 int batch_step_runs(const batch_args *a) {
-    const int64_t p_entries = a->p_ptr[a->n_p], m_entries = a->m_ptr[a->n_z];
+    const int64_t p_entries = a->n_p * a->width, m_entries = a->m_ptr[a->n_z];
     int64_t count = p_entries + m_entries + a->width + a->n_p + 2 * a->n_z + 2 * a->ring;
     lanes_t *space = NULL;
     if (posix_memalign((void **)&space, sizeof(lanes_t), sizeof(lanes_t) * (size_t)count) != 0) return -1;

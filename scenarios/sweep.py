@@ -327,7 +327,8 @@ def _table(rows, parameters):
     import pyarrow as pa
 
     schema = _schema(parameters)
-    return pa.Table.from_pylist([{name: row.get(name) for name in schema.names} for row in rows], schema=schema)
+    return pa.table([pa.array([row.get(field.name) for row in rows], type=field.type) for field in schema],
+                    schema=schema)
 
 
 def read_results(path) -> list[dict]:
@@ -372,6 +373,7 @@ class ResultStore:
         self.digest = spec.digest()
         self.rows: list[dict] = []
         self._pending: list[dict] = []
+        self._tables: list = []  # the chunks written, as tables (rows of a resumed file are not among them)
         self._chunk = 0
         self._last_flush = time.monotonic()
         exists = self.out.exists() or self.parts.exists()
@@ -439,14 +441,21 @@ class ResultStore:
             return
         table = _table(self._pending, self.parameters)
         write_atomically(self.parts / f"chunk-{self._chunk:06d}.parquet", lambda tmp: pq.write_table(table, tmp))
+        self._tables.append(table)
         self._chunk += 1
         self._pending = []
 
     def consolidate(self) -> None:
         """All rows, sorted by (case_id, controller), into ``out``; the chunks are removed after."""
         self.flush()
-        rows = sorted(self.rows, key=lambda r: (int(r["case_id"]), r["controller"]))
-        table = _table(rows, self.parameters)
+        if sum(table.num_rows for table in self._tables) == len(self.rows):  # every row is in a chunk's table
+            import pyarrow as pa
+
+            table = pa.concat_tables(self._tables) if self._tables else _table([], self.parameters)
+            table = table.sort_by([("case_id", "ascending"), ("controller", "ascending")])
+        else:
+            rows = sorted(self.rows, key=lambda r: (int(r["case_id"]), r["controller"]))
+            table = _table(rows, self.parameters)
         if self.out.suffix == ".csv":
             import pyarrow.csv as pacsv
 

@@ -12,7 +12,6 @@ was not built (no C compiler at install); CI builds it and must run these.
 
 from __future__ import annotations
 
-import itertools
 import os
 from dataclasses import replace
 
@@ -23,6 +22,7 @@ from agent import batch_kernel
 from agent.batch import batchable, run_batch
 from scenarios.api import build_case
 from scenarios.config import load_scenario
+from test_batch import GRID as BATCH_GRID
 
 RTOL = 1e-12
 ATOL_M = 1e-12
@@ -32,21 +32,12 @@ built = pytest.mark.skipif(not batch_kernel.available() and not os.environ.get("
 
 
 def _grid():
-    """Every kind of run the batch takes: the three controllers, delays, an actuator lag (a fifth plant state),
-    speeds, masses, winds, unstable runs, shorter runs, another road and zone layout."""
+    """test_batch's grid (the three controllers, delays, speeds, masses, winds, unstable runs, a shorter run)
+    and what it lacks: a run that diverges at once, an actuator lag (a fifth plant state), another road."""
     base = load_scenario("paper-crosswind").with_overrides(duration_s=8.0)
-    out = []
-    for controller in ("pd", "pd+dob", "pd+cdob"):
-        for speed, mass, wind, act, sen in itertools.product((50.0, 90.0), (1600.0, 3200.0), (0.0, 800.0),
-                                                             (0.0, 0.1), (0.0, 0.05)):
-            scenario = base.with_overrides(speed_kmh=speed, mass_kg=mass, actuator_delay_s=act, sensor_delay_s=sen,
-                                           crosswind=tuple(replace(z, force_n=wind) for z in base.crosswind))
-            out.append((scenario, controller))
-    out.append((base.with_overrides(duration_s=3.0, speed_kmh=70.0), "pd+dob"))
-    out.append((base.with_overrides(kp=50.0), "pd"))  # diverges within a second
-    out.append((base.with_overrides(actuator=["time_constant_s=0.27"]), "pd+dob"))
-    out.append((load_scenario("paper-ellipse").with_overrides(duration_s=8.0), "pd+cdob"))
-    return out
+    return BATCH_GRID + [(base.with_overrides(kp=50.0), "pd"),
+                         (base.with_overrides(actuator=["time_constant_s=0.27"]), "pd+dob"),
+                         (load_scenario("paper-ellipse").with_overrides(duration_s=8.0), "pd+cdob")]
 
 
 GRID = _grid()
@@ -54,9 +45,7 @@ GRID = _grid()
 
 @pytest.fixture(scope="module")
 def cases():
-    made = [build_case(scenario, controller).case for scenario, controller in GRID]
-    assert all(batchable(case) for case in made)
-    return made
+    return [build_case(scenario, controller).case for scenario, controller in GRID]
 
 
 def _assert_same(rows, reference):
@@ -73,6 +62,7 @@ def _assert_same(rows, reference):
 @built
 def test_the_compiled_loop_equals_the_numpy_loop(cases):
     assert batch_kernel.available(), "CI builds agent/batch_step.c: the compiled loop must be there"
+    assert all(batchable(case) for case in cases)
     _assert_same(run_batch(cases, processes=1, kernel="compiled"), run_batch(cases, processes=1, kernel="numpy"))
 
 
