@@ -502,8 +502,10 @@ class FrictionAlongRoad:
 def check_zones_on_road(zones, road) -> None:
     """Raise :class:`InputError` for a zone that lies outside the road (beyond a loop's length or an open road's end)."""
     length = float(road.length_m)
-    where = "the loop length" if road.closed else "the end of the road"
     for index, zone in enumerate(zones):
+        if zone.start_m <= length and zone.end_m <= length:
+            continue  # (the message is made only for a zone that needs it: a sweep checks thousands)
+        where = "the loop length" if road.closed else "the end of the road"
         kind = "friction_zone" if isinstance(zone, FrictionZone) else "crosswind"
         label = f"{kind}[{index}] ({zone.name})" if zone.name else f"{kind}[{index}]"
         for key in ("start_m", "end_m"):
@@ -522,6 +524,14 @@ def wind_force_along(zones, arc_length_m: np.ndarray, lap_length_m: float | None
     for zone in zones:
         force += np.where((s >= zone.start_m) & (s < zone.end_m), zone.force_n, 0.0)
     return force
+
+
+def _force_at(zones, arc_length_m: float) -> float:
+    """:func:`wind_force_along` at one arc length [m] within the lap, in floats: the same sum, zone by zone [N]."""
+    force = 0.0
+    for zone in zones:
+        force += zone.force_n if zone.start_m <= arc_length_m < zone.end_m else 0.0
+    return float(force)
 
 
 def zones_along(zones, road) -> "ZonesAlongRoad":
@@ -547,7 +557,7 @@ class ZonesAlongRoad:
         self.lap_m = float(road.length_m) if road.closed else None
         edges = sorted({0.0, *(z.start_m for z in zones), *(z.end_m for z in zones)})
         self._edges = edges
-        self._force = [float(f) for f in wind_force_along(zones, np.array(edges), None)]
+        self._force = [_force_at(zones, s) for s in edges]
         self.active = bool(zones)
 
     def force_at(self, arc_length_m: float) -> float:
