@@ -14,6 +14,7 @@
 #include <string.h>
 
 #define LANES 4  /* one AVX2 register of doubles */
+#define EDGE_ROWS 16  /* zone edges kept lane by lane for the crosswind lookup (more: read edge by edge) */
 
 typedef double lanes_t __attribute__((vector_size(LANES * sizeof(double))));  /* one value of every lane */
 typedef int64_t mask_t __attribute__((vector_size(LANES * sizeof(int64_t))));  /* a comparison: -1 (true) or 0 */
@@ -99,6 +100,7 @@ typedef struct {  /* each lane's drive: road and crosswind */
     lanes_t s, carry, ds, lap, inverse, zone_lap, end;  /* end: last + 1, where the interpolation stops */
     const double *table[LANES], *edges[LANES], *forces[LANES];
     int64_t last[LANES], edge_count[LANES], edge_count_max;
+    lanes_t edge_rows[EDGE_ROWS];  /* edge i of every lane (infinite past its last), up to EDGE_ROWS edges */
 } lane_drives;
 
 static void drives_of(const batch_args *a, const int64_t *drive, lane_drives *d) {
@@ -117,6 +119,8 @@ static void drives_of(const batch_args *a, const int64_t *drive, lane_drives *d)
         d->end[l] = (double)(d->last[l] + 1);
         if (d->edge_count[l] > d->edge_count_max) d->edge_count_max = d->edge_count[l];
     }
+    for (int64_t i = 0; i < EDGE_ROWS && i < d->edge_count_max; i++)
+        for (int l = 0; l < LANES; l++) d->edge_rows[i][l] = i < d->edge_count[l] ? d->edges[l][i] : INFINITY;
 }
 
 /* wrapped() of every lane: s - lap on the second lap, s on the first (or without a lap), fmod beyond */
@@ -150,7 +154,11 @@ static inline __attribute__((always_inline)) void road_inputs(lane_drives *d, la
         lanes_t xz = wrapped_lanes(d->s, d->zone_lap), edge;
         mask_t segment = (mask_t){0} - 1;
         for (int64_t i = 0; i < d->edge_count_max; i++) {
-            for (int l = 0; l < LANES; l++) edge[l] = i < d->edge_count[l] ? d->edges[l][i] : INFINITY;
+            if (i < EDGE_ROWS) {
+                edge = d->edge_rows[i];
+            } else {
+                for (int l = 0; l < LANES; l++) edge[l] = i < d->edge_count[l] ? d->edges[l][i] : INFINITY;
+            }
             segment -= edge <= xz;
         }
         for (int l = 0; l < LANES; l++) (*force)[l] = segment[l] >= 0 ? d->forces[l][segment[l]] : 0.0;
