@@ -3,10 +3,11 @@
  * Each run is stepped through all its samples with the arithmetic of agent.batch's numpy loop: the compensated
  * sum of V Ts for the arc length, the curvature table's linear interpolation, the crosswind zone lookup, the
  * CAN delays as zero-started delay lines, [x_c+; u] = M [x_c; y_m] and x_p+ = [A_p, B_u, B_rho, B_w]
- * [x_p; u_a; rho; F].  Only the order of the additions inside the two products differs from numpy's (each row
- * is summed over its non-zero entries in column order), so a row agrees with the numpy loop's to rounding.
- * Built without contraction (-ffp-contract=off): no fused multiply-adds.  LANES runs are stepped side by side
- * (their products vectorise); a run that leaves its divergence limit stops counting there, its lane zeroed.
+ * [x_p; u_a; rho; F].  Only the order of the additions inside the two products may differ from numpy's (a
+ * controller row is summed over its non-zero entries in column order, a plant row over all of them), so a row
+ * agrees with the numpy loop's to rounding.  Built without contraction (-ffp-contract=off): no fused
+ * multiply-adds.  LANES runs are stepped side by side in GCC vectors (step_block has an AVX2 clone, chosen at
+ * load time where the CPU has it); a run that leaves its divergence limit stops counting there, its lane zeroed.
  */
 #include <math.h>
 #include <stdint.h>
