@@ -4,5 +4,5 @@ batch runs its numpy loop."""
 
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("agent._batch_step", ["agent/batch_step.c"], optional=True,
+setup(ext_modules=[Extension("dobdrive.agent._batch_step", ["agent/batch_step.c"], optional=True,
                              extra_compile_args=["-O3", "-ffp-contract=off", "-std=gnu99", "-Wno-psabi"])])

@@ -8,7 +8,7 @@ controller that gives its own state
 space (``state_space()``: the paper's ``pd``, ``pd+dob`` and ``pd+cdob`` with a
 fixed nominal model).  The batch takes each case's closed loop from the very
 objects the engine would step: the plant's ZOH matrices
-(:meth:`agent.plants.PathFramePlant.matrices`), the controller's realisation in
+(:meth:`dobdrive.agent.plants.PathFramePlant.matrices`), the controller's realisation in
 its own filter states (from the same coefficients its ``step`` uses), the
 road's curvature table and the crosswind zones along the road.  No second copy
 of the dynamics.
@@ -39,12 +39,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent import batch_kernel
-from agent.engine import NoHost
-from agent.filters import DelayLine
-from agent.plants import PathFramePlant, path_frame_matrices_many
-from agent.road import wrap_lap
-from agent.status import RunStatus
+from dobdrive.agent import batch_kernel
+from dobdrive.agent.engine import NoHost
+from dobdrive.agent.filters import DelayLine
+from dobdrive.agent.plants import PathFramePlant, path_frame_matrices_many
+from dobdrive.agent.road import wrap_lap
+from dobdrive.agent.status import RunStatus
 
 __all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS", "KERNELS", "in_two_processes", "default_processes"]
 
@@ -55,7 +55,7 @@ KERNELS = ("auto", "compiled", "numpy")  # the time loop: compiled when it was b
 
 
 def batchable(case) -> bool:
-    """True when :func:`run_batch` can run this :class:`agent.engine.Case` exactly as the engine would."""
+    """True when :func:`run_batch` can run this :class:`dobdrive.agent.engine.Case` exactly as the engine would."""
     if not (isinstance(case.host, NoHost) and isinstance(case.plant, PathFramePlant)):
         return False
     if case.start != "rest" or case.reference_m is not None or case.sink is not None or case.realtime_factor:
@@ -133,7 +133,7 @@ class _Drives:
         self._forces = forces.ravel()
 
     def tables(self) -> tuple | None:
-        """The drives as the compiled loop reads them (:func:`agent.batch_kernel.step_runs`: roads, tables,
+        """The drives as the compiled loop reads them (:func:`dobdrive.agent.batch_kernel.step_runs`: roads, tables,
         zones, edges, forces), or None when a road has no curvature table (the numpy loop's lookups)."""
         roads, zones = np.zeros((len(self.members), 5)), np.zeros((len(self.members), 3))
         tables, starts, edges, forces = [], {}, [], []
@@ -358,7 +358,7 @@ class _Group:
             np.maximum(self.max_y, np.abs(y_counted).max(axis=0), out=self.max_y)
 
     def run_compiled(self, drive_of_run: np.ndarray, tables: tuple) -> None:
-        """All samples of every run at once in the compiled loop (:func:`agent.batch_kernel.step_runs`);
+        """All samples of every run at once in the compiled loop (:func:`dobdrive.agent.batch_kernel.step_runs`);
         ``tables``: :meth:`_Drives.tables`."""
         count = len(self.index)
         plant = np.ascontiguousarray(self.plant.transpose(2, 0, 1))
@@ -402,7 +402,7 @@ def run_batch(cases, processes: int | None = None, kernel: str = "auto") -> list
     elsewhere).  Every run is computed alone in its column, so the rows do not
     depend on how the batch is split.
 
-    ``kernel``: the time loop (:data:`KERNELS`): ``auto`` runs the compiled one (:mod:`agent.batch_kernel`)
+    ``kernel``: the time loop (:data:`KERNELS`): ``auto`` runs the compiled one (:mod:`dobdrive.agent.batch_kernel`)
     when it was built and every road has a curvature table, else numpy's; ``compiled`` or ``numpy`` insist
     on one.  The two agree to rounding (1e-12 relative).
     """

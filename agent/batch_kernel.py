@@ -1,11 +1,11 @@
-"""The batch's time loop compiled (agent/batch_step.c): :mod:`agent.batch` uses it when it was built, and its
+"""The batch's time loop compiled (agent/batch_step.c): :mod:`dobdrive.agent.batch` uses it when it was built, and its
 numpy loop otherwise.
 
 ``pip install`` compiles ``agent/batch_step.c`` when a C compiler is at hand
 (setup.py: an optional extension, so an install without one still succeeds);
 it has no Python API and is loaded with :mod:`ctypes`.  It steps each run
 through all its samples with the arithmetic of the numpy loop of
-:class:`agent.batch._Group` and :class:`agent.batch._Drives`; only the order of
+:class:`dobdrive.agent.batch._Group` and :class:`dobdrive.agent.batch._Drives`; only the order of
 the additions inside the two matrix products differs, so a row agrees with the
 numpy loop's to rounding (tests/agent/test_batch_kernel.py: 1e-12 relative).
 Set ``DOBDRIVE_BATCH_KERNEL=numpy`` to run the numpy loop although it is built.
@@ -21,7 +21,7 @@ import numpy as np
 
 __all__ = ["available", "step_runs", "ROAD_FIELDS", "ZONE_FIELDS", "LIBRARY"]
 
-LIBRARY = "agent._batch_step"  # the extension setup.py builds from agent/batch_step.c
+LIBRARY = "dobdrive.agent._batch_step"  # the extension setup.py builds from agent/batch_step.c
 # the per-drive road and zone descriptions step_runs reads (columns of its float tables)
 ROAD_FIELDS = ("ds_m", "lap_m", "table_start", "table_last", "inverse_spacing_per_m")
 ZONE_FIELDS = ("lap_m", "edge_start", "edge_count")

@@ -18,7 +18,7 @@ plant's curvature input and by the recordings:
 ``point_at(s)``, ``heading_at(s)``
     Vectorised position [m] and tangent heading [rad, mathematical].
 ``track()``
-    The road as a :class:`agent.geometry.PolylineTrack` (projection and poses per step).
+    The road as a :class:`dobdrive.agent.geometry.PolylineTrack` (projection and poses per step).
 
 Shipped: :class:`EllipseRoad` (the paper's pinned ellipse), :class:`StraightRoad`,
 :class:`PolylineRoad` (a SUMO route's lane centre line, any sampled curve) and
@@ -37,8 +37,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from agent.errors import InputError
-from agent.geometry import LANE_TOLERANCE_M, PolylineTrack
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.geometry import LANE_TOLERANCE_M, PolylineTrack
 
 __all__ = [
     "Road",
@@ -154,7 +154,7 @@ class _CurvatureTable:
 
     def arrays(self) -> tuple[np.ndarray, int, float]:
         """What :meth:`at` reads: the values [1/m] on the grid, the last index it interpolates from, and
-        1 / the grid spacing [1/m] (for the batch's compiled loop, :mod:`agent.batch_kernel`)."""
+        1 / the grid spacing [1/m] (for the batch's compiled loop, :mod:`dobdrive.agent.batch_kernel`)."""
         return self._array, self._last, self._inverse_spacing
 
     def at(self, arc_length_m: float) -> float:

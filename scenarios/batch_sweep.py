@@ -1,7 +1,7 @@
-"""The sweep's batched path: the linear time-invariant runs stepped together (:mod:`agent.batch`).
+"""The sweep's batched path: the linear time-invariant runs stepped together (:mod:`dobdrive.agent.batch`).
 
-Each run is assembled by :func:`scenarios.api.build_case`, exactly as the
-engine would run it; :func:`agent.batch.batchable` says whether its loop is
+Each run is assembled by :func:`dobdrive.scenarios.api.build_case`, exactly as the
+engine would run it; :func:`dobdrive.agent.batch.batchable` says whether its loop is
 linear and time-invariant.  Those runs go into one vectorised batch (in blocks,
 so memory stays bounded); the others (``pd+pdob``, your own controllers, SUMO,
 the nonlinear plant, a steady-state start, a varying delay) go back to the
@@ -14,8 +14,8 @@ import contextlib
 import gc
 import time
 
-from agent.batch import FORK_MIN_RUNS, batchable, default_processes, in_two_processes, run_batch
-from scenarios.api import build_case
+from dobdrive.agent.batch import FORK_MIN_RUNS, batchable, default_processes, in_two_processes, run_batch
+from dobdrive.scenarios.api import build_case
 
 __all__ = ["run_batchable", "BATCH_BLOCK", "paused_gc"]
 
@@ -47,7 +47,7 @@ def run_batchable(case_scenarios, tasks, on_rows, summary_row, processes: int | 
     to ``on_rows`` (a list); return the tasks that need the engine.  ``case_scenarios[case_id]`` is the case's
     scenario; ``summary_row(case_id, controller, params, summary, path, wall_s)`` makes a row.
 
-    ``processes``: as :func:`agent.batch.run_batch` (default: 2 on Linux).  Many tasks are split in two at
+    ``processes``: as :func:`dobdrive.agent.batch.run_batch` (default: 2 on Linux).  Many tasks are split in two at
     a case: the second half is built and run in a forked child (its rows handed on when it ends), the first
     here.  Every run is computed alone, so the rows do not depend on the split; they come in task order.
     """

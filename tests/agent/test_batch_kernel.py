@@ -1,4 +1,4 @@
-"""The batch's compiled time loop (agent/batch_step.c via agent.batch_kernel) against its numpy loop.
+"""The batch's compiled time loop (agent/batch_step.c via dobdrive.agent.batch_kernel) against its numpy loop.
 
 Both read the same plant and controller matrices and the same road tables;
 they differ only in the order of the additions inside the two matrix products
@@ -18,10 +18,10 @@ from dataclasses import replace
 import pytest
 from numpy.testing import assert_allclose
 
-from agent import batch_kernel
-from agent.batch import batchable, run_batch
-from scenarios.api import build_case
-from scenarios.config import load_scenario
+from dobdrive.agent import batch_kernel
+from dobdrive.agent.batch import batchable, run_batch
+from dobdrive.scenarios.api import build_case
+from dobdrive.scenarios.config import load_scenario
 from test_batch import GRID as BATCH_GRID
 
 RTOL = 1e-12
@@ -68,7 +68,7 @@ def test_the_compiled_loop_equals_the_numpy_loop(cases):
 
 @built
 def test_the_compiled_loop_is_the_default_and_any_split_gives_the_same_rows(cases, monkeypatch):
-    monkeypatch.setattr("agent.batch.FORK_MIN_RUNS", 4)
+    monkeypatch.setattr("dobdrive.agent.batch.FORK_MIN_RUNS", 4)
     _assert_same(run_batch(cases, processes=2), run_batch(cases, processes=1, kernel="compiled"))
 
 
