@@ -154,6 +154,9 @@ class PolylineTrack:
         self._len = [float(v) for v in lengths]
         self._s0 = [0.0] + [float(v) for v in np.cumsum(lengths)[:-1]]
         self._chord = [math.atan2(dy, dx) for dx, dy in zip(self._dx, self._dy)]
+        # per segment, as plain floats for the per-step walk of :meth:`project`: (x0, y0, dx, dy, length^2) [m, m^2]
+        self._walk = [(x0, y0, dx, dy, length * length)
+                      for x0, y0, dx, dy, length in zip(self._x, self._y, self._dx, self._dy, self._len)]
         self.length_m = float(np.sum(lengths))
         vertex_points = ends[:-1] if closed else ends
         s_vertex = np.concatenate([[0.0], np.cumsum(lengths)])[: len(vertex_points)]
@@ -243,15 +246,37 @@ class PolylineTrack:
         return self._curvature[i]
 
     # -- scalar, per step ---------------------------------------------------------------
-    def _segment_projection(self, i: int, x: float, y: float) -> tuple[float, float, float]:
-        """(fraction along segment i clipped to [0, 1], signed lateral offset, squared distance)."""
-        dx, dy, length = self._dx[i], self._dy[i], self._len[i]
-        rx, ry = x - self._x[i], y - self._y[i]
-        frac = (rx * dx + ry * dy) / (length * length)
-        lateral = (dx * ry - dy * rx) / length  # positive to the left of the direction of travel
-        clipped = 0.0 if frac < 0.0 else 1.0 if frac > 1.0 else frac
-        px, py = rx - clipped * dx, ry - clipped * dy
-        return clipped, lateral, px * px + py * py
+    def _nearest_segment(self, x: float, y: float) -> int:
+        """The segment nearest to (x, y) [m] (it becomes the hint), found by walking from the hint: forward while
+        the squared distance to the segment falls, else backward (it is unimodal along the track near the point).
+
+        A step costs about three segment tests, on the plain floats of :attr:`_walk` and without allocation: the
+        fraction along the segment's chord clipped to [0, 1] and the squared distance to the point it names.
+        """
+        n, closed, walk = self.n, self.closed, self._walk
+        hint = i = k = self._hint
+        best = math.inf
+        direction = 0  # the hint itself, then +1 (forward) or -1 (backward)
+        while True:
+            if closed or 0 <= k < n:
+                x0, y0, dx, dy, length2 = walk[k]
+                rx, ry = x - x0, y - y0
+                frac = (rx * dx + ry * dy) / length2
+                frac = 0.0 if frac < 0.0 else 1.0 if frac > 1.0 else frac
+                px, py = rx - frac * dx, ry - frac * dy
+                distance2 = px * px + py * py
+            else:
+                distance2 = math.inf  # beyond an open end
+            if distance2 < best:
+                best, i = distance2, k
+                direction = direction or 1
+            elif direction == 1 and i == hint:
+                direction = -1  # forward is no nearer: backward
+            else:
+                break
+            k = (i + direction) % n if closed else i + direction
+        self._hint = i
+        return i
 
     def project(self, x: float, y: float) -> tuple[float, float, float]:
         """Project (x, y): (arc length s [m], signed lateral offset [m], tangent heading [rad]).
@@ -263,39 +288,20 @@ class PolylineTrack:
         (s < 0 or s > length).
         """
         n = self.n
-        closed = self.closed
-        i = self._hint
-        project = self._segment_projection
-        best = project(i, x, y)
-        # the squared distance is unimodal along the track near it: walk forward while it falls, else backward
-        for direction in (1, -1):
-            moved = False
-            while True:
-                k = i + direction
-                if closed:
-                    k %= n
-                elif k < 0 or k >= n:
-                    break
-                candidate = project(k, x, y)
-                if candidate[2] < best[2]:
-                    best, i, moved = candidate, k, True
-                else:
-                    break
-            if moved:
-                break  # the other side is where we came from
-        self._hint = i
-        frac, lateral, distance2 = best
+        i = self._nearest_segment(x, y)
+        x0, y0, dx, dy, length2 = self._walk[i]
         length = self._len[i]
-        if not closed and (i == 0 or i == n - 1):
-            # beyond an end: continue along the end segment's chord
-            dx, dy = self._dx[i], self._dy[i]
-            raw = ((x - self._x[i]) * dx + (y - self._y[i]) * dy) / (length * length)
-            if (i == 0 and raw < 0.0) or (i == n - 1 and raw > 1.0):
-                return self._s0[i] + raw * length, lateral, self._chord[i]
+        rx, ry = x - x0, y - y0
+        raw = (rx * dx + ry * dy) / length2
+        lateral = (dx * ry - dy * rx) / length  # positive to the left of the direction of travel
+        if not self.closed and ((i == 0 and raw < 0.0) or (i == n - 1 and raw > 1.0)):
+            return self._s0[i] + raw * length, lateral, self._chord[i]  # beyond an end: along the end segment's chord
+        frac = 0.0 if raw < 0.0 else 1.0 if raw > 1.0 else raw
         if self._kink_at and (frac == 0.0 or frac == 1.0):
-            vertex = (i + 1) % n if frac == 1.0 and closed else i + int(frac)
+            vertex = (i + 1) % n if frac == 1.0 and self.closed else i + int(frac)
             if vertex in self._kink_at:
-                return self._outside_kink(i, vertex, x, y, lateral, distance2)
+                px, py = rx - frac * dx, ry - frac * dy
+                return self._outside_kink(i, vertex, x, y, lateral, px * px + py * py)
         offset, slope = self._offset_and_slope(i, frac)
         return self._s0[i] + frac * length, lateral - offset, self._chord[i] + slope
 

@@ -152,10 +152,21 @@ class SumoAdapter:
             except Exception as exc:  # noqa: BLE001 - libsumo raises its own TraCIException / FatalError
                 raise SumoError(f"sumo: cannot start with {self.config_file}: {_last_line(exc)}") from None
         self._sumo = sumo
+        self._bind(sumo)
         self._moved = False
         self.departed = 0  # vehicles inserted so far (the ego included)
         _ACTIVE["adapter"] = self
         return self
+
+    def _bind(self, sumo) -> None:
+        """The calls made every step, bound once (a step's Python then looks up no module attributes)."""
+        vehicle, simulation = sumo.vehicle, sumo.simulation
+        self._position, self._angle, self._lane_id = vehicle.getPosition, vehicle.getAngle, vehicle.getLaneID
+        self._results, self._move_to_xy = vehicle.getSubscriptionResults, vehicle.moveToXY
+        self._previous_speed = vehicle.setPreviousSpeed
+        self._step, self._departed_number = simulation.step, simulation.getDepartedNumber
+        self._colliding, self._teleporting = simulation.getCollidingVehiclesNumber, simulation.getStartingTeleportNumber
+        self._leader_var = self._k.VAR_LEADER
 
     def command_args(self) -> list[str]:
         """SUMO's command-line options for this simulation (after the binary's name)."""
@@ -275,22 +286,21 @@ class SumoAdapter:
     def ego(self) -> tuple[float, float, float, str, tuple]:
         """(front x [m], front y [m], SUMO angle [deg], lane id, (leader id, gap [m]); ("", -1) without a leader or
         its subscription)."""
-        vehicle = self._sumo.vehicle
         ego = self.EGO
-        k = self._k
         if self.gui:
-            result = vehicle.getSubscriptionResults(ego)
+            k = self._k
+            result = self._results(ego)
             if not result:
                 raise SumoError("ego: it is no longer in the simulation")
             position = result[k.VAR_POSITION]
             return position[0], position[1], result[k.VAR_ANGLE], result[k.VAR_LANE_ID], result.get(k.VAR_LEADER) or NO_LEADER
         try:
-            x, y = vehicle.getPosition(ego)
-            angle, lane = vehicle.getAngle(ego), vehicle.getLaneID(ego)
+            x, y = self._position(ego)
+            angle, lane = self._angle(ego), self._lane_id(ego)
         except Exception:  # noqa: BLE001 - libsumo's TraCIException: an unknown vehicle
             raise SumoError("ego: it is no longer in the simulation") from None
         if self.leader_subscribed:
-            return x, y, angle, lane, vehicle.getSubscriptionResults(ego).get(k.VAR_LEADER) or NO_LEADER
+            return x, y, angle, lane, self._results(ego).get(self._leader_var) or NO_LEADER
         return x, y, angle, lane, NO_LEADER
 
     def speed_of(self, vehicle_id: str) -> float:
@@ -315,20 +325,28 @@ class SumoAdapter:
 
     def move_ego(self, front_x_m: float, front_y_m: float, sumo_angle_deg: float) -> None:
         """Place the ego exactly (front bumper, SUMO angle); takes effect at the next step."""
-        self._sumo.vehicle.moveToXY(vehID=self.EGO, edgeID="", laneIndex=-1, x=front_x_m, y=front_y_m,
-                                    angle=sumo_angle_deg, keepRoute=2, matchThreshold=MATCH_RADIUS_M)
+        self._move_to_xy(vehID=self.EGO, edgeID="", laneIndex=-1, x=front_x_m, y=front_y_m, angle=sumo_angle_deg,
+                         keepRoute=2, matchThreshold=MATCH_RADIUS_M)
         self._moved = True
 
     def set_ego_speed(self, speed_mps: float) -> None:
         """Tell SUMO the ego's true speed (others' car-following reads it)."""
-        self._sumo.vehicle.setPreviousSpeed(self.EGO, speed_mps)
+        self._previous_speed(self.EGO, speed_mps)
 
     def step(self) -> None:
         """One simulation step (and the count of vehicles inserted in it)."""
-        simulation = self._sumo.simulation
-        simulation.step()
+        self._step()
         self._moved = False
-        self.departed += simulation.getDepartedNumber()
+        self.departed += self._departed_number()
+
+    def step_in_traffic(self, speed_mps: float) -> tuple[int, int]:
+        """:meth:`step`, :meth:`set_ego_speed` and :meth:`incident_counts` in one call (a step in traffic): the
+        step, the ego's true speed [m/s] told to SUMO, (vehicles colliding, vehicles starting a teleport)."""
+        self._step()
+        self._moved = False
+        self.departed += self._departed_number()
+        self._previous_speed(self.EGO, speed_mps)
+        return self._colliding(), self._teleporting()
 
     def time_stepping(self, front_poses, speeds=None, full: bool = False) -> float:
         """Benchmark (``dobdrive bench``): CPU time [s] of one ``moveToXY`` and one step per pose.
@@ -336,23 +354,23 @@ class SumoAdapter:
         ``front_poses``: (front x [m], front y [m], SUMO angle [deg]) per step.
         ``full=False`` is bare libsumo stepping (the ego's subscriptions are
         dropped first); ``full=True`` makes every call the SUMO host makes per
-        step: the subscription read, ``moveToXY``, the step,
-        ``setPreviousSpeed`` (``speeds`` [m/s]) and the incident counters.
+        step: the getters and the subscription read, ``moveToXY``, the step and
+        its count of vehicles inserted, ``setPreviousSpeed`` (``speeds`` [m/s])
+        and the incident counters.
         """
-        sumo = self._sumo
         ego = self.EGO
-        move, step = sumo.vehicle.moveToXY, sumo.simulation.step
+        move, step = self._move_to_xy, self._step
         if not full:
-            sumo.vehicle.unsubscribe(ego)
+            self._sumo.vehicle.unsubscribe(ego)
             started = time.process_time()
             for x, y, angle in front_poses:
                 move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2,
                      matchThreshold=MATCH_RADIUS_M)
                 step()
             return time.process_time() - started
-        read, set_speed = sumo.vehicle.getSubscriptionResults, sumo.vehicle.setPreviousSpeed
-        position, heading, lane = sumo.vehicle.getPosition, sumo.vehicle.getAngle, sumo.vehicle.getLaneID
-        colliding, teleporting = sumo.simulation.getCollidingVehiclesNumber, sumo.simulation.getStartingTeleportNumber
+        read, set_speed, departed = self._results, self._previous_speed, self._departed_number
+        position, heading, lane = self._position, self._angle, self._lane_id
+        colliding, teleporting = self._colliding, self._teleporting
         started = time.process_time()
         for (x, y, angle), speed in zip(front_poses, speeds):
             position(ego)
@@ -362,6 +380,7 @@ class SumoAdapter:
             move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2,
                  matchThreshold=MATCH_RADIUS_M)
             step()
+            departed()
             set_speed(ego, speed)
             colliding()
             teleporting()
@@ -373,8 +392,7 @@ class SumoAdapter:
 
     def incident_counts(self) -> tuple[int, int]:
         """(vehicles colliding, vehicles starting a teleport) in the last step (two cheap counters)."""
-        sim = self._sumo.simulation
-        return sim.getCollidingVehiclesNumber(), sim.getStartingTeleportNumber()
+        return self._colliding(), self._teleporting()
 
     def ego_incidents(self) -> tuple[bool, bool]:
         """(collision involving the ego, teleport of the ego) in the last step."""

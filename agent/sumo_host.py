@@ -188,26 +188,39 @@ class SumoHost:
         self._leader = ("", -1.0)
         self._next_speed = self.set_speed
         self._lane_suffix = f"_{self.lane_index}"
+        self._per_step_calls()
+
+    def _per_step_calls(self) -> None:
+        """Bind what every sample calls, once a run is open (so a step looks up no attributes of other objects)."""
+        self._read_ego, self._project, self._watch = self.adapter.ego, self.track.project, self.watch.update
+        self._move_ego = self.adapter.move_ego
+        self._own_lanes: dict[str, bool] = {}  # lane id -> is one of the ego's (the route's few lanes)
 
     def measure(self, plant, time_s: float):
+        """The sample (engine protocol): (s [m], e [m], dpsi [rad], y [m], crosswind [N], CG pose (x [m], y [m],
+        heading [rad])) of the ego SUMO placed, projected on the track; the off-road, lane and route-end checks."""
         if self._shot_pending and time_s >= self.screenshot[1] - 0.5 * self.dt:
             self._shot_pending = False
             self.adapter.gui_screenshot(self._shot_temporary())
-        front_x, front_y, angle_deg, lane_id, leader = self.adapter.ego()
+        front_x, front_y, angle_deg, lane_id, leader = self._read_ego()
         heading = math.radians(90.0 - angle_deg)
         cg_x, cg_y = front_bumper_to_cg(front_x, front_y, heading, self.cg_to_front)
-        s_track, lateral, tangent = self.track.project(cg_x, cg_y)
+        s_track, lateral, tangent = self._project(cg_x, cg_y)
         dpsi = heading - tangent
         dpsi = math.atan2(math.sin(dpsi), math.cos(dpsi))
         y = lateral + self.preview_m * math.sin(dpsi)
         s = s_track - self.origin_m
         if self._lap is not None:
             s %= self._lap
-        left = self.watch.update(lane_id != "", time_s, cg_x, cg_y)
+        left = self._watch(lane_id != "", time_s, cg_x, cg_y)
         if left is not None and self.event is None:
             self.event = left
-        if lane_id and self.lane_check and time_s >= 0.0 and not self._on_own_lane(lane_id):
-            self.counts["lane_violations"] += 1
+        if lane_id and self.lane_check and time_s >= 0.0:
+            own = self._own_lanes.get(lane_id)
+            if own is None:
+                own = self._own_lanes[lane_id] = self._on_own_lane(lane_id)
+            if not own:
+                self.counts["lane_violations"] += 1
         if s >= self.end_m and self.event is None:
             self.event = Outcome(RunStatus.OK, None, time_s, note=road_end_note(time_s, self.end_m))
         self._leader = leader
@@ -244,7 +257,8 @@ class SumoHost:
 
     def move(self, plant) -> None:
         x, y, heading = plant.pose()
-        self._move(x, y, heading)
+        fx, fy = cg_to_front_bumper(x, y, heading, self.cg_to_front)
+        self._move_ego(fx, fy, heading_to_sumo_deg(heading))
 
     def _check_alone(self) -> bool:
         """True while the ego is the only vehicle ever inserted in a world declared without traffic; at the
@@ -255,16 +269,20 @@ class SumoHost:
         return self._alone
 
     def step(self) -> None:
+        """One SUMO step; in traffic, SUMO is told the ego's true speed and the incidents of the step counted."""
         adapter = self.adapter
-        adapter.step()
-        if self._alone and self._check_alone():
-            # nobody reads the ego's speed in SUMO (no one follows it, and its placement is moveToXY's), but
-            # sumo-gui shows it
-            if adapter.gui:
-                adapter.set_ego_speed(self._next_speed)
-            return
-        adapter.set_ego_speed(self._next_speed)
-        colliding, teleporting = adapter.incident_counts()
+        if not self._alone:
+            colliding, teleporting = adapter.step_in_traffic(self._next_speed)
+        else:
+            adapter.step()
+            if adapter.departed <= 1 or self._check_alone():  # still alone (the first test without a call)
+                # nobody reads the ego's speed in SUMO (no one follows it, and its placement is moveToXY's), but
+                # sumo-gui shows it
+                if adapter.gui:
+                    adapter.set_ego_speed(self._next_speed)
+                return
+            adapter.set_ego_speed(self._next_speed)
+            colliding, teleporting = adapter.incident_counts()
         if colliding or teleporting:
             collided, teleported = adapter.ego_incidents()
             self.counts["collisions"] += collided
