@@ -90,6 +90,12 @@ INSERT_WAIT_STEPS = 500  # steps the ego's insertion may wait for its spot to cl
 # vehicle width, halved: beyond that SUMO puts the ego off the road whichever lane it matched).
 MATCH_RADIUS_M = 20.0
 LEADER_RANGE_M = 200.0  # the leader subscription's look-ahead [m]
+# SUMO formats its "performs emergency braking" warning whenever a vehicle brakes harder than its vType's decel, even
+# with --no-warnings (which every sumocfg dobdrive writes sets: the text is dropped once formatted).  The ego, placed
+# by moveToXY and told its true speed by setPreviousSpeed, "brakes" so most steps in traffic: a few microseconds of
+# string formatting a step.  The threshold (of the braking's share of the emergency reserve) gates that warning and
+# nothing else (MSVehicle::updateState); no braking reaches this one.
+EMERGENCY_WARNING_THRESHOLD = "1e12"
 NO_LEADER = ("", -1.0)  # (leader id, gap [m]) when there is none
 
 
@@ -170,7 +176,7 @@ class SumoAdapter:
 
     def command_args(self) -> list[str]:
         """SUMO's command-line options for this simulation (after the binary's name)."""
-        args = ["-c", self.config_file, "--seed", "1"]
+        args = ["-c", self.config_file, "--seed", "1", "--emergencydecel.warning-threshold", EMERGENCY_WARNING_THRESHOLD]
         if self.sublane_resolution_m:
             args += ["--lateral-resolution", f"{self.sublane_resolution_m:g}"]
         return args + list(self.extra_args)
