@@ -172,7 +172,8 @@ class SumoAdapter:
         self._previous_speed = vehicle.setPreviousSpeed
         self._step, self._departed_number = simulation.step, simulation.getDepartedNumber
         self._colliding, self._teleporting = simulation.getCollidingVehiclesNumber, simulation.getStartingTeleportNumber
-        self._leader_var = self._k.VAR_LEADER
+        self._get_leader = vehicle.getLeader
+        self._leader = NO_LEADER  # (leader id, gap [m]) after the last step (libsumo)
 
     def command_args(self) -> list[str]:
         """SUMO's command-line options for this simulation (after the binary's name)."""
@@ -239,9 +240,8 @@ class SumoAdapter:
         """Insert the ego on a route through ``edges`` and hand its motion to us (no SUMO speed or lane-change control).
 
         Its position, angle and lane are read with the getters (libsumo) or subscribed (sumo-gui over TraCI);
-        with ``leader`` its leader is subscribed (within
-        :data:`LEADER_RANGE_M`), which a world without other vehicles does not need
-        (:meth:`subscribe_leader` adds it later).
+        with ``leader`` its leader is followed (within :data:`LEADER_RANGE_M`), which a world without other
+        vehicles does not need (:meth:`subscribe_leader` adds it later).
         """
         sumo = self._sumo
         route_id = "dobdrive_ego_route"
@@ -270,8 +270,16 @@ class SumoAdapter:
             self.subscribe_leader()
 
     def subscribe_leader(self) -> None:
-        """Subscribe the ego's leader (id, gap [m]) within :data:`LEADER_RANGE_M`; :meth:`ego` reads it."""
-        self._sumo.vehicle.subscribeLeader(self.EGO, LEADER_RANGE_M)
+        """Follow the ego's leader (id, gap [m]) within :data:`LEADER_RANGE_M` from now on; :meth:`ego` returns it.
+
+        Over TraCI it is subscribed.  In-process it is read with ``getLeader`` now and right after every step,
+        before anything else is asked or set: where and with what SUMO computes a subscription's value (the
+        same call on the same state), for a third of what the subscription and its read cost.
+        """
+        if self.gui:
+            self._sumo.vehicle.subscribeLeader(self.EGO, LEADER_RANGE_M)
+        else:
+            self._leader = self._get_leader(self.EGO, LEADER_RANGE_M) or NO_LEADER
         self.leader_subscribed = True
 
     def subscribe_traffic(self, radius_m: float = 150.0) -> None:
@@ -305,9 +313,7 @@ class SumoAdapter:
             angle, lane = self._angle(ego), self._lane_id(ego)
         except Exception:  # noqa: BLE001 - libsumo's TraCIException: an unknown vehicle
             raise SumoError("ego: it is no longer in the simulation") from None
-        if self.leader_subscribed:
-            return x, y, angle, lane, self._results(ego).get(self._leader_var) or NO_LEADER
-        return x, y, angle, lane, NO_LEADER
+        return x, y, angle, lane, self._leader
 
     def speed_of(self, vehicle_id: str) -> float:
         """Speed of another vehicle [m/s]."""
@@ -340,17 +346,17 @@ class SumoAdapter:
         self._previous_speed(self.EGO, speed_mps)
 
     def step(self) -> None:
-        """One simulation step (and the count of vehicles inserted in it)."""
+        """One simulation step (and the count of vehicles inserted in it, and the ego's leader if followed)."""
         self._step()
         self._moved = False
         self.departed += self._departed_number()
+        if self.leader_subscribed and not self.gui:
+            self._leader = self._get_leader(self.EGO, LEADER_RANGE_M) or NO_LEADER
 
     def step_in_traffic(self, speed_mps: float) -> tuple[int, int]:
         """:meth:`step`, :meth:`set_ego_speed` and :meth:`incident_counts` in one call (a step in traffic): the
         step, the ego's true speed [m/s] told to SUMO, (vehicles colliding, vehicles starting a teleport)."""
-        self._step()
-        self._moved = False
-        self.departed += self._departed_number()
+        self.step()
         self._previous_speed(self.EGO, speed_mps)
         return self._colliding(), self._teleporting()
 
@@ -360,9 +366,9 @@ class SumoAdapter:
         ``front_poses``: (front x [m], front y [m], SUMO angle [deg]) per step.
         ``full=False`` is bare libsumo stepping (the ego's subscriptions are
         dropped first); ``full=True`` makes every call the SUMO host makes per
-        step: the getters and the subscription read, ``moveToXY``, the step and
-        its count of vehicles inserted, ``setPreviousSpeed`` (``speeds`` [m/s])
-        and the incident counters.
+        step (in-process): the getters, ``moveToXY``, the step, its count of
+        vehicles inserted and the leader (where followed), ``setPreviousSpeed``
+        (``speeds`` [m/s]) and the incident counters.
         """
         ego = self.EGO
         move, step = self._move_to_xy, self._step
@@ -374,19 +380,21 @@ class SumoAdapter:
                      matchThreshold=MATCH_RADIUS_M)
                 step()
             return time.process_time() - started
-        read, set_speed, departed = self._results, self._previous_speed, self._departed_number
+        set_speed, departed, leader = self._previous_speed, self._departed_number, self._get_leader
         position, heading, lane = self._position, self._angle, self._lane_id
         colliding, teleporting = self._colliding, self._teleporting
+        followed = self.leader_subscribed
         started = time.process_time()
         for (x, y, angle), speed in zip(front_poses, speeds):
             position(ego)
             heading(ego)
             lane(ego)
-            read(ego)
             move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2,
                  matchThreshold=MATCH_RADIUS_M)
             step()
             departed()
+            if followed:
+                leader(ego, LEADER_RANGE_M)
             set_speed(ego, speed)
             colliding()
             teleporting()
