@@ -251,7 +251,9 @@ class PolylineTrack:
         the squared distance to the segment falls, else backward (it is unimodal along the track near the point).
 
         A step costs about three segment tests, on the plain floats of :attr:`_walk` and without allocation: the
-        fraction along the segment's chord clipped to [0, 1] and the squared distance to the point it names.
+        fraction along the segment's chord clipped to [0, 1] and the squared distance to the point it names.  The
+        fraction is t / length^2 with t the dot product of the point's offset and the chord; t <= 0 (t >= length^2)
+        clips it to 0 (1), whose point is the segment's start (end) to the bit, so no division is needed there.
         """
         n, closed, walk = self.n, self.closed, self._walk
         hint = i = k = self._hint
@@ -261,10 +263,16 @@ class PolylineTrack:
             if closed or 0 <= k < n:
                 x0, y0, dx, dy, length2 = walk[k]
                 rx, ry = x - x0, y - y0
-                frac = (rx * dx + ry * dy) / length2
-                frac = 0.0 if frac < 0.0 else 1.0 if frac > 1.0 else frac
-                px, py = rx - frac * dx, ry - frac * dy
-                distance2 = px * px + py * py
+                t = rx * dx + ry * dy
+                if t <= 0.0:
+                    distance2 = rx * rx + ry * ry
+                elif t >= length2:
+                    px, py = rx - dx, ry - dy
+                    distance2 = px * px + py * py
+                else:
+                    frac = t / length2
+                    px, py = rx - frac * dx, ry - frac * dy
+                    distance2 = px * px + py * py
             else:
                 distance2 = math.inf  # beyond an open end
             if distance2 < best:
@@ -302,7 +310,11 @@ class PolylineTrack:
             if vertex in self._kink_at:
                 px, py = rx - frac * dx, ry - frac * dy
                 return self._outside_kink(i, vertex, x, y, lateral, px * px + py * py)
-        offset, slope = self._offset_and_slope(i, frac)
+        # :meth:`_offset_and_slope`'s arithmetic, inline (a call less a step)
+        a0, a1 = self._a0[i], self._a1[i]
+        rest = 1.0 - frac
+        offset = length * frac * rest * (a0 * rest - a1 * frac)
+        slope = a0 * rest * (1.0 - 3.0 * frac) + a1 * frac * (3.0 * frac - 2.0)
         return self._s0[i] + frac * length, lateral - offset, self._chord[i] + slope
 
     def _outside_kink(self, i: int, vertex: int, x: float, y: float, lateral: float, distance2: float):

@@ -31,6 +31,7 @@ __all__ = [
     "sumo_deg_to_heading",
     "cg_to_front_bumper",
     "front_bumper_to_cg",
+    "cg_to_sumo_pose",
     "SumoAdapter",
     "sumo_binary",
 ]
@@ -55,6 +56,13 @@ def sumo_deg_to_heading(angle_deg: float) -> float:
 def cg_to_front_bumper(x_m: float, y_m: float, heading_rad: float, cg_to_front_m: float) -> tuple[float, float]:
     """CG position -> front-bumper centre [m]."""
     return x_m + cg_to_front_m * math.cos(heading_rad), y_m + cg_to_front_m * math.sin(heading_rad)
+
+
+def cg_to_sumo_pose(x_m: float, y_m: float, heading_rad: float, cg_to_front_m: float) -> tuple[float, float, float]:
+    """CG pose -> what ``moveToXY`` takes: (front-bumper x [m], y [m], SUMO angle [deg]); the arithmetic of
+    :func:`cg_to_front_bumper` and :func:`heading_to_sumo_deg`, in one call (the SUMO host's per-step move)."""
+    return (x_m + cg_to_front_m * math.cos(heading_rad), y_m + cg_to_front_m * math.sin(heading_rad),
+            (90.0 - math.degrees(heading_rad)) % 360.0)
 
 
 def front_bumper_to_cg(x_m: float, y_m: float, heading_rad: float, cg_to_front_m: float) -> tuple[float, float]:
@@ -356,7 +364,11 @@ class SumoAdapter:
     def step_in_traffic(self, speed_mps: float) -> tuple[int, int]:
         """:meth:`step`, :meth:`set_ego_speed` and :meth:`incident_counts` in one call (a step in traffic): the
         step, the ego's true speed [m/s] told to SUMO, (vehicles colliding, vehicles starting a teleport)."""
-        self.step()
+        self._step()  # :meth:`step`'s body, inline (a call less a step)
+        self._moved = False
+        self.departed += self._departed_number()
+        if self.leader_subscribed and not self.gui:
+            self._leader = self._get_leader(self.EGO, LEADER_RANGE_M) or NO_LEADER
         self._previous_speed(self.EGO, speed_mps)
         return self._colliding(), self._teleporting()
 

@@ -31,12 +31,7 @@ from agent.engine import OFF_ROAD_CONFIRM_STEPS, OffRoadWatch, Outcome, road_end
 from agent.errors import SumoError
 from agent.geometry import ZonePolygons
 from agent.longitudinal import IDM, idm_acceleration
-from agent.sumo_adapter import (
-    SumoAdapter,
-    cg_to_front_bumper,
-    front_bumper_to_cg,
-    heading_to_sumo_deg,
-)
+from agent.sumo_adapter import SumoAdapter, cg_to_sumo_pose
 from agent.status import RunStatus
 
 __all__ = ["SumoHost", "FRONT_OVERHANG_M", "LEAD_IN_S"]
@@ -195,6 +190,7 @@ class SumoHost:
         self._read_ego, self._project, self._watch = self.adapter.ego, self.track.project, self.watch.update
         self._move_ego = self.adapter.move_ego
         self._own_lanes: dict[str, bool] = {}  # lane id -> is one of the ego's (the route's few lanes)
+        self._was_on_road = False  # the last sample's
 
     def measure(self, plant, time_s: float):
         """The sample (engine protocol): (s [m], e [m], dpsi [rad], y [m], crosswind [N], CG pose (x [m], y [m],
@@ -204,7 +200,8 @@ class SumoHost:
             self.adapter.gui_screenshot(self._shot_temporary())
         front_x, front_y, angle_deg, lane_id, leader = self._read_ego()
         heading = math.radians(90.0 - angle_deg)
-        cg_x, cg_y = front_bumper_to_cg(front_x, front_y, heading, self.cg_to_front)
+        # front_bumper_to_cg's arithmetic, inline (a call less a sample)
+        cg_x, cg_y = front_x - self.cg_to_front * math.cos(heading), front_y - self.cg_to_front * math.sin(heading)
         s_track, lateral, tangent = self._project(cg_x, cg_y)
         dpsi = heading - tangent
         dpsi = math.atan2(math.sin(dpsi), math.cos(dpsi))
@@ -212,9 +209,11 @@ class SumoHost:
         s = s_track - self.origin_m
         if self._lap is not None:
             s %= self._lap
-        left = self._watch(lane_id != "", time_s, cg_x, cg_y)
-        if left is not None and self.event is None:
-            self.event = left
+        if not lane_id or not self._was_on_road:  # (a sample on the road after one changes nothing in the watch)
+            left = self._watch(lane_id != "", time_s, cg_x, cg_y)
+            if left is not None and self.event is None:
+                self.event = left
+        self._was_on_road = lane_id != ""
         if lane_id and self.lane_check and time_s >= 0.0:
             own = self._own_lanes.get(lane_id)
             if own is None:
@@ -252,13 +251,12 @@ class SumoHost:
         return speed
 
     def _move(self, x: float, y: float, heading: float) -> None:
-        fx, fy = cg_to_front_bumper(x, y, heading, self.cg_to_front)
-        self.adapter.move_ego(fx, fy, heading_to_sumo_deg(heading))
+        self.adapter.move_ego(*cg_to_sumo_pose(x, y, heading, self.cg_to_front))
 
     def move(self, plant) -> None:
+        """Place the ego where the plant is (engine protocol); SUMO moves it at the next step."""
         x, y, heading = plant.pose()
-        fx, fy = cg_to_front_bumper(x, y, heading, self.cg_to_front)
-        self._move_ego(fx, fy, heading_to_sumo_deg(heading))
+        self._move_ego(*cg_to_sumo_pose(x, y, heading, self.cg_to_front))
 
     def _check_alone(self) -> bool:
         """True while the ego is the only vehicle ever inserted in a world declared without traffic; at the
@@ -318,10 +316,7 @@ class SumoHost:
         (:meth:`agent.sumo_adapter.SumoAdapter.time_stepping`)."""
         self.open(_Placed(cg_poses[0]))
         try:
-            front = []
-            for x, y, heading in cg_poses:
-                fx, fy = cg_to_front_bumper(x, y, heading, self.cg_to_front)
-                front.append((fx, fy, heading_to_sumo_deg(heading)))
+            front = [cg_to_sumo_pose(x, y, heading, self.cg_to_front) for x, y, heading in cg_poses]
             return self.adapter.time_stepping(front, speeds, full)
         finally:
             self.close()

@@ -8,6 +8,7 @@ from agent.sumo_adapter import (
     SumoAdapter,
     SumoError,
     cg_to_front_bumper,
+    cg_to_sumo_pose,
     front_bumper_to_cg,
     heading_to_sumo_deg,
     sumo_deg_to_heading,
@@ -27,6 +28,7 @@ def test_conversions_round_trip():
         x, y = cg_to_front_bumper(12.0, -3.0, heading, 2.2)
         assert math.hypot(x - 12.0, y + 3.0) == pytest.approx(2.2)
         assert front_bumper_to_cg(x, y, heading, 2.2) == pytest.approx((12.0, -3.0))
+        assert cg_to_sumo_pose(12.0, -3.0, heading, 2.2) == (x, y, heading_to_sumo_deg(heading))  # to the bit
 
 
 @pytest.fixture(scope="module")
