@@ -287,7 +287,7 @@ class SumoAdapter:
         if self.gui:
             self._sumo.vehicle.subscribeLeader(self.EGO, LEADER_RANGE_M)
         else:
-            self._leader = self._get_leader(self.EGO, LEADER_RANGE_M) or NO_LEADER
+            self._leader = self._get_leader(self.EGO, dist=LEADER_RANGE_M) or NO_LEADER
         self.leader_subscribed = True
 
     def subscribe_traffic(self, radius_m: float = 150.0) -> None:
@@ -359,7 +359,7 @@ class SumoAdapter:
         self._moved = False
         self.departed += self._departed_number()
         if self.leader_subscribed and not self.gui:
-            self._leader = self._get_leader(self.EGO, LEADER_RANGE_M) or NO_LEADER
+            self._leader = self._get_leader(self.EGO, dist=LEADER_RANGE_M) or NO_LEADER
 
     def step_in_traffic(self, speed_mps: float) -> tuple[int, int]:
         """:meth:`step`, :meth:`set_ego_speed` and :meth:`incident_counts` in one call (a step in traffic): the
@@ -368,7 +368,7 @@ class SumoAdapter:
         self._moved = False
         self.departed += self._departed_number()
         if self.leader_subscribed and not self.gui:
-            self._leader = self._get_leader(self.EGO, LEADER_RANGE_M) or NO_LEADER
+            self._leader = self._get_leader(self.EGO, dist=LEADER_RANGE_M) or NO_LEADER
         self._previous_speed(self.EGO, speed_mps)
         return self._colliding(), self._teleporting()
 
@@ -406,7 +406,7 @@ class SumoAdapter:
             step()
             departed()
             if followed:
-                leader(ego, LEADER_RANGE_M)
+                leader(ego, dist=LEADER_RANGE_M)
             set_speed(ego, speed)
             colliding()
             teleporting()

@@ -6,10 +6,10 @@ Per sample (the engine's steps, see :mod:`agent.engine`):
    sumo-gui), front bumper -> CG, projected on the route's lane centre line:
    arc length s, lateral offset e, heading error dpsi and y = e + l_s sin(dpsi)
    (eq. 1); the crosswind of the zone polygon that contains the CG; the leader
-   (subscribed in traffic).
+   (in traffic: read right after the step, subscribed in sumo-gui).
 4. move    -- ``moveToXY(..., keepRoute=2)`` with the plant's new front-bumper pose
    (lanes matched within :data:`agent.sumo_adapter.MATCH_RADIUS_M`).
-5. step    -- ``simulation.step()``, then in traffic ``setPreviousSpeed`` with the
+5. step    -- ``simulation.step()`` (and the leader), then in traffic ``setPreviousSpeed`` with the
    true speed and the incident counters.
 
 The ego's speed in traffic follows its leader with SUMO's own car-following
@@ -183,14 +183,14 @@ class SumoHost:
         self._leader = ("", -1.0)
         self._next_speed = self.set_speed
         self._lane_suffix = f"_{self.lane_index}"
+        self._own_lanes: dict[str, bool] = {}  # lane id -> is one of the ego's (the route's few lanes)
+        self._was_on_road = False  # the last sample's
         self._per_step_calls()
 
     def _per_step_calls(self) -> None:
         """Bind what every sample calls, once a run is open (so a step looks up no attributes of other objects)."""
         self._read_ego, self._project, self._watch = self.adapter.ego, self.track.project, self.watch.update
         self._move_ego = self.adapter.move_ego
-        self._own_lanes: dict[str, bool] = {}  # lane id -> is one of the ego's (the route's few lanes)
-        self._was_on_road = False  # the last sample's
 
     def measure(self, plant, time_s: float):
         """The sample (engine protocol): (s [m], e [m], dpsi [rad], y [m], crosswind [N], CG pose (x [m], y [m],
