@@ -14,7 +14,7 @@ With ``time_constant_s = 0`` the angle reaches the target at once (at the rate
 limit, if one is set).  :data:`IDEAL` (no dead time, no lag, no limits) is the
 default: the front-wheel angle is the command, as before the actuator existed.
 
-The front-wheel angle is a state of the plant (:mod:`agent.plants`): where the
+The front-wheel angle is a state of the plant (:mod:`dobdrive.agent.plants`): where the
 lag is unsaturated the plants discretise it exactly with the car (ZOH of the
 augmented system); :func:`advance_angle` is the exact solution of the scalar
 law over a held target (the ramp at the rate limit, then the exponential),
@@ -26,8 +26,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from agent.errors import InputError
-from agent.presets import check_range, section_from_spec
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.presets import check_range, section_from_spec
 
 __all__ = ["ActuatorParams", "IDEAL", "AUTOWARE_SAMPLE", "ACTUATOR_PRESETS", "ACTUATOR_FIELDS", "actuator_from_spec",
            "target_angle", "steering_rate_rps", "advance_angle", "MAX_DEAD_TIME_S"]
@@ -111,7 +111,7 @@ ACTUATOR_FIELDS = tuple(f.name for f in fields(ActuatorParams) if f.name != "nam
 
 def actuator_from_spec(spec) -> ActuatorParams:
     """An actuator from a preset name (``ideal``, ``autoware-sample``), a TOML file, ``KEY=VALUE`` words (on top
-    of a preset or file, or of the ideal actuator), or a mapping of fields (:func:`agent.presets.section_from_spec`).
+    of a preset or file, or of the ideal actuator), or a mapping of fields (:func:`dobdrive.agent.presets.section_from_spec`).
     """
     return section_from_spec(spec, section="actuator", presets=ACTUATOR_PRESETS, ideal=IDEAL)
 

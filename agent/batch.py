@@ -8,7 +8,7 @@ controller that gives its own state
 space (``state_space()``: the paper's ``pd``, ``pd+dob`` and ``pd+cdob`` with a
 fixed nominal model).  The batch takes each case's closed loop from the very
 objects the engine would step: the plant's ZOH matrices
-(:meth:`agent.plants.PathFramePlant.matrices`), the controller's realisation in
+(:meth:`dobdrive.agent.plants.PathFramePlant.matrices`), the controller's realisation in
 its own filter states (from the same coefficients its ``step`` uses), the
 road's curvature table and the crosswind zones along the road.  No second copy
 of the dynamics.
@@ -39,11 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.engine import NoHost
-from agent.filters import DelayLine
-from agent.plants import PathFramePlant, path_frame_matrices_many
-from agent.road import wrap_lap
-from agent.status import RunStatus
+from dobdrive.agent.engine import NoHost
+from dobdrive.agent.filters import DelayLine
+from dobdrive.agent.plants import PathFramePlant, path_frame_matrices_many
+from dobdrive.agent.road import wrap_lap
+from dobdrive.agent.status import RunStatus
 
 __all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS"]
 
@@ -53,7 +53,7 @@ MAX_SHARED_GROUPS = 8  # distinct controller realisations stepped as separate sh
 
 
 def batchable(case) -> bool:
-    """True when :func:`run_batch` can run this :class:`agent.engine.Case` exactly as the engine would."""
+    """True when :func:`run_batch` can run this :class:`dobdrive.agent.engine.Case` exactly as the engine would."""
     if not (isinstance(case.host, NoHost) and isinstance(case.plant, PathFramePlant)):
         return False
     if case.start != "rest" or case.reference_m is not None or case.sink is not None or case.realtime_factor:

@@ -1,4 +1,4 @@
-"""CAN delays: fixed (:class:`agent.filters.DelayLine`) or changing at run time.
+"""CAN delays: fixed (:class:`dobdrive.agent.filters.DelayLine`) or changing at run time.
 
 The delay sits in the actuator path (command -> steering) and, separately, in
 the sensor path (measurement -> controller), as whole samples.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.errors import InputError
+from dobdrive.agent.errors import InputError
 
 __all__ = ["DELAY_PROFILES", "VariableDelayLine", "delay_schedule"]
 

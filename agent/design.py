@@ -28,7 +28,7 @@ grid search.  Nothing here simulates, and the regions need no python-control
 (it derives the plants; the tests use it as the independent check).
 
 With a steering actuator (:func:`box_plants` ``actuator=``) every plant is
-``G_A(z) = ZOH{G(s) / (tau s + 1)} z^-N`` (:func:`agent.discretize.zoh_with_actuator`):
+``G_A(z) = ZOH{G(s) / (tau s + 1)} z^-N`` (:func:`dobdrive.agent.discretize.zoh_with_actuator`):
 the lag discretised with the car, the dead time as N whole samples of pure
 delay (exactly, no Pade approximation).  The method needs nothing else: the
 boundaries are mapped from ``G_A(e^{j w Ts})`` as before.  The actuator's angle
@@ -51,10 +51,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from agent.actuator import ACTUATOR_FIELDS, ActuatorParams
-from agent.discretize import DiscreteTF, derived_ga_z, derived_gn_z, zoh_with_actuator
-from agent.errors import DesignError, InputError
-from agent.params import MPS_PER_KMH
+from dobdrive.agent.actuator import ACTUATOR_FIELDS, ActuatorParams
+from dobdrive.agent.discretize import DiscreteTF, derived_ga_z, derived_gn_z, zoh_with_actuator
+from dobdrive.agent.errors import DesignError, InputError
+from dobdrive.agent.params import MPS_PER_KMH
 
 DEFAULT_PM_RANGE_DEG = (20.0, 80.0)
 DEFAULT_WS = (0.5, 4.0, 5.0)  # (l_s, h_s, w_s): low-frequency bound, high-frequency bound, bandwidth [rad/s]
@@ -113,7 +113,7 @@ class Weight:
         omega_rps = np.asarray(omega_rps, dtype=float)
         num, den = self.coefficients()
         if method == "zoh":
-            from agent.discretize import zoh_tf
+            from dobdrive.agent.discretize import zoh_tf
 
             return np.abs(zoh_tf(num, den, dt).freqresp(omega_rps))
         if method == "tustin":

@@ -24,8 +24,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from agent.errors import InputError
-from agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S, steering_to_deviation_tf
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S, steering_to_deviation_tf
 
 __all__ = [
     "expm_many",
@@ -442,7 +442,7 @@ def zoh_with_actuator(num_s, den_s, dt: float, time_constant_s: float = 0.0, dea
         The lag's time constant tau [s], >= 0 (0: no lag).
     dead_time_steps : int
         The dead time N [samples], >= 0 (see
-        :meth:`agent.actuator.ActuatorParams.dead_time_steps`).
+        :meth:`dobdrive.agent.actuator.ActuatorParams.dead_time_steps`).
 
     Returns
     -------
@@ -462,7 +462,7 @@ def zoh_with_actuator(num_s, den_s, dt: float, time_constant_s: float = 0.0, dea
 
 
 def derived_ga_z(params, speed_mps: float, virtual_mass_kg: float, dt: float, actuator) -> DiscreteTF:
-    """G_A(z) of eq. (5) derived from a parameter set behind ``actuator`` (:class:`agent.actuator.ActuatorParams`).
+    """G_A(z) of eq. (5) derived from a parameter set behind ``actuator`` (:class:`dobdrive.agent.actuator.ActuatorParams`).
 
     Only the actuator's linear part enters (its lag and dead time); its angle
     and rate limits and its dead band are nonlinear and are not part of a

@@ -6,7 +6,7 @@ Every sample k:
    error dpsi and y = e + l_s sin(dpsi) (eq. 1), and the crosswind where the car
    is.  Without a world (:class:`NoHost`) it reads the linear plant's path-frame
    state, or projects a global plant's pose on the road; the SUMO host
-   (:class:`agent.sumo_host.SumoHost`) projects the pose SUMO reports on the lane.
+   (:class:`dobdrive.agent.sumo_host.SumoHost`) projects the pose SUMO reports on the lane.
 2. control   -- the measurement passes the sensor's CAN delay, the controller
    returns a steering command, which passes the actuator's CAN delay.
 3. integrate -- the plant advances one sample at the host's speed (constant, or
@@ -42,13 +42,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.controllers.contract import ControllerContext, Measurement, deviation_step
-from agent.filters import DelayLine
-from agent.model import steady_cornering
-from agent.plants import PathFramePlant
-from agent.road import LeadInRoad, ZonesAlongRoad, zones_along
-from agent.stats import RunStatistics
-from agent.status import DIVERGED, RunStatus
+from dobdrive.agent.controllers.contract import ControllerContext, Measurement, deviation_step
+from dobdrive.agent.filters import DelayLine
+from dobdrive.agent.model import steady_cornering
+from dobdrive.agent.plants import PathFramePlant
+from dobdrive.agent.road import LeadInRoad, ZonesAlongRoad, zones_along
+from dobdrive.agent.stats import RunStatistics
+from dobdrive.agent.status import DIVERGED, RunStatus
 
 __all__ = ["Case", "Trace", "Outcome", "NoHost", "OffRoadWatch", "Sinks", "run", "road_end_note", "pose_on_road",
            "WARMUP_S", "STATUSES", "OFF_ROAD_CONFIRM_STEPS", "OPEN_ROAD_END_MARGIN_M", "road_end_m",
@@ -65,12 +65,12 @@ _FINITE = 1e300
 
 @dataclass
 class Case:
-    """Everything one run needs, assembled before the loop (``scenarios.api.build_case`` does it from a scenario).
+    """Everything one run needs, assembled before the loop (``dobdrive.scenarios.api.build_case`` does it from a scenario).
 
     Attributes
     ----------
     controller : object
-        A controller of the contract (:mod:`agent.controllers.contract`).
+        A controller of the contract (:mod:`dobdrive.agent.controllers.contract`).
     controller_label : str
         Its name in tables and recordings.
     context : ControllerContext
@@ -104,7 +104,7 @@ class Case:
     start_offset_m : float
         A lateral step at t = 0: the car starts this far to the left of where
         ``start`` puts it [m] (the controller is not told).
-    sensor : agent.sensors.Sensor or None
+    sensor : dobdrive.agent.sensors.Sensor or None
         What the controller measures (noise, bias, update rate, dropouts); None: the truth.
     friction : float
         The road's friction coefficient mu (recorded).
@@ -376,7 +376,7 @@ class NoHost:
         An open road's run ends where s reaches this [m] (default: the road's length).
     surface : object, optional
         The network's drivable area, ``surface.contains(x, y) -> bool`` for the front bumper (a SUMO route's
-        lanes, :class:`agent.geometry.LaneSurface`): the car leaves the road as in SUMO.
+        lanes, :class:`dobdrive.agent.geometry.LaneSurface`): the car leaves the road as in SUMO.
     cg_to_front_m : float
         CG to front bumper [m] (with ``surface``).
     """

@@ -1,6 +1,6 @@
 """Small discrete filters for the per-step path: plain floats, no numpy, no scipy.
 
-A :class:`DigitalFilter` realises a :class:`agent.discretize.DiscreteTF` in the
+A :class:`DigitalFilter` realises a :class:`dobdrive.agent.discretize.DiscreteTF` in the
 transposed direct form II.  Coefficients are copied to tuples once; ``step`` is a
 few multiply-adds on Python floats.
 """
@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from functools import cache
 
-from agent.discretize import DiscreteTF
-from agent.errors import InputError
+from dobdrive.agent.discretize import DiscreteTF
+from dobdrive.agent.errors import InputError
 
 __all__ = ["DigitalFilter", "DelayLine", "df2t_state_space"]
 

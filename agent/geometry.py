@@ -54,7 +54,7 @@ import math
 
 import numpy as np
 
-from agent.errors import InputError
+from dobdrive.agent.errors import InputError
 
 __all__ = ["PolylineTrack", "wrap_angle", "ZonePolygons", "LaneSurface", "TANGENT_WINDOW_M", "LANE_TOLERANCE_M",
            "MAX_LANE_TOLERANCE_M", "KINK_SPREAD_MAX_M"]

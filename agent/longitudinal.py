@@ -2,7 +2,7 @@
 
 The lateral study holds the speed constant without traffic.  In traffic the
 ego follows its leader either with SUMO's own car-following model for its vType
-(the default of the SUMO host, see :mod:`agent.sumo_host`) or with the
+(the default of the SUMO host, see :mod:`dobdrive.agent.sumo_host`) or with the
 intelligent driver model below (``longitudinal = "idm"``).
 """
 

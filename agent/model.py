@@ -1,7 +1,7 @@
 """Single-track (bicycle) lateral model in the path frame (paper eq. 1-3 and 5).
 
 The dynamics are pure functions of the parameters and the operating point; they
-return matrices and hold no state.  Integration lives in :mod:`agent.discretize`.
+return matrices and hold no state.  Integration lives in :mod:`dobdrive.agent.discretize`.
 
 State ``x = [beta, r, dpsi, y]``:
 
@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.errors import InputError
-from agent.params import VehicleParams
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.params import VehicleParams
 
 __all__ = [
     "PUBLISHED_GN_NUM_S",
@@ -173,7 +173,7 @@ def single_track_derivative(state, steering_rad: float, wind_force_n: float, spe
     State ``[x, y, psi, beta, r]``: CG position [m], heading [rad, mathematical],
     side-slip [rad], yaw rate [rad/s].  Rows 1-2 of eq. (2) with linear tyres
     give (beta', r'); the CG moves along the course angle psi + beta at speed V.
-    :class:`agent.plants.GlobalSingleTrack` integrates the same equations (exact
+    :class:`dobdrive.agent.plants.GlobalSingleTrack` integrates the same equations (exact
     ZOH for the linear part); the tests integrate this function with RK4 as an
     independent reference.
     """

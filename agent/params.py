@@ -13,7 +13,7 @@ Two parameter sets are shipped (see ``docs/paper-notes.md`` section 2):
 Your own car: :func:`load_params` takes a shipped name, a path to a TOML file
 whose keys are the fields of :class:`VehicleParams`, or a mapping with them;
 every field is checked (a missing, negative or unknown field raises
-:class:`agent.errors.ParamsError` naming it).
+:class:`dobdrive.agent.errors.ParamsError` naming it).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from agent.errors import ParamsError, given
+from dobdrive.agent.errors import ParamsError, given
 
 __all__ = [
     "MIN_SPEED_KMH",

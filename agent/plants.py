@@ -11,7 +11,7 @@ Protocol (what the engine uses)::
     plant.set_friction(mu)                                     # optional: a grip limit under friction zones
 
 Three plants ship: these two (both with an optional steering actuator, :class:`Steering`, the front-wheel
-angle a state) and :class:`agent.tyre_plants.CommonRoadSingleTrack` (Pacejka tyres).
+angle a state) and :class:`dobdrive.agent.tyre_plants.CommonRoadSingleTrack` (Pacejka tyres).
 
 :class:`PathFramePlant`
     The linear path-frame model of eq. (2): state [beta, r, dpsi, y], the road's
@@ -22,7 +22,7 @@ angle a state) and :class:`agent.tyre_plants.CommonRoadSingleTrack` (Pacejka tyr
     The nonlinear single-track car in global coordinates (CG position, heading,
     side-slip, yaw rate), linear tyres from the same parameter set: the
     (beta, r, psi) part is ZOH-exact per speed cell, the position is integrated
-    with the mid-point course angle (:func:`agent.model.single_track_derivative`
+    with the mid-point course angle (:func:`dobdrive.agent.model.single_track_derivative`
     is the same physics as a pure function).
 
 Speed cells are computed when first visited (:class:`SpeedCells`), so a run at
@@ -37,10 +37,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from agent.actuator import IDEAL, ActuatorParams, advance_angle, target_angle
-from agent.discretize import zoh_state_space, zoh_state_space_many
-from agent.model import path_frame_matrices, with_steering_lag
-from agent.params import VehicleParams
+from dobdrive.agent.actuator import IDEAL, ActuatorParams, advance_angle, target_angle
+from dobdrive.agent.discretize import zoh_state_space, zoh_state_space_many
+from dobdrive.agent.model import path_frame_matrices, with_steering_lag
+from dobdrive.agent.params import VehicleParams
 
 __all__ = ["SpeedCells", "PathFramePlant", "path_frame_matrices_many", "GlobalSingleTrack", "Steering", "MIN_SCHEDULED_SPEED_MPS",
            "ACTUATOR_SUBSTEPS"]
@@ -102,13 +102,13 @@ _HOLD, _LAG, _SUB = 0, 1, 2
 
 
 class Steering:
-    """The front-wheel angle as a state of a plant, driven by a steering actuator (:mod:`agent.actuator`).
+    """The front-wheel angle as a state of a plant, driven by a steering actuator (:mod:`dobdrive.agent.actuator`).
 
     Each step :meth:`plan` says how the plant integrates it: ``hold`` (the angle constant over the step: inside
     the dead band, or reached at once without a lag), ``lag`` (the unsaturated lag towards a held target: the
     plant's exact ZOH of the car and the lag together; a dead band only shifts the target), or ``sub`` (the rate
     limit binds: :data:`ACTUATOR_SUBSTEPS` sub-steps, each with the angle held at its exact mean from
-    :func:`agent.actuator.advance_angle`).  The dead time is not here: it is whole samples of delay in the
+    :func:`dobdrive.agent.actuator.advance_angle`).  The dead time is not here: it is whole samples of delay in the
     engine's actuator delay line, in series with the CAN delay.
     """
 
@@ -343,7 +343,7 @@ def path_frame_matrices_many(plants, speeds_mps) -> list[tuple[np.ndarray, np.nd
     """:meth:`PathFramePlant.matrices` of many plants at once, (Ad, Bd) per plant in order.
 
     The speed cells of plants without a lag are discretised together
-    (:func:`agent.discretize.zoh_state_space_many`: one stacked matrix
+    (:func:`dobdrive.agent.discretize.zoh_state_space_many`: one stacked matrix
     exponential per distinct car, equal to a plant's own to the last bits);
     a plant with a lag answers itself.  For the batched sweep, which builds
     thousands of cars.

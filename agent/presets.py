@@ -5,7 +5,7 @@ user writes: a preset name (``autoware-sample``) or a ``.toml`` file (its keys
 the fields, at the top or under ``[<section>]``) first, then ``KEY=VALUE``
 words that change single fields (``autoware-sample time_constant_s=0.1``);
 words alone start from the ideal one; a mapping of fields works too.  Every
-fault is one :class:`agent.errors.InputError` line naming the section and key.
+fault is one :class:`dobdrive.agent.errors.InputError` line naming the section and key.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import tomllib
 from dataclasses import fields, replace
 from pathlib import Path
 
-from agent.errors import InputError
+from dobdrive.agent.errors import InputError
 
 __all__ = ["section_from_spec", "check_range"]
 

@@ -18,7 +18,7 @@ plant's curvature input and by the recordings:
 ``point_at(s)``, ``heading_at(s)``
     Vectorised position [m] and tangent heading [rad, mathematical].
 ``track()``
-    The road as a :class:`agent.geometry.PolylineTrack` (projection and poses per step).
+    The road as a :class:`dobdrive.agent.geometry.PolylineTrack` (projection and poses per step).
 
 Shipped: :class:`EllipseRoad` (the paper's pinned ellipse), :class:`StraightRoad`,
 :class:`PolylineRoad` (a SUMO route's lane centre line, any sampled curve) and
@@ -37,8 +37,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from agent.errors import InputError
-from agent.geometry import LANE_TOLERANCE_M, PolylineTrack
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.geometry import LANE_TOLERANCE_M, PolylineTrack
 
 __all__ = [
     "Road",

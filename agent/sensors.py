@@ -22,8 +22,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from agent.errors import InputError
-from agent.presets import check_range, section_from_spec
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.presets import check_range, section_from_spec
 
 __all__ = ["SensorParams", "IDEAL_SENSORS", "AUTOWARE_SAMPLE_SENSORS", "SENSOR_PRESETS", "SENSOR_FIELDS",
            "sensors_from_spec", "Sensor"]
@@ -109,7 +109,7 @@ SENSOR_FIELDS = tuple(f.name for f in fields(SensorParams) if f.name != "name")
 
 def sensors_from_spec(spec) -> SensorParams:
     """A sensor from a preset name (``ideal``, ``autoware-sample``), a TOML file, ``KEY=VALUE`` words or a mapping
-    (:func:`agent.presets.section_from_spec`)."""
+    (:func:`dobdrive.agent.presets.section_from_spec`)."""
     return section_from_spec(spec, section="sensors", presets=SENSOR_PRESETS, ideal=IDEAL_SENSORS, integers=("seed",))
 
 

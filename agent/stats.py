@@ -1,7 +1,7 @@
 """A run's summary figures computed online, exactly: the same bits whether the samples are all in memory or not.
 
 A run of a day at 10 ms is 8.64 M samples; its trace is not kept in memory
-(:mod:`agent.engine` keeps a bounded tail), so the summary (RMS and maximum of
+(:mod:`dobdrive.agent.engine` keeps a bounded tail), so the summary (RMS and maximum of
 the lateral deviation, inside the crosswind zones too, and the ego's speed in
 traffic) is accumulated block by block as the samples are recorded.
 

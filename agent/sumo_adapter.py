@@ -24,7 +24,7 @@ import sys
 import time
 import warnings
 
-from agent.errors import SumoError
+from dobdrive.agent.errors import SumoError
 
 __all__ = [
     "heading_to_sumo_deg",

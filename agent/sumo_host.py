@@ -1,6 +1,6 @@
 """SUMO as the host of the engine's loop: the ego drives its route in real traffic.
 
-Per sample (the engine's steps, see :mod:`agent.engine`):
+Per sample (the engine's steps, see :mod:`dobdrive.agent.engine`):
 
 1. measure -- the ego's pose and lane from SUMO (the getters; a subscription in
    sumo-gui), front bumper -> CG, projected on the route's lane centre line:
@@ -8,13 +8,13 @@ Per sample (the engine's steps, see :mod:`agent.engine`):
    (eq. 1); the crosswind of the zone polygon that contains the CG; the leader
    (in traffic: read right after the step, subscribed in sumo-gui).
 4. move    -- ``moveToXY(..., keepRoute=2)`` with the plant's new front-bumper pose
-   (lanes matched within :data:`agent.sumo_adapter.MATCH_RADIUS_M`).
+   (lanes matched within :data:`dobdrive.agent.sumo_adapter.MATCH_RADIUS_M`).
 5. step    -- ``simulation.step()`` (and the leader), then in traffic ``setPreviousSpeed`` with the
    true speed and the incident counters.
 
 The ego's speed in traffic follows its leader with SUMO's own car-following
 model for the ego's vType (``vehicle.getFollowSpeed``, the default) or with
-the intelligent driver model of :mod:`agent.longitudinal` (``longitudinal =
+the intelligent driver model of :mod:`dobdrive.agent.longitudinal` (``longitudinal =
 "idm"``), never above the set speed.  Leaving the road (no lane for 0.1 s),
 collisions and teleports are counted; a one-step lane dropout at a junction
 (cf. SUMO issue #7459) is not leaving the road.
@@ -27,12 +27,12 @@ import os
 import time
 from pathlib import Path
 
-from agent.engine import OFF_ROAD_CONFIRM_STEPS, OffRoadWatch, Outcome, road_end_note
-from agent.errors import SumoError
-from agent.geometry import ZonePolygons
-from agent.longitudinal import IDM, idm_acceleration
-from agent.sumo_adapter import SumoAdapter, cg_to_sumo_pose
-from agent.status import RunStatus
+from dobdrive.agent.engine import OFF_ROAD_CONFIRM_STEPS, OffRoadWatch, Outcome, road_end_note
+from dobdrive.agent.errors import SumoError
+from dobdrive.agent.geometry import ZonePolygons
+from dobdrive.agent.longitudinal import IDM, idm_acceleration
+from dobdrive.agent.sumo_adapter import SumoAdapter, cg_to_sumo_pose
+from dobdrive.agent.status import RunStatus
 
 __all__ = ["SumoHost", "FRONT_OVERHANG_M", "LEAD_IN_S"]
 
@@ -313,7 +313,7 @@ class SumoHost:
     def time_libsumo(self, cg_poses, speeds, full: bool = False) -> float:
         """Benchmark (``dobdrive bench``): open the world, replay the libsumo calls of a hosted run along its
         CG poses (x [m], y [m], heading [rad]) and speeds [m/s], close; the CPU time [s] of the calls
-        (:meth:`agent.sumo_adapter.SumoAdapter.time_stepping`)."""
+        (:meth:`dobdrive.agent.sumo_adapter.SumoAdapter.time_stepping`)."""
         self.open(_Placed(cg_poses[0]))
         try:
             front = [cg_to_sumo_pose(x, y, heading, self.cg_to_front) for x, y, heading in cg_poses]

@@ -1,6 +1,6 @@
 """A plant with tyres that saturate: CommonRoad's single-track drift model (``commonroad-vehicle-models``, BSD).
 
-:class:`CommonRoadSingleTrack` has the protocol of :class:`agent.plants.GlobalSingleTrack`
+:class:`CommonRoadSingleTrack` has the protocol of :class:`dobdrive.agent.plants.GlobalSingleTrack`
 (``start_at``, ``step``, ``pose``, ``yaw_rate_rps``, ``reset``); its dynamics are the
 package's own ``vehiclemodels.vehicle_dynamics_std.vehicle_dynamics_std`` (single track,
 Pacejka magic-formula tyres with combined slip, wheel spin dynamics, blended with a
@@ -9,7 +9,7 @@ kinematic model below 0.2 m/s), called as it is; nothing of the tyre is written 
 The mapping of a dobdrive car onto CommonRoad's parameter object (:func:`commonroad_parameters`)
     mass ``m`` = the run's mass (on this plant the *physical* mass: friction is a grip
     limit here, not the virtual mass m / mu of the linear plants), yaw inertia ``I_z`` = J,
-    axle distances ``a`` = l_f and ``b`` = l_r from the :class:`agent.params.VehicleParams`;
+    axle distances ``a`` = l_f and ``b`` = l_r from the :class:`dobdrive.agent.params.VehicleParams`;
     everything else (the tyre coefficients, wheel inertia 1.7 kg m^2, rolling radius
     0.344 m, sprung-mass CG height 0.614 m, rear-wheel drive, brake split, the speed
     limits) from CommonRoad's vehicle 2, the BMW 320i: of the three shipped cars it is
@@ -48,7 +48,7 @@ Inputs the package has not
     rate); dobdrive's front-wheel angle is held over each sample (rate 0), as on the
     other plants, and not limited (an actuator's limits belong to the actuator).  The
     crosswind is a lateral body force at the CG plus its yaw moment
-    ``wind_arm_m * F`` (as on :class:`~agent.plants.GlobalSingleTrack`), added to the
+    ``wind_arm_m * F`` (as on :class:`~dobdrive.agent.plants.GlobalSingleTrack`), added to the
     package's derivative (:func:`std_derivative`).  The speed is held at the host's by
     a longitudinal controller on the package's acceleration input (which it turns into
     engine / brake torque on the wheels): the host's speed ramp as feedforward plus
@@ -73,7 +73,7 @@ artefact at the scale of the centimetres this study measures; and it needs some 
 fields dobdrive's car has not.
 
 The package is optional (``pip install commonroad-vehicle-models``, the ``tyres``
-extra); without it the plant's constructor raises :class:`agent.errors.InputError`.
+extra); without it the plant's constructor raises :class:`dobdrive.agent.errors.InputError`.
 """
 
 from __future__ import annotations
@@ -82,9 +82,9 @@ import math
 from dataclasses import replace
 from functools import lru_cache
 
-from agent.actuator import IDEAL, ActuatorParams, advance_angle
-from agent.errors import InputError
-from agent.params import GRAVITY_MPS2, VehicleParams
+from dobdrive.agent.actuator import IDEAL, ActuatorParams, advance_angle
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.params import GRAVITY_MPS2, VehicleParams
 
 __all__ = [
     "MISSING_PACKAGE",
@@ -246,7 +246,7 @@ def wheel_spin_rate_1ps(p, state) -> float:
 class CommonRoadSingleTrack:
     """CommonRoad's single-track drift model (Pacejka tyres, wheel dynamics) as a dobdrive plant.
 
-    Same protocol as :class:`agent.plants.GlobalSingleTrack`; the module docstring
+    Same protocol as :class:`dobdrive.agent.plants.GlobalSingleTrack`; the module docstring
     says how the car is mapped, how friction and wind enter and how it is integrated.
 
     Parameters
@@ -270,8 +270,8 @@ class CommonRoadSingleTrack:
     vehicle_id : int
         CommonRoad's vehicle for the fields dobdrive has not (2, the BMW 320i).
     actuator : ActuatorParams
-        The steering actuator (:mod:`agent.actuator`): the front-wheel angle follows its law within the sample
-        (exactly, :func:`agent.actuator.advance_angle` at each RK4 stage's time), instead of the package's own
+        The steering actuator (:mod:`dobdrive.agent.actuator`): the front-wheel angle follows its law within the sample
+        (exactly, :func:`dobdrive.agent.actuator.advance_angle` at each RK4 stage's time), instead of the package's own
         steering constraints; the ideal one holds the command.
     """
 

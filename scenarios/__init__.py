@@ -2,7 +2,7 @@
 
 The Python API for headless scenario scripts::
 
-    from scenarios import load_scenario, run_case
+    from dobdrive.scenarios import load_scenario, run_case
 
     scenario = load_scenario("paper-ellipse").with_overrides(speed_kmh=90.0, mass_kg=3200.0)
     result = run_case(scenario, controller="pd+dob")
@@ -12,15 +12,15 @@ The Python API for headless scenario scripts::
 from importlib import import_module
 
 _EXPORTS = {
-    "CaseResult": "scenarios.api",
-    "run_case": "scenarios.api",
-    "run_cases": "scenarios.api",
-    "run_table2": "scenarios.api",
-    "table_rows": "scenarios.api",
-    "Scenario": "scenarios.config",
-    "available_scenarios": "scenarios.config",
-    "load_scenario": "scenarios.config",
-    "ScenarioError": "agent.errors",
+    "CaseResult": "dobdrive.scenarios.api",
+    "run_case": "dobdrive.scenarios.api",
+    "run_cases": "dobdrive.scenarios.api",
+    "run_table2": "dobdrive.scenarios.api",
+    "table_rows": "dobdrive.scenarios.api",
+    "Scenario": "dobdrive.scenarios.config",
+    "available_scenarios": "dobdrive.scenarios.config",
+    "load_scenario": "dobdrive.scenarios.config",
+    "ScenarioError": "dobdrive.agent.errors",
 }
 
 __all__ = sorted(_EXPORTS)

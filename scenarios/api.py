@@ -1,8 +1,8 @@
 """The Python API behind the ``dobdrive`` command: a scenario and a controller in, a run's result out.
 
-:func:`build_case` assembles the engine's parts from a :class:`scenarios.config.Scenario`
+:func:`build_case` assembles the engine's parts from a :class:`dobdrive.scenarios.config.Scenario`
 (road, plant, host, controller, CAN delays, start), :func:`run_case` runs the
-one loop of :mod:`agent.engine` and summarises it, :func:`table_rows` runs
+one loop of :mod:`dobdrive.agent.engine` and summarises it, :func:`table_rows` runs
 every controller at every operating point (the paper's Table II and its
 extension to any controller).
 """
@@ -15,21 +15,21 @@ from functools import lru_cache
 
 import numpy as np
 
-from agent.controllers.contract import ControllerContext
-from agent.controllers.registry import (
+from dobdrive.agent.controllers.contract import ControllerContext
+from dobdrive.agent.controllers.registry import (
     build_controller,
     check_explicit_options,
     load_controller_class,
     resolve_controller,
     select_options,
 )
-from agent.delay import VariableDelayLine, delay_schedule
-from agent.engine import TRACE_TAIL_SAMPLES, Case, NoHost, Outcome, Trace, road_end_m, run
-from agent.errors import InputError, RunInterrupted, ScenarioError, given
-from agent.filters import DelayLine
-from agent.params import GRAVITY_MPS2, KMH_PER_MPS, PAPER_TABLE2_RMS_M
-from agent.plants import GlobalSingleTrack, PathFramePlant
-from agent.road import (
+from dobdrive.agent.delay import VariableDelayLine, delay_schedule
+from dobdrive.agent.engine import TRACE_TAIL_SAMPLES, Case, NoHost, Outcome, Trace, road_end_m, run
+from dobdrive.agent.errors import InputError, RunInterrupted, ScenarioError, given
+from dobdrive.agent.filters import DelayLine
+from dobdrive.agent.params import GRAVITY_MPS2, KMH_PER_MPS, PAPER_TABLE2_RMS_M
+from dobdrive.agent.plants import GlobalSingleTrack, PathFramePlant
+from dobdrive.agent.road import (
     EllipseRoad,
     FrictionAlongRoad,
     LeadInRoad,
@@ -38,8 +38,8 @@ from agent.road import (
     clothoid_highway_road,
     double_lane_change_road,
 )
-from agent.status import DIVERGED, FAILED, RunStatus
-from scenarios.config import Scenario
+from dobdrive.agent.status import DIVERGED, FAILED, RunStatus
+from dobdrive.scenarios.config import Scenario
 
 __all__ = [
     "CaseResult",
@@ -75,7 +75,7 @@ def make_road(scenario: Scenario):
         return double_lane_change_road()
     if kind == "clothoid-highway":
         return clothoid_highway_road()
-    from sumo_net.imports import scenario_route
+    from dobdrive.sumo_net.imports import scenario_route
 
     return scenario_route(scenario).road
 
@@ -170,8 +170,8 @@ def _no_host(scenario: Scenario, road) -> NoHost:
     """The host without a world; on a SUMO route it judges leaving the road on the network's lanes, as SUMO does."""
     surface, cg_to_front = None, 0.0
     if scenario.path_kind == "sumo":
-        from agent.sumo_host import FRONT_OVERHANG_M
-        from sumo_net.imports import scenario_route
+        from dobdrive.agent.sumo_host import FRONT_OVERHANG_M
+        from dobdrive.sumo_net.imports import scenario_route
 
         surface = scenario_route(scenario).surface
         cg_to_front = scenario.params.cg_to_front_axle_m + FRONT_OVERHANG_M
@@ -200,7 +200,7 @@ def _plant(scenario: Scenario, kind: str, road, params=None):
         return PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction,
                               scenario.actuator)
     if kind == "commonroad-std":
-        from agent.tyre_plants import CommonRoadSingleTrack
+        from dobdrive.agent.tyre_plants import CommonRoadSingleTrack
 
         return CommonRoadSingleTrack(params, scenario.mass_kg * scenario.friction, dt, speed, scenario.wind_arm_m,
                                      scenario.friction, actuator=scenario.actuator)
@@ -213,7 +213,7 @@ def _warmup_plant(scenario: Scenario, kind: str, road):
     equals at small slip, so that the start is its steady state."""
     if kind != "commonroad-std":
         return _plant(scenario, "linear", road)
-    from agent.tyre_plants import equivalent_linear_params
+    from dobdrive.agent.tyre_plants import equivalent_linear_params
 
     twin = equivalent_linear_params(scenario.params, scenario.mass_kg * scenario.friction)
     return _plant(scenario, "linear", road, params=twin)
@@ -223,7 +223,7 @@ def _sensor(scenario: Scenario):
     """What the controller measures: None for the ideal sensor (the truth, as before)."""
     if scenario.sensors.ideal:
         return None
-    from agent.sensors import Sensor
+    from dobdrive.agent.sensors import Sensor
 
     return Sensor(scenario.sensors, scenario.sample_time_s, scenario.params.preview_distance_m)
 
@@ -270,7 +270,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
     plant_kind = scenario.plant if scenario.plant != "auto" else ("nonlinear" if scenario.host == "sumo" else "linear")
     lead = 0
     if scenario.host == "sumo" and scenario.start == "steady-state":
-        from agent.sumo_host import LEAD_IN_S
+        from dobdrive.agent.sumo_host import LEAD_IN_S
 
         lead = int(round(LEAD_IN_S / dt))
     s_start = -lead * dt * speed
@@ -293,7 +293,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
     if shared is not None and "host" in shared:
         host = shared["host"]
     elif scenario.host == "sumo":
-        from scenarios.worlds import sumo_host
+        from dobdrive.scenarios.worlds import sumo_host
 
         host, world = sumo_host(scenario, road, net_dir=net_dir, traffic_every=traffic_every, gui=gui,
                                 progress=progress, screenshot=screenshot)
@@ -465,7 +465,7 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
     traffic_every : int
         SUMO host: record the other vehicles every this many samples (0: not at all).
     sink : object, optional
-        A live recorder (see :class:`agent.engine.Case`).
+        A live recorder (see :class:`dobdrive.agent.engine.Case`).
     realtime_factor : float, optional
         Pace the run to the wall clock (1.0: real time).
     gui : bool
@@ -478,7 +478,7 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
         drew none).
     trace_tail : int or None
         Samples the result's trace keeps in memory: the last ``trace_tail``
-        (default :data:`agent.engine.TRACE_TAIL_SAMPLES`, 10 min at 10 ms);
+        (default :data:`dobdrive.agent.engine.TRACE_TAIL_SAMPLES`, 10 min at 10 ms);
         ``None`` keeps every sample.  The summary is over every sample either
         way, and a ``sink`` (a recording, a trace file) sees every sample.
     """
@@ -501,7 +501,7 @@ def run_case(scenario: Scenario, controller: str | None = None, reference_m=None
 
 
 def finished(result: CaseResult) -> CaseResult:
-    """``result``, unless Ctrl-C or SIGTERM interrupted it: then :class:`agent.errors.RunInterrupted` (a loop
+    """``result``, unless Ctrl-C or SIGTERM interrupted it: then :class:`dobdrive.agent.errors.RunInterrupted` (a loop
     of runs stops where the interrupt came, as a single run does)."""
     if result.summary["status"] == RunStatus.INTERRUPTED:
         raise RunInterrupted()
@@ -528,7 +528,7 @@ def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, r
     made safe for a file name) while its runs go; the row says where (``recording``) or, when the file could
     not be written (a full disk), why (``recording_error``, one line; the runs' results stand).
 
-    Ctrl-C or SIGTERM raises :class:`agent.errors.RunInterrupted` whose ``partial`` holds the rows of what
+    Ctrl-C or SIGTERM raises :class:`dobdrive.agent.errors.RunInterrupted` whose ``partial`` holds the rows of what
     finished (the point being run with the controllers that finished there).
     """
     rows = []
@@ -539,7 +539,7 @@ def table_rows(scenario: Scenario, controllers=("pd", "pd+dob"), net_dir=None, r
             results = []
             recording = None
             if name in files:  # written while the runs go (a trace keeps only its tail)
-                from scenarios.recording import LiveRecording
+                from dobdrive.scenarios.recording import LiveRecording
 
                 recording = LiveRecording(None, case, file_path=files[name],
                                           planned_samples=len(controllers) * case.steps, controllers=controllers)
@@ -575,7 +575,7 @@ def record_files(names, folder) -> dict:
     """One recording per operating point inside ``folder``: ``table2_<name>.rrd`` with the name made safe."""
     from pathlib import Path
 
-    from scenarios.files import safe_file_names
+    from dobdrive.scenarios.files import safe_file_names
 
     return {name: Path(folder) / f"table2_{safe}.rrd" for name, safe in zip(names, safe_file_names(names))}
 
@@ -654,7 +654,7 @@ def format_table2(scenario: Scenario, rows, labels) -> str:
 
 def run_table2(scenario: Scenario | None = None, controllers=("pd", "pd+dob")) -> list[dict]:
     """Table II on ``paper-ellipse`` (or the given scenario)."""
-    from scenarios.config import load_scenario
+    from dobdrive.scenarios.config import load_scenario
 
     return table_rows(scenario or load_scenario("paper-ellipse"), controllers)
 

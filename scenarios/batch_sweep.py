@@ -1,7 +1,7 @@
-"""The sweep's batched path: the linear time-invariant runs stepped together (:mod:`agent.batch`).
+"""The sweep's batched path: the linear time-invariant runs stepped together (:mod:`dobdrive.agent.batch`).
 
-Each run is assembled by :func:`scenarios.api.build_case`, exactly as the
-engine would run it; :func:`agent.batch.batchable` says whether its loop is
+Each run is assembled by :func:`dobdrive.scenarios.api.build_case`, exactly as the
+engine would run it; :func:`dobdrive.agent.batch.batchable` says whether its loop is
 linear and time-invariant.  Those runs go into one vectorised batch (in blocks,
 so memory stays bounded); the others (``pd+pdob``, your own controllers, SUMO,
 the nonlinear plant, a steady-state start, a varying delay) go back to the
@@ -14,8 +14,8 @@ import contextlib
 import gc
 import time
 
-from agent.batch import batchable, run_batch
-from scenarios.api import build_case
+from dobdrive.agent.batch import batchable, run_batch
+from dobdrive.scenarios.api import build_case
 
 __all__ = ["run_batchable", "BATCH_BLOCK", "paused_gc"]
 

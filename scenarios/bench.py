@@ -14,7 +14,7 @@ project holds itself to:
     ``simulationStep`` (SUMO's default match radius; once more with the host's).
 ``loop``
     the engine's loop without a world (steps/s) against the plain-float floor
-    (:mod:`scenarios.bench_floor`: the same per-step work in plain Python, no
+    (:mod:`dobdrive.scenarios.bench_floor`: the same per-step work in plain Python, no
     dobdrive objects), interleaved, and the batched sweep core (case-steps/s),
     in this process.
 ``batch``
@@ -93,7 +93,7 @@ def _dobdrive() -> list[str]:
     if script.exists():
         return [str(script)]
     found = shutil.which("dobdrive")
-    return [found] if found else [sys.executable, "-m", "scenarios.cli"]
+    return [found] if found else [sys.executable, "-m", "dobdrive.scenarios.cli"]
 
 
 def _timed(command: list[str], cwd: str) -> float:
@@ -186,9 +186,9 @@ def table2_floor_loads(scenario_name: str = "paper-ellipse", controllers=("pd", 
     """What :data:`LIBSUMO_FLOOR_SCRIPT` loads for ``dobdrive table2``: one entry per run (operating point x
     controller) with the SUMO host's own options, route edges and laps, ego lane, speed [m/s], sample time [s]
     and steps; with ``own_radius`` also the match radius the host gives moveToXY [m] (else SUMO's default)."""
-    from agent.sumo_adapter import MATCH_RADIUS_M
-    from scenarios.api import build_case
-    from scenarios.config import load_scenario
+    from dobdrive.agent.sumo_adapter import MATCH_RADIUS_M
+    from dobdrive.scenarios.api import build_case
+    from dobdrive.scenarios.config import load_scenario
 
     loads = []
     for case in load_scenario(scenario_name).with_overrides(host="sumo").case_scenarios():
@@ -234,12 +234,12 @@ def _setup(repeat: int, quick: bool, work: str, progress) -> dict:
 
 
 def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
-    from agent.batch import run_batch
-    from agent.engine import run
-    from scenarios.api import build_case
-    from scenarios.bench_floor import floor_inputs, plain_float_loop
-    from scenarios.config import load_scenario
-    from scenarios.sweep import Range, SweepSpec, case_scenario
+    from dobdrive.agent.batch import run_batch
+    from dobdrive.agent.engine import run
+    from dobdrive.scenarios.api import build_case
+    from dobdrive.scenarios.bench_floor import floor_inputs, plain_float_loop
+    from dobdrive.scenarios.config import load_scenario
+    from dobdrive.scenarios.sweep import Range, SweepSpec, case_scenario
 
     scenario = load_scenario("paper-ellipse")
     rates, floor_us, ratios = [], [], []
@@ -303,8 +303,8 @@ def _batch(repeat: int, quick: bool, work: str, progress) -> dict:
 def _side_by_side(scenario, repeat: int) -> dict:
     """Per repeat: the SUMO-hosted loop, bare libsumo stepping along its poses, and a replay of all its libsumo
     calls, one after the other (CPU us per step: libsumo runs in this thread)."""
-    from agent.engine import run
-    from scenarios.api import build_case
+    from dobdrive.agent.engine import run
+    from dobdrive.scenarios.api import build_case
 
     hosted, bare, replay = [], [], []
     steps = 0
@@ -323,7 +323,7 @@ def _side_by_side(scenario, repeat: int) -> dict:
 
 
 def _hosted(repeat: int, quick: bool, work: str, progress) -> dict:
-    from scenarios.config import load_scenario
+    from dobdrive.scenarios.config import load_scenario
 
     duration = 10.0 if quick else 30.0
     scenario = load_scenario("paper-ellipse").with_overrides(host="sumo", traffic_vehicles=20, duration_s=duration,
@@ -342,10 +342,10 @@ def _stream(repeat: int, quick: bool, work: str, progress) -> dict:
     """A run streamed into a headless rerun receiver against the same run without it, in this process (wall
     time; the one-time ``import rerun`` is reported apart): the SUMO-hosted run people watch, and the run
     without SUMO."""
-    from agent.engine import run
-    from scenarios.api import build_case
-    from scenarios.config import load_scenario
-    from scenarios.recording import (
+    from dobdrive.agent.engine import run
+    from dobdrive.scenarios.api import build_case
+    from dobdrive.scenarios.config import load_scenario
+    from dobdrive.scenarios.recording import (
         LiveRecording,
         free_port,
         start_receiver,
@@ -442,8 +442,8 @@ def _peak_rss(command: list[str], cwd: str) -> tuple[float, float, dict]:
 
 
 def _soak(repeat: int, quick: bool, work: str, progress, full: bool = False) -> dict:
-    from scenarios.api import run_case
-    from scenarios.config import load_scenario
+    from dobdrive.scenarios.api import run_case
+    from dobdrive.scenarios.config import load_scenario
 
     dobdrive = _dobdrive()
     short = quick and not full

@@ -36,8 +36,8 @@ def floor_inputs(case) -> dict:
 
     Parameters
     ----------
-    case : agent.engine.Case
-        Built by :func:`scenarios.api.build_case` for ``paper-ellipse`` and ``pd+dob`` (ideal car, no delays,
+    case : dobdrive.agent.engine.Case
+        Built by :func:`dobdrive.scenarios.api.build_case` for ``paper-ellipse`` and ``pd+dob`` (ideal car, no delays,
         no sensor, no crosswind).
 
     Returns

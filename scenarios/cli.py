@@ -1,4 +1,4 @@
-"""The ``dobdrive`` command line: a thin layer over the Python API (:mod:`scenarios.api` and the studies).
+"""The ``dobdrive`` command line: a thin layer over the Python API (:mod:`dobdrive.scenarios.api` and the studies).
 
 Bad input ends with one line ``dobdrive: error: FIELD: ...`` on stderr and exit
 status 2, never a traceback.  Ctrl-C ends with status 130 and SIGTERM with 143,
@@ -17,16 +17,16 @@ import os
 import signal
 import sys
 
-from agent.errors import (
+from dobdrive.agent.errors import (
     DobdriveError,
     OutputError,
     RecordingError,
     ScenarioError,
     given,
 )
-from agent.status import FAILED, RunStatus
+from dobdrive.agent.status import FAILED, RunStatus
 
-from scenarios.cli_options import (  # the argument types and the option groups several commands share
+from dobdrive.scenarios.cli_options import (  # the argument types and the option groups several commands share
     int_at_least as _int_at_least,
     finite_float as _finite_float,
     sample_time as _sample_time,
@@ -291,19 +291,19 @@ def _build_parser() -> argparse.ArgumentParser:
 # -- helpers ----------------------------------------------------------------------------------------------
 
 def _progress(args):
-    from scenarios.progress import Progress
+    from dobdrive.scenarios.progress import Progress
 
     return Progress(not getattr(args, "no_progress", False))
 
 
 def _controller_options(args) -> dict:
-    from agent.controllers.registry import parse_option
+    from dobdrive.agent.controllers.registry import parse_option
 
     return dict(parse_option(text) for text in getattr(args, "controller_option", []) or [])
 
 
 def _scenario_from_args(args):
-    from scenarios.config import load_scenario, nested_overrides, route_overrides
+    from dobdrive.scenarios.config import load_scenario, nested_overrides, route_overrides
 
     scenario = load_scenario(args.scenario)
     overrides = {
@@ -347,8 +347,8 @@ def _scenario_from_args(args):
 
 def _check_controllers(scenario, names: list[str]) -> list[str]:
     """Resolve and import every controller once, before anything runs; check the explicit options."""
-    from agent.controllers.registry import check_explicit_options
-    from scenarios.api import controller_class
+    from dobdrive.agent.controllers.registry import check_explicit_options
+    from dobdrive.scenarios.api import controller_class
 
     loaded = [controller_class(scenario, name) for name in names]
     check_explicit_options(loaded, dict(scenario.controller_options))
@@ -388,7 +388,7 @@ def _interrupted_status() -> int:
 # -- run ----------------------------------------------------------------------------------------------------
 
 def cmd_run(args) -> int:
-    from scenarios.files import check_writable
+    from dobdrive.scenarios.files import check_writable
 
     record = check_writable(args.rerun, "rerun", suffixes=(".rrd",)) if args.rerun else None
     trace_path = check_writable(args.trace, "trace", suffixes=(".parquet",)) if args.trace else None
@@ -420,10 +420,10 @@ def cmd_run(args) -> int:
         shot = check_writable(args.screenshot, "screenshot", suffixes=(".png",))
         at = scenario.duration_s / 2 if args.screenshot_at is None else args.screenshot_at
         screenshot = (shot.resolve(), at)
-    from agent.engine import Sinks
-    from scenarios.api import run_case
-    from scenarios.outputs import RunOutputs
-    from scenarios.progress import stdout_to_stderr
+    from dobdrive.agent.engine import Sinks
+    from dobdrive.scenarios.api import run_case
+    from dobdrive.scenarios.outputs import RunOutputs
+    from dobdrive.scenarios.progress import stdout_to_stderr
 
     outputs = RunOutputs(args, scenario, record, trace_path, names)  # written while the runs go (never held in memory)
     progress = _progress(args)
@@ -484,7 +484,7 @@ def web_ports(args) -> tuple[int, int] | None:
                 raise ScenarioError(f"{name}: serves the web viewer; give --web as well")
         args.web_ports = None
         return None
-    from scenarios.recording import GRPC_PORT, WEB_PORT, free_port, port_in_use
+    from dobdrive.scenarios.recording import GRPC_PORT, WEB_PORT, free_port, port_in_use
 
     ports = []
     for name, default in (("web_port", WEB_PORT), ("grpc_port", GRPC_PORT)):
@@ -508,7 +508,7 @@ def serve_until_interrupted(server, address: tuple[int, int], what: str) -> int:
     """Keep the web viewer up until Ctrl-C (130) or SIGTERM (143); 3 if its server ends by itself."""
     import time
 
-    from scenarios.recording import stop_receiver, web_url
+    from dobdrive.scenarios.recording import stop_receiver, web_url
 
     print(f"web: {what} at {web_url(*address)}; serving until Ctrl-C", file=sys.stderr, flush=True)
     try:
@@ -549,10 +549,10 @@ def _print_run(result) -> None:
 def cmd_table2(args) -> int:
     import time
 
-    from agent.errors import RunInterrupted
-    from scenarios.api import controller_class, format_table2, table_rows
-    from scenarios.files import check_output_folder
-    from scenarios.progress import stdout_to_stderr
+    from dobdrive.agent.errors import RunInterrupted
+    from dobdrive.scenarios.api import controller_class, format_table2, table_rows
+    from dobdrive.scenarios.files import check_output_folder
+    from dobdrive.scenarios.progress import stdout_to_stderr
 
     record_dir = check_output_folder(args.rerun, "rerun") if args.rerun else None
     scenario = _scenario_from_args(args)
@@ -586,7 +586,7 @@ def cmd_table2(args) -> int:
 # -- the other commands ---------------------------------------------------------------------------------------
 
 def cmd_discretize(args) -> int:
-    from agent.discretize import published_gn_z, q_cdob_z, q_dob_z
+    from dobdrive.agent.discretize import published_gn_z, q_cdob_z, q_dob_z
 
     dt, method = args.sample_time_s, args.discretization
     out = {"Gn_z": published_gn_z(dt, method).as_dict(), "Q_dob_z": q_dob_z(dt, method).as_dict(),
@@ -602,13 +602,13 @@ def cmd_discretize(args) -> int:
 
 
 def cmd_design(args) -> int:
-    from scenarios.design_tool import run_design
+    from dobdrive.scenarios.design_tool import run_design
 
     return run_design(args)
 
 
 def cmd_sweep(args) -> int:
-    from scenarios.sweep import run_sweep_command
+    from dobdrive.scenarios.sweep import run_sweep_command
 
     code = run_sweep_command(args, _controller_options(args))
     return _interrupted_status() if code == EXIT_INTERRUPTED else code
@@ -625,8 +625,8 @@ def _with_progress(module: str, function: str):
 
 
 def cmd_figures(args) -> int:
-    from scenarios.figures import write_figures
-    from scenarios.files import check_output_folder
+    from dobdrive.scenarios.figures import write_figures
+    from dobdrive.scenarios.files import check_output_folder
 
     out = check_output_folder(args.out, "out", create=True)
     for path in write_figures(out, host=args.host, progress=_progress(args)):
@@ -637,8 +637,8 @@ def cmd_figures(args) -> int:
 def cmd_view(args) -> int:
     import subprocess
 
-    from scenarios.files import check_writable
-    from scenarios.recording import (
+    from dobdrive.scenarios.files import check_writable
+    from dobdrive.scenarios.recording import (
         _viewer_binary,
         check_recording,
         free_port,
@@ -651,8 +651,8 @@ def cmd_view(args) -> int:
     check_recording(args.file)
     address = web_ports(args)
     if address:
-        from scenarios.outputs import announce_web
-        from scenarios.recording import serve_web
+        from dobdrive.scenarios.outputs import announce_web
+        from dobdrive.scenarios.recording import serve_web
 
         server = serve_web(*address, recording=args.file)
         announce_web(address)
@@ -667,7 +667,7 @@ def cmd_view(args) -> int:
 
 
 def cmd_params(args) -> int:
-    from scenarios.vehicles import describe_params
+    from dobdrive.scenarios.vehicles import describe_params
 
     text, data = describe_params(args.name, args.speed_kmh)
     print(json.dumps(data) if args.json else text)
@@ -675,11 +675,11 @@ def cmd_params(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2,
-            "discretize": cmd_discretize, "bench": _with_progress("scenarios.bench", "run_bench"),
-            "delay-study": _with_progress("scenarios.delay_study", "run_delay_study_command"), "net": _with_progress("scenarios.net_command", "run_net_command"),
+            "discretize": cmd_discretize, "bench": _with_progress("dobdrive.scenarios.bench", "run_bench"),
+            "delay-study": _with_progress("dobdrive.scenarios.delay_study", "run_delay_study_command"), "net": _with_progress("dobdrive.scenarios.net_command", "run_net_command"),
             "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params,
-            "discretization-study": _with_progress("scenarios.discretization_study", "run_command"),
-            "realism-study": _with_progress("scenarios.realism_study", "run_command")}
+            "discretization-study": _with_progress("dobdrive.scenarios.discretization_study", "run_command"),
+            "realism-study": _with_progress("dobdrive.scenarios.realism_study", "run_command")}
 
 
 def _version() -> str:
@@ -694,7 +694,7 @@ def _version() -> str:
 def main(argv=None) -> int:
     """Entry point of the ``dobdrive`` console script."""
     status = _main(argv)
-    recording = sys.modules.get("scenarios.recording")
+    recording = sys.modules.get("dobdrive.scenarios.recording")
     if recording is not None and recording.abandoned_streams():  # rerun would wait at exit for a server that
         sys.stdout.flush()  # stopped answering, as long as it lives: everything is written, so end now
         sys.stderr.flush()

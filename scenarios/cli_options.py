@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from agent.errors import DobdriveError
+from dobdrive.agent.errors import DobdriveError
 
 __all__ = ["int_at_least", "finite_float", "sample_time", "PLANT_CHOICES", "controller_list", "add_case_options",
            "add_real_car_options", "add_route_options", "add_point_options", "add_web_options"]
@@ -43,7 +43,7 @@ def finite_float(name: str):
 
 def sample_time(name: str = "sample_time_s"):
     def parse(text: str) -> float:
-        from agent.discretize import check_sample_time
+        from dobdrive.agent.discretize import check_sample_time
 
         value = finite_float(name)(text)
         try:
@@ -54,11 +54,11 @@ def sample_time(name: str = "sample_time_s"):
     return parse
 
 
-PLANT_CHOICES = ("linear", "nonlinear", "commonroad-std")  # scenarios.config.PLANTS without "auto"
+PLANT_CHOICES = ("linear", "nonlinear", "commonroad-std")  # dobdrive.scenarios.config.PLANTS without "auto"
 
 
 def controller_list() -> str:
-    from agent.controllers.registry import controller_names
+    from dobdrive.agent.controllers.registry import controller_names
 
     return ", ".join(controller_names())
 

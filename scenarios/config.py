@@ -4,10 +4,10 @@ A scenario file has the sections ``[path]``, ``[vehicle]`` (with an optional
 inline ``[vehicle.params]`` car), ``[controller]`` (with optional
 ``[controller.options]``), ``[simulation]``, ``[traffic]``, optional
 ``[actuator]`` (the steering actuator: ``preset`` and/or its fields, see
-:mod:`agent.actuator`), ``[sensors]`` (:mod:`agent.sensors`), ``[[crosswind]]``
+:mod:`dobdrive.agent.actuator`), ``[sensors]`` (:mod:`dobdrive.agent.sensors`), ``[[crosswind]]``
 and ``[[friction_zone]]`` zones and optional ``[[cases]]`` (operating points,
 e.g. the four corners of Table II).  Unknown keys and values out of range raise
-:class:`agent.errors.ScenarioError` with a one-line message naming the field
+:class:`dobdrive.agent.errors.ScenarioError` with a one-line message naming the field
 and the allowed range.  Relative paths in a file (``params``, ``net_file``,
 ``route_file``, ``route_files``) are taken from the file's folder.
 """
@@ -20,15 +20,15 @@ from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
 
-from agent.controllers.registry import resolve_controller
-from agent.actuator import ACTUATOR_FIELDS, IDEAL, ActuatorParams, actuator_from_spec
-from agent.delay import DELAY_PROFILES
-from agent.discretize import DISCRETIZATIONS, SAMPLE_TIME_RANGE_S
-from agent.errors import DobdriveError, ScenarioError, given
-from agent.geometry import LANE_TOLERANCE_M, MAX_LANE_TOLERANCE_M
-from agent.params import MIN_FRICTION, MIN_MASS_KG, MIN_SPEED_KMH, MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
-from agent.road import CrosswindZone, EllipseRoad, FrictionZone, check_zones_on_road
-from agent.sensors import IDEAL_SENSORS, SENSOR_FIELDS, SensorParams, sensors_from_spec
+from dobdrive.agent.controllers.registry import resolve_controller
+from dobdrive.agent.actuator import ACTUATOR_FIELDS, IDEAL, ActuatorParams, actuator_from_spec
+from dobdrive.agent.delay import DELAY_PROFILES
+from dobdrive.agent.discretize import DISCRETIZATIONS, SAMPLE_TIME_RANGE_S
+from dobdrive.agent.errors import DobdriveError, ScenarioError, given
+from dobdrive.agent.geometry import LANE_TOLERANCE_M, MAX_LANE_TOLERANCE_M
+from dobdrive.agent.params import MIN_FRICTION, MIN_MASS_KG, MIN_SPEED_KMH, MPS_PER_KMH, PARAM_SETS, VehicleParams, load_params
+from dobdrive.agent.road import CrosswindZone, EllipseRoad, FrictionZone, check_zones_on_road
+from dobdrive.agent.sensors import IDEAL_SENSORS, SENSOR_FIELDS, SensorParams, sensors_from_spec
 
 __all__ = [
     "NOMINAL_MODELS",

@@ -24,11 +24,11 @@ from __future__ import annotations
 
 import time
 
-from agent.errors import RunInterrupted
-from agent.params import NOMINAL_POINT, PAPER_BOX
-from agent.status import RunStatus
-from scenarios.api import finished, fmt_m, run_case
-from scenarios.config import Scenario, load_scenario
+from dobdrive.agent.errors import RunInterrupted
+from dobdrive.agent.params import NOMINAL_POINT, PAPER_BOX
+from dobdrive.agent.status import RunStatus
+from dobdrive.scenarios.api import finished, fmt_m, run_case
+from dobdrive.scenarios.config import Scenario, load_scenario
 
 __all__ = ["DEFAULT_DELAYS_S", "STUDY_CONTROLLERS", "study_points", "blind_bound_m", "blind_delay_s", "delay_study",
            "findings",
@@ -66,7 +66,7 @@ def delay_study(delays_s=DEFAULT_DELAYS_S, scenario: Scenario | None = None, poi
     """Rows with delay_s, controller, corner, speed_kmh, mass_kg, status, stable, rms/max, reference_rms_m
     (and, from a rest start, blind_bound_m and max_over_bound).
 
-    Ctrl-C or SIGTERM raises :class:`agent.errors.RunInterrupted` with the rows that finished.
+    Ctrl-C or SIGTERM raises :class:`dobdrive.agent.errors.RunInterrupted` with the rows that finished.
     """
     rows = []
     try:
@@ -85,7 +85,7 @@ def _study(rows, delays_s, base, points, controllers, on_result) -> None:
             case = corner.with_overrides(actuator_delay_s=float(delay))
             bound = None
             if case.start == "rest" or case.start_offset_m:
-                from scenarios.api import make_road
+                from dobdrive.scenarios.api import make_road
 
                 drift = blind_bound_m(case.speed_mps, make_road(case).curvature_at(0.0), blind_delay_s(case),
                                       case.params.preview_distance_m)
@@ -252,11 +252,11 @@ def plot(rows: list[dict], path) -> None:
 
 def run_delay_study_command(args, progress) -> int:
     """``dobdrive delay-study``."""
-    from scenarios.files import check_writable, report_study
+    from dobdrive.scenarios.files import check_writable, report_study
 
     delays = tuple(args.delays) if args.delays else DEFAULT_DELAYS_S
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
-    from scenarios.config import nested_overrides, route_overrides
+    from dobdrive.scenarios.config import nested_overrides, route_overrides
 
     real = {}
     for section in ("actuator", "sensors"):
@@ -269,13 +269,13 @@ def run_delay_study_command(args, progress) -> int:
     for delay in delays:
         scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
     controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))
-    from scenarios.api import controller_class
+    from dobdrive.scenarios.api import controller_class
 
     for name in controllers:
         controller_class(scenario, name)
     points = study_points()[:1] if args.corners == "nominal" else study_points()
     t0 = time.perf_counter()
-    from scenarios.progress import stdout_to_stderr
+    from dobdrive.scenarios.progress import stdout_to_stderr
 
     total = len(points) * len(delays) * len(controllers)
     interrupted = False

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from agent.discretize import DiscreteTF, derived_gn_s, derived_gn_z, published_gn_z
-from agent.errors import InputError, ScenarioError
-from agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S
-from agent.params import MPS_PER_KMH, NOMINAL_POINT, PAPER_BOX, load_params
+from dobdrive.agent.discretize import DiscreteTF, derived_gn_s, derived_gn_z, published_gn_z
+from dobdrive.agent.errors import InputError, ScenarioError
+from dobdrive.agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S
+from dobdrive.agent.params import MPS_PER_KMH, NOMINAL_POINT, PAPER_BOX, load_params
 
 __all__ = ["design_plants"]
 
@@ -19,11 +19,11 @@ def design_plants(dt: float, params=None, vertices: bool = False, box_grid: int 
     - ``params`` alone: that set at 60 km/h, 2000 kg (eq. 5);
     - nothing: the published G_n (eq. 21, ZOH = eq. 23).
 
-    ``actuator`` (an :class:`agent.actuator.ActuatorParams`) puts every plant behind the actuator's lag and dead
+    ``actuator`` (an :class:`dobdrive.agent.actuator.ActuatorParams`) puts every plant behind the actuator's lag and dead
     time, G_A(z) = ZOH{G(s) / (tau s + 1)} z^-N, discretised from the continuous G(s) (so not with a given
-    G(z)); ``actuator_box`` (:func:`agent.design.parse_actuator_box`) adds the actuator's vertices.
+    G(z)); ``actuator_box`` (:func:`dobdrive.agent.design.parse_actuator_box`) adds the actuator's vertices.
     """
-    from agent import design
+    from dobdrive.agent import design
 
     if box_grid and not vertices:
         raise ScenarioError("box_grid: only with --vertices")
@@ -66,7 +66,7 @@ def design_plants(dt: float, params=None, vertices: bool = False, box_grid: int 
 
 def _actuator_label(actuator, actuator_box, dt: float) -> str:
     """', behind the actuator ...' for the design's heading."""
-    from agent.actuator import IDEAL
+    from dobdrive.agent.actuator import IDEAL
 
     actuator = actuator if actuator is not None else IDEAL
     text = f", behind the actuator {actuator.describe()} (ZOH{{G(s)/(tau s + 1)}} z^-N"

@@ -1,7 +1,7 @@
 """``dobdrive design``: the parameter-space PD design of Section V, as a command (plot, Table II check).
 
 With ``--actuator`` (and ``--actuator-box``) the plants are the car behind the steering actuator's lag and dead
-time (:func:`agent.design.box_plants`); the same plants without the actuator are mapped too, for the comparison
+time (:func:`dobdrive.agent.design.box_plants`); the same plants without the actuator are mapped too, for the comparison
 (``without_actuator`` in the JSON, the left panel of the plot).
 """
 
@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import json
 
-from agent.errors import ScenarioError
-from agent.status import DIVERGED
-from scenarios.design_plants import design_plants
-from scenarios.files import check_writable
+from dobdrive.agent.errors import ScenarioError
+from dobdrive.agent.status import DIVERGED
+from dobdrive.scenarios.design_plants import design_plants
+from dobdrive.scenarios.files import check_writable
 
 __all__ = ["run_design"]
 
@@ -21,7 +21,7 @@ _NONLINEAR = (("angle_limit_rad", "angle limit", "rad"), ("rate_limit_rps", "rat
 
 
 def _cell(entry) -> str:
-    from scenarios.api import fmt_m
+    from dobdrive.scenarios.api import fmt_m
 
     if entry["status"] in DIVERGED:
         return f"unstable at t = {entry['unstable_at_s']:.2f} s"
@@ -30,9 +30,9 @@ def _cell(entry) -> str:
 
 def run_design(args) -> int:
     """Map the constraints into the (kd, kp) plane, check a point, suggest one; print or write JSON."""
-    from agent import design
+    from dobdrive.agent import design
 
-    from agent.actuator import actuator_from_spec
+    from dobdrive.agent.actuator import actuator_from_spec
 
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
     dt = args.sample_time_s
@@ -86,14 +86,14 @@ def run_design(args) -> int:
         out["without_actuator"] = {"plants": ideal_label, "window": [float(v) for v in without.window],
                                    "areas": {c: float(without.region(c).area) for c in out["areas"]}}
     if args.table2 and suggested:
-        from scenarios.api import table_rows
-        from scenarios.config import load_scenario
+        from dobdrive.scenarios.api import table_rows
+        from dobdrive.scenarios.config import load_scenario
 
         scenario = load_scenario("paper-ellipse").with_overrides(
             params=args.params or "eq21", pd_form=spec.pd_form, kd=suggested[0], kp=suggested[1], host="none")
         out["table2"] = table_rows(scenario)
     if plot_path:
-        from scenarios.figures import design_figure
+        from dobdrive.scenarios.figures import design_figure
 
         design_figure(result, (kd, kp), suggested, plot_path, without=without,
                       relaxed=choice.region if choice.pm_range_deg != spec.pm_range_deg else None)
@@ -155,7 +155,7 @@ def run_design(args) -> int:
 
 def _actuator_json(actuator, actuator_box, dt: float) -> dict:
     """What the design took from the actuator, and what it could not (the nonlinear parts)."""
-    from agent.actuator import IDEAL
+    from dobdrive.agent.actuator import IDEAL
 
     actuator = actuator if actuator is not None else IDEAL
     fields = {key: getattr(actuator, key) for key in ("dead_time_s", "time_constant_s", "angle_limit_rad",

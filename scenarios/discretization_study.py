@@ -35,9 +35,9 @@ import time
 
 import numpy as np
 
-from agent.discretize import DISCRETIZATIONS, Q_CDOB_DEN_S, Q_DOB_DEN_S
-from agent.errors import InputError, ScenarioError
-from agent.status import RunStatus
+from dobdrive.agent.discretize import DISCRETIZATIONS, Q_CDOB_DEN_S, Q_DOB_DEN_S
+from dobdrive.agent.errors import InputError, ScenarioError
+from dobdrive.agent.status import RunStatus
 
 __all__ = ["run_study", "loop_radius", "loop_verdict", "jordan_at_one", "DEFAULT_SAMPLE_TIMES_S", "format_report", "plot", "findings"]
 
@@ -160,14 +160,14 @@ def _repeated_on_circle(poles) -> bool:
 
 
 def _build(scenario, controller: str):
-    from scenarios.api import build_case
+    from dobdrive.scenarios.api import build_case
 
     return build_case(scenario, controller).case
 
 
 def _sweep_point(corners, method: str, sample_time_s: float, simulate: bool) -> dict:
     """One (method, Ts): filters, the loops' radii at every corner, and (``simulate``) the runs' RMS."""
-    from scenarios.api import finished, run_case
+    from dobdrive.scenarios.api import finished, run_case
 
     row = {"method": method, "sample_time_s": sample_time_s, "radius": {}, "cdob_radius": {}, "pd_radius": {},
            "verdicts": {"pd+dob": {}, "pd+cdob": {}, "pd": {}}, "cdob_jordan": {},
@@ -297,7 +297,7 @@ def run_study(scenario, crosswind_scenario, methods=DISCRETIZATIONS, sample_time
     on_step : callable, optional
         Called once per finished unit of work (progress).
     """
-    from scenarios.api import finished, run_case, table_rows
+    from dobdrive.scenarios.api import finished, run_case, table_rows
 
     tick = on_step or (lambda: None)
     corners = list(zip(scenario.case_names(), scenario.case_scenarios()))
@@ -606,8 +606,8 @@ def plot(report, path) -> None:
 
 def run_command(args, progress) -> int:
     """``dobdrive discretization-study``."""
-    from scenarios.config import load_scenario
-    from scenarios.files import check_writable, report_study
+    from dobdrive.scenarios.config import load_scenario
+    from dobdrive.scenarios.files import check_writable, report_study
 
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
     methods = tuple(dict.fromkeys(args.methods or DISCRETIZATIONS))

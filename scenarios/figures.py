@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.params import PAPER_BOX, PAPER_TABLE2_RMS_M
-from scenarios.api import finished, make_road, run_case, table_rows
-from scenarios.config import load_scenario
-from scenarios.files import write_atomically
+from dobdrive.agent.params import PAPER_BOX, PAPER_TABLE2_RMS_M
+from dobdrive.scenarios.api import finished, make_road, run_case, table_rows
+from dobdrive.scenarios.config import load_scenario
+from dobdrive.scenarios.files import write_atomically
 
 FIGURE_NAMES = (
     "fig11_path.png", "fig12_crosswind_profile.png", "fig13_corner_a.png", "fig14_corner_b.png",
@@ -164,9 +164,9 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     _tick(bar)
 
     # Figures 8-10: the parameter-space design on the published G_n, and the robust table1 design
-    from agent import design
-    from agent.discretize import published_gn_z
-    from agent.params import TABLE1
+    from dobdrive.agent import design
+    from dobdrive.agent.discretize import published_gn_z
+    from dobdrive.agent.params import TABLE1
 
     nominal = design.design_region([("nominal", published_gn_z(0.01))], design.DesignSpec())
     design_figure(nominal, (0.07, 0.2), design.suggestion(nominal)[0], out / FIGURE_NAMES[10])
@@ -189,7 +189,7 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
 def real_car_figure(path: Path, host: str = "none", recommended: str = REAL_CAR_RECOMMENDED) -> Path:
     """Corner d (90 km/h, 3200 kg) of ``real-car``: the paper's PD, the PD designed for the actuator with the DOB
     whose nominal model has it, and the controller recommended for a real car (true deviation)."""
-    from scenarios.realism_study import DESIGNED_PD
+    from dobdrive.scenarios.realism_study import DESIGNED_PD
 
     case = load_scenario("real-car").with_overrides(host=host, speed_kmh=90.0, mass_kg=3200.0, cases=())
     designed = case.with_overrides(**DESIGNED_PD)
@@ -217,13 +217,13 @@ def design_figure(result, point, suggested, path: Path, without=None, relaxed=No
     checked point for every plant with the phase-margin range.  Right (Fig. 10):
     |W_S S| + |W_T T| in dB with the 0 dB line.
 
-    ``without``: the same design without the actuator (a :class:`agent.design.DesignResult`); a fourth panel
+    ``without``: the same design without the actuator (a :class:`dobdrive.agent.design.DesignResult`); a fourth panel
     at the left draws both designs' regions on log axes (their scales differ by orders of magnitude).
     ``relaxed``: the region a relaxed suggestion came from (a lowered phase-margin range), filled as well.
     """
     import shapely
 
-    from agent import design
+    from dobdrive.agent import design
 
     plt = _plt()
     columns = 4 if without is not None else 3

@@ -12,7 +12,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from agent.errors import ScenarioError
+from dobdrive.agent.errors import ScenarioError
 
 __all__ = ["check_writable", "check_output_folder", "write_atomically", "atomic_temporary", "publish",
            "safe_file_names", "report_study"]

@@ -7,7 +7,7 @@ import os
 import shlex
 import sys
 
-from agent.errors import ScenarioError
+from dobdrive.agent.errors import ScenarioError
 
 __all__ = ["run_net_command"]
 
@@ -17,7 +17,7 @@ def run_net_command(args, progress=None) -> int:
     if args.net_command == "import":
         return _import(args)
     if args.net_command == "show":
-        from sumo_net.routes import describe_network
+        from dobdrive.sumo_net.routes import describe_network
 
         for line in describe_network(args.file, limit=10_000):
             print(line)
@@ -26,7 +26,7 @@ def run_net_command(args, progress=None) -> int:
 
 
 def _import(args) -> int:
-    from sumo_net.imports import import_opendrive
+    from dobdrive.sumo_net.imports import import_opendrive
 
     report = import_opendrive(args.file, args.out)
     for warning in report["netconvert_warnings"]:
@@ -44,10 +44,10 @@ def _import(args) -> int:
 
 
 def _build(args) -> int:
-    from scenarios.config import load_scenario
-    from scenarios.files import check_writable
-    from scenarios.worlds import network_config
-    from sumo_net.builder import build_network
+    from dobdrive.scenarios.config import load_scenario
+    from dobdrive.scenarios.files import check_writable
+    from dobdrive.scenarios.worlds import network_config
+    from dobdrive.sumo_net.builder import build_network
 
     scenario = load_scenario(args.scenario)
     if args.vehicles is not None:

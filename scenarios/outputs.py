@@ -1,7 +1,7 @@
 """What ``dobdrive run`` writes beside its summary, while the runs go: the rerun recording (a file, a live
 stream, or both) and the full-rate trace as a Parquet file (``--trace FILE.parquet``).
 
-Both are engine sinks (:mod:`agent.engine`): they see every sample, in blocks,
+Both are engine sinks (:mod:`dobdrive.agent.engine`): they see every sample, in blocks,
 as it is simulated, so a run of a day is written without its trace in memory.
 Neither is the run: an output that fails (a full disk, a viewer that cannot be
 reached) is one line, the runs go on, their results are printed, and the
@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.engine import Trace
-from agent.errors import RecordingError, ScenarioError
-from scenarios.files import atomic_temporary, publish
+from dobdrive.agent.engine import Trace
+from dobdrive.agent.errors import RecordingError, ScenarioError
+from dobdrive.scenarios.files import atomic_temporary, publish
 
 __all__ = ["TRACE_FILE_BLOCK_S", "TraceFile", "RunOutputs", "open_live", "announce_web"]
 
@@ -31,7 +31,7 @@ class TraceFile:
     """Every sample of the runs into one Parquet file: a row per sample and run.
 
     Columns: ``run`` (the controller's label), ``time_s``, every channel of
-    :class:`agent.engine.Trace` (``lateral_deviation_m``, ``steering_rad``, ...,
+    :class:`dobdrive.agent.engine.Trace` (``lateral_deviation_m``, ``steering_rad``, ...,
     in its units), ``curvature_1pm`` (the road's at the sample's arc length) and,
     when the host has a world, the CG pose ``pose_x``, ``pose_y`` [m] and
     ``pose_heading`` [rad].  Written in row groups of :data:`TRACE_FILE_BLOCK_S`
@@ -145,7 +145,7 @@ def open_live(args, scenario, record, controllers=()):
     ``--connect URL`` streams into one that runs), or both; None when none is asked for."""
     if not (args.view or args.connect or record or getattr(args, "web", False)):
         return None
-    from scenarios.recording import LiveRecording, free_port, spawn_viewer
+    from dobdrive.scenarios.recording import LiveRecording, free_port, spawn_viewer
 
     url = None
     if getattr(args, "web", False):
@@ -170,7 +170,7 @@ def open_live(args, scenario, record, controllers=()):
 
 def announce_web(address: tuple[int, int]) -> None:
     """Where to open the web viewer, here and through an SSH tunnel (stderr)."""
-    from scenarios.recording import web_url
+    from dobdrive.scenarios.recording import web_url
 
     web, grpc = address
     print(f"web: open {web_url(web, grpc)} in a browser (rerun's web viewer, on 127.0.0.1 only)\n"
@@ -189,7 +189,7 @@ class RunOutputs:
         self.web_server = None  # --web: rerun's web viewer (its page and the gRPC proxy the run streams into)
         self.web_address = getattr(args, "web_ports", None)
         if getattr(args, "web", False):
-            from scenarios.recording import serve_web
+            from dobdrive.scenarios.recording import serve_web
 
             self.web_server = serve_web(*self.web_address)
             announce_web(self.web_address)
@@ -245,7 +245,7 @@ class RunOutputs:
         """Stop the ``--web`` server (a run that was interrupted, or failed to start)."""
         server, self.web_server = self.web_server, None
         if server is not None:
-            from scenarios.recording import stop_receiver
+            from dobdrive.scenarios.recording import stop_receiver
 
             stop_receiver(server, settle_s=0.0)
 

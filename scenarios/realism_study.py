@@ -24,13 +24,13 @@ from __future__ import annotations
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from agent.actuator import AUTOWARE_SAMPLE, IDEAL
-from agent.errors import RunInterrupted
-from agent.road import FrictionZone
-from agent.sensors import AUTOWARE_SAMPLE_SENSORS, IDEAL_SENSORS
-from agent.status import RunStatus
-from scenarios.api import finished, fmt_m, make_road, run_case
-from scenarios.config import Scenario, load_scenario
+from dobdrive.agent.actuator import AUTOWARE_SAMPLE, IDEAL
+from dobdrive.agent.errors import RunInterrupted
+from dobdrive.agent.road import FrictionZone
+from dobdrive.agent.sensors import AUTOWARE_SAMPLE_SENSORS, IDEAL_SENSORS
+from dobdrive.agent.status import RunStatus
+from dobdrive.scenarios.api import finished, fmt_m, make_road, run_case
+from dobdrive.scenarios.config import Scenario, load_scenario
 
 __all__ = ["RUNGS", "STUDY_CONTROLLERS", "rung_scenario", "realism_study", "findings", "format_table", "plot",
            "run_command"]
@@ -89,7 +89,7 @@ def realism_study(base: Scenario | None = None, controllers=STUDY_CONTROLLERS, r
     """Rows (controller, rung, corner, status, stable, rms / max of the true deviation) for every cell.
 
     ``base``: the scenario whose ``cases`` are the corners (default ``paper-ellipse``: Table II, rest start).
-    Ctrl-C or SIGTERM raises :class:`agent.errors.RunInterrupted` with the rows that finished.
+    Ctrl-C or SIGTERM raises :class:`dobdrive.agent.errors.RunInterrupted` with the rows that finished.
     """
     base = base or load_scenario("paper-ellipse")
     names = base.case_names()
@@ -212,9 +212,9 @@ def plot(rows, path) -> None:
 
 def run_command(args, progress) -> int:
     """``dobdrive realism-study``."""
-    from scenarios.api import controller_class
-    from scenarios.files import check_writable, report_study
-    from scenarios.progress import stdout_to_stderr
+    from dobdrive.scenarios.api import controller_class
+    from dobdrive.scenarios.files import check_writable, report_study
+    from dobdrive.scenarios.progress import stdout_to_stderr
 
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
     base = load_scenario(args.scenario)
@@ -229,7 +229,7 @@ def run_command(args, progress) -> int:
     rungs = tuple(args.rungs) if args.rungs else RUNGS
     for rung in rungs:
         if rung not in RUNGS:
-            from agent.errors import ScenarioError
+            from dobdrive.agent.errors import ScenarioError
 
             raise ScenarioError(f"rungs: unknown rung {rung!r} (allowed: {', '.join(repr(r) for r in RUNGS)})")
     total = len(controllers) * len(rungs) * len(base.case_names())

@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.errors import OutputError, RecordingError
-from agent.params import KMH_PER_MPS
-from scenarios.files import atomic_temporary, publish, write_atomically
+from dobdrive.agent.errors import OutputError, RecordingError
+from dobdrive.agent.params import KMH_PER_MPS
+from dobdrive.scenarios.files import atomic_temporary, publish, write_atomically
 
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
            "check_recording", "render_preview", "spawn_viewer", "blueprint", "free_port", "start_receiver",
@@ -167,7 +167,7 @@ def _box(x, y, heading, front=EGO_LENGTH_M - CG_TO_REAR_M, rear=-CG_TO_REAR_M, w
 @lru_cache(maxsize=4)
 def _network_lane_edges(net_file: str):
     """Both borders of every lane of a network (read once per file)."""
-    from sumo_net.builder import lane_shapes
+    from dobdrive.sumo_net.builder import lane_shapes
 
     width = 3.5
     edges = []
@@ -386,7 +386,7 @@ def write_recording(results, path, spatial_hz: float = 20.0, application_id: str
     truncated, and an interrupted write leaves nothing behind.  Each trace must
     hold its whole run (a longer run keeps only its tail: record it while it
     runs, :class:`LiveRecording` with ``url=None``).  A write that fails (a full
-    disk) raises :class:`agent.errors.OutputError` with one line naming the file.
+    disk) raises :class:`dobdrive.agent.errors.OutputError` with one line naming the file.
     """
     import rerun as rr
 

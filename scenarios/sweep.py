@@ -37,11 +37,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.controllers.registry import resolve_controller
-from agent.errors import DobdriveError, ScenarioError
-from agent.status import DIVERGED, RunStatus
-from scenarios.config import Scenario, load_scenario, numeric_fields
-from scenarios.files import write_atomically
+from dobdrive.agent.controllers.registry import resolve_controller
+from dobdrive.agent.errors import DobdriveError, ScenarioError
+from dobdrive.agent.status import DIVERGED, RunStatus
+from dobdrive.scenarios.config import Scenario, load_scenario, numeric_fields
+from dobdrive.scenarios.files import write_atomically
 
 # Parameters a sweep can vary: every numeric scenario field, plus the crosswind force of every zone.
 EXTRA_PARAMETERS = {"wind_n": "crosswind force in every zone of the scenario [N]"}
@@ -254,7 +254,7 @@ def case_scenario(base: Scenario, params: dict) -> Scenario:
 
 def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> list[Scenario]:
     """Build every case's scenario once, so a bad value fails before anything runs; returns them."""
-    from scenarios.batch_sweep import paused_gc
+    from dobdrive.scenarios.batch_sweep import paused_gc
 
     out = []
     with paused_gc():  # thousands of scenarios that all stay alive: no collector passes over them meanwhile
@@ -292,7 +292,7 @@ _SUMO_LOCK = threading.Lock()  # libsumo holds one simulation per process: threa
 
 def execute(base: Scenario, case_id: int, controller: str, params: dict) -> dict:
     """Run one (case, controller) and return its row; a crash is a row with its error."""
-    from scenarios.api import run_case
+    from dobdrive.scenarios.api import run_case
 
     started = time.perf_counter()
     try:
@@ -467,7 +467,7 @@ def _worker_main(connection, base: Scenario) -> None:  # pragma: no cover - runs
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     sys.stdout = sys.stderr  # a worker's own output (a controller that prints) never mixes into the parent's stdout
     try:
-        import scenarios.api  # noqa: F401 - the set-up path's imports, paid once before reporting ready
+        import dobdrive.scenarios.api  # noqa: F401 - the set-up path's imports, paid once before reporting ready
 
         connection.send(("ready", os.getpid()))
         while True:
@@ -674,7 +674,7 @@ def prepare_networks(base: Scenario, cases: list[dict], progress=None) -> int:
     if base.host != "sumo":
         return 0
     if base.path_kind == "sumo":
-        from sumo_net.imports import scenario_route, scenario_sumocfg
+        from dobdrive.sumo_net.imports import scenario_route, scenario_sumocfg
 
         configs = {}
         for case in cases:
@@ -683,8 +683,8 @@ def prepare_networks(base: Scenario, cases: list[dict], progress=None) -> int:
         for scenario in configs.values():
             scenario_sumocfg(scenario, scenario_route(scenario), progress=progress)
         return len(configs)
-    from scenarios.worlds import network_config
-    from sumo_net.builder import cached_network
+    from dobdrive.scenarios.worlds import network_config
+    from dobdrive.sumo_net.builder import cached_network
 
     digests = {}
     for case in cases:
@@ -697,8 +697,8 @@ def prepare_networks(base: Scenario, cases: list[dict], progress=None) -> int:
 
 def check_controllers(spec: SweepSpec, base: Scenario) -> None:
     """Import every controller once in this process: one that cannot be imported is one error before the sweep."""
-    from agent.controllers.registry import check_explicit_options
-    from scenarios.api import controller_class
+    from dobdrive.agent.controllers.registry import check_explicit_options
+    from dobdrive.scenarios.api import controller_class
 
     loaded = [controller_class(base, name) for name in spec.controllers]
     check_explicit_options(loaded, dict(base.controller_options))
@@ -711,7 +711,7 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
 
     ``validated_cases``: ``spec.cases()`` already checked with :func:`validate_cases` (the command
     line checks them before it creates the store; ``case_scenarios`` what that check built).  ``batch``: ``auto`` runs the linear
-    time-invariant cases as one vectorised batch (:mod:`agent.batch`), ``off`` runs every case by
+    time-invariant cases as one vectorised batch (:mod:`dobdrive.agent.batch`), ``off`` runs every case by
     the engine.
     """
     base = spec.base()
@@ -780,7 +780,7 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
                 client.close()
         elif tasks:
             if batch == "auto":
-                from scenarios.batch_sweep import run_batchable
+                from dobdrive.scenarios.batch_sweep import run_batchable
 
                 tasks = run_batchable(case_scenarios, tasks, on_rows, summary_row)
                 batched = ran[0]
@@ -868,7 +868,7 @@ def sweep_spec_from_args(args, options: dict) -> SweepSpec:
                             f"got {args.workers})")
     grid = tuple(Axis.parse(text) for text in (args.grid or ()))
     ranges = tuple(Range.parse(text) for text in (args.ranges or ()))
-    from scenarios.config import nested_overrides, route_overrides
+    from dobdrive.scenarios.config import nested_overrides, route_overrides
 
     overrides = {"params": args.params, "pd_form": args.pd_form, "kp": args.kp, "kd": args.kd,
                  "discretization": args.discretization, "duration_s": args.duration_s, "host": args.host,
@@ -886,14 +886,14 @@ def sweep_spec_from_args(args, options: dict) -> SweepSpec:
 
 
 def _fmt(value) -> str:
-    from scenarios.api import fmt_m
+    from dobdrive.scenarios.api import fmt_m
 
     return fmt_m(value)
 
 
 def run_sweep_command(args, options: dict) -> int:
     """``dobdrive sweep``: validate everything, run, write, summarise; 130 when interrupted."""
-    from scenarios.files import check_writable
+    from dobdrive.scenarios.files import check_writable
 
     spec = sweep_spec_from_args(args, options)
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
@@ -908,7 +908,7 @@ def run_sweep_command(args, options: dict) -> int:
         connect_cluster(args.cluster).close()  # fail early, before anything is written, if it is unreachable
     if args.out:
         store = ResultStore(args.out, spec, spec.parameters, resume=args.resume, force=args.force)
-    from scenarios.progress import stdout_to_stderr
+    from dobdrive.scenarios.progress import stdout_to_stderr
 
     with stdout_to_stderr(args.json):  # what a controller prints must not break the JSON on stdout
         outcome = run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress,
@@ -917,7 +917,7 @@ def run_sweep_command(args, options: dict) -> int:
     worst = worst_cases(rows, spec.controllers)
     ratio = dob_ratio_check(rows)
     if plot_path and rows:
-        from scenarios.figures import sweep_figure
+        from dobdrive.scenarios.figures import sweep_figure
 
         sweep_figure(rows, spec, plot_path)
     summary = {

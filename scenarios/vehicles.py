@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from agent.params import MPS_PER_KMH, load_params
+from dobdrive.agent.params import MPS_PER_KMH, load_params
 
 __all__ = ["describe_params"]
 

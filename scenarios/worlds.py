@@ -1,9 +1,9 @@
 """The SUMO world of a scenario: which network, which route, which centre line, and the host on it.
 
 Built-in roads (``ellipse``, ``straight``, ``double-lane-change``,
-``clothoid-highway``) are built by :mod:`sumo_net.builder` into the cache (or
+``clothoid-highway``) are built by :mod:`dobdrive.sumo_net.builder` into the cache (or
 read from ``--net-dir``); a ``path.kind = "sumo"`` scenario drives your own
-network and route (:mod:`sumo_net.imports`).
+network and route (:mod:`dobdrive.sumo_net.imports`).
 """
 
 from __future__ import annotations
@@ -13,13 +13,13 @@ import math
 from functools import lru_cache
 from pathlib import Path
 
-from agent.engine import road_end_m
-from agent.errors import ScenarioError
-from agent.geometry import PolylineTrack
-from agent.sumo_host import SumoHost
-from scenarios.config import Scenario
-from sumo_net.builder import NetworkConfig, TrafficConfig, cached_network, read_network
-from sumo_net.routes import route_geometry
+from dobdrive.agent.engine import road_end_m
+from dobdrive.agent.errors import ScenarioError
+from dobdrive.agent.geometry import PolylineTrack
+from dobdrive.agent.sumo_host import SumoHost
+from dobdrive.scenarios.config import Scenario
+from dobdrive.sumo_net.builder import NetworkConfig, TrafficConfig, cached_network, read_network
+from dobdrive.sumo_net.routes import route_geometry
 
 __all__ = ["network_config", "net_build_command", "sumo_host", "ROAD_DEFAULTS"]
 
@@ -58,7 +58,7 @@ def net_build_command(scenario: Scenario, out: str) -> str:
     import shlex
 
     parts = ["dobdrive net build", f"--scenario {shlex.quote(scenario.source or scenario.name)}"]
-    from scenarios.config import load_scenario
+    from dobdrive.scenarios.config import load_scenario
 
     try:
         shipped = load_scenario(scenario.source or scenario.name)
@@ -77,7 +77,7 @@ def _lane_track_of(net_file: str, mtime_ns: int, size: int, edges: tuple, lane: 
 
 
 def _lane_track(net_file, edges, lane: int):
-    """The ego lane's centre line along ``edges`` (:func:`sumo_net.routes.route_geometry`) and the track measured
+    """The ego lane's centre line along ``edges`` (:func:`dobdrive.sumo_net.routes.route_geometry`) and the track measured
     against it, built once per network file in a process (``table2`` runs eight cases on one network); the track
     is a copy of its own (its projection hint is per run)."""
     stat = Path(net_file).stat()
@@ -91,7 +91,7 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
     params = scenario.params
     dt = scenario.sample_time_s
     if scenario.path_kind == "sumo":
-        from sumo_net.imports import scenario_route, scenario_sumocfg
+        from dobdrive.sumo_net.imports import scenario_route, scenario_sumocfg
 
         route = scenario_route(scenario)
         config_file = scenario_sumocfg(scenario, route, progress=progress)

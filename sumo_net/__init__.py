@@ -1,2 +1,2 @@
-"""SUMO networks: the built-in roads built from Python (:mod:`sumo_net.builder`), routes on any network
-(:mod:`sumo_net.routes`), OpenDRIVE import and traffic for your own networks (:mod:`sumo_net.imports`)."""
+"""SUMO networks: the built-in roads built from Python (:mod:`dobdrive.sumo_net.builder`), routes on any network
+(:mod:`dobdrive.sumo_net.routes`), OpenDRIVE import and traffic for your own networks (:mod:`dobdrive.sumo_net.imports`)."""

@@ -53,9 +53,9 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from agent.errors import NetworkError
-from agent.params import MPS_PER_KMH
-from agent.road import (
+from dobdrive.agent.errors import NetworkError
+from dobdrive.agent.params import MPS_PER_KMH
+from dobdrive.agent.road import (
     CrosswindZone,
     EllipseRoad,
     PolylineRoad,
@@ -447,7 +447,7 @@ def _sumocfg_xml(names) -> str:
 
 def lane_shapes(net_file: Path) -> dict[str, np.ndarray]:
     """Lane id -> shape (n, 2) from a .net.xml (sumolib, no simulation)."""
-    from sumo_net.routes import read_net
+    from dobdrive.sumo_net.routes import read_net
 
     net = read_net(net_file)
     shapes = {}
@@ -459,7 +459,7 @@ def lane_shapes(net_file: Path) -> dict[str, np.ndarray]:
 
 def ego_lane_error_m(net_file: Path, config: NetworkConfig) -> float:
     """Largest distance between the ego lane's centre line (vertices and segment midpoints) and the designed road."""
-    from sumo_net.routes import route_geometry
+    from dobdrive.sumo_net.routes import route_geometry
 
     geometry = route_geometry(net_file, [f"e{k}" for k in range(config.edges)], config.ego_lane)
     points = geometry.points

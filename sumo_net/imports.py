@@ -3,7 +3,7 @@
 :func:`scenario_route` reads a ``path.kind = "sumo"`` scenario's route once
 (every edge checked, the ego lane's centre line through the junctions'
 internal lanes) and gives the one road every host drives: a
-:class:`agent.road.PolylineRoad` whose s = 0 is ``start_m`` along the route.
+:class:`dobdrive.agent.road.PolylineRoad` whose s = 0 is ``start_m`` along the route.
 
 :func:`scenario_sumocfg` writes what SUMO needs beside the user's network into
 the cache (a folder named by the content of everything that goes in): the ego's
@@ -28,10 +28,10 @@ from functools import cached_property, lru_cache
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from agent.errors import NetworkError
-from agent.geometry import LANE_TOLERANCE_M, LaneSurface
-from agent.road import CrosswindZone, PolylineRoad
-from sumo_net.builder import (
+from dobdrive.agent.errors import NetworkError
+from dobdrive.agent.geometry import LANE_TOLERANCE_M, LaneSurface
+from dobdrive.agent.road import CrosswindZone, PolylineRoad
+from dobdrive.sumo_net.builder import (
     BUILDER_VERSION,
     POLYGON_LAYER,
     _file_digest,
@@ -43,7 +43,7 @@ from sumo_net.builder import (
     xml_header,
     zone_polygon,
 )
-from sumo_net.routes import (
+from dobdrive.sumo_net.routes import (
     EGO_WIDTH_M,
     RouteGeometry,
     describe_network,

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.errors import NetworkError
-from agent.road import lane_at
+from dobdrive.agent.errors import NetworkError
+from dobdrive.agent.road import lane_at
 
 __all__ = ["RouteGeometry", "read_net", "route_geometry", "route_edges_from_file", "lane_outlines", "describe_network",
            "EGO_VEHICLE_CLASS", "EGO_WIDTH_M", "with_network_listing"]

@@ -12,10 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from agent.controllers.contract import ControllerContext, Measurement
-from agent.filters import DelayLine, DigitalFilter
-from agent.params import EQ21
-from agent.road import StraightRoad
+from dobdrive.agent.controllers.contract import ControllerContext, Measurement
+from dobdrive.agent.filters import DelayLine, DigitalFilter
+from dobdrive.agent.params import EQ21
+from dobdrive.agent.road import StraightRoad
 
 DT = 0.01
 
@@ -108,9 +108,9 @@ def textbook_single_track_with_lag(speed_mps, mass_kg, time_constant_s, params=E
 
 
 def dobdrive_command(*args) -> list[str]:
-    """The installed ``dobdrive`` command (or ``python -m scenarios.cli`` beside this interpreter)."""
+    """The installed ``dobdrive`` command (or ``python -m dobdrive.scenarios.cli`` beside this interpreter)."""
     exe = shutil.which("dobdrive")
-    return [exe, *args] if exe else [sys.executable, "-m", "scenarios.cli", *args]
+    return [exe, *args] if exe else [sys.executable, "-m", "dobdrive.scenarios.cli", *args]
 
 
 def run_dobdrive(*args, check=False, timeout=600, cwd=None, env=None):

@@ -85,7 +85,7 @@ def test_only_the_adapter_talks_to_sumo_and_nothing_edits_sys_path():
                 imported |= {alias.name.split(".")[0] for alias in node.names}
             elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
                 imported.add(node.module.split(".")[0])
-        if name != "agent.sumo_adapter":
+        if name != "dobdrive.agent.sumo_adapter":
             assert not imported & {"libsumo", "traci"}, name
         assert "sys.path.insert" not in text and "sys.path.append" not in text, name
 

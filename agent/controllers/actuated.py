@@ -54,11 +54,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from agent.controllers.contract import option_in_range
-from agent.discretize import zoh_state_space
-from agent.errors import InputError
-from agent.model import path_frame_matrices, steady_cornering
-from agent.plants import SpeedCells
+from dobdrive.agent.controllers.contract import option_in_range
+from dobdrive.agent.discretize import zoh_state_space
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.model import path_frame_matrices, steady_cornering
+from dobdrive.agent.plants import SpeedCells
 
 __all__ = ["ActuatorLQR", "lag_model", "dare", "kalman_gain", "lq_preview", "TAU_GRID_S", "MASS_FACTORS",
            "REAR_FACTORS"]

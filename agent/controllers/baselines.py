@@ -26,9 +26,9 @@ import math
 
 import numpy as np
 
-from agent.discretize import zoh_state_space
-from agent.errors import InputError
-from agent.model import path_frame_matrices, steady_cornering
+from dobdrive.agent.discretize import zoh_state_space
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.model import path_frame_matrices, steady_cornering
 
 __all__ = ["Stanley", "LQR"]
 

@@ -53,8 +53,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from agent.errors import InputError
-from agent.params import VehicleParams
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.params import VehicleParams
 
 __all__ = ["Measurement", "ControllerContext", "HOOKS", "option_in_range", "deviation_step"]
 
@@ -120,7 +120,7 @@ class ControllerContext:
     road : Road
         The road ahead: ``road.curvature_at(arc_length_m)`` [1/m] (a float in, a
         float out), ``road.point_at``, ``road.heading_at``, ``road.length_m``,
-        ``road.closed`` (see :mod:`agent.road`).
+        ``road.closed`` (see :mod:`dobdrive.agent.road`).
     """
 
     sample_time_s: float

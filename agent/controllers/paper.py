@@ -1,9 +1,9 @@
 """The paper's controllers: digital PD, disturbance observer (DOB) and communication disturbance observer (CDOB).
 
-Each is a controller of the contract (:mod:`agent.controllers.contract`):
+Each is a controller of the contract (:mod:`dobdrive.agent.controllers.contract`):
 ``__init__(context, **options)``, ``reset()``, ``step(m) -> steering [rad]``.
 All discrete realisations are computed once at construction
-(:mod:`agent.discretize`); ``step`` runs on floats.
+(:mod:`dobdrive.agent.discretize`); ``step`` runs on floats.
 
 Sign convention: the loop is ``u = C(z) (r - y)``; ``G_n`` has positive DC sign.
 
@@ -33,8 +33,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from agent.actuator import AUTOWARE_SAMPLE, ActuatorParams
-from agent.discretize import (
+from dobdrive.agent.actuator import AUTOWARE_SAMPLE, ActuatorParams
+from dobdrive.agent.discretize import (
     DISCRETIZATIONS,
     Q_CDOB_DEN_S,
     Q_DOB_DEN_S,
@@ -48,10 +48,10 @@ from agent.discretize import (
     zoh_tf,
     zoh_with_actuator,
 )
-from agent.errors import InputError
-from agent.filters import DigitalFilter, df2t_state_space
-from agent.params import MPS_PER_KMH
-from agent.plants import SpeedCells
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.filters import DigitalFilter, df2t_state_space
+from dobdrive.agent.params import MPS_PER_KMH
+from dobdrive.agent.plants import SpeedCells
 
 __all__ = ["PD_FORMS", "NOMINAL_MODELS", "PAPER_KP", "PAPER_KD", "PDGains", "PD", "PDDOB", "PDCDOB",
            "FilterSchedule", "nominal_model_z", "WITH_ACTUATOR_Q_TIME_CONSTANT_S", "with_actuator_nominal",
@@ -171,7 +171,7 @@ def binomial_q_z(time_constant_s: float, order: int, dt: float) -> DiscreteTF:
 def delayed_dob_filters(q_filter: DiscreteTF, nominal: DiscreteTF, dead_time_steps: int) -> tuple[DiscreteTF, DiscreteTF]:
     """(Q / G_m on y, Q G_u z^-N on u): the two filters of the DOB for the delayed plant ``nominal z^-N``.
 
-    ``nominal = G_m G_u`` (:func:`agent.discretize.minimum_phase_split`): G_u the
+    ``nominal = G_m G_u`` (:func:`dobdrive.agent.discretize.minimum_phase_split`): G_u the
     zeros on or outside the unit circle (unit DC gain), G_m the stably invertible
     rest; ``d^ = (Q / G_m) y - Q G_u z^-N u``.
     """

@@ -1,6 +1,6 @@
 """``pd+pdob``: dobdrive's delay-tolerant path follower (a preview DOB that identifies the delay).
 
-The published CDOB (:class:`agent.controllers.paper.PDCDOB`) removes the delay
+The published CDOB (:class:`dobdrive.agent.controllers.paper.PDCDOB`) removes the delay
 from the characteristic equation but passes disturbances through (eq. 20 -> 1);
 on a curved road the curvature is such a disturbance and the CDOB loop drifts
 (docs/paper-notes.md s. 5, README "Delay").  :class:`PreviewDOB` ("pd+pdob") is
@@ -44,12 +44,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.discretize import DiscreteTF, q_cdob_z, zoh_state_space, zoh_tf
-from agent.errors import InputError
-from agent.filters import DigitalFilter
-from agent.model import DEVIATION_OUTPUT, path_frame_matrices, siso_numerator
-from agent.params import MPS_PER_KMH, VehicleParams
-from agent.plants import SpeedCells
+from dobdrive.agent.discretize import DiscreteTF, q_cdob_z, zoh_state_space, zoh_tf
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.filters import DigitalFilter
+from dobdrive.agent.model import DEVIATION_OUTPUT, path_frame_matrices, siso_numerator
+from dobdrive.agent.params import MPS_PER_KMH, VehicleParams
+from dobdrive.agent.plants import SpeedCells
 
 __all__ = ["PreviewDOB", "DelayIdentifier", "road_models", "q_lowpass_z"]
 

@@ -44,12 +44,12 @@ import math
 
 import numpy as np
 
-from agent.controllers.contract import option_in_range
-from agent.controllers.pdob import road_models
-from agent.discretize import zoh_state_space
-from agent.filters import DigitalFilter
-from agent.model import path_frame_matrices, steady_cornering
-from agent.plants import SpeedCells
+from dobdrive.agent.controllers.contract import option_in_range
+from dobdrive.agent.controllers.pdob import road_models
+from dobdrive.agent.discretize import zoh_state_space
+from dobdrive.agent.filters import DigitalFilter
+from dobdrive.agent.model import path_frame_matrices, steady_cornering
+from dobdrive.agent.plants import SpeedCells
 
 __all__ = ["DelayPredictorLQR"]
 

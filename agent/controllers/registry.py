@@ -31,7 +31,7 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from agent.errors import ControllerBuildError, ControllerSpecError, DobdriveError
+from dobdrive.agent.errors import ControllerBuildError, ControllerSpecError, DobdriveError
 
 __all__ = [
     "Builtin",
@@ -63,21 +63,21 @@ class Builtin:
 
 
 BUILTINS: dict[str, Builtin] = {
-    "pd": Builtin("agent.controllers.paper:PD", _PAPER_PD_FIELDS, "the paper's digital PD (Section V)"),
-    "pd+dob": Builtin("agent.controllers.paper:PDDOB", _OBSERVER_FIELDS, "PD with the disturbance observer (eq. 11, Fig. 4)"),
-    "pd+cdob": Builtin("agent.controllers.paper:PDCDOB", _OBSERVER_FIELDS,
+    "pd": Builtin("dobdrive.agent.controllers.paper:PD", _PAPER_PD_FIELDS, "the paper's digital PD (Section V)"),
+    "pd+dob": Builtin("dobdrive.agent.controllers.paper:PDDOB", _OBSERVER_FIELDS, "PD with the disturbance observer (eq. 11, Fig. 4)"),
+    "pd+cdob": Builtin("dobdrive.agent.controllers.paper:PDCDOB", _OBSERVER_FIELDS,
                        "PD with the communication disturbance observer as published (Fig. 7)"),
-    "pd+pdob": Builtin("agent.controllers.pdob:PreviewDOB", (
+    "pd+pdob": Builtin("dobdrive.agent.controllers.pdob:PreviewDOB", (
         ("pdob_kp", "kp"), ("pdob_kd", "kd"), ("dither_rad", "dither_rad"),
         ("pdob_q_bandwidth_rps", "q_bandwidth_rps"), ("pdob_learn_rate", "learn_rate"),
         ("identification_max_s", "identification_max_s")), "dobdrive's delay-identifying preview DOB"),
-    "pd+smith": Builtin("agent.controllers.smith:SmithPredictorPD", _PAPER_PD_FIELDS,
+    "pd+smith": Builtin("dobdrive.agent.controllers.smith:SmithPredictorPD", _PAPER_PD_FIELDS,
                         "the paper's PD on a Smith predictor (told or identified delay)"),
-    "stanley": Builtin("agent.controllers.baselines:Stanley", (), "Stanley (Hoffmann et al. 2007)"),
-    "lqr": Builtin("agent.controllers.baselines:LQR", (), "discrete LQR with curvature feed-forward"),
-    "lqr+predictor": Builtin("agent.controllers.predictor:DelayPredictorLQR", (),
+    "stanley": Builtin("dobdrive.agent.controllers.baselines:Stanley", (), "Stanley (Hoffmann et al. 2007)"),
+    "lqr": Builtin("dobdrive.agent.controllers.baselines:LQR", (), "discrete LQR with curvature feed-forward"),
+    "lqr+predictor": Builtin("dobdrive.agent.controllers.predictor:DelayPredictorLQR", (),
                              "LQR on a delay predictor; delay and mass identified by banks of hypotheses"),
-    "lqr+actuator": Builtin("agent.controllers.actuated:ActuatorLQR", (),
+    "lqr+actuator": Builtin("dobdrive.agent.controllers.actuated:ActuatorLQR", (),
                             "LQ preview control with the steering actuator in the model; delay, lag and mass "
                             "identified"),
 }

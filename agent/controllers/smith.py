@@ -12,16 +12,16 @@ The PD acts on y_fb = y^_fast + (y - y^_slow):
 
 With an exact model and delay, y = y^_slow and the PD sees the undelayed car.
 The delay N is an option (``delay_s``, "told"); without it the dither-based
-identifier of ``pd+pdob`` measures it (:class:`agent.controllers.pdob.DelayIdentifier`).
+identifier of ``pd+pdob`` measures it (:class:`dobdrive.agent.controllers.pdob.DelayIdentifier`).
 """
 
 from __future__ import annotations
 
-from agent.controllers.paper import PAPER_KD, PAPER_KP, PD
-from agent.controllers.pdob import DelayIdentifier, road_models
-from agent.discretize import zoh_state_space
-from agent.errors import InputError
-from agent.model import path_frame_matrices, steady_cornering
+from dobdrive.agent.controllers.paper import PAPER_KD, PAPER_KP, PD
+from dobdrive.agent.controllers.pdob import DelayIdentifier, road_models
+from dobdrive.agent.discretize import zoh_state_space
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.model import path_frame_matrices, steady_cornering
 
 __all__ = ["SmithPredictorPD"]
 

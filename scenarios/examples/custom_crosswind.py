@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from agent.road import CrosswindZone
-from scenarios import load_scenario, run_case
+from dobdrive.agent.road import CrosswindZone
+from dobdrive.scenarios import load_scenario, run_case
 
 scenario = load_scenario("paper-crosswind").with_overrides(
     speed_kmh=90.0,

@@ -3,9 +3,9 @@
 Run: ``python scenarios/examples/robust_design_and_sweep.py`` (about 15 s on two cores).
 """
 
-from agent import design
-from agent.params import PAPER_BOX, TABLE1
-from scenarios.sweep import Axis, SweepSpec, dob_ratio_check, run_sweep, worst_cases
+from dobdrive.agent import design
+from dobdrive.agent.params import PAPER_BOX, TABLE1
+from dobdrive.scenarios.sweep import Axis, SweepSpec, dob_ratio_check, run_sweep, worst_cases
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """Table II in ten lines: PD vs PD+DOB at the four corners of the uncertainty box."""
 
-from scenarios import load_scenario, run_case
+from dobdrive.scenarios import load_scenario, run_case
 
 scenario = load_scenario("paper-ellipse")
 for case in scenario.case_scenarios():

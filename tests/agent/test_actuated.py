@@ -8,11 +8,11 @@ import control
 import numpy as np
 import pytest
 
-from agent.controllers.actuated import ActuatorLQR, dare, kalman_gain, lag_model, lq_preview
-from agent.controllers.contract import ControllerContext
-from agent.errors import InputError
-from agent.model import path_frame_matrices
-from agent.params import EQ21
+from dobdrive.agent.controllers.actuated import ActuatorLQR, dare, kalman_gain, lag_model, lq_preview
+from dobdrive.agent.controllers.contract import ControllerContext
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.model import path_frame_matrices
+from dobdrive.agent.params import EQ21
 
 DT = 0.01
 

@@ -8,7 +8,7 @@ import pytest
 from conftest import textbook_single_track_with_lag
 from scipy.integrate import solve_ivp
 
-from agent.actuator import (
+from dobdrive.agent.actuator import (
     AUTOWARE_SAMPLE,
     IDEAL,
     ActuatorParams,
@@ -17,10 +17,10 @@ from agent.actuator import (
     steering_rate_rps,
     target_angle,
 )
-from agent.errors import InputError
-from agent.params import EQ21
-from agent.plants import GlobalSingleTrack, PathFramePlant
-from agent.road import StraightRoad
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.params import EQ21
+from dobdrive.agent.plants import GlobalSingleTrack, PathFramePlant
+from dobdrive.agent.road import StraightRoad
 
 DT = 0.01
 

@@ -1,4 +1,4 @@
-"""The batched sweep core (agent.batch) against the per-case engine, on a grid that covers what it batches.
+"""The batched sweep core (dobdrive.agent.batch) against the per-case engine, on a grid that covers what it batches.
 
 Both paths step the same plant and controller objects; they differ only in the
 order of floating-point operations (a matrix product per sample instead of the
@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from agent import batch
-from agent.batch import batchable, run_batch
-from scenarios.api import build_case, run_case
-from scenarios.config import load_scenario
+from dobdrive.agent import batch
+from dobdrive.agent.batch import batchable, run_batch
+from dobdrive.scenarios.api import build_case, run_case
+from dobdrive.scenarios.config import load_scenario
 
 RTOL = 1e-9
 

@@ -27,11 +27,11 @@ import pytest
 from conftest import context, impulse
 from numpy.testing import assert_allclose
 
-from agent.controllers.contract import Measurement
-from agent.controllers.paper import PD, PDCDOB, PDDOB, PDGains
-from agent.discretize import derived_gn_z, published_gn_z, q_cdob_z, q_dob_z
-from agent.errors import InputError
-from agent.params import EQ21, PAPER_BOX
+from dobdrive.agent.controllers.contract import Measurement
+from dobdrive.agent.controllers.paper import PD, PDCDOB, PDDOB, PDGains
+from dobdrive.agent.discretize import derived_gn_z, published_gn_z, q_cdob_z, q_dob_z
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.params import EQ21, PAPER_BOX
 
 DT = 0.01
 N_SAMPLES = 12000

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from agent.controllers.pdob import DelayIdentifier, road_models
-from agent.delay import VariableDelayLine, delay_schedule
-from agent.discretize import zoh_state_space
-from agent.errors import InputError
-from agent.filters import DelayLine, DigitalFilter
-from agent.model import path_frame_matrices, steady_cornering
-from agent.params import EQ21
+from dobdrive.agent.controllers.pdob import DelayIdentifier, road_models
+from dobdrive.agent.delay import VariableDelayLine, delay_schedule
+from dobdrive.agent.discretize import zoh_state_space
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.filters import DelayLine, DigitalFilter
+from dobdrive.agent.model import path_frame_matrices, steady_cornering
+from dobdrive.agent.params import EQ21
 
 DT = 0.01
 

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from agent import design
-from agent.controllers.paper import PDGains
-from agent.design import DesignError, DesignSpec, Weight
-from agent.discretize import DiscreteTF, published_gn_z
-from agent.params import EQ21, PAPER_BOX, TABLE1
+from dobdrive.agent import design
+from dobdrive.agent.controllers.paper import PDGains
+from dobdrive.agent.design import DesignError, DesignSpec, Weight
+from dobdrive.agent.discretize import DiscreteTF, published_gn_z
+from dobdrive.agent.params import EQ21, PAPER_BOX, TABLE1
 
 DT = 0.01
 DENSE = np.geomspace(1e-3, math.pi / DT * (1 - 1e-7), 6000)

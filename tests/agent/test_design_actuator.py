@@ -13,11 +13,11 @@ import control
 import numpy as np
 import pytest
 
-from agent import design
-from agent.actuator import AUTOWARE_SAMPLE, ActuatorParams
-from agent.design import DesignError, DesignSpec
-from agent.discretize import derived_gn_s, minimum_phase_split, zoh_with_actuator
-from agent.params import EQ21, MPS_PER_KMH, PAPER_BOX, TABLE1
+from dobdrive.agent import design
+from dobdrive.agent.actuator import AUTOWARE_SAMPLE, ActuatorParams
+from dobdrive.agent.design import DesignError, DesignSpec
+from dobdrive.agent.discretize import derived_gn_s, minimum_phase_split, zoh_with_actuator
+from dobdrive.agent.params import EQ21, MPS_PER_KMH, PAPER_BOX, TABLE1
 
 DT = 0.01
 STEPS = AUTOWARE_SAMPLE.dead_time_steps(DT)

@@ -17,7 +17,7 @@ import scipy.signal
 from numpy.testing import assert_allclose
 from tests_helpers_printed import round_sig
 
-from agent.discretize import (
+from dobdrive.agent.discretize import (
     DISCRETIZATIONS,
     DiscreteTF,
     check_sample_time,
@@ -29,10 +29,10 @@ from agent.discretize import (
     zoh_state_space,
     zoh_tf,
 )
-from agent.errors import InputError
-from agent.filters import DelayLine, DigitalFilter
-from agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S, path_frame_matrices
-from agent.params import EQ21
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.filters import DelayLine, DigitalFilter
+from dobdrive.agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S, path_frame_matrices
+from dobdrive.agent.params import EQ21
 
 # The paper's printed coefficients
 EQ23_NUM = [0.04867, -0.07432, 0.02046, 0.005954]
@@ -261,7 +261,7 @@ def test_expm_matches_scipy_and_exact_cases():
 def test_expm_many_equals_expm_matrix_by_matrix():
     """Issue 27: the batched sweep discretises thousands of cars as one stack; each result is expm's own (the
     same scaling and approximant), on matrices that need no scaling and matrices that need many squarings."""
-    from agent.discretize import expm, expm_many, zoh_state_space, zoh_state_space_many
+    from dobdrive.agent.discretize import expm, expm_many, zoh_state_space, zoh_state_space_many
 
     rng = np.random.default_rng(7)
     stack = rng.normal(size=(40, 6, 6)) * rng.uniform(0.01, 50.0, size=(40, 1, 1))

@@ -13,19 +13,19 @@ import numpy as np
 import pytest
 from conftest import DT, context, simulate_siso_loop
 
-from agent import design
-from agent.actuator import AUTOWARE_SAMPLE
-from agent.controllers.paper import PDCDOB, PDDOB
-from agent.controllers.registry import (
+from dobdrive.agent import design
+from dobdrive.agent.actuator import AUTOWARE_SAMPLE
+from dobdrive.agent.controllers.paper import PDCDOB, PDDOB
+from dobdrive.agent.controllers.registry import (
     build_controller,
     controller_options,
     load_controller_class,
     resolve_controller,
 )
-from agent.discretize import DiscreteTF
-from agent.errors import InputError
-from agent.params import EQ21, MPS_PER_KMH, PAPER_BOX
-from agent.road import EllipseRoad
+from dobdrive.agent.discretize import DiscreteTF
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.params import EQ21, MPS_PER_KMH, PAPER_BOX
+from dobdrive.agent.road import EllipseRoad
 
 TAU, STEPS = AUTOWARE_SAMPLE.time_constant_s, AUTOWARE_SAMPLE.dead_time_steps(DT)
 WARM_UP_S, RUN_S = 40.0, 60.0

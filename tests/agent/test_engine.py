@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from agent.errors import ScenarioError
-from scenarios import load_scenario, run_case
+from dobdrive.agent.errors import ScenarioError
+from dobdrive.scenarios import load_scenario, run_case
 
 REPO = Path(__file__).resolve().parents[2]
 MY_PD = f"{REPO / 'scenarios' / 'examples' / 'my_pd.py'}:MyPD"
@@ -114,8 +114,8 @@ def test_sensor_delay_from_rest_and_from_steady_state():
 
 
 def test_the_step_loop_calls_neither_control_nor_scipy():
-    from agent.engine import run
-    from scenarios.api import build_case
+    from dobdrive.agent.engine import run
+    from dobdrive.scenarios.api import build_case
 
     built = build_case(load_scenario("paper-crosswind").with_overrides(duration_s=2.0), "pd+dob")
     called = set()
@@ -225,10 +225,10 @@ def test_the_summary_is_computed_online_and_exactly_whatever_the_trace_keeps():
 def test_the_fast_step_hook_is_used_only_where_it_is_the_same_step():
     """Issue 27: the engine calls ``step_deviation(y, r)`` instead of ``step(m)`` (no Measurement per sample)
     only when the class whose ``step`` runs defines the hook too; it gives the same command as ``step``."""
-    from agent.controllers.contract import Measurement, deviation_step
-    from agent.controllers.paper import PD, PDCDOB, PDDOB
-    from agent.engine import run
-    from scenarios.api import build_case
+    from dobdrive.agent.controllers.contract import Measurement, deviation_step
+    from dobdrive.agent.controllers.paper import PD, PDCDOB, PDDOB
+    from dobdrive.agent.engine import run
+    from dobdrive.scenarios.api import build_case
 
     class Zero(PD):  # a user's subclass that overrides step alone keeps its own step
         def step(self, m):

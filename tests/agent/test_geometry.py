@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import shapely
 
-from agent.geometry import LANE_TOLERANCE_M, PolylineTrack, wrap_angle
-from agent.road import PolylineRoad
+from dobdrive.agent.geometry import LANE_TOLERANCE_M, PolylineTrack, wrap_angle
+from dobdrive.agent.road import PolylineRoad
 
 
 def _straight_into_arc(radius=100.0, straight=500.0, spacing=1.0):
@@ -117,7 +117,7 @@ def test_pose_and_projection_round_trip():
 
 
 def test_bad_tolerance():
-    from agent.errors import InputError
+    from dobdrive.agent.errors import InputError
 
     with pytest.raises(InputError, match=r"lane_tolerance_m: must be in \[0, 0.05\] m"):
         PolylineTrack([(0.0, 0.0), (1.0, 0.0)], closed=False, tolerance_m=0.1)

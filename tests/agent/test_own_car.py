@@ -16,8 +16,8 @@ import scipy.special
 from conftest import textbook_single_track_zoh
 from numpy.testing import assert_allclose
 
-from agent.params import EQ21
-from scenarios import load_scenario, run_case
+from dobdrive.agent.params import EQ21
+from dobdrive.scenarios import load_scenario, run_case
 
 CAR = {**EQ21.as_dict(), "name": "other-car", "cornering_stiffness_front_npr": 150_000.0,
        "cornering_stiffness_rear_npr": 300_000.0, "yaw_inertia_kgm2": 2800.0}

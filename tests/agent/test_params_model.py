@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from agent.errors import InputError, ParamsError
-from agent.model import (
+from dobdrive.agent.errors import InputError, ParamsError
+from dobdrive.agent.model import (
     PUBLISHED_GN_DEN_S,
     PUBLISHED_GN_NUM_S,
     path_frame_matrices,
@@ -16,7 +16,7 @@ from agent.model import (
     steady_cornering,
     steering_to_deviation_tf,
 )
-from agent.params import EQ21, PAPER_BOX, TABLE1, load_params
+from dobdrive.agent.params import EQ21, PAPER_BOX, TABLE1, load_params
 
 V_NOMINAL = 60.0 / 3.6
 

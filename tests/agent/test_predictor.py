@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from agent.controllers.contract import ControllerContext, Measurement
-from agent.controllers.predictor import MASS_QUANTUM, DelayPredictorLQR, _Control
-from agent.discretize import zoh_state_space
-from agent.errors import InputError
-from agent.model import path_frame_matrices
-from agent.params import EQ21 as EQ21_PARAMS
+from dobdrive.agent.controllers.contract import ControllerContext, Measurement
+from dobdrive.agent.controllers.predictor import MASS_QUANTUM, DelayPredictorLQR, _Control
+from dobdrive.agent.discretize import zoh_state_space
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.model import path_frame_matrices
+from dobdrive.agent.params import EQ21 as EQ21_PARAMS
 
 DT = 0.01
 

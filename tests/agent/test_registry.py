@@ -3,7 +3,7 @@
 import pytest
 from conftest import context
 
-from agent.controllers.registry import (
+from dobdrive.agent.controllers.registry import (
     BUILTINS,
     build_controller,
     check_explicit_options,
@@ -13,7 +13,7 @@ from agent.controllers.registry import (
     parse_option,
     resolve_controller,
 )
-from agent.errors import ControllerBuildError, ControllerSpecError, InputError
+from dobdrive.agent.errors import ControllerBuildError, ControllerSpecError, InputError
 
 
 def test_every_builtin_loads_through_the_same_door():
@@ -24,7 +24,7 @@ def test_every_builtin_loads_through_the_same_door():
         assert spec.builtin and spec.label == name and spec.target == BUILTINS[name].target
         cls = load_controller_class(spec)
         assert callable(cls.reset) and callable(cls.step)
-    same = resolve_controller("agent.controllers.paper:PD")
+    same = resolve_controller("dobdrive.agent.controllers.paper:PD")
     assert load_controller_class(same) is load_controller_class(resolve_controller("pd")) and same.label == "PD"
 
 
@@ -44,7 +44,7 @@ def test_a_file_controller_loads_by_path(tmp_path):
 @pytest.mark.parametrize("text, message", [
     ("lqg", "unknown controller 'lqg'"),
     ("nowhere.py:Cls", "no file"),
-    ("agent.controllers.paper:Nope", "has no class 'Nope'"),
+    ("dobdrive.agent.controllers.paper:Nope", "has no class 'Nope'"),
     ("no_such_package_xyz.mod:Cls", "cannot import 'no_such_package_xyz.mod'"),
     ("my file.txt:Cls", "neither a .py file nor a dotted module path"),
     ("mine.py:1Cls", "must end in :ClassName"),

@@ -7,9 +7,9 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import quad
 
-from agent.errors import InputError
-from agent.geometry import PolylineTrack
-from agent.road import (
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.geometry import PolylineTrack
+from dobdrive.agent.road import (
     CrosswindZone,
     EllipseRoad,
     LeadInRoad,

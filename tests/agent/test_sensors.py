@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from agent.errors import InputError
-from agent.sensors import AUTOWARE_SAMPLE_SENSORS, Sensor, SensorParams, sensors_from_spec
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.sensors import AUTOWARE_SAMPLE_SENSORS, Sensor, SensorParams, sensors_from_spec
 
 
 def _errors(params, samples=20000, stream="run"):

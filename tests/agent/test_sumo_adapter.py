@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from agent.sumo_adapter import (
+from dobdrive.agent.sumo_adapter import (
     SumoAdapter,
     SumoError,
     cg_to_front_bumper,
@@ -33,7 +33,7 @@ def test_conversions_round_trip():
 
 @pytest.fixture(scope="module")
 def network():
-    from sumo_net.builder import NetworkConfig, TrafficConfig, cached_network
+    from dobdrive.sumo_net.builder import NetworkConfig, TrafficConfig, cached_network
 
     return cached_network(NetworkConfig(traffic=TrafficConfig(vehicles=3)))
 

@@ -17,11 +17,11 @@ from vehiclemodels.parameters_vehicle2 import parameters_vehicle2
 from vehiclemodels.utils.tire_model import formula_lateral
 from vehiclemodels.vehicle_dynamics_std import vehicle_dynamics_std
 
-from agent import tyre_plants
-from agent.errors import InputError
-from agent.params import EQ21, GRAVITY_MPS2
-from agent.plants import GlobalSingleTrack
-from agent.tyre_plants import CommonRoadSingleTrack, equivalent_linear_params, std_derivative
+from dobdrive.agent import tyre_plants
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.params import EQ21, GRAVITY_MPS2
+from dobdrive.agent.plants import GlobalSingleTrack
+from dobdrive.agent.tyre_plants import CommonRoadSingleTrack, equivalent_linear_params, std_derivative
 
 DT = 0.01
 L = EQ21.wheelbase_m
@@ -304,9 +304,9 @@ def test_a_spin_on_ice_and_a_crawl_stay_finite():
 def test_the_engine_drives_it_with_a_builtin_controller_like_its_linear_car():
     """The plant in the one loop (no host, the ellipse, pd+dob, 50 km/h, 20 s): the protocol fits, and the RMS
     is its linear-tyre car's, with the nonlinear global plant, within the 2% of the agreement test above."""
-    from agent.engine import run
-    from scenarios import load_scenario
-    from scenarios.api import build_case
+    from dobdrive.agent.engine import run
+    from dobdrive.scenarios import load_scenario
+    from dobdrive.scenarios.api import build_case
 
     mass = 2000.0
     scenario = load_scenario("paper-ellipse").with_overrides(speed_kmh=50.0, mass_kg=mass, duration_s=20.0, cases=(),

@@ -96,7 +96,7 @@ def test_the_same_controller_twice_runs_once():
 
 def test_version_and_help_for_every_option():
     assert dobdrive("--version", check=True).stdout.startswith("dobdrive ")
-    from scenarios.cli import _build_parser
+    from dobdrive.scenarios.cli import _build_parser
 
     parser = _build_parser()
     missing = []
@@ -188,7 +188,7 @@ def test_params_show_and_your_own_car(tmp_path):
     data = json.loads(dobdrive("params", "show", "eq21", "--json", check=True).stdout)
     assert data["steer"] == "understeer" and data["characteristic_speed_kmh"] > 90
     car = tmp_path / "mycar.toml"
-    from agent.params import EQ21
+    from dobdrive.agent.params import EQ21
 
     fields = {**EQ21.as_dict(), "name": "mycar", "cornering_stiffness_rear_npr": -3.0}
     car.write_text("\n".join(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v}" for k, v in fields.items()))
@@ -245,7 +245,7 @@ def test_realtime_paces_the_loop_to_the_wall_clock_and_changes_nothing_else():
 
 def test_no_parser_takes_abbreviated_options():
     """Every parser, sub-parsers included (``net import``, ``params show``), refuses abbreviations."""
-    from scenarios.cli import _build_parser
+    from dobdrive.scenarios.cli import _build_parser
 
     seen = []
 
@@ -276,7 +276,7 @@ def test_table2_with_a_file_controller_and_a_road_the_paper_does_not_have(tmp_pa
     assert len(names) == 4 and all(n.startswith("table2_") and n.endswith(".rrd") and "/" not in n for n in names)
     assert names == sorted(set(names)) and "table2_80_km_h_1600_kg.rrd" in names, names
     assert sorted(p.name for p in tmp_path.iterdir()) == ["records"]  # nothing outside the folder
-    from scenarios.recording import check_recording
+    from dobdrive.scenarios.recording import check_recording
 
     for name in names:
         check_recording(folder / name)
@@ -293,7 +293,7 @@ def test_printed_hints_quote_paths_and_a_run_names_its_own_car(tmp_path):
     out = dobdrive("run", "--host", "none", "--duration-s", "1", "--rerun", str(record), "--no-progress", check=True)
     hint = next(line for line in out.stdout.splitlines() if line.startswith("recording:"))
     assert f"dobdrive view {shlex.quote(str(record))})" in hint and "'" in hint
-    from agent.params import EQ21
+    from dobdrive.agent.params import EQ21
 
     car = tmp_path / "my-car.toml"
     fields = {**EQ21.as_dict(), "name": "my-car", "nominal_mass_kg": 1500.0}
@@ -331,7 +331,7 @@ def _peak_rss_mb(*args) -> float:
     carries into a child's peak across exec)."""
     from conftest import dobdrive_command
 
-    from scenarios.bench import peak_rss_command
+    from dobdrive.scenarios.bench import peak_rss_command
 
     done = subprocess.run(peak_rss_command(dobdrive_command(*args)), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
@@ -346,7 +346,7 @@ def test_an_hour_runs_in_the_memory_of_a_minute():
     minute = _peak_rss_mb("run", "--host", "none", "--duration-s", "60", "--no-progress")
     hour = _peak_rss_mb("run", "--host", "none", "--duration-s", "3600", "--no-progress")
     assert hour <= 1.5 * minute, (minute, hour)
-    from scenarios.config import load_scenario
+    from dobdrive.scenarios.config import load_scenario
 
     assert load_scenario("paper-ellipse").with_overrides(duration_s=86400.0).steps == 8_640_000  # a day may be asked
     week = dobdrive("run", "--host", "none", "--duration-s", "604801")

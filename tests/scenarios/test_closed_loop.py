@@ -5,10 +5,10 @@ import pytest
 from conftest import context, simulate_siso_loop
 from numpy.testing import assert_array_equal
 
-from agent.controllers.paper import PD
-from agent.discretize import published_gn_z
-from agent.road import CrosswindZone
-from scenarios import load_scenario, run_case, run_table2
+from dobdrive.agent.controllers.paper import PD
+from dobdrive.agent.discretize import published_gn_z
+from dobdrive.agent.road import CrosswindZone
+from dobdrive.scenarios import load_scenario, run_case, run_table2
 
 
 @pytest.fixture(scope="module")

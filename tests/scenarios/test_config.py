@@ -2,9 +2,9 @@
 
 import pytest
 
-from agent.errors import InputError, ScenarioError
-from agent.params import EQ21
-from scenarios.config import (
+from dobdrive.agent.errors import InputError, ScenarioError
+from dobdrive.agent.params import EQ21
+from dobdrive.scenarios.config import (
     Scenario,
     available_scenarios,
     load_scenario,

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from conftest import run_dobdrive
 
-from scenarios import load_scenario, run_case
-from scenarios.api import _actuator_delay
-from scenarios.delay_study import STUDY_CONTROLLERS, delay_study, findings
+from dobdrive.scenarios import load_scenario, run_case
+from dobdrive.scenarios.api import _actuator_delay
+from dobdrive.scenarios.delay_study import STUDY_CONTROLLERS, delay_study, findings
 
 DELAYS = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
 
@@ -95,8 +95,8 @@ def test_steady_state_start_is_steady():
     """At t = 0 the delayed loops start in steady cornering: no start transient."""
     result = run_case(load_scenario("paper-delay").with_overrides(actuator_delay_s=1.0), "pd+pdob")
     assert result.summary["start"].startswith(("steady state", "after a"))
-    from agent.model import steady_cornering
-    from agent.params import EQ21
+    from dobdrive.agent.model import steady_cornering
+    from dobdrive.agent.params import EQ21
 
     _, steady = steady_cornering(EQ21, 60 / 3.6, 2000.0, float(result.trace.curvature_1pm[0]))
     assert abs(result.lateral_deviation_m[0]) < 1e-4
@@ -123,8 +123,8 @@ def test_cli_delay_study_json(tmp_path):
 # --- recovery from a disturbed state (lqr+predictor): within 2x what physics forces ---------------------------
 
 def _bound(scenario):
-    from scenarios.api import make_road
-    from scenarios.delay_study import blind_bound_m
+    from dobdrive.scenarios.api import make_road
+    from dobdrive.scenarios.delay_study import blind_bound_m
 
     drift = blind_bound_m(scenario.speed_mps, make_road(scenario).curvature_at(0.0), scenario.actuator_delay_s,
                           scenario.params.preview_distance_m)

@@ -19,12 +19,12 @@ import pytest
 import scipy.linalg
 from conftest import run_dobdrive, textbook_single_track_zoh
 
-from agent.discretize import discretize_tf
-from agent.errors import InputError
-from agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S
-from agent.params import EQ21
-from scenarios import discretization_study as study
-from scenarios.config import load_scenario
+from dobdrive.agent.discretize import discretize_tf
+from dobdrive.agent.errors import InputError
+from dobdrive.agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S
+from dobdrive.agent.params import EQ21
+from dobdrive.scenarios import discretization_study as study
+from dobdrive.scenarios.config import load_scenario
 
 CONTROL_METHOD = {"zoh": "zoh", "tustin": "tustin", "backward": "backward_diff"}
 Q_DOB_DEN = (0.25, 1.0, 1.0)  # eq. (22)
@@ -95,7 +95,7 @@ def test_loop_radius_matches_an_independent_closed_loop(corners, method, sample_
 
 def test_the_pd_keeps_its_continuous_derivative_across_the_sweep(corners):
     """At the scenario's Ts the backward-ts PD of the sweep is the scenario's backward PD, sample for sample."""
-    from scenarios.api import run_case
+    from dobdrive.scenarios.api import run_case
 
     base = corners["d"]
     same = study._pd_at(base, base.sample_time_s, "zoh")
@@ -248,8 +248,8 @@ def test_the_published_cdob_is_unstable_a_jordan_block_at_z_one(report, corners)
     eigenvector = scipy.linalg.null_space(shifted, rcond=1e-9)[:, 0]
     assert np.max(np.abs(eigenvector[:3])) < 1e-9 * abs(eigenvector[3])  # a pure lateral offset: never fed back
     # the growth: the real pd+cdob and plant objects on a straight road from a 1 mrad heading error (zero delay)
-    from agent.controllers.contract import Measurement
-    from scenarios.api import build_case
+    from dobdrive.agent.controllers.contract import Measurement
+    from dobdrive.scenarios.api import build_case
 
     road = load_scenario("paper-ellipse").with_overrides(path_kind="straight", straight_length_m=1e5, cases=())
     for name in ("pd", "pd+cdob"):

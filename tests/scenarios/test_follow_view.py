@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import run_dobdrive
 
-from scenarios import load_scenario, run_case
-from scenarios.recording import (
+from dobdrive.scenarios import load_scenario, run_case
+from dobdrive.scenarios.recording import (
     FOLLOW_HALF_SPAN_M,
     blueprint_views,
     entity_paths,
@@ -106,8 +106,8 @@ def test_the_realism_plots_appear_when_the_signals_are_there(tmp_path):
     """Measured beside true deviation, commanded beside actual angle with the rate limit's samples marked, the
     friction: in the blueprint when the scenario has sensors, an actuator, friction zones; not for the ideal car.
     The marks are exactly the samples whose step moved the wheels at the rate limit (from the recorded angle)."""
-    from agent.road import FrictionZone
-    from scenarios.recording import read_signal
+    from dobdrive.agent.road import FrictionZone
+    from dobdrive.scenarios.recording import read_signal
 
     ideal = load_scenario("paper-ellipse").with_overrides(duration_s=5.0, cases=())
     assert [title for title, _ in plots(ideal)] == ["lateral deviation [m]", "steering angle [rad]", "yaw rate [rad/s]",

@@ -11,11 +11,11 @@ import math
 import numpy as np
 import pytest
 
-from agent.actuator import AUTOWARE_SAMPLE
-from agent.controllers.actuated import REAR_FACTORS
-from scenarios import load_scenario, run_case
-from scenarios.api import build_case, make_road
-from scenarios.delay_study import blind_bound_m, blind_delay_s, delay_study
+from dobdrive.agent.actuator import AUTOWARE_SAMPLE
+from dobdrive.agent.controllers.actuated import REAR_FACTORS
+from dobdrive.scenarios import load_scenario, run_case
+from dobdrive.scenarios.api import build_case, make_road
+from dobdrive.scenarios.delay_study import blind_bound_m, blind_delay_s, delay_study
 
 CORNERS = {"a": (50, 1600), "b": (50, 3200), "c": (90, 1600), "d": (90, 3200)}
 DT = 0.01
@@ -28,7 +28,7 @@ def _real_car(corner, **overrides):
 
 def _run_logged(scenario):
     """Run like ``run_case`` and log the controller's estimates at every recorded sample: (t, delay, lag, mass)."""
-    from agent.engine import run
+    from dobdrive.agent.engine import run
 
     built = build_case(scenario, "lqr+actuator")
     controller = built.case.controller
@@ -116,7 +116,7 @@ def test_the_rest_study_counts_the_actuators_dead_time_in_the_blind_bound():
 
 def _run_with_controller(scenario):
     """Run like ``run_case``; (trace, outcome, the controller at the end, RMS of the true deviation)."""
-    from agent.engine import run
+    from dobdrive.agent.engine import run
 
     built = build_case(scenario, "lqr+actuator")
     trace, outcome, _ = run(built.case)
@@ -126,8 +126,8 @@ def _run_with_controller(scenario):
 def _commonroad_rear_ratio():
     """The CommonRoad car's axle balance as the controller's model can hold it: its c_r / c_f (one tyre on both
     axles, stiffness proportional to the axle load) over eq21's (the mass hypotheses scale c_f / m)."""
-    from agent.params import EQ21 as eq21
-    from agent.tyre_plants import equivalent_linear_params
+    from dobdrive.agent.params import EQ21 as eq21
+    from dobdrive.agent.tyre_plants import equivalent_linear_params
 
     car = equivalent_linear_params(eq21, eq21.nominal_mass_kg)
     return (car.cornering_stiffness_rear_npr / car.cornering_stiffness_front_npr) / (

@@ -10,7 +10,7 @@ import pytest
 from conftest import run_dobdrive as dobdrive
 from conftest import textbook_single_track_with_lag
 
-from scenarios import load_scenario, run_case
+from dobdrive.scenarios import load_scenario, run_case
 
 CORNERS = {"a": (50.0, 1600.0), "b": (50.0, 3200.0), "c": (90.0, 1600.0), "d": (90.0, 3200.0)}
 DT = 0.01
@@ -92,9 +92,9 @@ def test_autoware_samples_actuator_and_sensors_break_the_classic_controllers_at_
 
 
 def test_the_batch_runs_the_actuators_linear_part_as_the_engine_does():
-    from agent.batch import batchable, run_batch
-    from agent.engine import run
-    from scenarios.api import build_case
+    from dobdrive.agent.batch import batchable, run_batch
+    from dobdrive.agent.engine import run
+    from dobdrive.scenarios.api import build_case
 
     base = load_scenario("paper-ellipse").with_overrides(actuator=["time_constant_s=0.05", "dead_time_s=0.03"],
                                                          speed_kmh=50.0, mass_kg=1600.0, cases=())
@@ -139,7 +139,7 @@ def test_the_grip_limit_in_the_engine_both_ways():
 def test_a_friction_zone_is_a_grip_limit_and_a_time_series(tmp_path):
     """An icy patch (mu = 0.2) on the ellipse's tightest arc at 90 km/h: CommonRoad's car slides there, the
     friction it drove on is recorded sample by sample."""
-    from agent.road import FrictionZone
+    from dobdrive.agent.road import FrictionZone
 
     zone = FrictionZone(2400.0, 2552.0, 0.2, "ice")  # the arc before the start (s = 0 is the tightest point)
     base = load_scenario("paper-ellipse").with_overrides(speed_kmh=90.0, mass_kg=2000.0, cases=(), duration_s=110.0,
@@ -181,8 +181,8 @@ def test_realism_study_runs_and_refuses_bad_input():
 def test_the_recording_carries_the_commanded_and_actual_angle_and_the_friction(tmp_path):
     """A real .rrd read back: the actual front-wheel angle lags the commanded one (the actuator's lag), the
     measured deviation is the true one plus noise, and the friction zone is drawn and recorded."""
-    from agent.road import FrictionZone
-    from scenarios.recording import entity_paths, read_signal, run_label, write_recording
+    from dobdrive.agent.road import FrictionZone
+    from dobdrive.scenarios.recording import entity_paths, read_signal, run_label, write_recording
 
     scenario = load_scenario("paper-ellipse").with_overrides(actuator=["time_constant_s=0.05"], sensors="autoware-sample",
                                                              friction_zones=(FrictionZone(50.0, 150.0, 0.4, "wet"),),

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import dobdrive_command, run_dobdrive
 
-from scenarios import load_scenario, run_case
-from scenarios.api import table_rows
+from dobdrive.scenarios import load_scenario, run_case
+from dobdrive.scenarios.api import table_rows
 
 pytestmark = pytest.mark.sumo
 
@@ -214,7 +214,7 @@ def test_the_built_in_open_roads_run_stable_in_sumo_with_pd_and_pd_dob(name, dur
 def test_every_builtin_controller_runs_from_every_start_on_every_host(host, start):
     """Issue 23: the built-in ``lqr`` crashed on a steady-state start (its predictor had no last measurement).
     Every built-in, every start, every host: a result (ok, unstable or off the road), never a controller error."""
-    from agent.controllers.registry import controller_names
+    from dobdrive.agent.controllers.registry import controller_names
 
     scenario = load_scenario("paper-ellipse").with_overrides(cases=(), duration_s=1.0, host=host, start=start)
     for name in controller_names():
@@ -247,7 +247,7 @@ def test_a_run_closed_between_its_move_and_its_step_leaves_libsumo_usable():
     """Found with issue 23: Ctrl-C between ``moveToXY`` and the step left libsumo's table of pending moves
     holding the old ego, and the next simulation in the process could not insert its own ("the ego could
     not be inserted ... within 500 steps"), so table2 reported an interrupt as a route error."""
-    from scenarios.api import build_case
+    from dobdrive.scenarios.api import build_case
 
     scenario = load_scenario("paper-ellipse").with_overrides(cases=(), host="sumo", duration_s=1.0)
     case = build_case(scenario, "pd").case

@@ -12,8 +12,8 @@ import pytest
 from conftest import dobdrive_command
 from conftest import run_dobdrive as dobdrive
 
-from agent.errors import ScenarioError
-from scenarios.sweep import Axis, Range, SweepSpec, max_workers, read_results
+from dobdrive.agent.errors import ScenarioError
+from dobdrive.scenarios.sweep import Axis, Range, SweepSpec, max_workers, read_results
 
 REPO = Path(__file__).resolve().parents[2]
 MY_PD = f"{REPO / 'scenarios' / 'examples' / 'my_pd.py'}:MyPD"

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.errors import NetworkError
-from agent.geometry import PolylineTrack
-from agent.road import CrosswindZone, EllipseRoad
-from sumo_net.builder import (
+from dobdrive.agent.errors import NetworkError
+from dobdrive.agent.geometry import PolylineTrack
+from dobdrive.agent.road import CrosswindZone, EllipseRoad
+from dobdrive.sumo_net.builder import (
     NetworkConfig,
     TrafficConfig,
     build_network,
@@ -20,7 +20,7 @@ from sumo_net.builder import (
     lane_shapes,
     read_network,
 )
-from sumo_net.routes import route_geometry
+from dobdrive.sumo_net.routes import route_geometry
 
 pytestmark = pytest.mark.sumo
 EDGES = [f"e{k}" for k in range(32)]
@@ -55,7 +55,7 @@ def test_every_file_declares_its_schema_and_sumo_validates_it(built):
     assert "xsi:noNamespaceSchemaLocation=" in files.config.read_text()[:600]
     import sumo
 
-    from agent.sumo_adapter import sumo_binary
+    from dobdrive.agent.sumo_adapter import sumo_binary
 
     env = {**os.environ, "SUMO_HOME": str(Path(sumo.__file__).parent)}
     done = subprocess.run([sumo_binary(), "-c", str(files.config), "-X", "always", "--end", "60"],

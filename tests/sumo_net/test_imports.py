@@ -13,10 +13,10 @@ import pytest
 from conftest import run_dobdrive as dobdrive
 from conftest import textbook_single_track_zoh
 
-from agent.params import EQ21
-from scenarios import load_scenario, run_case
-from sumo_net.builder import find_netconvert
-from sumo_net.imports import scenario_route
+from dobdrive.agent.params import EQ21
+from dobdrive.scenarios import load_scenario, run_case
+from dobdrive.sumo_net.builder import find_netconvert
+from dobdrive.sumo_net.imports import scenario_route
 
 RADIUS_M = 250.0
 

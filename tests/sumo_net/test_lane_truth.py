@@ -17,8 +17,8 @@ import shapely
 import sumolib
 from conftest import run_dobdrive as dobdrive
 
-from scenarios import load_scenario, run_case
-from sumo_net.builder import find_netconvert
+from dobdrive.scenarios import load_scenario, run_case
+from dobdrive.sumo_net.builder import find_netconvert
 
 pytestmark = pytest.mark.sumo
 
@@ -298,7 +298,7 @@ def test_the_double_lane_change_is_measured_against_its_curve():
     """The double lane change in SUMO is measured against its reference, y_ref(X) sampled every 0.25 m: the
     reported y equals y = e + l_s sin(dpsi) computed from the analytic curve (Newton foot points), within 0.1 mm.
     (A quadratic tangent fit over 2 m was 2.4 mrad off there: 4.9 mm of y.)"""
-    from agent.road import DLC_CENTRING_M, double_lane_change_offset_m
+    from dobdrive.agent.road import DLC_CENTRING_M, double_lane_change_offset_m
 
     scenario = load_scenario("double-lane-change").with_overrides(cases=(), duration_s=15.0)
     result = run_case(scenario, "lqr")
