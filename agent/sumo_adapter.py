@@ -31,6 +31,7 @@ __all__ = [
     "sumo_deg_to_heading",
     "cg_to_front_bumper",
     "front_bumper_to_cg",
+    "cg_to_sumo_pose",
     "SumoAdapter",
     "sumo_binary",
 ]
@@ -55,6 +56,13 @@ def sumo_deg_to_heading(angle_deg: float) -> float:
 def cg_to_front_bumper(x_m: float, y_m: float, heading_rad: float, cg_to_front_m: float) -> tuple[float, float]:
     """CG position -> front-bumper centre [m]."""
     return x_m + cg_to_front_m * math.cos(heading_rad), y_m + cg_to_front_m * math.sin(heading_rad)
+
+
+def cg_to_sumo_pose(x_m: float, y_m: float, heading_rad: float, cg_to_front_m: float) -> tuple[float, float, float]:
+    """CG pose -> what ``moveToXY`` takes: (front-bumper x [m], y [m], SUMO angle [deg]); the arithmetic of
+    :func:`cg_to_front_bumper` and :func:`heading_to_sumo_deg`, in one call (the SUMO host's per-step move)."""
+    return (x_m + cg_to_front_m * math.cos(heading_rad), y_m + cg_to_front_m * math.sin(heading_rad),
+            (90.0 - math.degrees(heading_rad)) % 360.0)
 
 
 def front_bumper_to_cg(x_m: float, y_m: float, heading_rad: float, cg_to_front_m: float) -> tuple[float, float]:
@@ -90,6 +98,12 @@ INSERT_WAIT_STEPS = 500  # steps the ego's insertion may wait for its spot to cl
 # vehicle width, halved: beyond that SUMO puts the ego off the road whichever lane it matched).
 MATCH_RADIUS_M = 20.0
 LEADER_RANGE_M = 200.0  # the leader subscription's look-ahead [m]
+# SUMO formats its "performs emergency braking" warning whenever a vehicle brakes harder than its vType's decel, even
+# with --no-warnings (which every sumocfg dobdrive writes sets: the text is dropped once formatted).  The ego, placed
+# by moveToXY and told its true speed by setPreviousSpeed, "brakes" so most steps in traffic: a few microseconds of
+# string formatting a step.  The threshold (of the braking's share of the emergency reserve) gates that warning and
+# nothing else (MSVehicle::updateState); no braking reaches this one.
+EMERGENCY_WARNING_THRESHOLD = "1e12"
 NO_LEADER = ("", -1.0)  # (leader id, gap [m]) when there is none
 
 
@@ -152,14 +166,26 @@ class SumoAdapter:
             except Exception as exc:  # noqa: BLE001 - libsumo raises its own TraCIException / FatalError
                 raise SumoError(f"sumo: cannot start with {self.config_file}: {_last_line(exc)}") from None
         self._sumo = sumo
+        self._bind(sumo)
         self._moved = False
         self.departed = 0  # vehicles inserted so far (the ego included)
         _ACTIVE["adapter"] = self
         return self
 
+    def _bind(self, sumo) -> None:
+        """The calls made every step, bound once (a step's Python then looks up no module attributes)."""
+        vehicle, simulation = sumo.vehicle, sumo.simulation
+        self._position, self._angle, self._lane_id = vehicle.getPosition, vehicle.getAngle, vehicle.getLaneID
+        self._results, self._move_to_xy = vehicle.getSubscriptionResults, vehicle.moveToXY
+        self._previous_speed = vehicle.setPreviousSpeed
+        self._step, self._departed_number = simulation.step, simulation.getDepartedNumber
+        self._colliding, self._teleporting = simulation.getCollidingVehiclesNumber, simulation.getStartingTeleportNumber
+        self._get_leader = vehicle.getLeader
+        self._leader = NO_LEADER  # (leader id, gap [m]) after the last step (libsumo)
+
     def command_args(self) -> list[str]:
         """SUMO's command-line options for this simulation (after the binary's name)."""
-        args = ["-c", self.config_file, "--seed", "1"]
+        args = ["-c", self.config_file, "--seed", "1", "--emergencydecel.warning-threshold", EMERGENCY_WARNING_THRESHOLD]
         if self.sublane_resolution_m:
             args += ["--lateral-resolution", f"{self.sublane_resolution_m:g}"]
         return args + list(self.extra_args)
@@ -222,9 +248,8 @@ class SumoAdapter:
         """Insert the ego on a route through ``edges`` and hand its motion to us (no SUMO speed or lane-change control).
 
         Its position, angle and lane are read with the getters (libsumo) or subscribed (sumo-gui over TraCI);
-        with ``leader`` its leader is subscribed (within
-        :data:`LEADER_RANGE_M`), which a world without other vehicles does not need
-        (:meth:`subscribe_leader` adds it later).
+        with ``leader`` its leader is followed (within :data:`LEADER_RANGE_M`), which a world without other
+        vehicles does not need (:meth:`subscribe_leader` adds it later).
         """
         sumo = self._sumo
         route_id = "dobdrive_ego_route"
@@ -253,8 +278,16 @@ class SumoAdapter:
             self.subscribe_leader()
 
     def subscribe_leader(self) -> None:
-        """Subscribe the ego's leader (id, gap [m]) within :data:`LEADER_RANGE_M`; :meth:`ego` reads it."""
-        self._sumo.vehicle.subscribeLeader(self.EGO, LEADER_RANGE_M)
+        """Follow the ego's leader (id, gap [m]) within :data:`LEADER_RANGE_M` from now on; :meth:`ego` returns it.
+
+        Over TraCI it is subscribed.  In-process it is read with ``getLeader`` now and right after every step,
+        before anything else is asked or set: where and with what SUMO computes a subscription's value (the
+        same call on the same state), for a third of what the subscription and its read cost.
+        """
+        if self.gui:
+            self._sumo.vehicle.subscribeLeader(self.EGO, LEADER_RANGE_M)
+        else:
+            self._leader = self._get_leader(self.EGO, dist=LEADER_RANGE_M) or NO_LEADER
         self.leader_subscribed = True
 
     def subscribe_traffic(self, radius_m: float = 150.0) -> None:
@@ -275,23 +308,20 @@ class SumoAdapter:
     def ego(self) -> tuple[float, float, float, str, tuple]:
         """(front x [m], front y [m], SUMO angle [deg], lane id, (leader id, gap [m]); ("", -1) without a leader or
         its subscription)."""
-        vehicle = self._sumo.vehicle
         ego = self.EGO
-        k = self._k
         if self.gui:
-            result = vehicle.getSubscriptionResults(ego)
+            k = self._k
+            result = self._results(ego)
             if not result:
                 raise SumoError("ego: it is no longer in the simulation")
             position = result[k.VAR_POSITION]
             return position[0], position[1], result[k.VAR_ANGLE], result[k.VAR_LANE_ID], result.get(k.VAR_LEADER) or NO_LEADER
         try:
-            x, y = vehicle.getPosition(ego)
-            angle, lane = vehicle.getAngle(ego), vehicle.getLaneID(ego)
+            x, y = self._position(ego)
+            angle, lane = self._angle(ego), self._lane_id(ego)
         except Exception:  # noqa: BLE001 - libsumo's TraCIException: an unknown vehicle
             raise SumoError("ego: it is no longer in the simulation") from None
-        if self.leader_subscribed:
-            return x, y, angle, lane, vehicle.getSubscriptionResults(ego).get(k.VAR_LEADER) or NO_LEADER
-        return x, y, angle, lane, NO_LEADER
+        return x, y, angle, lane, self._leader
 
     def speed_of(self, vehicle_id: str) -> float:
         """Speed of another vehicle [m/s]."""
@@ -315,20 +345,32 @@ class SumoAdapter:
 
     def move_ego(self, front_x_m: float, front_y_m: float, sumo_angle_deg: float) -> None:
         """Place the ego exactly (front bumper, SUMO angle); takes effect at the next step."""
-        self._sumo.vehicle.moveToXY(vehID=self.EGO, edgeID="", laneIndex=-1, x=front_x_m, y=front_y_m,
-                                    angle=sumo_angle_deg, keepRoute=2, matchThreshold=MATCH_RADIUS_M)
+        self._move_to_xy(vehID=self.EGO, edgeID="", laneIndex=-1, x=front_x_m, y=front_y_m, angle=sumo_angle_deg,
+                         keepRoute=2, matchThreshold=MATCH_RADIUS_M)
         self._moved = True
 
     def set_ego_speed(self, speed_mps: float) -> None:
         """Tell SUMO the ego's true speed (others' car-following reads it)."""
-        self._sumo.vehicle.setPreviousSpeed(self.EGO, speed_mps)
+        self._previous_speed(self.EGO, speed_mps)
 
     def step(self) -> None:
-        """One simulation step (and the count of vehicles inserted in it)."""
-        simulation = self._sumo.simulation
-        simulation.step()
+        """One simulation step (and the count of vehicles inserted in it, and the ego's leader if followed)."""
+        self._step()
         self._moved = False
-        self.departed += simulation.getDepartedNumber()
+        self.departed += self._departed_number()
+        if self.leader_subscribed and not self.gui:
+            self._leader = self._get_leader(self.EGO, dist=LEADER_RANGE_M) or NO_LEADER
+
+    def step_in_traffic(self, speed_mps: float) -> tuple[int, int]:
+        """:meth:`step`, :meth:`set_ego_speed` and :meth:`incident_counts` in one call (a step in traffic): the
+        step, the ego's true speed [m/s] told to SUMO, (vehicles colliding, vehicles starting a teleport)."""
+        self._step()  # :meth:`step`'s body, inline (a call less a step)
+        self._moved = False
+        self.departed += self._departed_number()
+        if self.leader_subscribed and not self.gui:
+            self._leader = self._get_leader(self.EGO, dist=LEADER_RANGE_M) or NO_LEADER
+        self._previous_speed(self.EGO, speed_mps)
+        return self._colliding(), self._teleporting()
 
     def time_stepping(self, front_poses, speeds=None, full: bool = False) -> float:
         """Benchmark (``dobdrive bench``): CPU time [s] of one ``moveToXY`` and one step per pose.
@@ -336,32 +378,35 @@ class SumoAdapter:
         ``front_poses``: (front x [m], front y [m], SUMO angle [deg]) per step.
         ``full=False`` is bare libsumo stepping (the ego's subscriptions are
         dropped first); ``full=True`` makes every call the SUMO host makes per
-        step: the subscription read, ``moveToXY``, the step,
-        ``setPreviousSpeed`` (``speeds`` [m/s]) and the incident counters.
+        step (in-process): the getters, ``moveToXY``, the step, its count of
+        vehicles inserted and the leader (where followed), ``setPreviousSpeed``
+        (``speeds`` [m/s]) and the incident counters.
         """
-        sumo = self._sumo
         ego = self.EGO
-        move, step = sumo.vehicle.moveToXY, sumo.simulation.step
+        move, step = self._move_to_xy, self._step
         if not full:
-            sumo.vehicle.unsubscribe(ego)
+            self._sumo.vehicle.unsubscribe(ego)
             started = time.process_time()
             for x, y, angle in front_poses:
                 move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2,
                      matchThreshold=MATCH_RADIUS_M)
                 step()
             return time.process_time() - started
-        read, set_speed = sumo.vehicle.getSubscriptionResults, sumo.vehicle.setPreviousSpeed
-        position, heading, lane = sumo.vehicle.getPosition, sumo.vehicle.getAngle, sumo.vehicle.getLaneID
-        colliding, teleporting = sumo.simulation.getCollidingVehiclesNumber, sumo.simulation.getStartingTeleportNumber
+        set_speed, departed, leader = self._previous_speed, self._departed_number, self._get_leader
+        position, heading, lane = self._position, self._angle, self._lane_id
+        colliding, teleporting = self._colliding, self._teleporting
+        followed = self.leader_subscribed
         started = time.process_time()
         for (x, y, angle), speed in zip(front_poses, speeds):
             position(ego)
             heading(ego)
             lane(ego)
-            read(ego)
             move(vehID=ego, edgeID="", laneIndex=-1, x=x, y=y, angle=angle, keepRoute=2,
                  matchThreshold=MATCH_RADIUS_M)
             step()
+            departed()
+            if followed:
+                leader(ego, dist=LEADER_RANGE_M)
             set_speed(ego, speed)
             colliding()
             teleporting()
@@ -373,8 +418,7 @@ class SumoAdapter:
 
     def incident_counts(self) -> tuple[int, int]:
         """(vehicles colliding, vehicles starting a teleport) in the last step (two cheap counters)."""
-        sim = self._sumo.simulation
-        return sim.getCollidingVehiclesNumber(), sim.getStartingTeleportNumber()
+        return self._colliding(), self._teleporting()
 
     def ego_incidents(self) -> tuple[bool, bool]:
         """(collision involving the ego, teleport of the ego) in the last step."""

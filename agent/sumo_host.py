@@ -6,10 +6,10 @@ Per sample (the engine's steps, see :mod:`dobdrive.agent.engine`):
    sumo-gui), front bumper -> CG, projected on the route's lane centre line:
    arc length s, lateral offset e, heading error dpsi and y = e + l_s sin(dpsi)
    (eq. 1); the crosswind of the zone polygon that contains the CG; the leader
-   (subscribed in traffic).
+   (in traffic: read right after the step, subscribed in sumo-gui).
 4. move    -- ``moveToXY(..., keepRoute=2)`` with the plant's new front-bumper pose
    (lanes matched within :data:`dobdrive.agent.sumo_adapter.MATCH_RADIUS_M`).
-5. step    -- ``simulation.step()``, then in traffic ``setPreviousSpeed`` with the
+5. step    -- ``simulation.step()`` (and the leader), then in traffic ``setPreviousSpeed`` with the
    true speed and the incident counters.
 
 The ego's speed in traffic follows its leader with SUMO's own car-following
@@ -31,12 +31,7 @@ from dobdrive.agent.engine import OFF_ROAD_CONFIRM_STEPS, OffRoadWatch, Outcome,
 from dobdrive.agent.errors import SumoError
 from dobdrive.agent.geometry import ZonePolygons
 from dobdrive.agent.longitudinal import IDM, idm_acceleration
-from dobdrive.agent.sumo_adapter import (
-    SumoAdapter,
-    cg_to_front_bumper,
-    front_bumper_to_cg,
-    heading_to_sumo_deg,
-)
+from dobdrive.agent.sumo_adapter import SumoAdapter, cg_to_sumo_pose
 from dobdrive.agent.status import RunStatus
 
 __all__ = ["SumoHost", "FRONT_OVERHANG_M", "LEAD_IN_S"]
@@ -188,26 +183,43 @@ class SumoHost:
         self._leader = ("", -1.0)
         self._next_speed = self.set_speed
         self._lane_suffix = f"_{self.lane_index}"
+        self._own_lanes: dict[str, bool] = {}  # lane id -> is one of the ego's (the route's few lanes)
+        self._was_on_road = False  # the last sample's
+        self._per_step_calls()
+
+    def _per_step_calls(self) -> None:
+        """Bind what every sample calls, once a run is open (so a step looks up no attributes of other objects)."""
+        self._read_ego, self._project, self._watch = self.adapter.ego, self.track.project, self.watch.update
+        self._move_ego = self.adapter.move_ego
 
     def measure(self, plant, time_s: float):
+        """The sample (engine protocol): (s [m], e [m], dpsi [rad], y [m], crosswind [N], CG pose (x [m], y [m],
+        heading [rad])) of the ego SUMO placed, projected on the track; the off-road, lane and route-end checks."""
         if self._shot_pending and time_s >= self.screenshot[1] - 0.5 * self.dt:
             self._shot_pending = False
             self.adapter.gui_screenshot(self._shot_temporary())
-        front_x, front_y, angle_deg, lane_id, leader = self.adapter.ego()
+        front_x, front_y, angle_deg, lane_id, leader = self._read_ego()
         heading = math.radians(90.0 - angle_deg)
-        cg_x, cg_y = front_bumper_to_cg(front_x, front_y, heading, self.cg_to_front)
-        s_track, lateral, tangent = self.track.project(cg_x, cg_y)
+        # front_bumper_to_cg's arithmetic, inline (a call less a sample)
+        cg_x, cg_y = front_x - self.cg_to_front * math.cos(heading), front_y - self.cg_to_front * math.sin(heading)
+        s_track, lateral, tangent = self._project(cg_x, cg_y)
         dpsi = heading - tangent
         dpsi = math.atan2(math.sin(dpsi), math.cos(dpsi))
         y = lateral + self.preview_m * math.sin(dpsi)
         s = s_track - self.origin_m
         if self._lap is not None:
             s %= self._lap
-        left = self.watch.update(lane_id != "", time_s, cg_x, cg_y)
-        if left is not None and self.event is None:
-            self.event = left
-        if lane_id and self.lane_check and time_s >= 0.0 and not self._on_own_lane(lane_id):
-            self.counts["lane_violations"] += 1
+        if not lane_id or not self._was_on_road:  # (a sample on the road after one changes nothing in the watch)
+            left = self._watch(lane_id != "", time_s, cg_x, cg_y)
+            if left is not None and self.event is None:
+                self.event = left
+        self._was_on_road = lane_id != ""
+        if lane_id and self.lane_check and time_s >= 0.0:
+            own = self._own_lanes.get(lane_id)
+            if own is None:
+                own = self._own_lanes[lane_id] = self._on_own_lane(lane_id)
+            if not own:
+                self.counts["lane_violations"] += 1
         if s >= self.end_m and self.event is None:
             self.event = Outcome(RunStatus.OK, None, time_s, note=road_end_note(time_s, self.end_m))
         self._leader = leader
@@ -239,12 +251,12 @@ class SumoHost:
         return speed
 
     def _move(self, x: float, y: float, heading: float) -> None:
-        fx, fy = cg_to_front_bumper(x, y, heading, self.cg_to_front)
-        self.adapter.move_ego(fx, fy, heading_to_sumo_deg(heading))
+        self.adapter.move_ego(*cg_to_sumo_pose(x, y, heading, self.cg_to_front))
 
     def move(self, plant) -> None:
+        """Place the ego where the plant is (engine protocol); SUMO moves it at the next step."""
         x, y, heading = plant.pose()
-        self._move(x, y, heading)
+        self._move_ego(*cg_to_sumo_pose(x, y, heading, self.cg_to_front))
 
     def _check_alone(self) -> bool:
         """True while the ego is the only vehicle ever inserted in a world declared without traffic; at the
@@ -255,16 +267,20 @@ class SumoHost:
         return self._alone
 
     def step(self) -> None:
+        """One SUMO step; in traffic, SUMO is told the ego's true speed and the incidents of the step counted."""
         adapter = self.adapter
-        adapter.step()
-        if self._alone and self._check_alone():
-            # nobody reads the ego's speed in SUMO (no one follows it, and its placement is moveToXY's), but
-            # sumo-gui shows it
-            if adapter.gui:
-                adapter.set_ego_speed(self._next_speed)
-            return
-        adapter.set_ego_speed(self._next_speed)
-        colliding, teleporting = adapter.incident_counts()
+        if not self._alone:
+            colliding, teleporting = adapter.step_in_traffic(self._next_speed)
+        else:
+            adapter.step()
+            if adapter.departed <= 1 or self._check_alone():  # still alone (the first test without a call)
+                # nobody reads the ego's speed in SUMO (no one follows it, and its placement is moveToXY's), but
+                # sumo-gui shows it
+                if adapter.gui:
+                    adapter.set_ego_speed(self._next_speed)
+                return
+            adapter.set_ego_speed(self._next_speed)
+            colliding, teleporting = adapter.incident_counts()
         if colliding or teleporting:
             collided, teleported = adapter.ego_incidents()
             self.counts["collisions"] += collided
@@ -300,10 +316,7 @@ class SumoHost:
         (:meth:`dobdrive.agent.sumo_adapter.SumoAdapter.time_stepping`)."""
         self.open(_Placed(cg_poses[0]))
         try:
-            front = []
-            for x, y, heading in cg_poses:
-                fx, fy = cg_to_front_bumper(x, y, heading, self.cg_to_front)
-                front.append((fx, fy, heading_to_sumo_deg(heading)))
+            front = [cg_to_sumo_pose(x, y, heading, self.cg_to_front) for x, y, heading in cg_poses]
             return self.adapter.time_stepping(front, speeds, full)
         finally:
             self.close()
