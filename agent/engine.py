@@ -62,12 +62,14 @@ _FINITE = 1e300
 
 @dataclass
 class Case:
-    """Everything one run needs, assembled before the loop (``dobdrive.scenarios.api.build_case`` does it from a scenario).
+    """Everything one run needs, assembled before the loop (``dobdrive.scenarios.api.build_case`` does it from a
+    scenario).
 
     Attributes
     ----------
     controller : Controller
-        A controller of the contract (:mod:`dobdrive.agent.controllers.contract`, :class:`dobdrive.agent.protocols.Controller`).
+        A controller of the contract (:mod:`dobdrive.agent.controllers.contract`,
+        :class:`dobdrive.agent.protocols.Controller`).
     controller_label : str
         Its name in tables and recordings.
     context : ControllerContext
@@ -93,7 +95,8 @@ class Case:
     reference_m : sequence of float or None
         Lateral reference per recorded sample [m] (None: 0, follow the road).
     sink : Sink or None
-        A live recorder (:class:`dobdrive.agent.protocols.Sink`): ``sink.start(case)``, ``sink.samples(trace, start, stop)`` every ``sink.block``
+        A live recorder (:class:`dobdrive.agent.protocols.Sink`): ``sink.start(case)``,
+        ``sink.samples(trace, start, stop)`` every ``sink.block``
         samples (it reads them with ``trace.window``), ``sink.finish()``; optionally ``sink.unsent_from()``,
         the first sample it has not sent yet (the trace keeps the samples until it has).
     realtime_factor : float or None
@@ -615,7 +618,7 @@ def _checked_command(command, controller, time_s: float) -> float:
     return command
 
 
-def _control_stage(case: Case, time_offset_s: float):
+def _control_stage(case: Case, hooks, time_offset_s: float):
     """Step 2 as one callable: ``control(k, t, s, e, dpsi, y, speed) -> (command [rad], measured y [m])``.
 
     The sensor (what the controller sees; the trace keeps the truth), the sensor's CAN delay, the speed
@@ -623,7 +626,6 @@ def _control_stage(case: Case, time_offset_s: float):
     :class:`Measurement` per sample); a command that is not a finite number ends the run (:class:`_Stop`).
     """
     controller = case.controller
-    hooks = hooks_of(controller)
     fast_step, schedule, ctrl_step = hooks.step_deviation, hooks.schedule_speed, controller.step
     sen_step = case.sensor_delay.step if getattr(case.sensor_delay, "steps", 0) else None
     reference = case.reference_m
@@ -694,7 +696,7 @@ def _world_stage(host, plant):
     return advance
 
 
-def _record_stage(case: Case, steps: int):
+def _record_stage(case: Case, hooks, steps: int):
     """Step 6: (trace, ``record(k, s, e, dpsi, y, y_m, steering, command, speed, wind, mu, pose)``, ``close(k)``).
 
     ``record`` writes sample ``k`` into the trace's lists, the other vehicles every ``traffic_every`` samples,
@@ -702,7 +704,6 @@ def _record_stage(case: Case, steps: int):
     ``close(k)`` counts the samples recorded (k = steps: all) and flushes and finishes the sink.
     """
     host, plant, controller, sink = case.host, case.plant, case.controller, case.sink
-    hooks = hooks_of(controller)
     has_estimate, has_delay = hooks.estimate, hooks.delay_estimate_s
     # the front-wheel angle: the plant's state where it has one (an actuator, CommonRoad's model), else the command
     actuated = hasattr(plant, "steering_angle_rad") and getattr(plant, "steering", True) is not None
@@ -786,10 +787,12 @@ def _ended_early(k: int, t: float, y: float, limit: float, host) -> Outcome:
 def _loop(case: Case, steps: int, lead: int, time_offset_s: float = 0.0) -> tuple[Trace, Outcome]:
     """The loop itself: ``lead`` unrecorded samples (k < 0), then ``steps`` recorded ones, each the module's steps."""
     dt, host, plant, limit, mu = case.dt, case.host, case.plant, float(case.divergence_limit_m), case.friction
-    measure, plant_step, control, grip = host.measure, plant.step, _control_stage(case, time_offset_s), _grip_stage(case)
+    hooks = hooks_of(case.controller)  # looked up once for the run (contract.HOOKS)
+    measure, plant_step, grip = host.measure, plant.step, _grip_stage(case)
+    control = _control_stage(case, hooks, time_offset_s)
     delay = None if type(case.actuator_delay) is DelayLine and case.actuator_delay.steps == 0 else case.actuator_delay.step
     advance = _world_stage(host, plant)
-    trace, record, close = _record_stage(case, steps)
+    trace, record, close = _record_stage(case, hooks, steps)
     speed, static_speed, k, outcome = case.speed_mps, max(0.1, case.speed_mps), -lead, Outcome()
     wall0, cpu0 = time.perf_counter(), time.process_time()
     try:

@@ -250,7 +250,7 @@ class BuiltCase:
     spec : dobdrive.agent.controllers.registry.ControllerSpec
         The controller as resolved (its label, target and options).
     plant_kind : str
-        ``linear``, ``nonlinear`` or ``commonroad-std``: the plant built.
+        ``linear``, ``nonlinear``, ``commonroad-std`` or an installed plug-in's name: the plant built.
     warnings : list of str
         What :func:`case_warnings` says about the scenario on this road.
     world : dict
