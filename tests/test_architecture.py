@@ -95,10 +95,13 @@ def test_the_agent_package_knows_no_scenario_and_the_cli_holds_no_study():
     for name, path in modules.items():
         if name.startswith("dobdrive.agent"):
             assert not any(dep.startswith(("dobdrive.scenarios", "dobdrive.sumo_net")) for dep in _imports(path, name, modules)), name
-    cli = (REPO / "scenarios" / "cli.py").read_text(encoding="utf-8")
-    for marker in ("def write_atomically", "def check_writable", "perf_counter() - t0) / ", "design_region(", "LocalPool"):
-        assert marker not in cli, marker
-    assert len(cli.splitlines()) < 800
+    for path in sorted((REPO / "scenarios" / "cli").glob("*.py")):
+        if path.stem in ("bench", "bench_floor"):  # the bench command measures; it holds no study either
+            continue
+        cli = path.read_text(encoding="utf-8")
+        for marker in ("def write_atomically", "def check_writable", "perf_counter() - t0) / ", "design_region(",
+                       "LocalPool"):
+            assert marker not in cli, (path.name, marker)
 
 
 def test_one_import_name_every_package_folder_mapped_under_dobdrive():
@@ -152,3 +155,34 @@ def test_the_engine_loop_is_its_steps_on_one_screen():
         assert step in source, step
     for helper in ("_control_stage", "_record_stage", "_world_stage", "_grip_stage", "_checked_command"):
         assert callable(getattr(engine, helper)), helper
+
+
+ROOMS = ("cli", "sweep", "studies", "output")
+# what each room of scenarios/ may import besides itself; the core (api, config, worlds, vehicles) imports no room
+ROOM_MAY_IMPORT = {"core": set(), "output": {"core"}, "sweep": {"core", "output"}, "studies": {"core", "output"},
+                   "cli": {"core", "output", "sweep", "studies"}}
+
+
+def _room(module: str) -> str | None:
+    """The room of a ``dobdrive.scenarios`` module: ``core`` for the modules at its top, ``None`` elsewhere.
+
+    The package itself (its lazy facade for scripts, ``from dobdrive.scenarios import run_table2``) and the
+    example scripts a user copies are users of the rooms, not rooms."""
+    parts = module.split(".")
+    if parts[:2] != ["dobdrive", "scenarios"] or len(parts) == 2 or parts[2] == "examples":
+        return None
+    return parts[2] if parts[2] in ROOMS else "core"
+
+
+def test_the_rooms_of_scenarios_import_only_what_their_rule_allows():
+    """The core imports no room, ``output/`` only the core, ``sweep/`` and ``studies/`` the core and ``output/``,
+    and only ``cli/`` imports everything."""
+    modules = _modules()
+    assert {_room(name) for name in modules} - {None} == set(ROOM_MAY_IMPORT)
+    for name, path in modules.items():
+        room = _room(name)
+        if room is None:
+            continue
+        for dep in _imports(path, name, modules):
+            other = _room(dep)
+            assert other in (None, room) or other in ROOM_MAY_IMPORT[room], f"{name} ({room}) imports {dep} ({other})"

@@ -35,7 +35,7 @@ def test_both_shipped_plants_and_the_host_without_a_world_meet_the_protocols(pla
 
 def test_the_sumo_host_and_the_live_sink_have_every_member_of_their_protocols():
     from dobdrive.agent.sumo_host import SumoHost
-    from dobdrive.scenarios.recording import _LiveSink
+    from dobdrive.scenarios.output.recording import _LiveSink
 
     for klass, protocol in ((SumoHost, Host), (_LiveSink, Sink)):
         missing = {m for m in _members(protocol) if not hasattr(klass, m) and m not in klass.__init__.__code__.co_names}

@@ -6,7 +6,7 @@ import json
 import pytest
 from conftest import run_dobdrive as dobdrive
 
-from dobdrive.scenarios.bench import BOUNDS
+from dobdrive.scenarios.cli.bench import BOUNDS
 
 
 @pytest.mark.sumo
@@ -42,7 +42,7 @@ def test_bench_json_gives_every_figure_with_its_bound_and_the_load():
         assert check["bound"] == BOUNDS[name][0]
         assert check["ok"] == (check["value"] <= check["bound"])
     # issue 23: the text report of these very figures (`bench --quick` crashed there: KeyError 'streamed_s')
-    from dobdrive.scenarios.bench import _text
+    from dobdrive.scenarios.cli.bench import _text
 
     text = _text(report)
     for start in ("startup  run", "loop     engine", "hosted   ", "stream   SUMO-hosted", "soak     paper-ellipse"):
@@ -65,7 +65,7 @@ def test_the_plain_float_floor_does_the_engines_work():
 
     from dobdrive.agent.engine import run
     from dobdrive.scenarios.api import build_case
-    from dobdrive.scenarios.bench_floor import floor_inputs, plain_float_loop
+    from dobdrive.scenarios.cli.bench_floor import floor_inputs, plain_float_loop
     from dobdrive.scenarios.config import load_scenario
 
     case = build_case(load_scenario("paper-ellipse"), "pd+dob").case

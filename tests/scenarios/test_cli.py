@@ -96,7 +96,7 @@ def test_the_same_controller_twice_runs_once():
 
 def test_version_and_help_for_every_option():
     assert dobdrive("--version", check=True).stdout.startswith("dobdrive ")
-    from dobdrive.scenarios.cli import _build_parser
+    from dobdrive.scenarios.cli.main import _build_parser
 
     parser = _build_parser()
     missing = []
@@ -245,7 +245,7 @@ def test_realtime_paces_the_loop_to_the_wall_clock_and_changes_nothing_else():
 
 def test_no_parser_takes_abbreviated_options():
     """Every parser, sub-parsers included (``net import``, ``params show``), refuses abbreviations."""
-    from dobdrive.scenarios.cli import _build_parser
+    from dobdrive.scenarios.cli.main import _build_parser
 
     seen = []
 
@@ -276,7 +276,7 @@ def test_table2_with_a_file_controller_and_a_road_the_paper_does_not_have(tmp_pa
     assert len(names) == 4 and all(n.startswith("table2_") and n.endswith(".rrd") and "/" not in n for n in names)
     assert names == sorted(set(names)) and "table2_80_km_h_1600_kg.rrd" in names, names
     assert sorted(p.name for p in tmp_path.iterdir()) == ["records"]  # nothing outside the folder
-    from dobdrive.scenarios.recording import check_recording
+    from dobdrive.scenarios.output.recording import check_recording
 
     for name in names:
         check_recording(folder / name)
@@ -331,7 +331,7 @@ def _peak_rss_mb(*args) -> float:
     carries into a child's peak across exec)."""
     from conftest import dobdrive_command
 
-    from dobdrive.scenarios.bench import peak_rss_command
+    from dobdrive.scenarios.cli.bench import peak_rss_command
 
     done = subprocess.run(peak_rss_command(dobdrive_command(*args)), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr

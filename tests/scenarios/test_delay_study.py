@@ -8,7 +8,7 @@ from conftest import run_dobdrive
 
 from dobdrive.scenarios import load_scenario, run_case
 from dobdrive.scenarios.api import _actuator_delay
-from dobdrive.scenarios.delay_study import STUDY_CONTROLLERS, delay_study, findings
+from dobdrive.scenarios.studies.delay import STUDY_CONTROLLERS, delay_study, findings
 
 DELAYS = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
 
@@ -124,7 +124,7 @@ def test_cli_delay_study_json(tmp_path):
 
 def _bound(scenario):
     from dobdrive.scenarios.api import make_road
-    from dobdrive.scenarios.delay_study import blind_bound_m
+    from dobdrive.scenarios.studies.delay import blind_bound_m
 
     drift = blind_bound_m(scenario.speed_mps, make_road(scenario).curvature_at(0.0), scenario.actuator_delay_s,
                           scenario.params.preview_distance_m)

@@ -23,7 +23,7 @@ from dobdrive.agent.discretize import discretize_tf
 from dobdrive.agent.errors import InputError
 from dobdrive.agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S
 from dobdrive.agent.params import EQ21
-from dobdrive.scenarios import discretization_study as study
+from dobdrive.scenarios.studies import discretization as study
 from dobdrive.scenarios.config import load_scenario
 
 CONTROL_METHOD = {"zoh": "zoh", "tustin": "tustin", "backward": "backward_diff"}

@@ -12,7 +12,7 @@ import pytest
 from conftest import run_dobdrive
 
 from dobdrive.scenarios import load_scenario, run_case
-from dobdrive.scenarios.recording import (
+from dobdrive.scenarios.output.recording import (
     FOLLOW_HALF_SPAN_M,
     blueprint_views,
     entity_paths,
@@ -107,7 +107,7 @@ def test_the_realism_plots_appear_when_the_signals_are_there(tmp_path):
     friction: in the blueprint when the scenario has sensors, an actuator, friction zones; not for the ideal car.
     The marks are exactly the samples whose step moved the wheels at the rate limit (from the recorded angle)."""
     from dobdrive.agent.road import FrictionZone
-    from dobdrive.scenarios.recording import read_signal
+    from dobdrive.scenarios.output.recording import read_signal
 
     ideal = load_scenario("paper-ellipse").with_overrides(duration_s=5.0, cases=())
     assert [title for title, _ in plots(ideal)] == ["lateral deviation [m]", "steering angle [rad]", "yaw rate [rad/s]",

@@ -60,7 +60,7 @@ def test_the_native_viewer_shows_the_ego_in_its_lane_among_traffic_at_24_s(tmp_p
     40 px long, with other vehicles in the view."""
     import matplotlib.image
 
-    from dobdrive.scenarios.recording import _viewer_binary, free_port
+    from dobdrive.scenarios.output.recording import _viewer_binary, free_port
 
     _lavapipe()
     record = tmp_path / "x.rrd"

@@ -15,7 +15,7 @@ from dobdrive.agent.actuator import AUTOWARE_SAMPLE
 from dobdrive.agent.controllers.actuated import REAR_FACTORS
 from dobdrive.scenarios import load_scenario, run_case
 from dobdrive.scenarios.api import build_case, make_road
-from dobdrive.scenarios.delay_study import blind_bound_m, blind_delay_s, delay_study
+from dobdrive.scenarios.studies.delay import blind_bound_m, blind_delay_s, delay_study
 
 CORNERS = {"a": (50, 1600), "b": (50, 3200), "c": (90, 1600), "d": (90, 3200)}
 DT = 0.01

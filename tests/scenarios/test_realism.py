@@ -182,7 +182,7 @@ def test_the_recording_carries_the_commanded_and_actual_angle_and_the_friction(t
     """A real .rrd read back: the actual front-wheel angle lags the commanded one (the actuator's lag), the
     measured deviation is the true one plus noise, and the friction zone is drawn and recorded."""
     from dobdrive.agent.road import FrictionZone
-    from dobdrive.scenarios.recording import entity_paths, read_signal, run_label, write_recording
+    from dobdrive.scenarios.output.recording import entity_paths, read_signal, run_label, write_recording
 
     scenario = load_scenario("paper-ellipse").with_overrides(actuator=["time_constant_s=0.05"], sensors="autoware-sample",
                                                              friction_zones=(FrictionZone(50.0, 150.0, 0.4, "wet"),),

@@ -13,7 +13,7 @@ import pytest
 from conftest import dobdrive_command, run_dobdrive
 
 from dobdrive.scenarios import load_scenario, run_case
-from dobdrive.scenarios.recording import (
+from dobdrive.scenarios.output.recording import (
     check_recording,
     entity_paths,
     read_signal,
@@ -158,7 +158,7 @@ def test_view_png_draws_a_recording_and_refuses_a_damaged_one(tmp_path):
 def test_figures_are_written(tmp_path):
     out = tmp_path / "figs"
     done = run_dobdrive("figures", "--out", str(out), check=True)
-    from dobdrive.scenarios.figures import FIGURE_NAMES
+    from dobdrive.scenarios.studies.paper_figures import FIGURE_NAMES
 
     for name in FIGURE_NAMES:
         data = (out / name).read_bytes()
@@ -171,7 +171,7 @@ def test_figures_are_written(tmp_path):
 
 def test_connect_streams_the_run_into_a_headless_receiver_sample_for_sample(tmp_path):
     """Issue 14: ``--connect`` into a headless rerun receiver on 127.0.0.1; what it received is the run."""
-    from dobdrive.scenarios.recording import free_port, start_receiver, stop_receiver
+    from dobdrive.scenarios.output.recording import free_port, start_receiver, stop_receiver
 
     port = free_port()
     received = tmp_path / "received.rrd"
@@ -192,7 +192,7 @@ def test_connect_streams_the_run_into_a_headless_receiver_sample_for_sample(tmp_
 def test_connect_paced_with_a_file_delivers_both(tmp_path):
     """``--connect`` with ``--realtime`` (every 0.25 s block sent as it fills) and ``--rerun FILE``: the receiver
     and the file both hold the whole run."""
-    from dobdrive.scenarios.recording import free_port, start_receiver, stop_receiver
+    from dobdrive.scenarios.output.recording import free_port, start_receiver, stop_receiver
 
     port = free_port()
     received, written = tmp_path / "received.rrd", tmp_path / "written.rrd"
@@ -223,7 +223,7 @@ def test_a_long_run_is_recorded_in_chunks_while_it_goes_and_its_trace_file_holds
     import pyarrow.parquet as pq
     import rerun.chunk as rrc
 
-    from dobdrive.scenarios.recording import FILE_BLOCK_S
+    from dobdrive.scenarios.output.recording import FILE_BLOCK_S
 
     record, trace = tmp_path / "long.rrd", tmp_path / "long.parquet"
     out = run_dobdrive("run", "--scenario", "paper-crosswind", "--duration-s", "660", "--controller", "pd+dob",
@@ -316,7 +316,7 @@ def test_a_viewer_that_cannot_be_reached_costs_the_stream_not_the_run(tmp_path, 
     """Issue 23: `--connect` to a port where nothing listens waited 13 s and ended in a traceback; to a server that
     accepts and never answers it blocked for as long as the server lived. The stream is a sink: one line within a
     few seconds, the run goes on, its results (and its --rerun file) are written, status 3."""
-    from dobdrive.scenarios.recording import LIVE_FLUSH_TIMEOUT_S, PROBE_TIMEOUT_S, free_port
+    from dobdrive.scenarios.output.recording import LIVE_FLUSH_TIMEOUT_S, PROBE_TIMEOUT_S, free_port
 
     listener = None if server == "closed port" else _SilentServer(greet_first=server == "silent after greeting")
     port = free_port() if listener is None else listener.port
@@ -349,7 +349,7 @@ def test_a_viewer_that_cannot_be_reached_costs_the_stream_not_the_run(tmp_path, 
 def test_the_png_preview_of_a_long_thin_road_is_readable(tmp_path):
     """Issue 23: `view --png` of a double-lane-change recording drew the top-down panel as a strip, its title,
     legend and axis overlapped, and "other vehicles" was in the legend once per run."""
-    from dobdrive.scenarios.recording import preview_figure
+    from dobdrive.scenarios.output.recording import preview_figure
 
     record = tmp_path / "dlc.rrd"
     run_dobdrive("run", "--scenario", "double-lane-change", "--controller", "pd", "pd+dob", "--rerun", str(record),
@@ -376,7 +376,7 @@ def test_the_png_preview_of_a_long_thin_road_is_readable(tmp_path):
 def test_a_recording_longer_than_an_hour_goes_without_the_footer_that_grows_in_memory(tmp_path):
     """rerun keeps a footer's manifest of every chunk in memory until the file closes (17 MB an hour of one run):
     past 360,000 samples the file is written without it, and still reads back."""
-    from dobdrive.scenarios.recording import FOOTER_MAX_SAMPLES, LiveRecording
+    from dobdrive.scenarios.output.recording import FOOTER_MAX_SAMPLES, LiveRecording
 
     scenario = load_scenario("paper-ellipse").with_overrides(duration_s=2.0, cases=())
     for planned, footer in ((FOOTER_MAX_SAMPLES, True), (FOOTER_MAX_SAMPLES + 1, False)):

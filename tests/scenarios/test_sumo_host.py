@@ -12,7 +12,7 @@ import pytest
 from conftest import dobdrive_command, run_dobdrive
 
 from dobdrive.scenarios import load_scenario, run_case
-from dobdrive.scenarios.api import table_rows
+from dobdrive.scenarios.studies.table2 import table_rows
 
 pytestmark = pytest.mark.sumo
 

@@ -14,7 +14,7 @@ project holds itself to:
     ``simulationStep`` (SUMO's default match radius; once more with the host's).
 ``loop``
     the engine's loop without a world (steps/s) against the plain-float floor
-    (:mod:`dobdrive.scenarios.bench_floor`: the same per-step work in plain Python, no
+    (:mod:`dobdrive.scenarios.cli.bench_floor`: the same per-step work in plain Python, no
     dobdrive objects), interleaved, and the batched sweep core (case-steps/s),
     in this process.
 ``batch``
@@ -239,7 +239,7 @@ def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
     from dobdrive.agent.batch import run_batch
     from dobdrive.agent.engine import run
     from dobdrive.scenarios.api import build_case
-    from dobdrive.scenarios.bench_floor import floor_inputs, plain_float_loop
+    from dobdrive.scenarios.cli.bench_floor import floor_inputs, plain_float_loop
     from dobdrive.scenarios.config import load_scenario
     from dobdrive.scenarios.sweep import Range, SweepSpec, case_scenario
 
@@ -347,7 +347,7 @@ def _stream(repeat: int, quick: bool, work: str, progress) -> dict:
     from dobdrive.agent.engine import run
     from dobdrive.scenarios.api import build_case
     from dobdrive.scenarios.config import load_scenario
-    from dobdrive.scenarios.recording import (
+    from dobdrive.scenarios.output.recording import (
         LiveRecording,
         free_port,
         start_receiver,

@@ -42,7 +42,7 @@ from dobdrive.agent.controllers.registry import resolve_controller
 from dobdrive.agent.errors import DobdriveError, ScenarioError
 from dobdrive.agent.status import DIVERGED, RunStatus
 from dobdrive.scenarios.config import Scenario, load_scenario, numeric_fields
-from dobdrive.scenarios.files import write_atomically
+from dobdrive.scenarios.output.files import write_atomically
 
 # Parameters a sweep can vary: every numeric scenario field, plus the crosswind force of every zone.
 EXTRA_PARAMETERS = {"wind_n": "crosswind force in every zone of the scenario [N]"}
@@ -254,7 +254,7 @@ def case_scenario(base: Scenario, params: dict) -> Scenario:
 
 def validate_cases(spec: SweepSpec, base: Scenario, cases: list[dict]) -> list[Scenario]:
     """Build every case's scenario once, so a bad value fails before anything runs; returns them."""
-    from dobdrive.scenarios.batch_sweep import paused_gc
+    from dobdrive.scenarios.sweep.batch import paused_gc
 
     out = []
     with paused_gc():  # thousands of scenarios that all stay alive: no collector passes over them meanwhile
@@ -789,7 +789,7 @@ def run_sweep(spec: SweepSpec, store: ResultStore | None = None, workers: int | 
                 client.close()
         elif tasks:
             if batch == "auto":
-                from dobdrive.scenarios.batch_sweep import run_batchable
+                from dobdrive.scenarios.sweep.batch import run_batchable
 
                 tasks = run_batchable(case_scenarios, tasks, on_rows, summary_row)
                 batched = ran[0]
@@ -902,7 +902,7 @@ def _fmt(value) -> str:
 
 def run_sweep_command(args, options: dict) -> int:
     """``dobdrive sweep``: validate everything, run, write, summarise; 130 when interrupted."""
-    from dobdrive.scenarios.files import check_writable
+    from dobdrive.scenarios.output.files import check_writable
 
     spec = sweep_spec_from_args(args, options)
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
@@ -917,7 +917,7 @@ def run_sweep_command(args, options: dict) -> int:
         connect_cluster(args.cluster).close()  # fail early, before anything is written, if it is unreachable
     if args.out:
         store = ResultStore(args.out, spec, spec.parameters, resume=args.resume, force=args.force)
-    from dobdrive.scenarios.progress import stdout_to_stderr
+    from dobdrive.scenarios.output.progress import stdout_to_stderr
 
     with stdout_to_stderr(args.json):  # what a controller prints must not break the JSON on stdout
         outcome = run_sweep(spec, store, workers=args.workers, cluster=args.cluster, progress=not args.no_progress,
@@ -926,7 +926,7 @@ def run_sweep_command(args, options: dict) -> int:
     worst = worst_cases(rows, spec.controllers)
     ratio = dob_ratio_check(rows)
     if plot_path and rows:
-        from dobdrive.scenarios.figures import sweep_figure
+        from dobdrive.scenarios.sweep.report import sweep_figure
 
         sweep_figure(rows, spec, plot_path)
     summary = {

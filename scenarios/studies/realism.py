@@ -213,8 +213,8 @@ def plot(rows, path) -> None:
 def run_command(args, progress) -> int:
     """``dobdrive realism-study``."""
     from dobdrive.scenarios.api import controller_class
-    from dobdrive.scenarios.files import check_writable, report_study
-    from dobdrive.scenarios.progress import stdout_to_stderr
+    from dobdrive.scenarios.output.files import check_writable, report_study
+    from dobdrive.scenarios.output.progress import stdout_to_stderr
 
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
     base = load_scenario(args.scenario)

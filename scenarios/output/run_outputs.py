@@ -20,7 +20,7 @@ import numpy as np
 
 from dobdrive.agent.engine import Trace
 from dobdrive.agent.errors import RecordingError, ScenarioError
-from dobdrive.scenarios.files import atomic_temporary, publish
+from dobdrive.scenarios.output.files import atomic_temporary, publish
 
 __all__ = ["TRACE_FILE_BLOCK_S", "TraceFile", "RunOutputs", "open_live", "announce_web"]
 
@@ -145,7 +145,7 @@ def open_live(args, scenario, record, controllers=()):
     ``--connect URL`` streams into one that runs), or both; None when none is asked for."""
     if not (args.view or args.connect or record or getattr(args, "web", False)):
         return None
-    from dobdrive.scenarios.recording import LiveRecording, free_port, spawn_viewer
+    from dobdrive.scenarios.output.recording import LiveRecording, free_port, spawn_viewer
 
     url = None
     if getattr(args, "web", False):
@@ -170,7 +170,7 @@ def open_live(args, scenario, record, controllers=()):
 
 def announce_web(address: tuple[int, int]) -> None:
     """Where to open the web viewer, here and through an SSH tunnel (stderr)."""
-    from dobdrive.scenarios.recording import web_url
+    from dobdrive.scenarios.output.recording import web_url
 
     web, grpc = address
     print(f"web: open {web_url(web, grpc)} in a browser (rerun's web viewer, on 127.0.0.1 only)\n"
@@ -189,7 +189,7 @@ class RunOutputs:
         self.web_server = None  # --web: rerun's web viewer (its page and the gRPC proxy the run streams into)
         self.web_address = getattr(args, "web_ports", None)
         if getattr(args, "web", False):
-            from dobdrive.scenarios.recording import serve_web
+            from dobdrive.scenarios.output.recording import serve_web
 
             self.web_server = serve_web(*self.web_address)
             announce_web(self.web_address)
@@ -245,7 +245,7 @@ class RunOutputs:
         """Stop the ``--web`` server (a run that was interrupted, or failed to start)."""
         server, self.web_server = self.web_server, None
         if server is not None:
-            from dobdrive.scenarios.recording import stop_receiver
+            from dobdrive.scenarios.output.recording import stop_receiver
 
             stop_receiver(server, settle_s=0.0)
 

@@ -297,7 +297,8 @@ def run_study(scenario, crosswind_scenario, methods=DISCRETIZATIONS, sample_time
     on_step : callable, optional
         Called once per finished unit of work (progress).
     """
-    from dobdrive.scenarios.api import finished, run_case, table_rows
+    from dobdrive.scenarios.api import finished, run_case
+    from dobdrive.scenarios.studies.table2 import table_rows
 
     tick = on_step or (lambda: None)
     corners = list(zip(scenario.case_names(), scenario.case_scenarios()))
@@ -607,7 +608,7 @@ def plot(report, path) -> None:
 def run_command(args, progress) -> int:
     """``dobdrive discretization-study``."""
     from dobdrive.scenarios.config import load_scenario
-    from dobdrive.scenarios.files import check_writable, report_study
+    from dobdrive.scenarios.output.files import check_writable, report_study
 
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
     methods = tuple(dict.fromkeys(args.methods or DISCRETIZATIONS))

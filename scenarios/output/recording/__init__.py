@@ -35,7 +35,7 @@ import numpy as np
 from dobdrive.agent.engine import Trace
 from dobdrive.agent.errors import OutputError, RecordingError
 from dobdrive.agent.params import KMH_PER_MPS
-from dobdrive.scenarios.files import atomic_temporary, publish, write_atomically
+from dobdrive.scenarios.output.files import atomic_temporary, publish, write_atomically
 
 __all__ = ["SIGNALS", "run_label", "write_recording", "LiveRecording", "read_signal", "entity_paths",
            "check_recording", "render_preview", "spawn_viewer", "blueprint", "free_port", "start_receiver",

@@ -45,7 +45,7 @@ def _import(args) -> int:
 
 def _build(args) -> int:
     from dobdrive.scenarios.config import load_scenario
-    from dobdrive.scenarios.files import check_writable
+    from dobdrive.scenarios.output.files import check_writable
     from dobdrive.scenarios.worlds import network_config
     from dobdrive.sumo_net.builder import build_network
 

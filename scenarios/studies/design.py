@@ -11,8 +11,8 @@ import json
 
 from dobdrive.agent.errors import ScenarioError
 from dobdrive.agent.status import DIVERGED
-from dobdrive.scenarios.design_plants import design_plants
-from dobdrive.scenarios.files import check_writable
+from dobdrive.scenarios.studies.design_plants import design_plants
+from dobdrive.scenarios.output.files import check_writable
 
 __all__ = ["run_design"]
 
@@ -86,14 +86,14 @@ def run_design(args) -> int:
         out["without_actuator"] = {"plants": ideal_label, "window": [float(v) for v in without.window],
                                    "areas": {c: float(without.region(c).area) for c in out["areas"]}}
     if args.table2 and suggested:
-        from dobdrive.scenarios.api import table_rows
+        from dobdrive.scenarios.studies.table2 import table_rows
         from dobdrive.scenarios.config import load_scenario
 
         scenario = load_scenario("paper-ellipse").with_overrides(
             params=args.params or "eq21", pd_form=spec.pd_form, kd=suggested[0], kp=suggested[1], host="none")
         out["table2"] = table_rows(scenario)
     if plot_path:
-        from dobdrive.scenarios.figures import design_figure
+        from dobdrive.scenarios.studies.design_figure import design_figure
 
         design_figure(result, (kd, kp), suggested, plot_path, without=without,
                       relaxed=choice.region if choice.pm_range_deg != spec.pm_range_deg else None)

@@ -28,7 +28,7 @@ from dobdrive.agent.errors import (
 )
 from dobdrive.agent.status import FAILED, RunStatus
 
-from dobdrive.scenarios.cli_options import (  # the argument types and the option groups several commands share
+from dobdrive.scenarios.cli.options import (  # the argument types and the option groups several commands share
     int_at_least as _int_at_least,
     finite_float as _finite_float,
     sample_time as _sample_time,
@@ -293,7 +293,7 @@ def _build_parser() -> argparse.ArgumentParser:
 # -- helpers ----------------------------------------------------------------------------------------------
 
 def _progress(args):
-    from dobdrive.scenarios.progress import Progress
+    from dobdrive.scenarios.output.progress import Progress
 
     return Progress(not getattr(args, "no_progress", False))
 
@@ -390,7 +390,7 @@ def _interrupted_status() -> int:
 # -- run ----------------------------------------------------------------------------------------------------
 
 def cmd_run(args) -> int:
-    from dobdrive.scenarios.files import check_writable
+    from dobdrive.scenarios.output.files import check_writable
 
     record = check_writable(args.rerun, "rerun", suffixes=(".rrd",)) if args.rerun else None
     trace_path = check_writable(args.trace, "trace", suffixes=(".parquet",)) if args.trace else None
@@ -424,8 +424,8 @@ def cmd_run(args) -> int:
         screenshot = (shot.resolve(), at)
     from dobdrive.agent.engine import Sinks
     from dobdrive.scenarios.api import run_case
-    from dobdrive.scenarios.outputs import RunOutputs
-    from dobdrive.scenarios.progress import stdout_to_stderr
+    from dobdrive.scenarios.output.run_outputs import RunOutputs
+    from dobdrive.scenarios.output.progress import stdout_to_stderr
 
     outputs = RunOutputs(args, scenario, record, trace_path, names)  # written while the runs go (never held in memory)
     progress = _progress(args)
@@ -486,7 +486,7 @@ def web_ports(args) -> tuple[int, int] | None:
                 raise ScenarioError(f"{name}: serves the web viewer; give --web as well")
         args.web_ports = None
         return None
-    from dobdrive.scenarios.recording import GRPC_PORT, WEB_PORT, free_port, port_in_use
+    from dobdrive.scenarios.output.recording import GRPC_PORT, WEB_PORT, free_port, port_in_use
 
     ports = []
     for name, default in (("web_port", WEB_PORT), ("grpc_port", GRPC_PORT)):
@@ -510,7 +510,7 @@ def serve_until_interrupted(server, address: tuple[int, int], what: str) -> int:
     """Keep the web viewer up until Ctrl-C (130) or SIGTERM (143); 3 if its server ends by itself."""
     import time
 
-    from dobdrive.scenarios.recording import stop_receiver, web_url
+    from dobdrive.scenarios.output.recording import stop_receiver, web_url
 
     print(f"web: {what} at {web_url(*address)}; serving until Ctrl-C", file=sys.stderr, flush=True)
     try:
@@ -552,9 +552,10 @@ def cmd_table2(args) -> int:
     import time
 
     from dobdrive.agent.errors import RunInterrupted
-    from dobdrive.scenarios.api import controller_class, format_table2, table_rows
-    from dobdrive.scenarios.files import check_output_folder
-    from dobdrive.scenarios.progress import stdout_to_stderr
+    from dobdrive.scenarios.api import controller_class
+    from dobdrive.scenarios.studies.table2 import format_table2, table_rows
+    from dobdrive.scenarios.output.files import check_output_folder
+    from dobdrive.scenarios.output.progress import stdout_to_stderr
 
     record_dir = check_output_folder(args.rerun, "rerun") if args.rerun else None
     scenario = _scenario_from_args(args)
@@ -604,7 +605,7 @@ def cmd_discretize(args) -> int:
 
 
 def cmd_design(args) -> int:
-    from dobdrive.scenarios.design_tool import run_design
+    from dobdrive.scenarios.studies.design import run_design
 
     return run_design(args)
 
@@ -627,8 +628,8 @@ def _with_progress(module: str, function: str):
 
 
 def cmd_figures(args) -> int:
-    from dobdrive.scenarios.figures import write_figures
-    from dobdrive.scenarios.files import check_output_folder
+    from dobdrive.scenarios.studies.paper_figures import write_figures
+    from dobdrive.scenarios.output.files import check_output_folder
 
     out = check_output_folder(args.out, "out", create=True)
     for path in write_figures(out, host=args.host, progress=_progress(args)):
@@ -639,8 +640,8 @@ def cmd_figures(args) -> int:
 def cmd_view(args) -> int:
     import subprocess
 
-    from dobdrive.scenarios.files import check_writable
-    from dobdrive.scenarios.recording import (
+    from dobdrive.scenarios.output.files import check_writable
+    from dobdrive.scenarios.output.recording import (
         _viewer_binary,
         check_recording,
         free_port,
@@ -653,8 +654,8 @@ def cmd_view(args) -> int:
     check_recording(args.file)
     address = web_ports(args)
     if address:
-        from dobdrive.scenarios.outputs import announce_web
-        from dobdrive.scenarios.recording import serve_web
+        from dobdrive.scenarios.output.run_outputs import announce_web
+        from dobdrive.scenarios.output.recording import serve_web
 
         server = serve_web(*address, recording=args.file)
         announce_web(address)
@@ -677,11 +678,11 @@ def cmd_params(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "view": cmd_view, "figures": cmd_figures, "table2": cmd_table2,
-            "discretize": cmd_discretize, "bench": _with_progress("dobdrive.scenarios.bench", "run_bench"),
-            "delay-study": _with_progress("dobdrive.scenarios.delay_study", "run_delay_study_command"), "net": _with_progress("dobdrive.scenarios.net_command", "run_net_command"),
+            "discretize": cmd_discretize, "bench": _with_progress("dobdrive.scenarios.cli.bench", "run_bench"),
+            "delay-study": _with_progress("dobdrive.scenarios.studies.delay", "run_delay_study_command"), "net": _with_progress("dobdrive.scenarios.cli.net", "run_net_command"),
             "design": cmd_design, "sweep": cmd_sweep, "params": cmd_params,
-            "discretization-study": _with_progress("dobdrive.scenarios.discretization_study", "run_command"),
-            "realism-study": _with_progress("dobdrive.scenarios.realism_study", "run_command")}
+            "discretization-study": _with_progress("dobdrive.scenarios.studies.discretization", "run_command"),
+            "realism-study": _with_progress("dobdrive.scenarios.studies.realism", "run_command")}
 
 
 def _version() -> str:
@@ -696,7 +697,7 @@ def _version() -> str:
 def main(argv=None) -> int:
     """Entry point of the ``dobdrive`` console script."""
     status = _main(argv)
-    recording = sys.modules.get("dobdrive.scenarios.recording")
+    recording = sys.modules.get("dobdrive.scenarios.output.recording")
     if recording is not None and recording.abandoned_streams():  # rerun would wait at exit for a server that
         sys.stdout.flush()  # stopped answering, as long as it lives: everything is written, so end now
         sys.stderr.flush()

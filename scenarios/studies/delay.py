@@ -252,7 +252,7 @@ def plot(rows: list[dict], path) -> None:
 
 def run_delay_study_command(args, progress) -> int:
     """``dobdrive delay-study``."""
-    from dobdrive.scenarios.files import check_writable, report_study
+    from dobdrive.scenarios.output.files import check_writable, report_study
 
     delays = tuple(args.delays) if args.delays else DEFAULT_DELAYS_S
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
@@ -275,7 +275,7 @@ def run_delay_study_command(args, progress) -> int:
         controller_class(scenario, name)
     points = study_points()[:1] if args.corners == "nominal" else study_points()
     t0 = time.perf_counter()
-    from dobdrive.scenarios.progress import stdout_to_stderr
+    from dobdrive.scenarios.output.progress import stdout_to_stderr
 
     total = len(points) * len(delays) * len(controllers)
     interrupted = False
