@@ -15,10 +15,8 @@ __all__ = ["pyplot", "save_png"]
 def pyplot():
     import matplotlib
 
-
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
 
     return plt
 
