@@ -45,15 +45,41 @@ def _deviation_plot(results, title, path, ylim=None):
 
 def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     """Write every figure into ``out_dir``; returns the paths."""
-    plt = pyplot()
-    out = Path(out_dir)
-    written = []
-    ellipse = load_scenario("paper-ellipse").with_overrides(host=host, cases=())
-    wind = load_scenario("paper-crosswind").with_overrides(host=host)
-    path = make_road(ellipse)
+    inputs = _FigureInputs(Path(out_dir), host)
     bar = progress.bar(len(FIGURE_NAMES), "figures", unit="figure") if progress else None
+    written = []
+    for writer in (_fig11_path, _fig12_crosswind_profile, _fig13_16_corners, _fig17_crosswind, _fig18_19_delays,
+                   _table2_figure, _fig08_10_design, _real_car):
+        for path in writer(inputs):
+            written.append(path)
+            _tick(bar)
+    if bar:
+        bar.close()
+    return written
 
-    # Figure 11: the desired path
+
+class _FigureInputs:
+    """What the figures share: the folder, the host, the paper's ellipse and crosswind scenarios, the road, and
+    the PD run in the crosswind (Figures 12 and 17)."""
+
+    def __init__(self, out: Path, host: str):
+        self.out, self.host = out, host
+        self.ellipse = load_scenario("paper-ellipse").with_overrides(host=host, cases=())
+        self.wind = load_scenario("paper-crosswind").with_overrides(host=host)
+        self.road = make_road(self.ellipse)
+        self._wind_pd = None
+
+    @property
+    def wind_pd(self):
+        """PD in the paper's crosswind, run once."""
+        if self._wind_pd is None:
+            self._wind_pd = finished(run_case(self.wind, "pd"))
+        return self._wind_pd
+
+
+def _fig11_path(inputs: _FigureInputs):
+    """Figure 11: the desired path with its crosswind zone and the start."""
+    plt, path, wind = pyplot(), inputs.road, inputs.wind
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     s = np.linspace(0, path.length_m, 2000)
     x, y = path.point_at(s)
@@ -71,13 +97,14 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     ax.legend(fontsize=8, loc="center")
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    save_png(fig, out / FIGURE_NAMES[0])
-    written.append(out / FIGURE_NAMES[0])
-    _tick(bar)
+    save_png(fig, inputs.out / FIGURE_NAMES[0])
+    yield inputs.out / FIGURE_NAMES[0]
 
-    # Figure 12: crosswind profile along the route
-    result_wind_pd = finished(run_case(wind, "pd"))
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 4.4))
+
+def _fig12_crosswind_profile(inputs: _FigureInputs):
+    """Figure 12: the crosswind force along the route and over time."""
+    result_wind_pd = inputs.wind_pd
+    fig, (a1, a2) = pyplot().subplots(2, 1, figsize=(8, 4.4))
     a1.plot(result_wind_pd.arc_length_m, result_wind_pd.trace.wind_force_n, color="tab:blue")
     a1.set_xlabel("arc length s [m]")
     a1.set_ylabel("F_wind [N]")
@@ -88,27 +115,32 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     for ax in (a1, a2):
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    save_png(fig, out / FIGURE_NAMES[1])
-    written.append(out / FIGURE_NAMES[1])
-    _tick(bar)
+    save_png(fig, inputs.out / FIGURE_NAMES[1])
+    yield inputs.out / FIGURE_NAMES[1]
 
-    # Figures 13-16: the four corners
+
+def _fig13_16_corners(inputs: _FigureInputs):
+    """Figures 13-16: PD and PD+DOB at the four corners of the uncertainty box."""
     for corner, name in zip(PAPER_BOX.corners(), FIGURE_NAMES[2:6]):
-        case = ellipse.with_overrides(speed_kmh=corner.speed_kmh, mass_kg=corner.mass_kg)
+        case = inputs.ellipse.with_overrides(speed_kmh=corner.speed_kmh, mass_kg=corner.mass_kg)
         results = [("PD", finished(run_case(case, "pd"))), ("PD+DOB", finished(run_case(case, "pd+dob")))]
         _deviation_plot(results, f"Fig. {13 + 'abcd'.index(corner.name)} equivalent: corner {corner.name} "
-                        f"({corner.speed_kmh:g} km/h, {corner.mass_kg:g} kg)", out / name)
-        written.append(out / name)
-        _tick(bar)
+                        f"({corner.speed_kmh:g} km/h, {corner.mass_kg:g} kg)", inputs.out / name)
+        yield inputs.out / name
 
-    # Figure 17: crosswind
-    _deviation_plot([("PD", result_wind_pd), ("PD+DOB", finished(run_case(wind, "pd+dob")))],
-                    "Fig. 17 equivalent: 500 N crosswind on s in [400, 700) m, 60 km/h, 2000 kg", out / FIGURE_NAMES[6])
-    written.append(out / FIGURE_NAMES[6])
-    _tick(bar)
 
-    # Figure 18: 1 s delay
-    delay = load_scenario("paper-delay").with_overrides(host=host)
+def _fig17_crosswind(inputs: _FigureInputs):
+    """Figure 17: PD and PD+DOB through the crosswind zone."""
+    _deviation_plot([("PD", inputs.wind_pd), ("PD+DOB", finished(run_case(inputs.wind, "pd+dob")))],
+                    "Fig. 17 equivalent: 500 N crosswind on s in [400, 700) m, 60 km/h, 2000 kg",
+                    inputs.out / FIGURE_NAMES[6])
+    yield inputs.out / FIGURE_NAMES[6]
+
+
+def _fig18_19_delays(inputs: _FigureInputs):
+    """Figures 18 and 19: the 1 s CAN delay (the published CDOB and dobdrive's pd+pdob), and several delays."""
+    out = inputs.out
+    delay = load_scenario("paper-delay").with_overrides(host=inputs.host)
     results = [
         ("PD, no delay (reference)", finished(run_case(delay.with_overrides(actuator_delay_s=0.0), "pd"))),
         ("PD, 1 s delay", finished(run_case(delay, "pd"))),
@@ -117,20 +149,18 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     ]
     _deviation_plot(results, "Fig. 18 equivalent: 1 s CAN delay, steady-state start (y clipped to +-0.5 m)",
                     out / FIGURE_NAMES[7], ylim=(-0.5, 0.5))
-    written.append(out / FIGURE_NAMES[7])
-    _tick(bar)
-
-    # Figure 19: several delays, dobdrive's design
+    yield out / FIGURE_NAMES[7]
     results = [(f"pd+pdob, {d:g} s", finished(run_case(delay.with_overrides(actuator_delay_s=d), "pd+pdob")))
                for d in (0.1, 0.3, 0.5, 0.7, 1.0)]
     _deviation_plot(results, "Fig. 19 equivalent: pd+pdob for several delays (the published CDOB drifts off: see Fig. 18)",
                     out / FIGURE_NAMES[8])
-    written.append(out / FIGURE_NAMES[8])
-    _tick(bar)
+    yield out / FIGURE_NAMES[8]
 
-    # Table II
-    rows = table_rows(load_scenario("paper-ellipse").with_overrides(host=host))
-    fig, ax = plt.subplots(figsize=(8.6, 2.4))
+
+def _table2_figure(inputs: _FigureInputs):
+    """Table II as a picture: dobdrive's RMS beside the paper's at the four corners."""
+    rows = table_rows(load_scenario("paper-ellipse").with_overrides(host=inputs.host))
+    fig, ax = pyplot().subplots(figsize=(8.6, 2.4))
     ax.axis("off")
     header = ["corner", "V [km/h]", "m~ [kg]", "PD (ours)", "PD+DOB (ours)", "ratio", "PD (paper)", "PD+DOB (paper)", "ratio"]
     cells = []
@@ -147,31 +177,28 @@ def write_figures(out_dir, host: str = "none", progress=None) -> list[Path]:
     table.scale(1.0, 1.4)
     ax.set_title(f"Table II: RMS lateral deviation [m], host {rows[0]['host']} ({rows[0]['plant']} plant), eq21 set")
     fig.tight_layout()
-    save_png(fig, out / FIGURE_NAMES[9])
-    written.append(out / FIGURE_NAMES[9])
-    _tick(bar)
+    save_png(fig, inputs.out / FIGURE_NAMES[9])
+    yield inputs.out / FIGURE_NAMES[9]
 
-    # Figures 8-10: the parameter-space design on the published G_n, and the robust table1 design
+
+def _fig08_10_design(inputs: _FigureInputs):
+    """Figures 8-10: the parameter-space design on the published G_n, and the robust table1 design."""
     from dobdrive.agent import design
     from dobdrive.agent.discretize import published_gn_z
     from dobdrive.agent.params import TABLE1
 
     nominal = design.design_region([("nominal", published_gn_z(0.01))], design.DesignSpec())
-    design_figure(nominal, (0.07, 0.2), design.suggestion(nominal)[0], out / FIGURE_NAMES[10])
-    written.append(out / FIGURE_NAMES[10])
-    _tick(bar)
+    design_figure(nominal, (0.07, 0.2), design.suggestion(nominal)[0], inputs.out / FIGURE_NAMES[10])
+    yield inputs.out / FIGURE_NAMES[10]
     box = design.design_region(design.box_plants(TABLE1, PAPER_BOX, 0.01), design.DesignSpec())
     suggested = design.suggestion(box)[0]
-    design_figure(box, suggested, suggested, out / FIGURE_NAMES[11])
-    written.append(out / FIGURE_NAMES[11])
-    _tick(bar)
-    # the real car (issue 25): corner d with Autoware's actuator and sensors
-    real_car_figure(out / FIGURE_NAMES[12], host)
-    written.append(out / FIGURE_NAMES[12])
-    _tick(bar)
-    if bar:
-        bar.close()
-    return written
+    design_figure(box, suggested, suggested, inputs.out / FIGURE_NAMES[11])
+    yield inputs.out / FIGURE_NAMES[11]
+
+
+def _real_car(inputs: _FigureInputs):
+    """The real car (issue 25): corner d with Autoware's actuator and sensors."""
+    yield real_car_figure(inputs.out / FIGURE_NAMES[12], inputs.host)
 
 
 def real_car_figure(path: Path, host: str = "none", recommended: str = REAL_CAR_RECOMMENDED) -> Path:
