@@ -59,6 +59,8 @@ import time
 from pathlib import Path
 
 from dobdrive.agent.choices import BENCH_PARTS, HOSTS
+from dobdrive.scenarios.cli.bench_libsumo_floor import libsumo_floor_command, table2_floor_loads
+from dobdrive.scenarios.cli.bench_memory import peak_rss
 
 __all__ = ["run_bench", "PARTS", "BOUNDS"]
 
@@ -81,12 +83,15 @@ BOUNDS = {
     "soak.none_rss_ratio": (1.5, "peak memory of a long `run --host none` (1 h; --soak-full: 24 h) / a 60 s one"),
     "soak.sumo_rss_ratio": (1.5, "peak memory of a long SUMO `traffic-loop` run (10 min; --soak-full: 1 h) / a 60 s one"),
 }
+MC_RANGES = ["speed_kmh=50:90", "mass_kg=1600:3200", "friction=0.5:1", "wind_n=0:1000"]
 SOAK_S = {False: {"none": 3600.0, "sumo": 600.0}, True: {"none": 86400.0, "sumo": 3600.0}}  # --soak-full: True
+
+
 SOAK_QUICK_S = {"none": 600.0, "sumo": 30.0}  # --quick: the mechanism, not the figures (against 10 s runs)
+
+
 SOAK_SUMMARY_KEYS = ("status", "steps", "rms_lateral_m", "max_lateral_m", "zone_rms_lateral_m", "slowed_fraction",
                      "min_speed_kmh")
-
-MC_RANGES = ["speed_kmh=50:90", "mass_kg=1600:3200", "friction=0.5:1", "wind_n=0:1000"]
 
 
 def _dobdrive() -> list[str]:
@@ -137,79 +142,6 @@ def _startup(repeat: int, quick: bool, work: str, progress) -> dict:
     return {"imports_s": base, "run_s": _median(walls["run"]), "help_s": _median(walls["help"]),
             "run_ratio": _median(walls["run"]) / base, "help_ratio": _median(walls["help"]) / base,
             "walls_s": walls}
-
-
-# The floor libsumo alone sets under `dobdrive table2` (a whole process, no dobdrive code): per load (a JSON file)
-# SUMO started with the host's own options, the ego inserted on the host's route, then per step one
-# moveToXY(keepRoute=2) along the ego lane's centre line at the run's speed (with the load's match radius, or
-# SUMO's default of 100 m where it has none) and one simulationStep; closed.  It prints the steps it made and the
-# lane the ego ended on in each load (a check that it drove where table2's ego drives).
-LIBSUMO_FLOOR_SCRIPT = """\
-import json, math, sys
-import libsumo
-with open(sys.argv[1]) as handle:
-    loads, steps, lanes = json.load(handle), 0, []
-for load in loads:
-    libsumo.simulation.start(["sumo", *load["args"]])
-    shape = []
-    for edge in load["edges"]:
-        shape.extend(libsumo.lane.getShape(edge + "_" + str(load["lane"])))
-    libsumo.route.add("floor", load["edges"] * load["laps"])
-    libsumo.vehicle.add("ego", "floor", depart="now", departLane=str(load["lane"]), departPos="1")
-    libsumo.vehicle.setSpeedMode("ego", 0)
-    libsumo.vehicle.setLaneChangeMode("ego", 0)
-    while "ego" not in libsumo.vehicle.getIDList():
-        libsumo.simulation.step()
-    move, step = libsumo.vehicle.moveToXY, libsumo.simulation.step
-    options = {"matchThreshold": load["match_radius_m"]} if load.get("match_radius_m") else {}
-    ahead, i, n, advance = 1.0, 0, len(shape), load["speed_mps"] * load["dt"]
-    for _ in range(load["steps"]):
-        ahead += advance
-        while True:
-            (x0, y0), (x1, y1) = shape[i], shape[(i + 1) % n]
-            length = math.hypot(x1 - x0, y1 - y0)
-            if ahead <= length:
-                break
-            ahead -= length
-            i = (i + 1) % n
-        f = ahead / length
-        move(vehID="ego", edgeID="", laneIndex=-1, x=x0 + f * (x1 - x0), y=y0 + f * (y1 - y0),
-             angle=(90.0 - math.degrees(math.atan2(y1 - y0, x1 - x0))) % 360.0, keepRoute=2, **options)
-        step()
-        steps += 1
-    lanes.append(libsumo.vehicle.getLaneID("ego"))
-    libsumo.simulation.close()
-print(json.dumps({"steps": steps, "lanes": lanes}))
-"""
-
-
-def table2_floor_loads(scenario_name: str = "paper-ellipse", controllers=("pd", "pd+dob"),
-                       own_radius: bool = False) -> list[dict]:
-    """What :data:`LIBSUMO_FLOOR_SCRIPT` loads for ``dobdrive table2``: one entry per run (operating point x
-    controller) with the SUMO host's own options, route edges and laps, ego lane, speed [m/s], sample time [s]
-    and steps; with ``own_radius`` also the match radius the host gives moveToXY [m] (else SUMO's default)."""
-    from dobdrive.agent.sumo_adapter import MATCH_RADIUS_M
-    from dobdrive.scenarios.api import build_case
-    from dobdrive.scenarios.config import load_scenario
-
-    loads = []
-    for case in load_scenario(scenario_name).with_overrides(host="sumo").case_scenarios():
-        for controller in controllers:
-            built = build_case(case, controller).case
-            host = built.host
-            loads.append({"args": host.adapter.command_args(), "edges": [edge for edge, _, _ in host.edges],
-                          "laps": host.laps + 1, "lane": host.lane_index, "speed_mps": host.set_speed,
-                          "dt": host.dt, "steps": built.steps, "match_radius_m": MATCH_RADIUS_M if own_radius else None})
-    return loads
-
-
-def libsumo_floor_command(loads: list[dict], folder: str, name: str = "libsumo_floor") -> list[str]:
-    """The command that runs :data:`LIBSUMO_FLOOR_SCRIPT` on ``loads`` (the script and the loads written into
-    ``folder`` as ``<name>.py`` and ``<name>.json``)."""
-    script, loads_file = os.path.join(folder, f"{name}.py"), os.path.join(folder, f"{name}.json")
-    Path(script).write_text(LIBSUMO_FLOOR_SCRIPT)
-    Path(loads_file).write_text(json.dumps(loads))
-    return [sys.executable, script, loads_file]
 
 
 def _setup(repeat: int, quick: bool, work: str, progress) -> dict:
@@ -414,60 +346,6 @@ def _sweep(repeat: int, quick: bool, work: str, progress) -> dict:
     return out
 
 
-# A child's peak RSS as wait4 reports it starts from the memory of the process it was forked (or vforked) from:
-# Linux keeps the larger of the two across exec.  So the command is started by a small helper that forks it
-# (a copy of a few MB) and reports the child's own peak on its last stderr line.
-PEAK_RSS_HELPER = ("import os, sys\n"
-                   "pid = os.fork()\n"
-                   "if pid == 0:\n"
-                   "    os.execv(sys.argv[1], sys.argv[1:])\n"
-                   "_, status, usage = os.wait4(pid, 0)\n"
-                   "print(f'peak_rss_kb={usage.ru_maxrss}', file=sys.stderr)\n"
-                   "sys.exit(os.waitstatus_to_exitcode(status))\n")
-
-
-def peak_rss_command(command: list[str]) -> list[str]:
-    """``command`` started by :data:`PEAK_RSS_HELPER` (``command[0]`` must be an executable path)."""
-    return [sys.executable, "-S", "-c", PEAK_RSS_HELPER, shutil.which(command[0]) or command[0], *command[1:]]
-
-
-def _peak_rss(command: list[str], cwd: str) -> tuple[float, float, dict]:
-    """Run ``command`` (a ``dobdrive ... --json``): its own peak resident memory [MB] (no other process counts),
-    its wall time [s] and its JSON summary."""
-    started = time.perf_counter()
-    done = subprocess.run(peak_rss_command(command), cwd=cwd, capture_output=True, text=True)
-    lines = done.stderr.strip().splitlines()
-    if done.returncode != 0 or not lines or not lines[-1].startswith("peak_rss_kb="):
-        tail = [line for line in lines if not line.startswith("peak_rss_kb=")][-1:] or [""]
-        raise RuntimeError(f"bench: `{' '.join(command[-6:])}` exited {done.returncode}: {tail[0]}")
-    return int(lines[-1].split("=", 1)[1]) / 1024.0, time.perf_counter() - started, json.loads(done.stdout)
-
-
-def _soak(repeat: int, quick: bool, work: str, progress, full: bool = False) -> dict:
-    from dobdrive.scenarios.api import run_case
-    from dobdrive.scenarios.config import load_scenario
-
-    dobdrive = _dobdrive()
-    short = quick and not full
-    lengths = SOAK_QUICK_S if short else SOAK_S[full]
-    base_s = 10.0 if short else 60.0
-    out = {"full": full, "base_s": base_s}
-    for host, scenario in (("none", "paper-ellipse"), ("sumo", "traffic-loop")):
-        command = dobdrive + ["run", "--scenario", scenario, "--host", host, "--json", "--no-progress", "--duration-s"]
-        minute_mb, minute_s, _ = _peak_rss(command + [f"{base_s:g}"], work)
-        long_s = lengths[host]
-        progress(f"bench soak: {scenario} --host {host} for {long_s:g} s ...")
-        long_mb, wall_s, summary = _peak_rss(command + [f"{long_s:g}"], work)
-        out.update({f"{host}_scenario": scenario, f"{host}_duration_s": long_s, f"{host}_base_mb": minute_mb,
-                    f"{host}_long_mb": long_mb, f"{host}_rss_ratio": long_mb / minute_mb, f"{host}_wall_s": wall_s,
-                    f"{host}_steps_per_s": summary["steps"] / summary["loop_wall_s"], f"{host}_summary":
-                    {key: summary.get(key) for key in SOAK_SUMMARY_KEYS}})
-        if long_s <= 3600.0:  # the same run with every sample in memory (an hour at 10 ms: 40 MB of trace)
-            reference = run_case(load_scenario(scenario).with_overrides(host=host, duration_s=long_s), trace_tail=None)
-            out[f"{host}_same_summary"] = all(reference.summary.get(k) == summary.get(k) for k in SOAK_SUMMARY_KEYS)
-    return out
-
-
 # -- the command ---------------------------------------------------------------------------------------------
 
 def run_bench(args, progress) -> int:
@@ -577,6 +455,33 @@ def _text(report: dict) -> str:
 
 def _load(values) -> str:
     return " ".join(f"{v:.2f}" for v in values)
+
+
+
+
+def _soak(repeat: int, quick: bool, work: str, progress, full: bool = False) -> dict:
+    from dobdrive.scenarios.api import run_case
+    from dobdrive.scenarios.config import load_scenario
+
+    dobdrive = _dobdrive()
+    short = quick and not full
+    lengths = SOAK_QUICK_S if short else SOAK_S[full]
+    base_s = 10.0 if short else 60.0
+    out = {"full": full, "base_s": base_s}
+    for host, scenario in (("none", "paper-ellipse"), ("sumo", "traffic-loop")):
+        command = dobdrive + ["run", "--scenario", scenario, "--host", host, "--json", "--no-progress", "--duration-s"]
+        minute_mb, minute_s, _ = peak_rss(command + [f"{base_s:g}"], work)
+        long_s = lengths[host]
+        progress(f"bench soak: {scenario} --host {host} for {long_s:g} s ...")
+        long_mb, wall_s, summary = peak_rss(command + [f"{long_s:g}"], work)
+        out.update({f"{host}_scenario": scenario, f"{host}_duration_s": long_s, f"{host}_base_mb": minute_mb,
+                    f"{host}_long_mb": long_mb, f"{host}_rss_ratio": long_mb / minute_mb, f"{host}_wall_s": wall_s,
+                    f"{host}_steps_per_s": summary["steps"] / summary["loop_wall_s"], f"{host}_summary":
+                    {key: summary.get(key) for key in SOAK_SUMMARY_KEYS}})
+        if long_s <= 3600.0:  # the same run with every sample in memory (an hour at 10 ms: 40 MB of trace)
+            reference = run_case(load_scenario(scenario).with_overrides(host=host, duration_s=long_s), trace_tail=None)
+            out[f"{host}_same_summary"] = all(reference.summary.get(k) == summary.get(k) for k in SOAK_SUMMARY_KEYS)
+    return out
 
 
 PART_FUNCTIONS = {"startup": _startup, "setup": _setup, "loop": _loop, "batch": _batch, "hosted": _hosted, "stream": _stream,

@@ -331,7 +331,7 @@ def _peak_rss_mb(*args) -> float:
     carries into a child's peak across exec)."""
     from conftest import dobdrive_command
 
-    from dobdrive.scenarios.cli.bench import peak_rss_command
+    from dobdrive.scenarios.cli.bench_memory import peak_rss_command
 
     done = subprocess.run(peak_rss_command(dobdrive_command(*args)), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr

@@ -95,7 +95,7 @@ def test_the_ego_gone_is_a_clear_error():
 
 def test_the_libsumo_floor_script_drives_table2s_lane_without_dobdrive_code(tmp_path):
     """The bench's floor: table2's loads (here shortened), one moveToXY and one step each, no dobdrive module."""
-    from dobdrive.scenarios.cli.bench import libsumo_floor_command, table2_floor_loads
+    from dobdrive.scenarios.cli.bench_libsumo_floor import libsumo_floor_command, table2_floor_loads
 
     loads = table2_floor_loads()
     assert len(loads) == 8 and sum(load["steps"] for load in loads) == 48_000
