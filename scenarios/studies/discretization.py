@@ -30,100 +30,21 @@ algebraic loop) is a result of the study, reported in its row, not a crash.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
 from dobdrive.agent.discretize import DISCRETIZATIONS, Q_CDOB_DEN_S, Q_DOB_DEN_S
 from dobdrive.agent.errors import InputError, ScenarioError
-from dobdrive.agent.status import RunStatus
+from dobdrive.scenarios.studies.discretization_loop import (JORDAN_CLUSTER, MARGIN, jordan_at_one, loop_matrix,
+                                                            loop_radius, loop_verdict, verdict_of_radius)
+from dobdrive.scenarios.studies.discretization_report import findings, format_report, plot
 
-__all__ = ["run_study", "loop_radius", "loop_verdict", "jordan_at_one", "DEFAULT_SAMPLE_TIMES_S", "format_report", "plot", "findings"]
+__all__ = ["run_study", "loop_radius", "loop_verdict", "jordan_at_one", "DEFAULT_SAMPLE_TIMES_S", "format_report", "plot",
+           "findings", "MARGIN"]
 
 DEFAULT_SAMPLE_TIMES_S = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.07, 0.1)
-# a loop is stable when its spectral radius is below 1 - MARGIN, unstable above 1 + MARGIN, else marginal (a mode
-# on the unit circle: the eigenvalues of a double pole are found to about sqrt(eps) ~ 1.5e-8, so 1e-6 separates
-# "on the circle" from a genuinely slow mode; the slowest stable mode here, at Ts = 1 ms, is 1e-3 inside)
-MARGIN = 1e-6
 BISECTIONS = 14  # halvings of the bracket between two grid points: the limit to ~1e-4 of the bracket
-
-
-JORDAN_CLUSTER = 1e-4  # eigenvalues this close to z = 1 are one (repeated) eigenvalue: a double eigenvalue is found to
-#                        about sqrt(eps |A|) (1e-8 .. 1e-5 here), the slowest genuine mode is 3.7e-4 from 1 (Ts = 1 ms)
-NULL_TOLERANCE = 1e-9  # singular values of A - I below this (relative to |A|) span its null space (found: < 1e-15,
-#                        the next ones >= 5e-5)
-
-
-def _verdict(radius: float) -> str:
-    if not math.isfinite(radius):
-        return "unstable"
-    if radius < 1.0 - MARGIN:
-        return "stable"
-    return "unstable" if radius > 1.0 + MARGIN else "marginal"
-
-
-def jordan_at_one(matrix: np.ndarray) -> tuple[int, int]:
-    """(algebraic, geometric) multiplicity of the eigenvalue z = 1 of ``matrix``: the eigenvalues within
-    ``JORDAN_CLUSTER`` of 1, and the dimension of the null space of ``matrix - I`` (its eigenvectors).  A
-    geometric multiplicity below the algebraic one is a Jordan block: states grow like k (polynomially)."""
-    eigenvalues = np.linalg.eigvals(matrix)
-    algebraic = int(np.count_nonzero(np.abs(eigenvalues - 1.0) < JORDAN_CLUSTER))
-    if not algebraic:
-        return 0, 0
-    singular = np.linalg.svd(matrix - np.eye(len(matrix)), compute_uv=False)
-    geometric = int(np.count_nonzero(singular < NULL_TOLERANCE * max(1.0, float(singular[0]))))
-    return algebraic, geometric
-
-
-def loop_verdict(matrix: np.ndarray) -> tuple[float, str]:
-    """(spectral radius, verdict) of a closed loop: ``stable``, ``marginal`` (simple modes on the unit circle)
-    or ``unstable`` (a mode outside, or a Jordan block at z = 1: a repeated eigenvalue 1 with fewer eigenvectors,
-    whose states grow without bound although the computed radius rounds to about 1)."""
-    if not np.all(np.isfinite(matrix)):
-        return math.inf, "unstable"
-    radius = float(np.max(np.abs(np.linalg.eigvals(matrix))))
-    verdict = _verdict(radius)
-    if verdict != "stable":
-        algebraic, geometric = jordan_at_one(matrix)
-        if geometric < algebraic:
-            verdict = "unstable"
-    return radius, verdict
-
-
-def loop_matrix(case, speed_mps: float) -> np.ndarray:
-    """The state matrix of the closed loop ``case`` is stepped in at ``speed_mps`` [m/s] (the linear plant, a
-    controller with ``state_space``): states [plant's beta, r, dpsi, y; the controller's].
-
-    Plant ``x+ = A x + B_u u`` (the path-frame ZOH at the speed), ``y = x[3]``;
-    controller ``x_c+ = A_c x_c + B_c y``, ``u = C_c x_c + D_c y`` (its own
-    realisation, the one the batched sweep steps).  Road curvature and wind
-    are inputs and do not enter it.
-    """
-    a_p, b_p = case.plant.matrices(speed_mps)
-    realisation = case.controller.state_space()
-    if realisation is None:
-        raise ScenarioError("discretization-study: the controller has no fixed realisation (a scheduled nominal model)")
-    a_c, b_c, c_c, d_c = (np.atleast_1d(np.asarray(v, dtype=float)) for v in realisation)
-    a_c = a_c.reshape(len(b_c), len(b_c))
-    b_u = b_p[:, 0]
-    n_p, n_c = a_p.shape[0], a_c.shape[0]
-    c_p = np.zeros(n_p)
-    c_p[3] = 1.0
-    loop = np.zeros((n_p + n_c, n_p + n_c))
-    loop[:n_p, :n_p] = a_p + float(d_c[0]) * np.outer(b_u, c_p)
-    loop[:n_p, n_p:] = np.outer(b_u, c_c)
-    loop[n_p:, :n_p] = np.outer(b_c, c_p)
-    loop[n_p:, n_p:] = a_c
-    return loop
-
-
-def loop_radius(case, speed_mps: float) -> float:
-    """Spectral radius of :func:`loop_matrix` (< 1: the loop is stable; inf when it is not finite)."""
-    loop = loop_matrix(case, speed_mps)
-    if not np.all(np.isfinite(loop)):
-        return math.inf
-    return float(np.max(np.abs(np.linalg.eigvals(loop))))
 
 
 def _pd_at(scenario, sample_time_s: float, method: str):
@@ -143,7 +64,7 @@ def _filters(case) -> dict:
     raw = q.quotient_uncancelled(controller.nominal)
     poles = raw.poles() if raw.order else np.zeros(0)
     raw_radius = float(np.max(np.abs(poles))) if raw.order else 0.0
-    verdict = _verdict(raw_radius)
+    verdict = verdict_of_radius(raw_radius)
     if verdict == "marginal" and _repeated_on_circle(poles):
         verdict = "unstable"  # a repeated pole on the unit circle: the impulse response grows like k
     return {"q_stable": q.is_stable(), "q_over_gn_stable": ratio.is_stable(),
@@ -340,99 +261,6 @@ def run_study(scenario, crosswind_scenario, methods=DISCRETIZATIONS, sample_time
     return report
 
 
-# -- what it says ---------------------------------------------------------------------------------------------
-
-SIGNIFICANT = 0.10  # a method is "significantly" better than another by more than this, relatively
-
-
-def _limit_value(limit) -> float | None:
-    return limit["limit_s"] if limit["limit_s"] is not None else limit["largest_stable_grid_s"]
-
-
-def _limit_text(limit) -> str:
-    if limit["limit_s"] is not None:
-        return f"{1e3 * limit['limit_s']:.2f} ms"  # the table's digits (the bisection is good to 1e-3 ms)
-    if limit["largest_stable_grid_s"] is not None:
-        return f"above {1e3 * limit['largest_stable_grid_s']:g} ms (every Ts tried)"
-    return "at no Ts tried"
-
-
-def _rms_at(report, method: str, sample_time_s: float) -> float | None:
-    """The worst PD+DOB RMS over the corners at one sweep point (None when a run was unstable or not run)."""
-    row = next((r for r in report["sweep"] if r["method"] == method and r["sample_time_s"] == sample_time_s), None)
-    if row is None or not row["dob_rms_m"] or any(v is None for v in row["dob_rms_m"].values()):
-        return None
-    return max(row["dob_rms_m"].values())
-
-
-def findings(report) -> list[str]:
-    """Plain sentences about the results, computed from them (nothing is assumed)."""
-    lines = []
-    table = [r for r in report["table"] if r["corner"] != "crosswind"]
-    methods = report["methods"]
-    ts0 = 1e3 * report["sample_time_s"]
-    worst = {m: max((r["ratio"] for r in table if r["method"] == m and r["ratio"] is not None), default=None)
-             for m in methods}
-    if worst and all(v is not None for v in worst.values()):
-        ranking = sorted(methods, key=lambda m: worst[m])
-        lines.append(f"At Ts = {ts0:g} ms the worst PD+DOB / PD over the four corners is "
-                     + ", ".join(f"{m} {worst[m]:.4f}" for m in ranking) + ".")
-        dob = {m: [r["dob_rms_m"] for r in table if r["method"] == m] for m in methods}
-        if "zoh" in dob and all(v is not None for m in methods for v in dob[m]):
-            rel = max(abs(a / b - 1.0) for m in methods for a, b in zip(dob[m], dob["zoh"]) if b)
-            lines.append(f"At {ts0:g} ms the method hardly matters: every method's PD+DOB RMS is within "
-                         f"{100 * rel:.2g}% of ZOH's at every corner.")
-    limits, pd = report["limits"], report["pd_limit"]
-    order = sorted(methods, key=lambda m: -(_limit_value(limits[m]) or -1.0))
-    lines.append("Largest sampling time with the DOB loop stable at all four corners: "
-                 + ", ".join(f"{m} {_limit_text(limits[m])}" for m in order) + f"; PD alone: {_limit_text(pd)}.")
-    lines.append(_cdob_finding(report))
-    tau = report["q_dob_time_constant_s"]
-    at_limit = [(m, limits[m]["limit_s"]) for m in order if limits[m]["limit_s"]]
-    if at_limit:
-        lines.append(f"Ref. [18]'s ratio: Q_DOB's time constant ({tau:g} s) is "
-                     + ", ".join(f"{tau / t:.3g} Ts ({m})" for m, t in at_limit) + " at the DOB loop's limits.")
-    if all(r.get("q_stable", True) for r in report["sweep"]):
-        lines.append("Q(z) is stable for every method at every Ts: all four map the left half-plane into the unit "
-                     "disc. Q/G_n is stable wherever it could be built: G_n(z)'s zeros (ZOH's sampling zero, "
-                     "the substitutions' images of s = infinity, cancelled) stay inside the unit circle.")
-    marginal = sorted({r["method"] for r in report["sweep"] if r.get("uncancelled_verdict") not in (None, "stable")})
-    if marginal:
-        lines.append("Without cancelling the factors Q and G_n share, Q/G_n would have poles on the unit circle with "
-                     + ", ".join(marginal) + " (Tustin maps s = infinity to z = -1, a double zero of both): dobdrive "
-                     "cancels them; a realisation that does not is unstable (a double pole at z = -1: its response "
-                     "grows like k (-1)^k), not marginally stable.")
-    lines.extend(r["note"] for r in report["sweep"] if r["note"])
-    if {"tustin", "al-alaoui", "backward"} <= set(methods):
-        lines.append(_ref16(report, limits))
-    return lines
-
-
-def _cdob_finding(report) -> str:
-    """What the CDOB loop's eigenvalues say, from the rows: its verdicts, the Jordan structure at z = 1, the radii."""
-    rows = [r for r in report["sweep"] if r["error"] is None]
-    verdicts = [v for r in rows for v in r["verdicts"]["pd+cdob"].values()]
-    jordans = [tuple(j) for r in rows for j in r["cdob_jordan"].values()]
-    radii = [(v, r["method"], r["sample_time_s"]) for r in rows for v in r["cdob_radius"].values()]
-    high = max(radii) if radii else (None, None, None)
-    above = sum(1 for v, _, _ in radii if v > 1.0 + MARGIN)
-    if verdicts and all(v == "unstable" for v in verdicts) and jordans and all(a == 2 and g == 1 for a, g in jordans):
-        growth = report.get("cdob_growth")
-        rate = (f" (computed along the Jordan chain at {growth['corner']}, {1e3 * growth['sample_time_s']:g} ms: a "
-                f"heading error of 1 mrad, held, and dy/dt = {growth['dy_dt_mps']:.6g} m/s; V x 1 mrad = "
-                f"{growth['v_dpsi_mps']:.6g} m/s)" if growth else "")
-        return ("The published CDOB loop (Q_CDOB of 50 rad/s) is unstable at every Ts, with every method, at every "
-                "corner: its double closed-loop pole at z = 1 has a single eigenvector (a Jordan block: A - I has a "
-                "null space of dimension 1, (A - I)^2 of dimension 2), so y grows without bound, linearly: a constant "
-                f"heading error is held while y grows at V times it{rate}. At DC its feedback y_fb = (1 - Q) y + "
-                "Q G_n u is G_n u, not y, so neither the drift nor the heading is fed back. Its computed spectral "
-                f"radii scatter about 1 by the rounding of a double eigenvalue (up to {high[0]:.7f}, {above} of "
-                f"{len(radii)} above 1 + {MARGIN:g}); the verdict is the Jordan block's, not theirs.")
-    worst = "unstable" if "unstable" in verdicts else ("marginal" if "marginal" in verdicts else "stable")
-    return (f"The published CDOB loop is {worst} at worst over the Ts tried (largest spectral radius "
-            f"{high[0]:.7f} with {high[1]} at {1e3 * high[2]:g} ms).")
-
-
 def _cdob_growth(corners, method: str, sample_time_s: float) -> dict:
     """The CDOB loop's Jordan chain at z = 1 at one corner: the growth of y per second along it, against V dpsi."""
     name, corner = corners[0]
@@ -447,160 +275,6 @@ def _cdob_growth(corners, method: str, sample_time_s: float) -> dict:
         state = matrix @ state
     return {"corner": name, "sample_time_s": sample_time_s, "dy_dt_mps": float(state[3] - chain[3]),
             "v_dpsi_mps": float(scenario.speed_mps * chain[2]), "heading_change_rad": float(state[2] - chain[2])}
-
-
-def _ref16(report, limits) -> str:
-    """Does ref. [16]'s ranking (bilinear and Al-Alaoui significantly better than backward) hold here?"""
-    t, a, b = (_limit_value(limits[m]) or 0.0 for m in ("tustin", "al-alaoui", "backward"))
-    parts = []
-    if b > 0:
-        gain_t, gain_a = t / b - 1.0, a / b - 1.0
-        parts.append(f"stability limit Tustin {gain_t:+.0%} and Al-Alaoui {gain_a:+.0%} against backward")
-        holds_order = t >= b and a >= b
-        holds_significant = gain_t > SIGNIFICANT and gain_a > SIGNIFICANT
-    else:
-        holds_order = holds_significant = False
-    # performance where it differs most: the largest Ts at which all three loops are stable (by their eigenvalues;
-    # a run of an unstable loop may not have diverged within its 60 s) and every run was
-    three = ("tustin", "al-alaoui", "backward")
-
-    def all_stable(ts):
-        rows = [r for r in report["sweep"] if r["method"] in three and r["sample_time_s"] == ts]
-        return len(rows) == 3 and all(r["verdict"] == "stable" for r in rows) \
-            and all(_rms_at(report, m, ts) is not None for m in three)
-
-    common = [ts for ts in report["sample_times_s"] if all_stable(ts)]
-    if common:
-        ts = max(common)
-        rt, ra, rb = (_rms_at(report, m, ts) for m in ("tustin", "al-alaoui", "backward"))
-        parts.append(f"worst RMS at {1e3 * ts:g} ms Tustin {rt / rb - 1.0:+.0%} and Al-Alaoui {ra / rb - 1.0:+.0%} "
-                     "against backward")
-    if holds_significant:
-        verdict = "holds"
-    elif holds_order:
-        verdict = "holds in order but not in size (less than 10% for at least one of them)"
-    else:
-        verdict = "does not hold"
-    zoh = _limit_value(limits["zoh"]) if "zoh" in limits else None
-    tail = ""
-    if zoh and zoh >= max(t, a, b):
-        tail = f"; the paper's ZOH beats all three ({1e3 * zoh:.2f} ms)"
-    return f"Ref. [16]'s ranking (bilinear and Al-Alaoui significantly better than backward difference) {verdict} here: " \
-        + "; ".join(parts) + tail + "."
-
-
-def format_report(report) -> str:
-    methods = report["methods"]
-    corner_names = [r["corner"] for r in report["table"] if r["method"] == methods[0]]
-    lines = [f"Table II per discretisation of the observers' filters (plant: exact ZOH; Ts = "
-             f"{1e3 * report['sample_time_s']:g} ms; RMS lateral deviation [m]; crosswind: RMS in the zone)"]
-    header = f"{'method':10s} " + " ".join(f"{c:>19s}" for c in corner_names)
-    lines += [header, f"{'':10s} " + " ".join(f"{'pd   pd+dob  ratio':>19s}" for _ in corner_names), "-" * len(header)]
-    for m in methods:
-        cells = []
-        for r in (r for r in report["table"] if r["method"] == m):
-            if r["dob_status"] != RunStatus.OK and r["dob_rms_m"] is None:
-                cells.append(f"{r['dob_status'][:19]:>19s}")
-            else:
-                ratio = f"{r['ratio']:.3f}" if r["ratio"] is not None else "-"
-                cells.append(f"{r['pd_rms_m']:.4f} {r['dob_rms_m']:.4f} {ratio:>5s}")
-        lines.append(f"{m:10s} " + " ".join(f"{c:>19s}" for c in cells))
-    lines += ["", "DOB loop against the sampling time (plant rediscretised at each Ts; the PD in continuous time):",
-              "worst spectral radius over the four corners (< 1 stable), and the worst PD+DOB RMS [m] of the runs"]
-    times = report["sample_times_s"]
-    lines.append(f"{'method':10s} " + " ".join(f"{1e3 * t:>10g}ms" for t in times))
-    for m in methods:
-        cells = []
-        for t in times:
-            row = next(r for r in report["sweep"] if r["method"] == m and r["sample_time_s"] == t)
-            if row["worst_radius"] is None:
-                cells.append(f"{'n/a':>12s}")
-            else:
-                cells.append(f"{row['worst_radius']:>10.6f}{'' if row['verdict'] == 'stable' else ('*' if row['verdict'] == 'unstable' else '~'):2s}")
-        lines.append(f"{m:10s} " + "".join(cells))
-        rms = []
-        for t in times:
-            row = next(r for r in report["sweep"] if r["method"] == m and r["sample_time_s"] == t)
-            values = [v for v in row["dob_rms_m"].values() if v is not None]
-            if row["dob_rms_m"] and len(values) == len(row["dob_rms_m"]):
-                text = f"{max(values):.4g}"
-                rms.append(f"{text if row['verdict'] == 'stable' else '(' + text + ')':>12s}")
-            elif row["dob_rms_m"]:
-                rms.append(f"{'unstable':>12s}")
-            else:
-                rms.append(f"{'-':>12s}")
-        lines.append(f"{'  RMS':10s} " + "".join(rms))
-    lines.append("(* unstable, ~ marginal: a mode within 1e-6 of the unit circle; (RMS): an unstable loop whose mode "
-                 "had not yet diverged within the run)")
-    lines.append("")
-    lines.append("Largest Ts with the loop stable at every corner (bisected between grid points):")
-    lines.append(f"  {'method':10s} {'PD+DOB':>10s} {'PD+CDOB':>10s}  (PD+CDOB: at least marginally stable; it is "
-                 "not, at any Ts: a Jordan block at z = 1)")
-    for m in methods:
-        lines.append(f"  {m:10s} {_limit_cell(report['limits'][m]):>10s} {_limit_cell(report['cdob_limits'][m]):>10s}")
-    lines.append(f"  {'PD alone':10s} {_limit_cell(report['pd_limit']):>10s}")
-    return "\n".join(lines)
-
-
-def _limit_cell(limit) -> str:
-    if limit["limit_s"] is not None:
-        return f"{1e3 * limit['limit_s']:.2f} ms"
-    if limit["largest_stable_grid_s"] is not None:
-        return f">{1e3 * limit['largest_stable_grid_s']:g} ms"
-    return "none"
-
-
-def plot(report, path) -> None:
-    """Both results in one figure: PD+DOB / PD per method and corner, and the spectral radius against Ts."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    methods = report["methods"]
-    fig, (left, right, rms_axes) = plt.subplots(1, 3, figsize=(18, 5))
-    corners = [r["corner"] for r in report["table"] if r["method"] == methods[0]]
-    width = 0.8 / len(methods)
-    for i, m in enumerate(methods):
-        ratios = [r["ratio"] if r["ratio"] is not None else np.nan for r in report["table"] if r["method"] == m]
-        left.bar(np.arange(len(corners)) + (i - (len(methods) - 1) / 2) * width, ratios, width, label=m)
-    left.set_xticks(np.arange(len(corners)), corners)
-    left.set_ylabel("PD+DOB / PD (RMS; crosswind: in the zone)")
-    left.set_title(f"Table II per method, Ts = {1e3 * report['sample_time_s']:g} ms")
-    left.legend()
-    left.grid(axis="y", alpha=0.3)
-    for m in methods:
-        rows = sorted((r for r in report["sweep"] if r["method"] == m and r["worst_radius"] is not None),
-                      key=lambda r: r["sample_time_s"])
-        right.plot([1e3 * r["sample_time_s"] for r in rows], [r["worst_radius"] for r in rows], "o-", label=m)
-        limit = report["limits"][m]["limit_s"]
-        if limit is not None:
-            right.axvline(1e3 * limit, ls=":", lw=1, color=right.lines[-1].get_color())
-    pd_rows = sorted((r for r in report["sweep"] if r["method"] == methods[0] and r["pd_radius"]),
-                     key=lambda r: r["sample_time_s"])
-    right.plot([1e3 * r["sample_time_s"] for r in pd_rows], [max(r["pd_radius"].values()) for r in pd_rows], "k--",
-               lw=1, label="PD alone")
-    right.axhline(1.0, color="k", lw=1)
-    for m in methods:
-        rows = sorted((r for r in report["sweep"] if r["method"] == m and r["verdict"] == "stable"
-                       and _rms_at(report, m, r["sample_time_s"]) is not None), key=lambda r: r["sample_time_s"])
-        rms_axes.plot([1e3 * r["sample_time_s"] for r in rows], [_rms_at(report, m, r["sample_time_s"]) for r in rows],
-                      "o-", label=m)
-    rms_axes.set_xscale("log")
-    rms_axes.set_xlabel("sampling time Ts [ms]")
-    rms_axes.set_ylabel("worst PD+DOB RMS over the corners [m]")
-    rms_axes.set_title("Tracking against Ts (stable loops only)")
-    rms_axes.legend()
-    rms_axes.grid(alpha=0.3, which="both")
-    right.set_xscale("log")
-    right.set_xlabel("sampling time Ts [ms] (plant rediscretised)")
-    right.set_ylabel("worst closed-loop spectral radius over the corners")
-    right.set_title("DOB loop stability against Ts (dotted: bisected limit)")
-    right.legend()
-    right.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
 
 
 # -- the command ----------------------------------------------------------------------------------------------
