@@ -40,10 +40,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from dobdrive.agent import batch_kernel
-from dobdrive.agent.engine import NoHost
+from dobdrive.agent.batch_drives import _Drives
 from dobdrive.agent.filters import DelayLine
 from dobdrive.agent.plants import PathFramePlant, path_frame_matrices_many
-from dobdrive.agent.road import wrap_lap
+from dobdrive.agent.road_host import NoHost
 from dobdrive.agent.status import RunStatus
 
 __all__ = ["batchable", "BatchRow", "run_batch", "CHUNK_STEPS", "KERNELS", "in_two_processes", "default_processes"]
@@ -87,129 +87,6 @@ class BatchRow:
     max_lateral_m: float | None
     steps: int
     wall_s: float
-
-
-class _Drives:
-    """The distinct drives of a batch: road, zone layout and forces, speed.  Runs that share a drive (a case's
-    controllers) share its arc lengths, curvature and wind, which are looked up once per drive."""
-
-    def __init__(self, cases, dt: float) -> None:
-        keys: dict = {}
-        self.of_run = np.empty(len(cases), dtype=np.int64)
-        self.members: list[tuple] = []
-        for j, case in enumerate(cases):
-            zones = case.host.zones
-            key = (_key(case.road), zones.edges, zones.lap_m, zones.forces, case.speed_mps)
-            if key not in keys:
-                keys[key] = len(keys)
-                self.members.append((case.road, zones, case.speed_mps))
-            self.of_run[j] = keys[key]
-        count = len(self.members)
-        self.ds = np.array([speed * dt for _, _, speed in self.members])
-        self.s = np.zeros(count)
-        self._carry = np.zeros(count)
-        roads: dict = {}
-        layouts: dict = {}
-        width = max(len(zones.forces) for _, zones, _ in self.members)
-        forces = np.zeros((count, width + 1))  # column 0: outside every zone
-        for d, (road, zones, _) in enumerate(self.members):
-            roads.setdefault(_key(road), (road, []))[1].append(d)
-            layouts.setdefault((zones.edges, zones.lap_m), (zones, []))[1].append(d)
-            if zones.active:
-                forces[d, 1:1 + len(zones.forces)] = zones.forces
-        self.roads = [(key, road, _members(m, count)) for key, (road, m) in roads.items()]
-        # per layout: its drives, where each drive's force row starts in the flat force table, and its road
-        # when the layout's drives are exactly that road's drives (then the wrapped arc lengths are shared)
-        by_road = {key: m for key, (_, m) in roads.items()}
-        self.layouts = []
-        self._whole_road = set()
-        for zones, m in layouts.values():
-            if not zones.active:
-                continue
-            road_key = _key(self.members[m[0]][0])
-            if by_road.get(road_key) == m and zones.lap_m == float(self.members[m[0]][0].length_m):
-                self._whole_road.add(road_key)
-            self.layouts.append((zones, _members(m, count), np.asarray(m) * (width + 1), road_key))
-        self._forces = forces.ravel()
-
-    def tables(self) -> tuple | None:
-        """The drives as the compiled loop reads them (:func:`dobdrive.agent.batch_kernel.step_runs`: roads, tables,
-        zones, edges, forces), or None when a road has no curvature table (the numpy loop's lookups)."""
-        roads, zones = np.zeros((len(self.members), 5)), np.zeros((len(self.members), 3))
-        tables, starts, edges, forces = [], {}, [], []
-        for d, (road, layout, _) in enumerate(self.members):
-            table = getattr(road, "curvature_table", None)
-            if table is None:
-                return None
-            values, last, inverse = table().arrays()
-            key = _key(road)
-            if key not in starts:
-                starts[key] = sum(len(v) for v in tables)
-                tables.append(values)
-            roads[d] = (self.ds[d], float(road.length_m) if road.closed else 0.0, starts[key], last, inverse)
-            if layout.active:
-                zones[d] = (layout.lap_m or 0.0, len(edges), len(layout.edges))
-                edges.extend(layout.edges)
-                forces.extend(layout.forces)
-        return roads, np.concatenate(tables), zones, np.array(edges, dtype=float), np.array(forces, dtype=float)
-
-    def chunk(self, samples: int) -> tuple[np.ndarray, np.ndarray]:
-        """Curvature and wind of every drive for the next ``samples`` samples: arrays (samples, drives)."""
-        count = len(self.members)
-        s_chunk = np.empty((samples, count))  # one sample per row: a row is what every run needs at that step
-        s, carry, ds = self.s, self._carry, self.ds
-        increment = np.empty(count)
-        total = np.empty(count)
-        for i in range(samples):  # the engine's compensated sum of V Ts
-            s_chunk[i] = s
-            np.subtract(ds, carry, out=increment)
-            np.add(s, increment, out=total)
-            carry = (total - s) - increment
-            s, total = total, s
-        self.s, self._carry = s.copy(), carry
-        s_after = None  # each sample's end arc length, for roads with kinks (their turn over the sample)
-        kappa = np.empty_like(s_chunk)
-        wind = np.zeros_like(s_chunk)
-        wrapped = {}  # road key -> s modulo its loop length, shared by its curvature and zone lookups
-        for key, road, members in self.roads:
-            table = getattr(road, "curvature_table", None)
-            s = s_chunk[:, members]
-            if table is None and hasattr(road, "step_curvatures"):
-                if s_after is None:
-                    s_after = np.vstack([s_chunk[1:], self.s[None, :]])
-                kappa[:, members] = road.step_curvatures(s, s_after[:, members])
-            elif table is None:
-                kappa[:, members] = np.asarray(road.curvature_at(s), dtype=float)
-            elif road.closed:
-                x = wrap_lap(s, float(road.length_m))
-                wrapped[key] = x
-                kappa[:, members] = table().at_array(x, wrapped=True)
-            else:
-                kappa[:, members] = table().at_array(s)
-        for zones, members, offsets, key in self.layouts:
-            x = wrapped.get(key) if zones.lap_m is not None else None
-            if x is not None and x.shape[1] == len(offsets) and key in self._whole_road:
-                segment = zones.segments(x, wrapped=True)
-            else:
-                segment = zones.segments(s_chunk[:, members])
-            segment += offsets + 1  # column 0 of a force row: before the first edge
-            wind[:, members] = np.take(self._forces, segment)
-        return kappa, wind
-
-
-def _members(indices, count: int):
-    """A column selector for drive indices: a slice when they are all drives in order (no copy)."""
-    if len(indices) == count and indices[0] == 0 and indices[-1] == count - 1:
-        return slice(None)
-    return np.asarray(indices)
-
-
-def _key(road):
-    try:
-        hash(road)
-        return ("value", road)
-    except TypeError:
-        return ("object", id(road))
 
 
 def _realisation_key(realisation) -> tuple:
@@ -484,32 +361,13 @@ def in_two_processes(here, there):
 
 
 def _run_same_dt(cases, dt: float, kernel: str) -> list[BatchRow]:
+    """Every run of one sample time ``dt`` [s], in its group (:func:`_groups`), in the loop ``kernel`` says."""
     started = time.perf_counter()
     realisations = [case.controller.state_space() for case in cases]
-    layout: dict[tuple, list[int]] = {}
-    for j, (case, realisation) in enumerate(zip(cases, realisations)):
-        delayed = case.actuator_delay.steps > 0 or case.sensor_delay.steps > 0
-        layout.setdefault((realisation[0].shape[0], delayed, _plant_states(case)), []).append(j)
     horizon = max(case.steps for case in cases)
-    chunk_steps = min(CHUNK_STEPS, horizon)
-    groups = []
-    keys: dict[int, tuple] = {}  # id of a realisation -> its key (controllers share memoised realisations)
-    for (_, delayed, _), index in layout.items():
-        distinct: dict[tuple, list[int]] = {}
-        for j in index:
-            key = keys.get(id(realisations[j]))
-            if key is None:
-                key = keys[id(realisations[j])] = _realisation_key(realisations[j])
-            distinct.setdefault(key, []).append(j)
-        # a few distinct controllers: one shared product each; many: one group with a product per run
-        parts = list(distinct.values()) if len(distinct) <= MAX_SHARED_GROUPS else [index]
-        for part in parts:
-            groups.append(_Group([cases[j] for j in part], [realisations[j] for j in part], part, delayed,
-                                 chunk_steps))
+    groups = _groups(cases, realisations, min(CHUNK_STEPS, horizon))
     drives = _Drives(cases, dt)
-    tables = drives.tables() if kernel == "compiled" or (kernel == "auto" and batch_kernel.available()) else None
-    if tables is None and kernel == "compiled":
-        raise ValueError("batch: the compiled loop needs roads with a curvature table")
+    tables = _compiled_tables(drives, kernel)
     if tables is not None:
         for group in groups:
             group.run_compiled(drives.of_run, tables)
@@ -521,6 +379,44 @@ def _run_same_dt(cases, dt: float, kernel: str) -> list[BatchRow]:
         for j, row in zip(group.index, group.rows(dt, wall)):
             rows[j] = row
     return rows
+
+
+def _groups(cases, realisations, chunk_steps: int) -> list[_Group]:
+    """The runs stepped together: one layout per (controller state dimension, CAN delays or none, plant states),
+    split by controller realisation (:func:`_by_realisation`)."""
+    layout: dict[tuple, list[int]] = {}
+    for j, (case, realisation) in enumerate(zip(cases, realisations)):
+        delayed = case.actuator_delay.steps > 0 or case.sensor_delay.steps > 0
+        layout.setdefault((realisation[0].shape[0], delayed, _plant_states(case)), []).append(j)
+    groups = []
+    keys: dict[int, tuple] = {}  # id of a realisation -> its key (controllers share memoised realisations)
+    for (_, delayed, _), index in layout.items():
+        for part in _by_realisation(index, realisations, keys):
+            groups.append(_Group([cases[j] for j in part], [realisations[j] for j in part], part, delayed,
+                                 chunk_steps))
+    return groups
+
+
+def _by_realisation(index: list[int], realisations, keys: dict[int, tuple]) -> list[list[int]]:
+    """The runs ``index`` of one layout as groups: a few distinct controllers, one shared product each
+    (:data:`MAX_SHARED_GROUPS` at most); many, one group with a product per run.  ``keys`` memoises each
+    realisation's key by its id."""
+    distinct: dict[tuple, list[int]] = {}
+    for j in index:
+        key = keys.get(id(realisations[j]))
+        if key is None:
+            key = keys[id(realisations[j])] = _realisation_key(realisations[j])
+        distinct.setdefault(key, []).append(j)
+    return list(distinct.values()) if len(distinct) <= MAX_SHARED_GROUPS else [index]
+
+
+def _compiled_tables(drives: _Drives, kernel: str) -> tuple | None:
+    """The drives' tables for the compiled loop (:meth:`_Drives.tables`), or None for the numpy loop: ``auto``
+    takes the compiled one when it was built and every road has a curvature table; ``compiled`` insists."""
+    tables = drives.tables() if kernel == "compiled" or (kernel == "auto" and batch_kernel.available()) else None
+    if tables is None and kernel == "compiled":
+        raise ValueError("batch: the compiled loop needs roads with a curvature table")
+    return tables
 
 
 def _run_numpy(groups, drives: _Drives, horizon: int) -> None:
