@@ -45,6 +45,11 @@ is not moved).
 
 Projection is incremental (it starts from the last segment), so a step costs a
 few segment tests on Python floats.
+
+The set-up (the vertex tangents' fit, the end tangents, the kinks and the preview's
+spread of their turns) is :mod:`dobdrive.agent.bends`; the areas a point is tested
+against (crosswind zones, the lane surface) are :mod:`dobdrive.agent.areas`.  Their
+public names are importable from here as before.
 """
 
 from __future__ import annotations
@@ -54,62 +59,23 @@ import math
 
 import numpy as np
 
+from dobdrive.agent.areas import LaneSurface, ZonePolygons
+from dobdrive.agent.bends import (
+    KINK_SPREAD_MAX_M,
+    TANGENT_WINDOW_M,
+    end_tangents,
+    fitted_tangents,
+    kink_half_widths,
+    spread_table,
+    wrap_angle,
+)
 from dobdrive.agent.errors import InputError
 
 __all__ = ["PolylineTrack", "wrap_angle", "ZonePolygons", "LaneSurface", "TANGENT_WINDOW_M", "LANE_TOLERANCE_M",
            "MAX_LANE_TOLERANCE_M", "KINK_SPREAD_MAX_M"]
 
-TANGENT_WINDOW_M = 4.0  # half-width of the vertex tangents' least-squares fit [m]
-_TANGENT_MAX_NEIGHBOURS = 8  # per side, at most
 LANE_TOLERANCE_M = 0.01  # how far the road may leave its polyline to keep its heading continuous, by default [m]
 MAX_LANE_TOLERANCE_M = 0.05
-_MAX_BEND_RAD = 0.25  # an end tangent's angle from its chord, at most (the cubic's small-slope reading)
-KINK_SPREAD_MAX_M = 5.0  # the preview spreads a kink's turn over at most this half-width [m]
-_KINK_SPREAD_MIN_M = 0.25
-_KINK_MIN_RAD = 1e-12
-
-
-def _vertex_tangents(points: np.ndarray, s0: np.ndarray, length: float, closed: bool) -> np.ndarray:
-    """Heading of the local cubic (or, with three vertices, quadratic) least-squares fit of (x(s), y(s)) at every
-    vertex (vectorised)."""
-    n = len(points)
-    offsets = np.arange(-_TANGENT_MAX_NEIGHBOURS, _TANGENT_MAX_NEIGHBOURS + 1)
-    index = np.arange(n)[:, None] + offsets[None, :]
-    if closed:
-        wrapped = np.mod(index, n)
-        ds = s0[wrapped] - s0[:, None] + length * np.floor_divide(index, n)
-        valid = np.ones_like(ds, dtype=bool)
-        index = wrapped
-    else:
-        valid = (index >= 0) & (index < n)
-        index = np.clip(index, 0, n - 1)
-        ds = s0[index] - s0[:, None]
-    weight = (valid & (np.abs(ds) <= TANGENT_WINDOW_M)).astype(float)
-    # at least the immediate neighbours, however far they are
-    near = (np.abs(offsets) <= 1)[None, :] & valid
-    weight = np.maximum(weight, near.astype(float))
-    dx = points[index, 0] - points[:, None, 0]
-    dy = points[index, 1] - points[:, None, 1]
-    count = weight.sum(axis=1)
-    heading = np.empty(n)
-    # a cubic where four or more vertices are in the window (its tangent is not biased by the curvature's change
-    # along the window, as a quadratic's is: 2.4 mrad on the double lane change sampled every 0.25 m), else a quadratic
-    for degree, rows in ((3, count >= 4), (2, count == 3)):
-        if not np.any(rows):
-            continue
-        basis = np.stack([ds[rows] ** k for k in range(degree + 1)], axis=-1)  # (rows, k, degree + 1)
-        w = weight[rows]
-        normal = np.einsum("nki,nk,nkj->nij", basis, w, basis) + 1e-12 * np.eye(degree + 1)
-        cx = np.linalg.solve(normal, np.einsum("nki,nk,nk->ni", basis, w, dx[rows])[..., None])[..., 0]
-        cy = np.linalg.solve(normal, np.einsum("nki,nk,nk->ni", basis, w, dy[rows])[..., None])[..., 0]
-        heading[rows] = np.arctan2(cy[:, 1], cx[:, 1])
-    solvable = count >= 3
-    return heading, solvable
-
-
-def wrap_angle(angle_rad: float) -> float:
-    """Angle wrapped onto (-pi, pi]."""
-    return math.atan2(math.sin(angle_rad), math.cos(angle_rad))
 
 
 class PolylineTrack:
@@ -127,17 +93,7 @@ class PolylineTrack:
     """
 
     def __init__(self, points, closed: bool = True, tolerance_m: float = LANE_TOLERANCE_M) -> None:
-        pts = np.asarray(points, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < (3 if closed else 2):
-            raise InputError(f"track: need at least {3 if closed else 2} (x, y) points")
-        if not np.all(np.isfinite(pts)):
-            raise InputError("track: points must be finite")
-        if not 0.0 <= float(tolerance_m) <= MAX_LANE_TOLERANCE_M:
-            raise InputError(f"lane_tolerance_m: must be in [0, {MAX_LANE_TOLERANCE_M:g}] m (got {tolerance_m})")
-        keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]
-        pts = pts[keep]
-        if closed and np.hypot(*(pts[-1] - pts[0])) < 1e-9:
-            pts = pts[:-1]
+        pts = _checked_vertices(points, closed, tolerance_m)
         self.closed = bool(closed)
         self.tolerance_m = float(tolerance_m)
         ends = np.vstack([pts, pts[:1]]) if closed else pts
@@ -147,6 +103,26 @@ class PolylineTrack:
         if self.n < 1:
             raise InputError("track: the points span no length")
         self.points = ends
+        self._set_segments(ends, seg, lengths)
+        self.length_m = float(np.sum(lengths))
+        vertex_points = ends[:-1] if closed else ends
+        s_vertex = np.concatenate([[0.0], np.cumsum(lengths)])[: len(vertex_points)]
+        fitted, solvable = fitted_tangents(vertex_points, s_vertex, self.length_m, closed)
+        self._bend(fitted, solvable)
+        self._hint = 0
+
+    def _set_segments(self, ends: np.ndarray, seg: np.ndarray, lengths: np.ndarray) -> None:
+        """Every segment's start, chord, length, start arc length and chord heading as plain Python floats.
+
+        Parameters
+        ----------
+        ends : ndarray, shape (n + 1, 2)
+            The segments' end points [m] (a closed track's first vertex repeated at the end).
+        seg : ndarray, shape (n, 2)
+            The chords (dx, dy) [m].
+        lengths : ndarray, shape (n,)
+            The chords' lengths [m].
+        """
         self._x = [float(v) for v in ends[:-1, 0]]
         self._y = [float(v) for v in ends[:-1, 1]]
         self._dx = [float(v) for v in seg[:, 0]]
@@ -157,77 +133,22 @@ class PolylineTrack:
         # per segment, as plain floats for the per-step walk of :meth:`project`: (x0, y0, dx, dy, length^2) [m, m^2]
         self._walk = [(x0, y0, dx, dy, length * length)
                       for x0, y0, dx, dy, length in zip(self._x, self._y, self._dx, self._dy, self._len)]
-        self.length_m = float(np.sum(lengths))
-        vertex_points = ends[:-1] if closed else ends
-        s_vertex = np.concatenate([[0.0], np.cumsum(lengths)])[: len(vertex_points)]
-        fitted, solvable = _vertex_tangents(vertex_points, s_vertex, self.length_m, closed)
-        self._bend(fitted, solvable)
-        self._hint = 0
 
-    # -- set-up: end tangents and kinks ----------------------------------------------------
-    def _allowance(self, i: int) -> float:
-        """The largest end-tangent angle from segment i's chord that keeps it within the tolerance [rad]."""
-        return min(27.0 * self.tolerance_m / (8.0 * self._len[i]), _MAX_BEND_RAD)
-
+    # -- set-up: end tangents and kinks (:mod:`dobdrive.agent.bends`) ------------------------
     def _bend(self, fitted: np.ndarray, solvable: np.ndarray) -> None:
-        """The end tangents of every segment (as angles from its chord) and the kinks between them."""
-        n, chord = self.n, self._chord
-        start = [0.0] * n  # a0: the tangent at the segment's first vertex, from its chord
-        end = [0.0] * n  # a1: at its last vertex
-        kinks = []  # (vertex index, turn [rad])
-        for v in range(n if self.closed else n + 1):
-            before = (v - 1) % n if (self.closed or v > 0) else None
-            after = v if v < n else None
-            fit = float(fitted[v]) if solvable[v] else None
-            if before is None or after is None:  # an open end: one segment to satisfy
-                i = after if after is not None else before
-                bent = 0.0 if fit is None else _clamp(wrap_angle(fit - chord[i]), self._allowance(i))
-                if after is not None:
-                    start[i] = bent
-                else:
-                    end[i] = bent
-                continue
-            turn = wrap_angle(chord[after] - chord[before])
-            a_before, a_after = self._allowance(before), self._allowance(after)
-            if abs(turn) > a_before + a_after:
-                if abs(turn) > _KINK_MIN_RAD:
-                    kinks.append((v, turn))
-                continue  # both segments end straight at a kink
-            low, high = max(-a_before, turn - a_after), min(a_before, turn + a_after)
-            relative = turn / 2.0 if fit is None else wrap_angle(fit - chord[before])
-            if not low <= relative <= high:
-                # a segment that cannot follow the fitted tangent stays straight at this end (a long straight
-                # beside a finely sampled curve), the other one takes the vertex's turn
-                binding_before = (relative > high and high == a_before) or (relative < low and low == -a_before)
-                relative = 0.0 if binding_before else turn
-            relative = min(max(relative, low), high)
-            end[before] = relative
-            start[after] = relative - turn
+        """The end tangents of every segment (as angles from its chord), the kinks between them and the preview's
+        spread of their turns."""
+        n = self.n
+        start, end, kinks = end_tangents(self._chord, self._len, fitted, solvable, self.closed, self.tolerance_m)
         self._a0, self._a1 = start, end
         self._curvature = [(a1 - a0) / length for a0, a1, length in zip(start, end, self._len)]
         self._kink_vertex = [v for v, _ in kinks]
         self._kink_turn = [t for _, t in kinks]
         self._kink_s = [self._s0[v] if v < n else self.length_m for v, _ in kinks]
         self._kink_at = {v: t for v, t in kinks}
-        half = []
-        for v, _ in kinks:
-            neighbours = [self._len[(v - 1) % n]] if (self.closed or v > 0) else []
-            neighbours += [self._len[v % n]] if (self.closed or v < n) else []
-            half.append(min(max(0.5 * min(neighbours), _KINK_SPREAD_MIN_M), KINK_SPREAD_MAX_M))
-        self._kink_half = half
-        events = []
-        for s_kink, turn, width in zip(self._kink_s, self._kink_turn, half):
-            value = turn / (2.0 * width)
-            for shift in ((0.0, self.length_m, -self.length_m) if self.closed else (0.0,)):
-                events += [(s_kink - width + shift, value), (s_kink + width + shift, -value)]
-        events.sort()
-        self._spread_edges = [e for e, _ in events]
-        running, values = 0.0, []
-        for _, delta in events:
-            running += delta
-            values.append(running if abs(running) > 1e-15 else 0.0)
-            running = values[-1]
-        self._spread_values = values
+        self._kink_half = kink_half_widths(kinks, self._len, self.closed)
+        self._spread_edges, self._spread_values = spread_table(self._kink_s, self._kink_turn, self._kink_half,
+                                                               self.length_m, self.closed)
         self._kink_cumulative = np.concatenate([[0.0], np.cumsum(self._kink_turn)])
         self._kink_s_array = np.asarray(self._kink_s)
 
@@ -469,66 +390,18 @@ class PolylineTrack:
         return float(np.max(np.abs(length * f * rest * (a0 * rest - a1 * f)))) if self.n else 0.0
 
 
-def _clamp(value: float, bound: float) -> float:
-    return min(max(value, -bound), bound)
-
-
-class ZonePolygons:
-    """Crosswind zones as polygons in the world; :meth:`force_at` is the force of the zones containing a point.
-
-    ``zones``: dicts with ``id``, ``shape`` [(x, y), ...] and ``force_n``.  Each
-    polygon is prepared once (shapely), so a lookup costs a bounding-box test
-    and, inside the box, one compiled point-in-polygon test.
-    """
-
-    def __init__(self, zones) -> None:
-        import shapely
-
-        self._zones = []
-        for zone in zones:
-            shape = np.asarray(zone["shape"], dtype=float)
-            polygon = shapely.Polygon(shape)
-            shapely.prepare(polygon)
-            box = (float(shape[:, 0].min()), float(shape[:, 0].max()), float(shape[:, 1].min()), float(shape[:, 1].max()))
-            self._zones.append((box, polygon, float(zone["force_n"]), zone["id"]))
-        self._contains = shapely.contains_xy
-
-    def __len__(self) -> int:
-        return len(self._zones)
-
-    @property
-    def ids(self) -> list[str]:
-        """Polygon ids, in order."""
-        return [z[3] for z in self._zones]
-
-    def force_at(self, x: float, y: float) -> float:
-        """Sum of the forces of the zones containing (x, y) [N]."""
-        total = 0.0
-        for (x0, x1, y0, y1), polygon, force, _ in self._zones:
-            if x0 <= x <= x1 and y0 <= y <= y1 and self._contains(polygon, x, y):
-                total += force
-        return total
-
-
-class LaneSurface:
-    """Where a car is on the road, as SUMO judges a vehicle placed by ``moveToXY``: its front bumper within
-    half a lane width plus half the car's width of some lane's centre line (internal lanes included).
-
-    ``lanes``: (centre line [(x, y), ...] [m], width [m]) of every lane; ``car_width_m`` the car's width [m].
-    The union of the lanes' buffers is prepared once (shapely), so a test is one compiled point-in-polygon test.
-    """
-
-    def __init__(self, lanes, car_width_m: float) -> None:
-        import shapely
-
-        buffers = []
-        for shape, width in lanes:
-            line = shapely.LineString(np.asarray(shape, dtype=float)) if len(shape) > 1 else shapely.Point(shape[0])
-            buffers.append(line.buffer(0.5 * (float(width) + float(car_width_m)), quad_segs=8))
-        self.area = shapely.union_all(buffers)
-        shapely.prepare(self.area)
-        self._contains = shapely.contains_xy
-
-    def contains(self, x: float, y: float) -> bool:
-        """True when (x, y) [m] lies on the road."""
-        return bool(self._contains(self.area, x, y))
+def _checked_vertices(points, closed: bool, tolerance_m: float) -> np.ndarray:
+    """A track's vertices [m], shape (n, 2), checked, without repeated points (nor, on a loop, a last point on the
+    first); :class:`InputError` for too few or non-finite points or a tolerance outside its range."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < (3 if closed else 2):
+        raise InputError(f"track: need at least {3 if closed else 2} (x, y) points")
+    if not np.all(np.isfinite(pts)):
+        raise InputError("track: points must be finite")
+    if not 0.0 <= float(tolerance_m) <= MAX_LANE_TOLERANCE_M:
+        raise InputError(f"lane_tolerance_m: must be in [0, {MAX_LANE_TOLERANCE_M:g}] m (got {tolerance_m})")
+    keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]
+    pts = pts[keep]
+    if closed and np.hypot(*(pts[-1] - pts[0])) < 1e-9:
+        pts = pts[:-1]
+    return pts
