@@ -77,6 +77,17 @@ def path_frame_matrices(
         raise InputError(f"mass: must be > 0 kg (got {virtual_mass_kg})")
     v = float(speed_mps)
     m = float(virtual_mass_kg)
+    return _system_matrix(params, v, m), _input_matrix(params, v, m, wind_arm_m, friction)
+
+
+def _system_matrix(params: VehicleParams, v: float, m: float) -> np.ndarray:
+    """A of eq. (2) at speed ``v`` [m/s] and virtual mass ``m`` [kg] (checked by :func:`path_frame_matrices`).
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        Rows beta', r', dpsi', y' on the columns beta [rad], r [rad/s], dpsi [rad], y [m].
+    """
     cf = params.cornering_stiffness_front_npr
     cr = params.cornering_stiffness_rear_npr
     lf = params.cg_to_front_axle_m
@@ -88,10 +99,7 @@ def path_frame_matrices(
     a12 = -1.0 + (cr * lr - cf * lf) / (m * v * v)
     a21 = (cr * lr - cf * lf) / inertia
     a22 = -(cr * lr * lr + cf * lf * lf) / (inertia * v)
-    b11 = cf / (m * v)
-    b21 = cf * lf / inertia
-
-    a_matrix = np.array(
+    return np.array(
         [
             [a11, a12, 0.0, 0.0],
             [a21, a22, 0.0, 0.0],
@@ -99,8 +107,26 @@ def path_frame_matrices(
             [v, ls, v, 0.0],
         ]
     )
+
+
+def _input_matrix(params: VehicleParams, v: float, m: float, wind_arm_m: float, friction: float) -> np.ndarray:
+    """B of eq. (2) at speed ``v`` [m/s] and virtual mass ``m`` [kg]: the tyre term on m, the crosswind's on the
+    physical mass ``friction * m`` [kg] with its arm ``wind_arm_m`` [m].
+
+    Returns
+    -------
+    ndarray, shape (4, 3)
+        The columns of ``[delta_f, rho_ref, F_wind]`` ([rad], [1/m], [N]).
+    """
+    cf = params.cornering_stiffness_front_npr
+    lf = params.cg_to_front_axle_m
+    inertia = params.yaw_inertia_kgm2
+    ls = params.preview_distance_m
+
+    b11 = cf / (m * v)
+    b21 = cf * lf / inertia
     physical_mass = friction * m
-    b_matrix = np.array(
+    return np.array(
         [
             [b11, 0.0, 1.0 / (physical_mass * v)],
             [b21, 0.0, wind_arm_m / inertia],
@@ -108,7 +134,6 @@ def path_frame_matrices(
             [0.0, -ls * v, 0.0],
         ]
     )
-    return a_matrix, b_matrix
 
 
 DEVIATION_OUTPUT = np.array([0.0, 0.0, 0.0, 1.0])  # y = x[3]
