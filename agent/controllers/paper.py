@@ -24,6 +24,9 @@ observers ``nominal_model`` and ``discretization``):
     paper's), ``tustin``, ``backward`` or ``al-alaoui``; the observer filters
     (Q, Q/G_n; Q_c, G_n Q_c) are formed from them, as the paper does with ZOH.
     A filter with direct feed-through closes an algebraic loop, solved exactly.
+
+The nominal models and the filters built from them are :mod:`dobdrive.agent.controllers.observer_models`'s
+(importable from here as before).
 """
 
 from __future__ import annotations
@@ -33,25 +36,20 @@ from functools import lru_cache
 
 import numpy as np
 
-from dobdrive.agent.actuator import AUTOWARE_SAMPLE, ActuatorParams
-from dobdrive.agent.discretize import (
-    DISCRETIZATIONS,
-    Q_CDOB_DEN_S,
-    Q_DOB_DEN_S,
-    DiscreteTF,
-    derived_gn_s,
-    discretize_tf,
-    minimum_phase_split,
-    published_gn_z,
-    q_cdob_z,
-    q_dob_z,
-    zoh_tf,
-    zoh_with_actuator,
-)
-from dobdrive.agent.errors import InputError
 from dobdrive.agent.choices import NOMINAL_MODELS, PD_FORMS
+from dobdrive.agent.controllers.observer_models import (
+    WITH_ACTUATOR_Q_TIME_CONSTANT_S,
+    binomial_q_z,
+    cached_product,
+    cached_ratio,
+    delayed_dob_filters,
+    nominal_model_z,
+    with_actuator_nominal,
+    with_actuator_setup,
+)
+from dobdrive.agent.discretize import DISCRETIZATIONS, Q_CDOB_DEN_S, Q_DOB_DEN_S, DiscreteTF, q_cdob_z, q_dob_z
+from dobdrive.agent.errors import InputError
 from dobdrive.agent.filters import DigitalFilter, df2t_state_space
-from dobdrive.agent.params import MPS_PER_KMH
 from dobdrive.agent.plants import SpeedCells
 from dobdrive.agent.validation import number
 
@@ -60,10 +58,6 @@ __all__ = ["PD_FORMS", "NOMINAL_MODELS", "PAPER_KP", "PAPER_KD", "PDGains", "PD"
            "binomial_q_z", "delayed_dob_filters"]
 
 CDOB_NOMINAL_MODELS = tuple(m for m in NOMINAL_MODELS if m != "with-actuator")
-# Q of the with-actuator DOB: 1 / (0.5 s + 1)^r, the paper's Q_DOB time constant (eq. 22 = 1 / (0.5 s + 1)^2)
-# with r the nominal plant's relative degree (3 behind a lag).  Stable over the eq21 box x the actuator box
-# tau 0.2-0.35 s, T_d 0.2-0.3 s with the designed PD underneath; a faster Q (0.3 s) is not (README).
-WITH_ACTUATOR_Q_TIME_CONSTANT_S = 0.5
 PAPER_KP = 0.2
 PAPER_KD = 0.07
 SCHEDULE_RATIO = 0.02  # width of a speed cell of a scheduled nominal model
@@ -116,66 +110,6 @@ def _check_choice(name: str, value, allowed) -> str:
     if value not in allowed:
         raise InputError(f"{name}: unknown value {value!r} (allowed: {', '.join(allowed)})")
     return value
-
-
-def nominal_model_z(context, nominal_model: str, discretization: str, speed_mps: float | None = None) -> DiscreteTF:
-    """The observers' G_n(z): ``published``, ``params`` or ``scheduled`` (at ``speed_mps``), discretised.
-
-    (``with-actuator``'s model needs the nominal actuator: :func:`with_actuator_nominal`.)
-    """
-    dt = context.sample_time_s
-    if nominal_model == "with-actuator":
-        raise InputError("nominal_model: with-actuator needs the nominal actuator (with_actuator_nominal)")
-    if nominal_model == "published":
-        return published_gn_z(dt, discretization)
-    vehicle = context.vehicle
-    speed = speed_mps if nominal_model == "scheduled" else vehicle.nominal_speed_kmh * MPS_PER_KMH
-    num_s, den_s = derived_gn_s(vehicle, speed, vehicle.nominal_mass_kg)
-    return discretize_tf(num_s, den_s, dt, discretization)
-
-
-def with_actuator_nominal(context, actuator: ActuatorParams) -> tuple[DiscreteTF, int, int]:
-    """(G_nA(z) without its dead time, the continuous relative degree r, the dead time N [samples]).
-
-    ``G_nA(z) = ZOH{G_n(s) / (tau s + 1)}`` with G_n(s) of eq. (5) derived from
-    ``context.vehicle`` at its nominal speed and mass (as ``params``), the lag
-    discretised together with the car (as the plant does); the nominal plant
-    the DOB assumes is ``G_nA(z) z^-N``.
-    """
-    steps = actuator.dead_time_steps(context.sample_time_s)
-    return _lagged_nominal(context.vehicle, context.sample_time_s, actuator.time_constant_s) + (steps,)
-
-
-@lru_cache(maxsize=64)
-def _lagged_nominal(vehicle, dt: float, time_constant_s: float) -> tuple:
-    """(ZOH{G_n(s) / (tau s + 1)}, its continuous relative degree), once per (parameter set, Ts, tau)."""
-    num_s, den_s = derived_gn_s(vehicle, vehicle.nominal_speed_kmh * MPS_PER_KMH, vehicle.nominal_mass_kg)
-    relative_degree = (len(np.trim_zeros(np.asarray(den_s, dtype=float), "f"))
-                       - len(np.trim_zeros(np.asarray(num_s, dtype=float), "f"))
-                       + (1 if time_constant_s > 0.0 else 0))
-    return zoh_with_actuator(num_s, den_s, dt, time_constant_s, 0), relative_degree
-
-
-@lru_cache(maxsize=64)
-def binomial_q_z(time_constant_s: float, order: int, dt: float) -> DiscreteTF:
-    """Q(z): ZOH of 1 / (tau_q s + 1)^order (unit DC gain; order 2, tau_q = 0.5 s is eq. 22)."""
-    den_s = np.array([1.0])
-    for _ in range(order):
-        den_s = np.polymul(den_s, [time_constant_s, 1.0])
-    return zoh_tf((1.0,), den_s, dt)
-
-
-@lru_cache(maxsize=64)
-def delayed_dob_filters(q_filter: DiscreteTF, nominal: DiscreteTF, dead_time_steps: int) -> tuple[DiscreteTF, DiscreteTF]:
-    """(Q / G_m on y, Q G_u z^-N on u): the two filters of the DOB for the delayed plant ``nominal z^-N``.
-
-    ``nominal = G_m G_u`` (:func:`dobdrive.agent.discretize.minimum_phase_split`): G_u the
-    zeros on or outside the unit circle (unit DC gain), G_m the stably invertible
-    rest; ``d^ = (Q / G_m) y - Q G_u z^-N u``.
-    """
-    g_m, g_u = minimum_phase_split(nominal)
-    delay = DiscreteTF.from_coefficients((1.0,), (1.0,) + (0.0,) * dead_time_steps, nominal.dt)
-    return _ratio(q_filter, g_m), q_filter * g_u * delay
 
 
 class PD:
@@ -274,42 +208,6 @@ class _Observer:
             schedule.apply(speed_mps)
 
 
-@lru_cache(maxsize=256)
-def _ratio(q_filter: DiscreteTF, nominal: DiscreteTF) -> DiscreteTF:
-    """Q / G_n, computed once per pair (a sweep builds thousands of observers on the same models)."""
-    return q_filter / nominal
-
-
-@lru_cache(maxsize=256)
-def _product(q_filter: DiscreteTF, nominal: DiscreteTF) -> DiscreteTF:
-    """Q G_n, computed once per pair."""
-    return q_filter * nominal
-
-
-def _with_actuator_setup(context, discretization, q_filter, nominal_time_constant_s=None, nominal_dead_time_s=None,
-                         q_time_constant_s=None):
-    """(nominal actuator, its dead time in samples, Q) of a with-actuator DOB, every option checked."""
-    if discretization != "zoh":
-        raise InputError(f"discretization: nominal_model = with-actuator needs zoh (the lag is discretised with "
-                         f"the car, as the plant does; got {discretization!r})")
-    values = {}
-    for key, value, default in (("nominal_time_constant_s", nominal_time_constant_s, AUTOWARE_SAMPLE.time_constant_s),
-                                ("nominal_dead_time_s", nominal_dead_time_s, AUTOWARE_SAMPLE.dead_time_s),
-                                ("q_time_constant_s", q_time_constant_s, WITH_ACTUATOR_Q_TIME_CONSTANT_S)):
-        values[key] = number(key, default if value is None else value, nan_ok=False)
-    if not 0.0 < values["q_time_constant_s"] <= 10.0:
-        raise InputError(f"q_time_constant_s: must be in (0, 10] s (got {values['q_time_constant_s']:g})")
-    try:
-        actuator = ActuatorParams("nominal", dead_time_s=values["nominal_dead_time_s"],
-                                  time_constant_s=values["nominal_time_constant_s"])
-        _, relative_degree, steps = with_actuator_nominal(context, actuator)
-    except InputError as exc:
-        raise InputError(f"nominal_{str(exc).removeprefix('actuator.')}") from None
-    if q_filter is None:
-        q_filter = binomial_q_z(values["q_time_constant_s"], relative_degree, context.sample_time_s)
-    return actuator, steps, q_filter
-
-
 class PDDOB(_Observer):
     """PD with disturbance observer, paper eq. (11) / Figure 4.
 
@@ -368,7 +266,7 @@ class PDDOB(_Observer):
         self.nominal_actuator = None
         steps = 0
         if nominal_model == "with-actuator":
-            self.nominal_actuator, steps, q_filter = _with_actuator_setup(context, discretization, q_filter, **options)
+            self.nominal_actuator, steps, q_filter = with_actuator_setup(context, discretization, q_filter, **options)
         else:
             for key, value in options.items():
                 if value is not None:
@@ -381,7 +279,7 @@ class PDDOB(_Observer):
             self._q_over_gn = DigitalFilter(q_over_gm)
             self._q_u = DigitalFilter(q_u)
         else:
-            self._q_over_gn = DigitalFilter(_ratio(self.q_filter, self.nominal))
+            self._q_over_gn = DigitalFilter(cached_ratio(self.q_filter, self.nominal))
             self._q_u = DigitalFilter(self.q_filter)
         self._q0 = self._q_u.tf.num[0]  # direct feed-through of Q (0 for ZOH): an algebraic loop in Q u
         if abs(1.0 - self._q0) < 1e-12:
@@ -470,7 +368,7 @@ class PDCDOB(_Observer):
                  nominal_model: str = "published", discretization: str = "zoh", *,
                  nominal: DiscreteTF | None = None, q_filter: DiscreteTF | None = None) -> None:
         super().__init__(context, kp, kd, pd_form, nominal_model, discretization, nominal, q_filter)
-        q_gn = _product(self.q_filter, self.nominal)
+        q_gn = cached_product(self.q_filter, self.nominal)
         self._q_y = DigitalFilter(self.q_filter)
         self._q_gn_u = DigitalFilter(q_gn)
         self._g0 = q_gn.num[0]  # feed-through of Q G_n (0 for ZOH)
