@@ -43,8 +43,10 @@ Structure (u: the command before the CAN bus; z = (dpsi, y) measured; rho(s): th
   actuator's angle or rate limits; its commands stay far inside Autoware's (1 rad, 5 rad/s) on the paper's roads.
 
 The per-sample work is a few numpy operations on a (~700, 6) bank; models, gains and prediction powers are
-computed when a (speed, mass, lag, rear stiffness) is first visited.  The Riccati equations are solved here
-(structure-preserving doubling, numpy only); the tests check them against python-control.
+computed when a (speed, mass, lag, rear stiffness) is first visited.  The Riccati equations are solved in
+:mod:`dobdrive.agent.controllers.actuated_models` with the models and gains (structure-preserving doubling, numpy
+only; the tests check them against python-control); the bank's identification is
+:mod:`dobdrive.agent.controllers.actuated_identification`'s.  Their public names are importable from here.
 """
 
 from __future__ import annotations
@@ -54,247 +56,49 @@ from dataclasses import replace
 
 import numpy as np
 
+from dobdrive.agent.controllers.actuated_identification import (
+    EVIDENCE,
+    NEAR_STEPS,
+    NOISE_FLOOR,
+    TIE,
+    WINDOW_STEPS,
+    BankIdentification,
+)
+from dobdrive.agent.controllers.actuated_models import (
+    MASS_QUANTUM,
+    MEASUREMENT,
+    PREVIEW_MAX_STEPS,
+    ControlModel,
+    HypothesisGrid,
+    Noise,
+    dare,
+    kalman_gain,
+    lag_model,
+    lq_preview,
+)
 from dobdrive.agent.controllers.contract import option_in_range
 from dobdrive.agent.controllers.predictor import HistoryHooks
-from dobdrive.agent.discretize import zoh_state_space
-from dobdrive.agent.errors import InputError
-from dobdrive.agent.model import path_frame_matrices, steady_cornering
+from dobdrive.agent.model import steady_cornering
 from dobdrive.agent.plants import SpeedCells
 
 __all__ = ["ActuatorLQR", "lag_model", "dare", "kalman_gain", "lq_preview", "TAU_GRID_S", "MASS_FACTORS",
-           "REAR_FACTORS"]
+           "REAR_FACTORS", "MASS_QUANTUM", "PREVIEW_MAX_STEPS", "EVIDENCE", "TIE", "NEAR_STEPS", "WINDOW_STEPS",
+           "NOISE_FLOOR"]
 
 TAU_GRID_S = (0.0, 0.03, 0.06, 0.1, 0.15, 0.21, 0.28, 0.37, 0.5, 0.7)  # the lag hypotheses [s]
 MASS_FACTORS = tuple(2.0 ** (i / 8.0) for i in range(-8, 17))  # 0.5 .. 4 x the nominal mass, 9% apart
 REAR_FACTORS = tuple(2.0 ** (i / 4.0) for i in range(-8, 4))  # 0.25 .. 1.68 x the nominal c_r, 19% apart
 SCHEDULE_RATIO = 0.02  # speed cells of the models (relative width)
-MASS_QUANTUM = 1.005  # the control model's mass is kept on a grid of 0.5% steps
 SMOOTHING_S = 0.2  # the refined mass is smoothed over this time [s]
-EVIDENCE = 8.0  # least cost difference (chi-square units: squared innovations over the noise variance) that moves
-#                 an estimate: a likelihood ratio of e^4
-TIE = 1e-9  # relative: costs this close are the same hypothesis ("no command has arrived yet")
-NEAR_STEPS = 10  # a delay estimate that moves by more is a far move (needs ``far_evidence``)
-WINDOW_STEPS = 12  # every lag hypothesis is run with the delays within this many samples of the current one
 SETTLE_S = 0.2  # the mass moves only once the delay and the lag have held this long [s]
 SETTLE_LAG_S = 2.0  # the lag moves only once delay, mass and lag have held this long [s]
 MASS_HOLD_S = 0.05  # the mass moves by at most one hypothesis per this time [s]
 NOISE_MEMORY_S = 2.0  # the measurement noise is estimated over this time [s]
-NOISE_FLOOR = (3e-5, 1e-3)  # the least noise of (dpsi [rad], y [m]) the hypotheses are scored against
-PREVIEW_MAX_STEPS = 600  # the longest curvature preview beyond the predicted sample [samples]
 HEADING_WALK = 1e-8  # [rad^2 per sample] the control filter's random walk of the heading: it keeps the filter's
 #                      heading gain moderate, which a delay or lag that is a little off needs (tested)
 
 
-# -- models and gains (pure functions of the parameters) -------------------------------------------------------
-
-def lag_model(vehicle, speed_mps: float, mass_kg: float, tau_s: float, dt: float):
-    """The car behind a first-order steering lag, with a steering-equivalent disturbance, discretised (ZOH).
-
-    Parameters
-    ----------
-    vehicle : VehicleParams
-    speed_mps, mass_kg, tau_s, dt : float
-        Speed [m/s], virtual mass [kg], the lag's time constant [s] (0: none), sample time [s].
-
-    Returns
-    -------
-    a : ndarray (6, 6), b_u : ndarray (6,), b_rho : ndarray (6,)
-        State [beta, r, dpsi, y, delta, d]: eq. 2's four, the front-wheel angle delta (the lag's state) and a
-        constant d added to delta at the tyres; inputs the lag's target u [rad] and the curvature rho [1/m], both
-        held over the step.  With tau_s = 0 the angle is the target at once (delta_{k+1} = u_k, the car sees u_k
-        over the step), the limit of the lag as tau -> 0.
-    """
-    a, b = path_frame_matrices(vehicle, speed_mps, mass_kg)
-    if tau_s > 0.0:
-        ac = np.zeros((6, 6))
-        ac[:4, :4] = a
-        ac[:4, 4] = ac[:4, 5] = b[:, 0]
-        ac[4, 4] = -1.0 / tau_s
-        bc = np.zeros((6, 2))
-        bc[4, 0] = 1.0 / tau_s
-        bc[:4, 1] = b[:, 1]
-        ad, bd = zoh_state_space(ac, bc, dt)
-        ad[5] = 0.0
-        ad[5, 5] = 1.0
-        return ad, bd[:, 0].copy(), bd[:, 1].copy()
-    ad4, bd4 = zoh_state_space(a, b[:, :2], dt)
-    ad = np.zeros((6, 6))
-    ad[:4, :4] = ad4
-    ad[:4, 5] = bd4[:, 0]
-    ad[5, 5] = 1.0
-    b_u = np.zeros(6)
-    b_u[:4] = bd4[:, 0]
-    b_u[4] = 1.0
-    b_rho = np.zeros(6)
-    b_rho[:4] = bd4[:, 1]
-    return ad, b_u, b_rho
-
-
-def dare(a, b, q, r, tol: float = 1e-13, max_iter: int = 100) -> np.ndarray:
-    """X of the discrete algebraic Riccati equation X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q.
-
-    The structure-preserving doubling algorithm (Chu, Fan, Lin 2005): A_{k+1} = A_k W^-1 A_k,
-    G_{k+1} = G_k + A_k W^-1 G_k A_k', H_{k+1} = H_k + A_k' H_k W^-1 A_k with W = I + G_k H_k, G_0 = B R^-1 B',
-    H_0 = Q; H_k -> X quadratically.  :class:`InputError` if it does not converge (no stabilising solution).
-    """
-    eye = np.eye(a.shape[0])
-    ak = np.array(a, dtype=float)
-    gk = b @ np.linalg.solve(r, b.T)
-    hk = np.array(q, dtype=float)
-    for _ in range(max_iter):
-        w = eye + gk @ hk
-        w_a = np.linalg.solve(w, ak)
-        h_next = hk + ak.T @ hk @ w_a
-        gk = gk + ak @ np.linalg.solve(w, gk) @ ak.T
-        ak = ak @ w_a
-        h_next = 0.5 * (h_next + h_next.T)
-        gk = 0.5 * (gk + gk.T)
-        done = np.linalg.norm(h_next - hk, 1) <= tol * max(1.0, np.linalg.norm(h_next, 1))
-        hk = h_next
-        if done:
-            return hk
-    raise InputError("dare: the Riccati iteration did not converge (no stabilising solution)")
-
-
-def kalman_gain(a, c, process, noise) -> tuple[np.ndarray, np.ndarray]:
-    """Steady-state filter gain K (x(k|k) = x(k|k-1) + K nu) and the innovation covariance's inverse."""
-    p = dare(a.T, c.T, process, noise)
-    s_inv = np.linalg.inv(c @ p @ c.T + noise)
-    return p @ c.T @ s_inv, s_inv
-
-
-def lq_preview(a, b, q, r: float, w, max_steps: int = PREVIEW_MAX_STEPS) -> tuple[np.ndarray, np.ndarray]:
-    """LQ state feedback and the preview gains of a disturbance known ahead.
-
-    For x_{k+1} = A x_k + b v_k + w s_k with s_k known ahead, v_k = -K x_k - sum_j c_j s_{k+j} minimises
-    sum x'Q x + r v^2: c_j = (r + b'Pb)^-1 b' (A - bK)'^j P w, P the Riccati solution.  The sum is cut where
-    c_j has fallen below 1e-9 of its largest value (or after ``max_steps``).
-
-    Returns
-    -------
-    k : ndarray (n,), c : ndarray (J,)
-    """
-    p = dare(a, b[:, None], q, np.array([[r]]))
-    g = b / (r + float(b @ p @ b))
-    k = g @ p @ a
-    a_cl_t = (a - np.outer(b, k)).T
-    h = p @ w
-    c = []
-    for _ in range(max_steps):
-        c.append(float(g @ h))
-        if len(c) > 20 and abs(c[-1]) < 1e-9 * max(abs(v) for v in c):
-            break
-        h = a_cl_t @ h
-    return k, np.array(c)
-
-
-_C = np.zeros((2, 6))
-_C[0, 2] = _C[1, 3] = 1.0  # the measurements: dpsi, y
-
-
-class _Noise:
-    """The filters' noise model: the measurement noise assumed for their gains, and the process noise."""
-
-    def __init__(self, heading_rad: float, position_m: float, disturbance_rate: float, dt: float,
-                 heading_walk: float = 0.0) -> None:
-        self.r = np.diag([heading_rad**2, position_m**2])
-        self.disturbance_rate = disturbance_rate  # d's random walk [rad/sqrt(s)]
-        self.heading_walk = heading_walk  # [rad^2 per sample]
-        self.dt = dt
-
-    def process(self, b_rho) -> np.ndarray:
-        q = np.outer(b_rho, b_rho) * 1e-8 + 1e-14 * np.eye(6)  # the road's curvature: 1e-4 1/m per sample
-        q[2, 2] += self.heading_walk
-        q[4, 4] += 1e-8  # the front-wheel angle: 1e-4 rad per sample
-        q[5, 5] += self.disturbance_rate**2 * self.dt
-        return q
-
-
-class _Grid:
-    """The models of the (lag, mass, rear stiffness) hypotheses at one speed, built when first asked for, and the
-    filter gain of each lag (at the nominal mass and axle balance: it need not be optimal for every hypothesis)."""
-
-    def __init__(self, vehicles, speed, taus, masses, dt, gains) -> None:
-        self._vehicles, self._speed, self._taus, self._masses, self._dt = vehicles, speed, taus, masses, dt
-        self._k_t = [gain.T for gain in gains]
-        self._models: dict = {}
-        self._key, self._rows = None, None
-
-    def _model(self, i: int, j: int, b: int):
-        model = self._models.get((i, j, b))
-        if model is None:
-            a, b_u, b_rho = lag_model(self._vehicles[b], self._speed, float(self._masses[j]), float(self._taus[i]),
-                                      self._dt)
-            model = self._models[(i, j, b)] = (a.T, b_u, b_rho, self._k_t[i])
-        return model
-
-    def rows(self, control: "_Control", delays: int, width: int, tau_index: int, mass_index: int, rear_index: int):
-        """(A^T, b_u, b_rho, K^T) stacked per row of the bank: ``delays`` rows on the control model; every lag at
-        the current mass and rear stiffness, ``width`` rows each; every (mass, rear stiffness) at the current lag."""
-        key = (id(control), delays, width, tau_index, mass_index, rear_index)
-        if self._key != key:
-            models = ([self._model(i, mass_index, rear_index) for i in range(len(self._taus)) for _ in range(width)]
-                      + [self._model(tau_index, j, b) for j in range(len(self._masses))
-                         for b in range(len(self._vehicles))])
-            here = (control.a.T, control.b_u, control.b_rho, control.bank_k_t)
-            self._rows = tuple(np.concatenate([np.repeat(here[q][None], delays, axis=0),
-                                               np.array([model[q] for model in models])]) for q in range(4))
-            self._key = key
-        return self._rows
-
-
-class _Control:
-    """The control model of one (speed, mass, lag): the control filter, the bank's gain, the LQ designs and the
-    prediction's matrix powers."""
-
-    def __init__(self, vehicle, speed, mass, tau, dt, max_steps, weights, noise: _Noise, bank_noise: _Noise) -> None:
-        a, b_u, b_rho = lag_model(vehicle, speed, mass, tau, dt)
-        self.a, self.b_u, self.b_rho = a, b_u, b_rho
-        # the control filter's 7th state is an offset of the measured heading (a heading bias, or the steady
-        # side-slip a wrong mass gets wrong): with as many disturbances as measurements, y is offset-free
-        a7 = np.eye(7)
-        a7[:6, :6] = a
-        c7 = np.zeros((2, 7))
-        c7[:, :6] = _C
-        c7[0, 6] = 1.0
-        q7 = np.zeros((7, 7))
-        q7[:6, :6] = noise.process(b_rho)
-        q7[6, 6] = 1e-8 * dt  # the heading offset's random walk, 1e-4 rad/sqrt(s)
-        self.kf, _ = kalman_gain(a7, c7, q7, noise.r)
-        self.bank_k_t = kalman_gain(a, _C, bank_noise.process(b_rho), bank_noise.r)[0].T
-        x1, delta1 = steady_cornering(vehicle, speed, mass, 1.0)
-        self.x1 = np.append(np.asarray(x1, dtype=float), delta1)  # steady cornering per unit curvature
-        self.delta1 = float(delta1)
-        self._weights = weights
-        self._lq: dict = {}
-        powers = [np.eye(6)]
-        for _ in range(max_steps):
-            powers.append(a @ powers[-1])
-        self.powers = np.array(powers)  # A^j, (N_max + 1, 6, 6)
-        self.g_u = self.powers @ b_u  # A^j b_u
-        self.g_rho = self.powers @ b_rho
-
-    def lq(self, scale: float) -> tuple[np.ndarray, np.ndarray]:
-        """(K, preview gains) of the LQ with the state weights times ``scale``.
-
-        On xi = (x - x1 rho, u_prev + d - delta1 rho): the deviation from steady cornering and the last command's,
-        with the command's change as the input (u_k = u_{k-1} + dv, cost q_heading dpsi^2 + q_lateral y^2 +
-        r_steer v_prev^2 + r_rate dv^2).  The curvature's change rho_k - rho_{k+1} drives xi through (x1, delta1).
-        """
-        gains = self._lq.get(scale)
-        if gains is None:
-            q_heading, q_lateral, r_steer, r_rate = self._weights
-            a6 = np.zeros((6, 6))
-            a6[:5, :5] = self.a[:5, :5]
-            a6[:5, 5] = self.b_u[:5]
-            a6[5, 5] = 1.0
-            b6 = np.append(self.b_u[:5], 1.0)
-            q = np.diag([0.0, 0.0, scale * q_heading, scale * q_lateral, 0.0, r_steer])
-            gains = self._lq[scale] = lq_preview(a6, b6, q, r_rate, np.append(self.x1, self.delta1))
-        return gains
-
-
-class ActuatorLQR(HistoryHooks):
+class ActuatorLQR(BankIdentification, HistoryHooks):
     """LQ preview control with the steering actuator in the model; delay, lag, mass and rear stiffness identified
     (module doc).
 
@@ -356,12 +160,7 @@ class ActuatorLQR(HistoryHooks):
         self.dither_rad = option_in_range("dither_rad", dither_rad, 0.0, 0.1)
         self._dither_hold = max(1, int(round(option_in_range("dither_hold_s", dither_hold_s, 0.0, 10.0) / dt)))
         self.forgetting = 1.0 - dt / option_in_range("memory_s", memory_s, dt, 1e6)
-        heading = option_in_range("heading_noise_rad", heading_noise_rad, 0.0, 1.0, low_open=True)
-        position = option_in_range("position_noise_m", position_noise_m, 0.0, 10.0, low_open=True)
-        rate = option_in_range("disturbance_rate", disturbance_rate, 0.0, 10.0, low_open=True)
-        control_rate = option_in_range("control_disturbance_rate", control_disturbance_rate, 0.0, 10.0, low_open=True)
-        self.noise = _Noise(heading, position, rate, dt)
-        self.control_noise = _Noise(heading, position, control_rate, dt, HEADING_WALK)
+        self._set_noise(heading_noise_rad, position_noise_m, disturbance_rate, control_disturbance_rate)
         self.max_steer = option_in_range("max_steer_rad", max_steer_rad, 0.0, 1.5, low_open=True)
         self._lag_evidence = option_in_range("lag_evidence", lag_evidence, EVIDENCE, 1e9)
         self._near_evidence = option_in_range("near_evidence", near_evidence, EVIDENCE, 1e9)
@@ -369,31 +168,8 @@ class ActuatorLQR(HistoryHooks):
         self._rear_evidence = option_in_range("rear_evidence", rear_evidence, EVIDENCE, 1e9)
         self.seed = int(seed)
         self._vehicle = context.vehicle
-        nominal_mass = self._vehicle.nominal_mass_kg / self._vehicle.nominal_friction
-        if mass_kg is not None:
-            nominal_mass = option_in_range("mass_kg", mass_kg, 100.0, 1e5)
-        factors = MASS_FACTORS if identify_mass and mass_kg is None else (1.0,)
-        self._masses = nominal_mass * np.array(factors)
-        self._log_masses = np.log(self._masses)
-        self._nominal_mass_index = factors.index(1.0)
-        if rear_stiffness_factor is not None:
-            rears = (option_in_range("rear_stiffness_factor", rear_stiffness_factor, 0.01, 100.0),)
-        else:
-            rears = REAR_FACTORS if identify_rear else (1.0,)
-        self._rears = np.array(rears)
-        self._nominal_rear_index = int(np.argmin(np.abs(np.log(self._rears))))
-        rear = self._vehicle.cornering_stiffness_rear_npr
-        self._vehicles = [replace(self._vehicle, cornering_stiffness_rear_npr=rear * float(f)) for f in rears]
-        if time_constant_s is not None:
-            self._taus = np.array([option_in_range("time_constant_s", time_constant_s, 0.0, 5.0)])
-        else:
-            self._taus = np.array(TAU_GRID_S if identify_lag else (0.0,))
-        self._prior_tau = option_in_range("prior_lag_s", prior_lag_s, 0.0, 5.0)
-        if delay_s is not None:
-            delay_s = option_in_range("delay_s", delay_s, 0.0, max_delay_s)
-        self._delays = np.arange(self.max_steps + 1) if delay_s is None else np.array([int(round(delay_s / dt))])
-        prior = option_in_range("prior_delay_s", prior_delay_s, 0.0, max_delay_s)
-        self._prior_delay = int(np.argmin(np.abs(self._delays * dt - prior)))
+        self._set_masses_and_rears(mass_kg, identify_mass, rear_stiffness_factor, identify_rear)
+        self._set_lags_and_delays(time_constant_s, identify_lag, prior_lag_s, delay_s, prior_delay_s, max_delay_s)
         self._width = 2 * WINDOW_STEPS + 1 if len(self._delays) > 1 else 1
         self._smoothing = dt / SMOOTHING_S
         self._settle = int(round(SETTLE_S / dt))
@@ -410,6 +186,61 @@ class ActuatorLQR(HistoryHooks):
         self._rho_half = self.max_steps + PREVIEW_MAX_STEPS + 8
         self.reset()
 
+    # -- set-up: the options' hypotheses ---------------------------------------------------------------------
+    def _set_noise(self, heading_noise_rad: float, position_noise_m: float, disturbance_rate: float,
+                   control_disturbance_rate: float) -> None:
+        """The noise models of the bank's filters and of the control filter, the options checked.
+
+        Parameters
+        ----------
+        heading_noise_rad, position_noise_m : float
+            The measurement noise both are designed for [rad], [m].
+        disturbance_rate, control_disturbance_rate : float
+            The random walk of the disturbance d in the bank and in the control filter [rad/sqrt(s)].
+        """
+        heading = option_in_range("heading_noise_rad", heading_noise_rad, 0.0, 1.0, low_open=True)
+        position = option_in_range("position_noise_m", position_noise_m, 0.0, 10.0, low_open=True)
+        rate = option_in_range("disturbance_rate", disturbance_rate, 0.0, 10.0, low_open=True)
+        control_rate = option_in_range("control_disturbance_rate", control_disturbance_rate, 0.0, 10.0, low_open=True)
+        self.noise = Noise(heading, position, rate, self.dt)
+        self.control_noise = Noise(heading, position, control_rate, self.dt, HEADING_WALK)
+
+    def _set_masses_and_rears(self, mass_kg: float | None, identify_mass: bool, rear_stiffness_factor: float | None,
+                              identify_rear: bool) -> None:
+        """The hypotheses of the virtual mass [kg] and of the rear cornering stiffness (a factor on the vehicle's,
+        one parameter set each): the grids, one told value, or the nominal one alone."""
+        nominal_mass = self._vehicle.nominal_mass_kg / self._vehicle.nominal_friction
+        if mass_kg is not None:
+            nominal_mass = option_in_range("mass_kg", mass_kg, 100.0, 1e5)
+        factors = MASS_FACTORS if identify_mass and mass_kg is None else (1.0,)
+        self._masses = nominal_mass * np.array(factors)
+        self._log_masses = np.log(self._masses)
+        self._nominal_mass_index = factors.index(1.0)
+        if rear_stiffness_factor is not None:
+            rears = (option_in_range("rear_stiffness_factor", rear_stiffness_factor, 0.01, 100.0),)
+        else:
+            rears = REAR_FACTORS if identify_rear else (1.0,)
+        self._rears = np.array(rears)
+        self._nominal_rear_index = int(np.argmin(np.abs(np.log(self._rears))))
+        rear = self._vehicle.cornering_stiffness_rear_npr
+        self._vehicles = [replace(self._vehicle, cornering_stiffness_rear_npr=rear * float(f)) for f in rears]
+
+    def _set_lags_and_delays(self, time_constant_s: float | None, identify_lag: bool, prior_lag_s: float,
+                             delay_s: float | None, prior_delay_s: float, max_delay_s: float) -> None:
+        """The hypotheses of the lag [s] and of the delay [samples] (the grids, or one told value) and the priors
+        planned with until they are identified."""
+        dt = self.dt
+        if time_constant_s is not None:
+            self._taus = np.array([option_in_range("time_constant_s", time_constant_s, 0.0, 5.0)])
+        else:
+            self._taus = np.array(TAU_GRID_S if identify_lag else (0.0,))
+        self._prior_tau = option_in_range("prior_lag_s", prior_lag_s, 0.0, 5.0)
+        if delay_s is not None:
+            delay_s = option_in_range("delay_s", delay_s, 0.0, max_delay_s)
+        self._delays = np.arange(self.max_steps + 1) if delay_s is None else np.array([int(round(delay_s / dt))])
+        prior = option_in_range("prior_delay_s", prior_delay_s, 0.0, max_delay_s)
+        self._prior_delay = int(np.argmin(np.abs(self._delays * dt - prior)))
+
     # -- models ---------------------------------------------------------------------------------------------
     def _cell_speed(self) -> tuple[int, float]:
         cell = self._cells.index(self.speed)
@@ -421,23 +252,23 @@ class ActuatorLQR(HistoryHooks):
         if gain is None:
             a, _, b_rho = lag_model(self._vehicles[self._nominal_rear_index], speed,
                                     float(self._masses[self._nominal_mass_index]), tau, self.dt)
-            gain = self._gain_cache[key] = kalman_gain(a, _C, self.noise.process(b_rho), self.noise.r)[0]
+            gain = self._gain_cache[key] = kalman_gain(a, MEASUREMENT, self.noise.process(b_rho), self.noise.r)[0]
         return gain
 
-    def _grid(self) -> _Grid:
+    def _grid(self) -> HypothesisGrid:
         cell, speed = self._cell_speed()
         grid = self._grid_cache.get(cell)
         if grid is None:
             gains = [self._gain(cell, speed, float(tau)) for tau in self._taus]
-            grid = self._grid_cache[cell] = _Grid(self._vehicles, speed, self._taus, self._masses, self.dt, gains)
+            grid = self._grid_cache[cell] = HypothesisGrid(self._vehicles, speed, self._taus, self._masses, self.dt, gains)
         return grid
 
-    def _control(self) -> _Control:
+    def _control(self) -> ControlModel:
         cell, speed = self._cell_speed()
         key = (cell, self._mass_step, self._tau_index, self._rear_index)
         model = self._control_cache.get(key)
         if model is None:
-            model = self._control_cache[key] = _Control(self._vehicles[self._rear_index], speed,
+            model = self._control_cache[key] = ControlModel(self._vehicles[self._rear_index], speed,
                                                         MASS_QUANTUM ** self._mass_step,
                                                         float(self._taus[self._tau_index]), self.dt, self.max_steps,
                                                         self._weights, self.control_noise, self.noise)
@@ -532,160 +363,6 @@ class ActuatorLQR(HistoryHooks):
             self._dither_sign = 1.0 if self._rng.random() < 0.5 else -1.0
         return self.dither_rad * self._dither_sign
 
-    # -- identification --------------------------------------------------------------------------------------
-    def _update_bank(self, k: int, z: np.ndarray, valid: bool) -> None:
-        """Advance every hypothesis from sample k - 1 to k, score it on z_k, pick the estimates."""
-        a_t, b_u, b_rho, k_t = self._grid().rows(self._control(), len(self._delays), self._width, self._tau_index,
-                                                 self._mass_index, self._rear_index)
-        applied = self._u[(k - 1 - self._lags) % self._size]
-        x = np.einsum("ij,ijk->ik", self._bank, a_t) + applied[:, None] * b_u + self._last_rho * b_rho
-        if valid:
-            nu = z - x[:, 2:4]
-            w_heading, w_lateral = self._noise_weights(z)
-            self._cost *= self.forgetting
-            self._cost += w_heading * nu[:, 0] ** 2 + w_lateral * nu[:, 1] ** 2
-            x += np.einsum("ij,ijk->ik", nu, k_t)
-        self._bank = x
-        if valid:
-            self._choose_delay()
-            self._choose_lag()
-            self._choose_mass()
-
-    def _noise_weights(self, z: np.ndarray) -> tuple[float, float]:
-        """1 / variance of the noise of (dpsi, y), estimated from the measurements' second differences (white noise
-        of variance s^2 gives differences of variance 6 s^2; the car's own motion adds little at this sample rate)
-        and floored: the hypotheses are scored in units of the noise the car really has."""
-        last = self._z_last
-        if len(last) == 2:
-            for i in (0, 1):
-                second = float(z[i]) - 2.0 * float(last[1][i]) + float(last[0][i])
-                self._noise_var[i] += self._noise_gain * (second * second / 6.0 - self._noise_var[i])
-            last.pop(0)
-        last.append(z)
-        return (1.0 / max(self._noise_var[0], NOISE_FLOOR[0] ** 2), 1.0 / max(self._noise_var[1], NOISE_FLOOR[1] ** 2))
-
-    def _blind(self) -> bool:
-        """True while "no command has arrived yet" (the longest delay) explains the measurements within the evidence
-        of the best hypothesis: from the start until the first response shows (then never again)."""
-        if not self._was_blind:
-            return False
-        cost = self._cost[:len(self._delays)]
-        return bool(cost[-1] - cost.min() <= EVIDENCE)
-
-    def _set_lags(self, blind: bool) -> None:
-        """The lag hypotheses run at the delays around the anchor, the mass hypotheses at the current delay; while
-        blind all at the longest: none of their commands has arrived either, so they stay alike and learn nothing
-        they would have to unlearn."""
-        key = (blind, self._delay_index, self._anchor)
-        if key == self._lags_key:
-            return
-        self._lags_key = key
-        after = self._mass_rows
-        if blind or len(self._delays) == 1:
-            self._lags[self._lag_rows] = self._lags[after] = self._delays[-1 if blind else 0]
-            return
-        window = np.clip(self._anchor + np.arange(self._width) - WINDOW_STEPS, 0, int(self._delays[-1]))
-        self._lags[self._lag_rows] = np.tile(window, len(self._taus))
-        self._lags[after] = self._delays[self._delay_index]
-
-    def _reanchor(self) -> None:
-        """The lag hypotheses start again around the current delay, from its state."""
-        self._anchor = int(self._delays[self._delay_index])
-        self._bank[self._lag_rows] = self._bank[self._delay_index]
-        self._cost[self._lag_rows] = 0.0
-        self._since_anchor = 0
-
-    def _choose_delay(self) -> None:
-        """The delay: while blind the current one (the prior) stays unless it predicted a response that did not
-        come, then the shortest delay of the hypotheses that predict none; at the first response the best at once;
-        then a move needs evidence, a far one strong evidence (in a quiet steady state the scores of distant
-        delays drift apart by chance)."""
-        cost = self._cost[:len(self._delays)]
-        self._since_delay += 1
-        current = self._delay_index
-        blind = self._blind()
-        if blind:
-            last = cost[-1]
-            apart = np.flatnonzero(np.abs(cost - last) > TIE * (1.0 + abs(last)))
-            tie_start = int(apart[-1]) + 1 if apart.size else 0
-            if current < tie_start and cost[current] - last > EVIDENCE:
-                self._delay_index = tie_start
-        else:
-            best = int(np.argmin(cost))  # ties: the smallest delay
-            far = abs(int(self._delays[best]) - int(self._delays[current])) > NEAR_STEPS
-            if self._was_blind or cost[current] - cost[best] > (self._far_evidence if far else self._near_evidence):
-                self._delay_index = best
-                if far or self._was_blind:  # another delay altogether: masses, rears start again from its state
-                    self._bank[self._mass_rows.start:] = self._bank[best]
-                    self._cost[self._mass_rows.start:] = 0.0
-                    self._since_delay = 0
-                if self._was_blind or abs(int(self._delays[best]) - self._anchor) > WINDOW_STEPS // 2:
-                    self._reanchor()
-        self._was_blind = blind
-        self._set_lags(blind)
-
-    def _choose_lag(self) -> None:
-        """The lag: a neighbour with its own best delay among those around the current one (a slower lag and a
-        shorter delay explain a response alike at low frequency), on strong evidence, and only once delay, mass
-        and lag have held for ``SETTLE_LAG_S``: right after a first response a heavier car and a slower lag explain
-        it alike too, and in a quiet steady state the lag's effect is small."""
-        self._since_anchor += 1
-        self._since_lag += 1
-        if self._was_blind or len(self._taus) == 1 or min(self._since_anchor, self._since_lag, self._since_mass,
-                                                          self._since_delay) < self._settle_lag:
-            return
-        cost = self._cost[self._lag_rows].reshape(len(self._taus), self._width)
-        t = self._tau_index
-        here = int(self._delays[self._delay_index]) - self._anchor + WINDOW_STEPS
-        if not 0 <= here < self._width:
-            return
-        best = None
-        for i in (t - 1, t + 1):
-            if 0 <= i < len(self._taus):
-                j = int(np.argmin(cost[i]))
-                if best is None or cost[i, j] < cost[best]:
-                    best = (i, j)
-        if best is not None and cost[t, here] - cost[best] > self._lag_evidence:
-            row = self._lag_rows.start + best[0] * self._width + best[1]
-            self._tau_index = best[0]
-            self._delay_index = int(self._lags[row])  # (the delays are 0, 1, ..., N_max samples)
-            # the delay, mass and rear hypotheses were under the old lag: they start again from the new one's state
-            n_delays, after = len(self._delays), slice(self._mass_rows.start, None)
-            self._bank[:n_delays] = self._bank[after] = self._bank[row]
-            self._cost[:n_delays] = self._cost[after] = 0.0
-            self._since_lag = 0
-            self._set_lags(False)
-
-    def _choose_mass(self) -> None:
-        """The mass and the rear stiffness: one neighbour at a time (of the 3 x 3 around the current pair) towards
-        the hypothesis that explains the measurements best, a move of the rear stiffness on stronger evidence (a
-        heavier car and a softer rear explain a quiet steady state alike); the mass refined by the parabola through
-        the scores at the current rear stiffness and smoothed for the control model."""
-        if self._was_blind or min(self._since_delay, self._since_lag) < self._settle:
-            return
-        n_rears = len(self._rears)
-        cost = self._cost[self._mass_rows].reshape(len(self._masses), n_rears)
-        m, b = self._mass_index, self._rear_index
-        m0, b0 = max(m - 1, 0), max(b - 1, 0)
-        near = cost[m0:m + 2, b0:b + 2]
-        flat = int(np.argmin(near))
-        j, c = m0 + flat // near.shape[1], b0 + flat % near.shape[1]
-        self._since_mass += 1
-        if (j, c) != (m, b) and self._since_mass >= self._mass_hold:
-            if c != b and cost[m, b] - cost[j, c] > self._rear_evidence:
-                self._mass_index, self._rear_index = m, b = j, c
-                self._since_mass = 0
-            else:
-                j = m0 + int(np.argmin(cost[m0:m + 2, b]))
-                if j != m and cost[m, b] - cost[j, b] > EVIDENCE:
-                    self._mass_index = m = j
-                    self._since_mass = 0
-        log_mass = _vertex(self._log_masses, cost[:, b], m)
-        self._log_mass += self._smoothing * (log_mass - self._log_mass)
-        step = int(round(self._log_mass / math.log(MASS_QUANTUM)))
-        if abs(step - self._mass_step) >= 2:  # (each move builds a control model: only on a 1% change)
-            self._mass_step = step
-
     # -- the step --------------------------------------------------------------------------------------------
     def step(self, m) -> float:
         """Steering command [rad] from the measured heading error and deviation, and the road ahead."""
@@ -739,17 +416,3 @@ class ActuatorLQR(HistoryHooks):
         self.mass_estimate_kg = MASS_QUANTUM ** self._mass_step
         self.rear_stiffness_estimate = float(self._rears[self._rear_index])
         return u
-
-
-def _vertex(grid: np.ndarray, cost: np.ndarray, i: int) -> float:
-    """The minimum of the parabola through (grid, cost) at i - 1, i, i + 1, kept within half a cell of grid[i]."""
-    if not 0 < i < len(grid) - 1:
-        return float(grid[i])
-    x0, x1, x2 = grid[i - 1:i + 2]
-    c0, c1, c2 = cost[i - 1:i + 2]
-    denom = (x0 - x1) * (x0 - x2) * (x1 - x2)
-    a2 = (x2 * (c1 - c0) + x1 * (c0 - c2) + x0 * (c2 - c1)) / denom
-    a1 = (x2 * x2 * (c0 - c1) + x1 * x1 * (c2 - c0) + x0 * x0 * (c1 - c2)) / denom
-    if not a2 > 0.0:
-        return float(x1)
-    return float(min(max(-a1 / (2.0 * a2), 0.5 * (x0 + x1)), 0.5 * (x1 + x2)))
