@@ -27,9 +27,9 @@ import os
 import time
 from pathlib import Path
 
+from dobdrive.agent.areas import ZonePolygons
 from dobdrive.agent.engine import OFF_ROAD_CONFIRM_STEPS, OffRoadWatch, Outcome, road_end_note
 from dobdrive.agent.errors import SumoError
-from dobdrive.agent.geometry import ZonePolygons
 from dobdrive.agent.longitudinal import IDM, idm_acceleration
 from dobdrive.agent.sumo_adapter import SumoAdapter, cg_to_sumo_pose
 from dobdrive.agent.status import RunStatus
@@ -124,7 +124,7 @@ class SumoHost:
         self.screenshot = (Path(screenshot[0]), float(screenshot[1])) if screenshot else None
         if self.screenshot and not gui:
             raise SumoError("screenshot: needs sumo-gui (gui=True)")
-        self._shot_pending = False
+        self._shot_at = math.inf  # the run time [s] from which the pending shot is taken (inf: none pending)
         self.summary_extra: dict = {}
         self.idm = IDM()
         self.event = None
@@ -177,7 +177,7 @@ class SumoHost:
         except BaseException:
             adapter.close()
             raise
-        self._shot_pending = self.screenshot is not None
+        self._shot_at = self.screenshot[1] - 0.5 * self.dt if self.screenshot is not None else math.inf
         self.event = None
         self.watch.reset()
         self._leader = ("", -1.0)
@@ -195,8 +195,8 @@ class SumoHost:
     def measure(self, plant, time_s: float):
         """The sample (engine protocol): (s [m], e [m], dpsi [rad], y [m], crosswind [N], CG pose (x [m], y [m],
         heading [rad])) of the ego SUMO placed, projected on the track; the off-road, lane and route-end checks."""
-        if self._shot_pending and time_s >= self.screenshot[1] - 0.5 * self.dt:
-            self._shot_pending = False
+        if time_s >= self._shot_at:  # (one test a sample: inf while no shot is pending)
+            self._shot_at = math.inf
             self.adapter.gui_screenshot(self._shot_temporary())
         front_x, front_y, angle_deg, lane_id, leader = self._read_ego()
         heading = math.radians(90.0 - angle_deg)
