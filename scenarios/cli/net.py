@@ -1,15 +1,45 @@
-"""``dobdrive net``: build a built-in road's network, import OpenDRIVE, show a network's edges (the CLI layer)."""
+"""``dobdrive net``: build a built-in road's network, import OpenDRIVE, show a network's edges (the CLI layer:
+the sub-parser, :func:`cmd_net` and :func:`run_net_command`)."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import shlex
 import sys
 
 from dobdrive.agent.errors import ScenarioError
+from dobdrive.scenarios.cli.arguments import progress_from_args
+from dobdrive.scenarios.cli.options import int_at_least
+from dobdrive.scenarios.cli.parsing import Parser
 
-__all__ = ["run_net_command"]
+__all__ = ["add_parser", "cmd_net", "run_net_command"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``net`` and its sub-commands ``build``, ``import`` and ``show`` to the ``dobdrive`` parser's
+    sub-parsers; return its parser."""
+    net = subparsers.add_parser("net", help="SUMO networks: build the built-in roads, import OpenDRIVE")
+    net_sub = net.add_subparsers(dest="net_command", required=True, parser_class=Parser, metavar="NET_COMMAND")
+    net_build = net_sub.add_parser("build", help="write a built-in road's network, routes, zones and .sumocfg")
+    net_build.add_argument("--out", default="dobdrive-net", help="folder (default: %(default)s)")
+    net_build.add_argument("--scenario", default="paper-ellipse",
+                           help="scenario whose road, zones and traffic to build (default: %(default)s, as `run`)")
+    net_build.add_argument("--vehicles", type=int_at_least("vehicles", 0, 500), help="background vehicles")
+    net_build.add_argument("--json", action="store_true", help="print the build report as JSON")
+    net_import = net_sub.add_parser("import", help="convert an OpenDRIVE file into a SUMO network (netconvert)")
+    net_import.add_argument("file", help="the .xodr file")
+    net_import.add_argument("--out", required=True, help="folder for the network")
+    net_import.add_argument("--json", action="store_true", help="print the result as JSON")
+    net_show = net_sub.add_parser("show", help="list a network's edges, their lanes and where they lead")
+    net_show.add_argument("file", help="a .net.xml")
+    return net
+
+
+def cmd_net(args) -> int:
+    """``dobdrive net``: :func:`run_net_command`'s exit status."""
+    return run_net_command(args, progress_from_args(args))
 
 
 def run_net_command(args, progress=None) -> int:

@@ -1,0 +1,45 @@
+"""``dobdrive delay-study``: controllers against CAN delay, Figs. 18-19 (the CLI layer: the sub-parser and
+:func:`cmd_delay_study`; the study is :mod:`dobdrive.scenarios.studies.delay`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from dobdrive.agent.choices import DISCRETIZATIONS, HOSTS, START_MODES
+from dobdrive.scenarios.cli.arguments import progress_from_args
+from dobdrive.scenarios.cli.options import PLANT_HELP, add_real_car_options, add_route_options, finite_float
+
+__all__ = ["add_parser", "cmd_delay_study"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``delay-study`` and its options to the ``dobdrive`` parser's sub-parsers; return its parser."""
+    study = subparsers.add_parser("delay-study", help="controllers against CAN delay (Figs. 18-19)")
+    study.add_argument("--delays", type=finite_float("delays"), nargs="+", default=None,
+                       help="actuator delays [s] (default: 0 0.1 0.2 0.3 0.5 0.7 1.0)")
+    study.add_argument("--corners", choices=("all", "nominal"), default="all",
+                       help="the nominal point and the four box corners, or the nominal only")
+    study.add_argument("--scenario", default="paper-delay", help="scenario (default: %(default)s)")
+    study.add_argument("--controller", nargs="+", metavar="CONTROLLER",
+                       help="controllers (default: pd pd+cdob pd+pdob pd+smith lqr+predictor)")
+    study.add_argument("--start", choices=START_MODES, default=None,
+                       help="start in steady-state cornering (the scenario's) or at rest (the blind bound is reported)")
+    study.add_argument("--offset-m", type=finite_float("offset_m"), default=None, metavar="D",
+                       help="a lateral offset step: the car starts D m to the left, in [-5, 5] (default: none)")
+    study.add_argument("--host", choices=HOSTS, default="none", help="simulation host (default: none)")
+    study.add_argument("--plant", metavar="PLANT", help=PLANT_HELP + " (with --host sumo; default: nonlinear)")
+    study.add_argument("--discretization", choices=DISCRETIZATIONS,
+                       help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
+    add_real_car_options(study)
+    add_route_options(study)
+    study.add_argument("--plot", metavar="FILE.png", help="write a PNG of RMS against delay")
+    study.add_argument("--json", action="store_true", help="print the rows as JSON")
+    study.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
+    return study
+
+
+def cmd_delay_study(args) -> int:
+    """``dobdrive delay-study``: :func:`dobdrive.scenarios.studies.delay.run_delay_study_command`'s exit status."""
+    from dobdrive.scenarios.studies.delay import run_delay_study_command
+
+    return run_delay_study_command(args, progress_from_args(args))
