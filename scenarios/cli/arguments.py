@@ -7,7 +7,7 @@ import sys
 
 from dobdrive.agent.errors import ScenarioError
 
-__all__ = ["progress_from_args", "controller_options", "scenario_from_args", "check_controllers", "unique", "warn"]
+__all__ = ["progress_from_args", "progress_command", "controller_options", "scenario_from_args", "check_controllers", "unique", "warn"]
 
 
 def progress_from_args(args):
@@ -25,6 +25,28 @@ def progress_from_args(args):
     from dobdrive.scenarios.output.progress import Progress
 
     return Progress(not getattr(args, "no_progress", False))
+
+
+def progress_command(module: str, function: str):
+    """A command that is ``module.function(args, progress)``, with the command's progress output; the module is
+    imported only when the command runs.
+
+    Parameters
+    ----------
+    module, function : str
+        Where the command's work is (``"dobdrive.scenarios.studies.realism"``, ``"run_command"``).
+
+    Returns
+    -------
+    callable
+        ``command(args) -> int``: the exit status ``function`` returns.
+    """
+    def command(args) -> int:
+        import importlib
+
+        return getattr(importlib.import_module(module), function)(args, progress_from_args(args))
+
+    return command
 
 
 def controller_options(args) -> dict:

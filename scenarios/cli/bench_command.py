@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from dobdrive.agent.choices import BENCH_PARTS
-from dobdrive.scenarios.cli.arguments import progress_from_args
+from dobdrive.scenarios.cli.arguments import progress_command
 from dobdrive.scenarios.cli.options import int_at_least
 
 __all__ = ["add_parser", "cmd_bench"]
@@ -28,8 +28,5 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return bench
 
 
-def cmd_bench(args) -> int:
-    """``dobdrive bench``: :func:`dobdrive.scenarios.cli.bench.run_bench`'s exit status."""
-    from dobdrive.scenarios.cli.bench import run_bench
-
-    return run_bench(args, progress_from_args(args))
+# ``dobdrive bench``: :func:`dobdrive.scenarios.cli.bench.run_bench`'s exit status
+cmd_bench = progress_command("dobdrive.scenarios.cli.bench", "run_bench")

@@ -6,8 +6,9 @@ from __future__ import annotations
 import argparse
 
 from dobdrive.agent.choices import DISCRETIZATIONS, HOSTS, START_MODES
-from dobdrive.scenarios.cli.arguments import progress_from_args
+from dobdrive.scenarios.cli.arguments import progress_command
 from dobdrive.scenarios.cli.options import PLANT_HELP, add_real_car_options, add_route_options, finite_float
+from dobdrive.scenarios.cli.parsing import add_study_outputs
 
 __all__ = ["add_parser", "cmd_delay_study"]
 
@@ -32,14 +33,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
     add_real_car_options(study)
     add_route_options(study)
-    study.add_argument("--plot", metavar="FILE.png", help="write a PNG of RMS against delay")
-    study.add_argument("--json", action="store_true", help="print the rows as JSON")
-    study.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
+    add_study_outputs(study, plot_help="write a PNG of RMS against delay", json_help="print the rows as JSON")
     return study
 
 
-def cmd_delay_study(args) -> int:
-    """``dobdrive delay-study``: :func:`dobdrive.scenarios.studies.delay.run_delay_study_command`'s exit status."""
-    from dobdrive.scenarios.studies.delay import run_delay_study_command
-
-    return run_delay_study_command(args, progress_from_args(args))
+# ``dobdrive delay-study``: :func:`dobdrive.scenarios.studies.delay.run_delay_study_command`'s exit status
+cmd_delay_study = progress_command("dobdrive.scenarios.studies.delay", "run_delay_study_command")

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import argparse
 
-from dobdrive.scenarios.cli.arguments import progress_from_args
+from dobdrive.scenarios.cli.arguments import progress_command
 from dobdrive.scenarios.cli.options import finite_float
+from dobdrive.scenarios.cli.parsing import add_study_outputs
 
 __all__ = ["add_parser", "cmd_discretization_study"]
 
@@ -27,15 +28,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     dstudy.add_argument("--params", metavar="NAME|FILE.toml", help="vehicle parameter set (default: the scenario's)")
     dstudy.add_argument("--no-runs", action="store_true",
                         help="the sweep from the eigenvalues only (no 60 s runs at each Ts)")
-    dstudy.add_argument("--plot", metavar="FILE.png", help="write a PNG of both results")
-    dstudy.add_argument("--json", action="store_true", help="print everything as JSON")
-    dstudy.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
+    add_study_outputs(dstudy, plot_help="write a PNG of both results", json_help="print everything as JSON")
     return dstudy
 
 
-def cmd_discretization_study(args) -> int:
-    """``dobdrive discretization-study``: :func:`dobdrive.scenarios.studies.discretization.run_command`'s exit
-    status."""
-    from dobdrive.scenarios.studies.discretization import run_command
-
-    return run_command(args, progress_from_args(args))
+# ``dobdrive discretization-study``: :func:`dobdrive.scenarios.studies.discretization.run_command`'s exit status
+cmd_discretization_study = progress_command("dobdrive.scenarios.studies.discretization", "run_command")

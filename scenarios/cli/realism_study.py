@@ -7,8 +7,9 @@ import argparse
 import os
 
 from dobdrive.agent.choices import HOSTS, START_MODES
-from dobdrive.scenarios.cli.arguments import progress_from_args
+from dobdrive.scenarios.cli.arguments import progress_command
 from dobdrive.scenarios.cli.options import int_at_least
+from dobdrive.scenarios.cli.parsing import add_study_outputs
 
 __all__ = ["add_parser", "cmd_realism_study"]
 
@@ -24,14 +25,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     real.add_argument("--host", choices=HOSTS, help="simulation host (default: the scenario's)")
     real.add_argument("--workers", type=int_at_least("workers", 1, 64), default=min(2, os.cpu_count() or 1),
                       help="processes (default: 2, or 1 on one core)")
-    real.add_argument("--plot", metavar="FILE.png", help="write a PNG of controllers x rungs")
-    real.add_argument("--json", action="store_true", help="print the rows as JSON")
-    real.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
+    add_study_outputs(real, plot_help="write a PNG of controllers x rungs", json_help="print the rows as JSON")
     return real
 
 
-def cmd_realism_study(args) -> int:
-    """``dobdrive realism-study``: :func:`dobdrive.scenarios.studies.realism.run_command`'s exit status."""
-    from dobdrive.scenarios.studies.realism import run_command
-
-    return run_command(args, progress_from_args(args))
+# ``dobdrive realism-study``: :func:`dobdrive.scenarios.studies.realism.run_command`'s exit status
+cmd_realism_study = progress_command("dobdrive.scenarios.studies.realism", "run_command")
