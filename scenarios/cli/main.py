@@ -50,6 +50,7 @@ _ADD_PARSERS = (_add_run, _add_table2, _add_figures, _add_view, _add_net, _add_d
 
 
 def _build_parser() -> argparse.ArgumentParser:
+    """The ``dobdrive`` parser: ``--version`` and each command's sub-parser, added by the command's module."""
     parser = Parser(prog="dobdrive", description="Digital PD + DOB/CDOB path following (Wang & Guvenc), "
                                                  "with SUMO hosting the ego.")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
@@ -86,6 +87,7 @@ def main(argv=None) -> int:
 
 
 def _main(argv=None) -> int:
+    """Parse the command line and run the command; every error and interrupt becomes its exit status."""
     _prepare_process()
     parser = _build_parser()
     try:
