@@ -316,7 +316,7 @@ def test_ctrl_c_reaches_dobdrive_started_as_a_background_job():
                                              "--no-progress"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
-    time.sleep(2.0)
+    time.sleep(5.0)  # past the start-up (imports) on a loaded machine; the run itself lasts 30 s
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
