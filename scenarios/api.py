@@ -1,8 +1,9 @@
 """The Python API behind the ``dobdrive`` command: a scenario and a controller in, a run's result out.
 
 :func:`build_case` assembles the engine's parts from a :class:`dobdrive.scenarios.config.Scenario`
-(road, plant, host, controller, CAN delays, start), :func:`run_case` runs the
-one loop of :mod:`dobdrive.agent.engine` and summarises it. The paper's Table II (every controller at
+(road, plant, host, controller, CAN delays, start; each made in :mod:`dobdrive.scenarios.case_parts`),
+:func:`run_case` runs the one loop of :mod:`dobdrive.agent.engine` and summarises it
+(:mod:`dobdrive.scenarios.summary`). The paper's Table II (every controller at
 every operating point) is :mod:`dobdrive.scenarios.studies.table2`.
 """
 
@@ -10,36 +11,29 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
-from dobdrive.agent.choices import PLANTS
-from dobdrive.agent.controllers.contract import ControllerContext
-from dobdrive.agent.controllers.registry import (
-    build_controller,
-    check_explicit_options,
-    load_controller_class,
-    resolve_controller,
-    select_options,
-)
-from dobdrive.agent.delay import VariableDelayLine, delay_schedule
-from dobdrive.agent.engine import TRACE_TAIL_SAMPLES, Case, NoHost, Outcome, Trace, road_end_m, run
-from dobdrive.agent.errors import InputError, RunInterrupted, ScenarioError, given
+from dobdrive.agent.engine import TRACE_TAIL_SAMPLES, Case, Outcome, Trace, run
+from dobdrive.agent.errors import RunInterrupted, ScenarioError, given
 from dobdrive.agent.filters import DelayLine
 from dobdrive.agent.params import GRAVITY_MPS2, KMH_PER_MPS
-from dobdrive.agent.plants import GlobalSingleTrack, PathFramePlant
-from dobdrive.agent.road import (
-    EllipseRoad,
-    FrictionAlongRoad,
-    LeadInRoad,
-    StraightRoad,
-    check_zones_on_road,
-    clothoid_highway_road,
-    double_lane_change_road,
+from dobdrive.agent.status import FAILED, RunStatus
+from dobdrive.scenarios.case_parts import (
+    _actuator_delay,
+    _sensor,
+    case_host,
+    case_plants,
+    checked_road,
+    controller_class,
+    controller_context,
+    friction_along,
+    make_road,
+    plant_kind_of,
+    scenario_controller,
 )
-from dobdrive.agent.status import DIVERGED, FAILED, RunStatus
 from dobdrive.scenarios.config import Scenario
+from dobdrive.scenarios.summary import fmt_m, summarise
 
 __all__ = [
     "BuiltCase",
@@ -57,33 +51,6 @@ __all__ = [
 DEFAULT_PARAMS = "eq21"  # the parameter set a run line does not name
 SLOWED_FRACTION_OF_SET_SPEED = 0.98
 KINK_WARNING_RAD = np.radians(1.0)  # a kink in the lane this sharp is a warning
-
-
-def make_road(scenario: Scenario):
-    """The road of a scenario (a SUMO route's is read from its network, once)."""
-    kind = scenario.path_kind
-    if kind == "ellipse":
-        return EllipseRoad(scenario.semi_axis_x_m, scenario.semi_axis_y_m)
-    if kind == "straight":
-        return StraightRoad(scenario.straight_length_m)
-    if kind == "double-lane-change":
-        return double_lane_change_road()
-    if kind == "clothoid-highway":
-        return clothoid_highway_road()
-    from dobdrive.sumo_net.imports import scenario_route
-
-    return scenario_route(scenario).road
-
-
-@lru_cache(maxsize=64)
-def _controller_class(text: str):
-    spec = resolve_controller(text)
-    return spec, load_controller_class(spec)
-
-
-def controller_class(scenario: Scenario, controller: str | None = None):
-    """(spec, class) of a controller name (default: the scenario's); imports it (once per name)."""
-    return _controller_class(controller or scenario.controller)
 
 
 def case_warnings(scenario: Scenario, road) -> list[str]:
@@ -161,77 +128,6 @@ def _tightest_curvature(road) -> float:
     return value
 
 
-def _no_host(scenario: Scenario, road) -> NoHost:
-    """The host without a world; on a SUMO route it judges leaving the road on the network's lanes, as SUMO does."""
-    surface, cg_to_front = None, 0.0
-    if scenario.path_kind == "sumo":
-        from dobdrive.agent.sumo_host import FRONT_OVERHANG_M
-        from dobdrive.sumo_net.imports import scenario_route
-
-        surface = scenario_route(scenario).surface
-        cg_to_front = scenario.params.cg_to_front_axle_m + FRONT_OVERHANG_M
-    return NoHost(road, scenario.crosswind, scenario.params.preview_distance_m, end_m=road_end_m(road),
-                  surface=surface, cg_to_front_m=cg_to_front)
-
-
-def _actuator_delay(scenario: Scenario):
-    """The command's delay line: the CAN delay and, in series, the actuator's dead time (whole samples)."""
-    dt = scenario.sample_time_s
-    dead = scenario.actuator.dead_time_steps(dt)
-    if scenario.delay_profile == "constant":
-        return DelayLine(scenario.actuator_delay_steps + dead)
-    schedule = delay_schedule(scenario.delay_profile, scenario.actuator_delay_steps,
-                              int(round(scenario.actuator_delay_max_s / dt)),
-                              max(1, int(round(scenario.delay_period_s / dt))), scenario.steps, scenario.delay_seed)
-    return VariableDelayLine([steps + dead for steps in schedule])
-
-
-def _plant(scenario: Scenario, kind: str, road, params=None):
-    """The plant of a run: the linear path-frame model, the nonlinear car in the world, or CommonRoad's
-    single-track drift model (Pacejka tyres; its physical mass is mu m~, the paper's virtual mass times mu)."""
-    params = params or scenario.params
-    dt, speed = scenario.sample_time_s, scenario.speed_mps
-    if kind == "linear":
-        return PathFramePlant(params, scenario.mass_kg, dt, road, speed, scenario.wind_arm_m, scenario.friction,
-                              scenario.actuator)
-    if kind not in PLANTS:  # an installed plug-in (validated by the scenario)
-        from dobdrive.agent.plant_plugins import build_plugin_plant
-
-        try:
-            return build_plugin_plant(kind, params=params, virtual_mass_kg=scenario.mass_kg, sample_time_s=dt,
-                                      speed_mps=speed, wind_arm_m=scenario.wind_arm_m, friction=scenario.friction,
-                                      actuator=scenario.actuator)
-        except InputError as exc:  # reported as scenario content
-            raise ScenarioError(str(exc)) from None
-    if kind == "commonroad-std":
-        from dobdrive.agent.tyre_plants import CommonRoadSingleTrack
-
-        return CommonRoadSingleTrack(params, scenario.mass_kg * scenario.friction, dt, speed, scenario.wind_arm_m,
-                                     scenario.friction, actuator=scenario.actuator)
-    return GlobalSingleTrack(params, scenario.mass_kg, dt, speed, scenario.wind_arm_m, scenario.friction,
-                             scenario.actuator)
-
-
-def _warmup_plant(scenario: Scenario, kind: str, road):
-    """The linear car a steady start warms up on: the scenario's, or (for the CommonRoad plant) the linear car it
-    equals at small slip, so that the start is its steady state."""
-    if kind != "commonroad-std":
-        return _plant(scenario, "linear", road)
-    from dobdrive.agent.tyre_plants import equivalent_linear_params
-
-    twin = equivalent_linear_params(scenario.params, scenario.mass_kg * scenario.friction)
-    return _plant(scenario, "linear", road, params=twin)
-
-
-def _sensor(scenario: Scenario):
-    """What the controller measures: None for the ideal sensor (the truth, as before)."""
-    if scenario.sensors.ideal:
-        return None
-    from dobdrive.agent.sensors import Sensor
-
-    return Sensor(scenario.sensors, scenario.sample_time_s, scenario.params.preview_distance_m)
-
-
 @dataclass
 class BuiltCase:
     """One run, assembled by :func:`build_case` and not run yet.
@@ -268,6 +164,29 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
     one host, made by the first: for the batched sweep, which only reads them.  Cases built so must never
     be run by the engine (they would step the same plant).
     """
+    _check_host_options(scenario, net_dir, gui, screenshot)
+    road = checked_road(scenario, road)
+    lead, context = controller_context(scenario, road)
+    spec, instance = scenario_controller(scenario, controller, context)
+    plant_kind = plant_kind_of(scenario)
+    plant, warmup = case_plants(scenario, plant_kind, road, shared)
+    host, world = case_host(scenario, road, shared, net_dir=net_dir, traffic_every=traffic_every, gui=gui,
+                            progress=progress, screenshot=screenshot)
+    if shared is not None:  # the first case of a scenario leaves its plant and host to the others
+        shared.setdefault("plant", plant)
+        shared.setdefault("host", host)
+    reference_m = _reference_samples(reference_m, scenario.steps)
+    case = Case(instance, spec.label, context, road, plant, host, scenario.steps, _actuator_delay(scenario),
+                DelayLine(scenario.sensor_delay_steps), scenario.divergence_limit_m, scenario.start, lead, warmup,
+                reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m, trace_tail,
+                SLOWED_FRACTION_OF_SET_SPEED * scenario.speed_mps, _sensor(scenario), scenario.friction,
+                friction_along(scenario, road))
+    return BuiltCase(case, spec, plant_kind, case_warnings(scenario, road) if warnings else [], world)
+
+
+def _check_host_options(scenario: Scenario, net_dir, gui: bool, screenshot) -> None:
+    """:class:`ScenarioError` for an option of :func:`build_case` that the scenario's host does not take (a
+    prebuilt network, sumo-gui and its screenshot are the SUMO host's)."""
     if scenario.host != "sumo" and net_dir:
         raise ScenarioError("net_dir: a prebuilt network is used by the SUMO host only (host = sumo)")
     if gui and scenario.host != "sumo":
@@ -278,60 +197,17 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
         if not 0.0 <= float(screenshot[1]) <= scenario.duration_s:
             raise ScenarioError(f"screenshot_at_s: must be in [0, {scenario.duration_s:g}] s, the run's duration "
                                 f"(got {given(float(screenshot[1]))})")
-    road = road if road is not None else make_road(scenario)
-    try:
-        check_zones_on_road(scenario.crosswind, road)
-        check_zones_on_road(scenario.friction_zones, road)
-    except InputError as exc:  # reported as scenario content
-        raise ScenarioError(str(exc)) from None
-    dt = scenario.sample_time_s
-    speed = scenario.speed_mps
-    params = scenario.params
-    plant_kind = scenario.plant if scenario.plant != "auto" else ("nonlinear" if scenario.host == "sumo" else "linear")
-    lead = 0
-    if scenario.host == "sumo" and scenario.start == "steady-state":
-        from dobdrive.agent.sumo_host import LEAD_IN_S
 
-        lead = int(round(LEAD_IN_S / dt))
-    s_start = -lead * dt * speed
-    context_road = road
-    if scenario.start == "steady-state":
-        context_road = LeadInRoad(road, s_start, road.curvature_at(float(s_start)))
-    context = ControllerContext(dt, params, speed, context_road)
-    spec, cls = controller_class(scenario, controller)
-    options = dict(scenario.controller_options)
-    check_explicit_options([(spec, cls)], options)
-    scenario_values = {name: getattr(scenario, name) for name in (
-        "kp", "kd", "pd_form", "nominal_model", "discretization", "pdob_kp", "pdob_kd", "dither_rad",
-        "pdob_q_bandwidth_rps", "pdob_learn_rate", "identification_max_s")}
-    instance = build_controller(spec, cls, context, select_options(spec, cls, scenario_values, options))
-    plant = shared.get("plant") if shared is not None else None
-    if plant is None:
-        plant = _plant(scenario, plant_kind, road)
-    warmup = _warmup_plant(scenario, plant_kind, road) if scenario.start == "steady-state" else None
-    world = {}
-    if shared is not None and "host" in shared:
-        host = shared["host"]
-    elif scenario.host == "sumo":
-        from dobdrive.scenarios.worlds import sumo_host
 
-        host, world = sumo_host(scenario, road, net_dir=net_dir, traffic_every=traffic_every, gui=gui,
-                                progress=progress, screenshot=screenshot)
-    else:
-        host = _no_host(scenario, road)
-    if shared is not None:
-        shared.setdefault("plant", plant)
-        shared.setdefault("host", host)
-    if reference_m is not None:
-        reference_m = [float(v) for v in np.asarray(reference_m, dtype=float)]
-        if len(reference_m) < scenario.steps:
-            raise ScenarioError(f"reference_m: needs {scenario.steps} samples (got {len(reference_m)})")
-    case = Case(instance, spec.label, context, road, plant, host, scenario.steps, _actuator_delay(scenario),
-                DelayLine(scenario.sensor_delay_steps), scenario.divergence_limit_m, scenario.start, lead, warmup,
-                reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m, trace_tail,
-                SLOWED_FRACTION_OF_SET_SPEED * speed, _sensor(scenario), scenario.friction,
-                FrictionAlongRoad(scenario.friction_zones, road, scenario.friction) if scenario.friction_zones else None)
-    return BuiltCase(case, spec, plant_kind, case_warnings(scenario, road) if warnings else [], world)
+def _reference_samples(reference_m, steps: int) -> list[float] | None:
+    """The lateral reference [m] of every sample as floats (None: follow the road); :class:`ScenarioError` when
+    it has fewer than the run's ``steps`` samples."""
+    if reference_m is None:
+        return None
+    reference_m = [float(v) for v in np.asarray(reference_m, dtype=float)]
+    if len(reference_m) < steps:
+        raise ScenarioError(f"reference_m: needs {steps} samples (got {len(reference_m)})")
+    return reference_m
 
 
 @dataclass
@@ -402,68 +278,6 @@ class CaseResult:
         return text
 
 
-def fmt_m(value: float | None, digits: int = 3) -> str:
-    """A length [m] with ``digits`` significant digits ("0.0482 m", "1.1e-05 m", "-")."""
-    if value is None:
-        return "-"
-    if value == 0.0:
-        return "0 m"
-    return f"{value:#.{digits}g} m"
-
-
-def summarise(scenario: Scenario, controller_label: str, trace: Trace, outcome: Outcome, *, start_note: str,
-              wall_s: float, host: str, plant: str, extra: dict | None = None) -> dict:
-    """The summary of a run, the same keys for every host (``extra`` adds host-specific ones).
-
-    RMS and maximum are None when the run diverged or the controller failed: a
-    table never shows a NaN.  An interrupted run reports them over the samples
-    it simulated.
-    """
-    stats = trace.stats  # over every sample simulated, exactly (the trace itself may hold only the last ones)
-    measured = outcome.status in (RunStatus.OK, RunStatus.INTERRUPTED) and stats.samples > 0
-    in_zone = measured and bool(scenario.crosswind) and stats.zone_samples > 0
-    summary = {
-        "scenario": scenario.name,
-        "controller": controller_label,
-        "params": scenario.params.name,
-        "pd_form": scenario.pd_form,
-        "speed_kmh": scenario.speed_kmh,
-        "mass_kg": scenario.mass_kg,
-        "friction": scenario.friction,
-        "actuator_delay_s": scenario.actuator_delay_s,
-        "delay_profile": scenario.delay_profile,
-        "sensor_delay_s": scenario.sensor_delay_s,
-        "wind_n": max((abs(z.force_n) for z in scenario.crosswind), default=0.0),
-        "actuator": scenario.actuator.describe(),
-        "sensors": scenario.sensors.describe(),
-        "start": start_note,
-        "host": host,
-        "plant": plant,
-        "status": outcome.status,
-        "stable": outcome.stable,
-        "interrupted": outcome.status == RunStatus.INTERRUPTED,
-        "unstable_at_s": outcome.at_s if outcome.status in DIVERGED else None,
-        "event": outcome.event,
-        "note": outcome.note,
-        "error": outcome.event if outcome.status == RunStatus.CONTROLLER_ERROR else None,
-        "rms_lateral_m": stats.rms_m if measured else None,
-        "max_lateral_m": stats.max_abs_m if measured else None,
-        "zone_rms_lateral_m": stats.zone_rms_m if in_zone else None,
-        "zone_max_lateral_m": stats.zone_max_abs_m if in_zone else None,
-        "zone_samples": stats.zone_samples,
-        "measured_rms_lateral_m": stats.measured_rms_m if measured and not scenario.sensors.ideal else None,
-        "max_command_rad": stats.max_abs.get("command_rad") if measured else None,
-        "max_front_wheel_angle_rad": stats.max_abs.get("front_wheel_angle_rad") if measured else None,
-        "steps": trace.steps,
-        "steps_planned": trace.planned,
-        "loop_wall_s": trace.extra.get("loop_wall_s"),
-        "wall_s": wall_s,
-    }
-    if host == "sumo" and stats.samples:  # slowed: below SLOWED_FRACTION_OF_SET_SPEED of the set speed (build_case)
-        summary["slowed_fraction"] = stats.slowed_samples / stats.samples
-        summary["min_speed_kmh"] = stats.min_speed_mps * KMH_PER_MPS
-    summary.update(extra or {})
-    return summary
 
 
 def run_case(scenario: Scenario, controller: str | None = None, reference_m=None, net_dir=None,
