@@ -288,6 +288,16 @@ def _distinct(labels) -> list[str]:
     return out
 
 
+def _unique_labels(results) -> list[str]:
+    return _distinct(run_label(r.controller, r.summary.get("actuator_delay_s") or 0.0) for r in results)
+
+
+def _labels_of(controllers, delay_s: float) -> list[str]:
+    """The labels a live recording's sinks give runs of these controllers, in this order, at this delay
+    (:meth:`dobdrive.scenarios.output.recording.live.LiveRecording.sink`)."""
+    return _distinct(run_label(controller, delay_s) for controller in controllers)
+
+
 def _net_file(summary: dict) -> str | None:
     folder = summary.get("net_folder")
     if summary.get("net_file"):

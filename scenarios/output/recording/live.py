@@ -12,7 +12,7 @@ from dobdrive.agent.errors import RecordingError
 from dobdrive.scenarios.output.files import atomic_temporary, publish
 from dobdrive.scenarios.output.recording.entities import (
     RunChannels,
-    _distinct,
+    _labels_of,
     _net_file,
     _rate_limit,
     _spatial_every,
@@ -30,11 +30,6 @@ FILE_BLOCK_S = 2.0  # simulated time per chunk of a recording written only to a 
 FOOTER_MAX_SAMPLES = 360_000  # a recording of more samples (all runs; an hour at 10 ms) is written without a footer
 PROBE_TIMEOUT_S = 2.0  # a --connect server must accept and answer within this [s], or the stream is dropped
 LIVE_FLUSH_TIMEOUT_S = 5.0  # the live stream's last data must be taken within this at the end [s]
-
-
-def _labels_of(controllers, delay_s: float) -> list[str]:
-    """The labels :meth:`LiveRecording.sink` gives runs of these controllers, in this order, at this delay."""
-    return _distinct(run_label(controller, delay_s) for controller in controllers)
 
 
 class LiveRecording:

@@ -12,12 +12,11 @@ from dobdrive.scenarios.output.files import atomic_temporary, publish
 from dobdrive.scenarios.output.recording.entities import (
     SIGNALS,
     RunChannels,
-    _distinct,
     _net_file,
     _rate_limit,
     _spatial_every,
+    _unique_labels,
     log_static,
-    run_label,
 )
 
 FILE_FLUSH_TIMEOUT_S = 120.0  # a recording file's last data must be written within this [s]
@@ -144,8 +143,4 @@ def _file_failure(path: Path, exc: BaseException) -> str:
     reason = "No space left on device" if full else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
     kept = "; the older file is intact" if path.exists() else "; no file written"
     return f"rerun: cannot write {str(path)!r} ({reason}){kept}"
-
-
-def _unique_labels(results) -> list[str]:
-    return _distinct(run_label(r.controller, r.summary.get("actuator_delay_s") or 0.0) for r in results)
 
