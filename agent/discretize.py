@@ -26,6 +26,7 @@ import numpy as np
 
 from dobdrive.agent.choices import DISCRETIZATIONS
 from dobdrive.agent.errors import InputError
+from dobdrive.agent.limits import SAMPLE_TIME_RANGE_S  # re-exported: the documented range of every sample time [s]
 from dobdrive.agent.model import PUBLISHED_GN_DEN_S, PUBLISHED_GN_NUM_S, steering_to_deviation_tf
 
 __all__ = [
@@ -52,7 +53,6 @@ __all__ = [
 ]
 
 PAPER_SAMPLE_TIME_S = 0.01
-SAMPLE_TIME_RANGE_S = (1e-4, 0.1)  # the documented range of every sample time [s]
 
 # Continuous Q filters, paper eq. (22) and (25).
 Q_DOB_DEN_S = (0.25, 1.0, 1.0)

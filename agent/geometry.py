@@ -55,14 +55,13 @@ import math
 import numpy as np
 
 from dobdrive.agent.errors import InputError
+from dobdrive.agent.limits import LANE_TOLERANCE_M, MAX_LANE_TOLERANCE_M  # re-exported
 
 __all__ = ["PolylineTrack", "wrap_angle", "ZonePolygons", "LaneSurface", "TANGENT_WINDOW_M", "LANE_TOLERANCE_M",
            "MAX_LANE_TOLERANCE_M", "KINK_SPREAD_MAX_M"]
 
 TANGENT_WINDOW_M = 4.0  # half-width of the vertex tangents' least-squares fit [m]
 _TANGENT_MAX_NEIGHBOURS = 8  # per side, at most
-LANE_TOLERANCE_M = 0.01  # how far the road may leave its polyline to keep its heading continuous, by default [m]
-MAX_LANE_TOLERANCE_M = 0.05
 _MAX_BEND_RAD = 0.25  # an end tangent's angle from its chord, at most (the cubic's small-slope reading)
 KINK_SPREAD_MAX_M = 5.0  # the preview spreads a kink's turn over at most this half-width [m]
 _KINK_SPREAD_MIN_M = 0.25
