@@ -27,13 +27,28 @@ import math
 from dataclasses import dataclass, fields
 
 from dobdrive.agent.errors import InputError
-from dobdrive.agent.presets import check_range, section_from_spec
+from dobdrive.agent.presets import section_from_spec
+from dobdrive.agent.validation import Field
 
-__all__ = ["ActuatorParams", "IDEAL", "AUTOWARE_SAMPLE", "ACTUATOR_PRESETS", "ACTUATOR_FIELDS", "actuator_from_spec",
-           "target_angle", "steering_rate_rps", "advance_angle", "MAX_DEAD_TIME_S"]
+__all__ = ["ActuatorParams", "IDEAL", "AUTOWARE_SAMPLE", "ACTUATOR_PRESETS", "ACTUATOR_FIELDS", "ACTUATOR_SCHEMA",
+           "actuator_from_spec", "target_angle", "steering_rate_rps", "advance_angle", "MAX_DEAD_TIME_S"]
 
 MAX_DEAD_TIME_S = 5.0
 _MAX_TIME_CONSTANT_S = 10.0
+
+# The [actuator] section's fields (``actuator.KEY`` in a sweep or an override), in the dataclass's order
+ACTUATOR_SCHEMA = (
+    Field("dead_time_s", "float", 0.0, MAX_DEAD_TIME_S, unit="s", section="actuator",
+          help="pure delay of the command (a whole number of samples)"),
+    Field("angle_limit_rad", "limit", 0.0, unit="rad", inf_means="inf: no limit", section="actuator",
+          help="the front-wheel angle's limit +-"),
+    Field("time_constant_s", "float", 0.0, _MAX_TIME_CONSTANT_S, unit="s", section="actuator",
+          help="the first-order lag's time constant (0: no lag)"),
+    Field("rate_limit_rps", "limit", 0.0, unit="rad/s", inf_means="inf: no limit", section="actuator",
+          help="the angle's rate limit +-"),
+    Field("dead_band_rad", "float", 0.0, 0.5, high_open=True, unit="rad", section="actuator",
+          help="dead band on the gap between angle and target"),
+)
 
 
 @dataclass(frozen=True)
@@ -65,13 +80,8 @@ class ActuatorParams:
     dead_band_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        check_range("actuator", "dead_time_s", self.dead_time_s, 0.0, MAX_DEAD_TIME_S, "s")
-        check_range("actuator", "time_constant_s", self.time_constant_s, 0.0, _MAX_TIME_CONSTANT_S, "s")
-        check_range("actuator", "dead_band_rad", self.dead_band_rad, 0.0, 0.5, "rad", high_open=True)
-        for key, unit in (("angle_limit_rad", "rad"), ("rate_limit_rps", "rad/s")):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value) or not value > 0.0:
-                raise InputError(f"actuator.{key}: must be > 0 {unit} (inf: no limit) (got {value!r})")
+        for field in ACTUATOR_SCHEMA:
+            field.check(getattr(self, field.name), f"actuator.{field.name}")
 
     @property
     def ideal(self) -> bool:
@@ -106,7 +116,7 @@ IDEAL = ActuatorParams()
 AUTOWARE_SAMPLE = ActuatorParams("autoware-sample", dead_time_s=0.24, angle_limit_rad=1.0, time_constant_s=0.27,
                                  rate_limit_rps=5.0, dead_band_rad=0.0)
 ACTUATOR_PRESETS = {"ideal": IDEAL, "autoware-sample": AUTOWARE_SAMPLE}
-ACTUATOR_FIELDS = tuple(f.name for f in fields(ActuatorParams) if f.name != "name")
+ACTUATOR_FIELDS = tuple(field.name for field in ACTUATOR_SCHEMA)
 
 
 def actuator_from_spec(spec) -> ActuatorParams:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from dobdrive.agent.errors import ParamsError, given
-from dobdrive.agent.validation import in_range, number
+from dobdrive.agent.validation import Field
 
 __all__ = [
     "MIN_SPEED_KMH",
@@ -41,6 +41,7 @@ __all__ = [
     "PARAM_SETS",
     "load_params",
     "params_from_mapping",
+    "PARAMS_SCHEMA",
     "OperatingPoint",
     "UncertaintyBox",
     "PAPER_BOX",
@@ -136,18 +137,20 @@ EQ21 = replace(
 
 PARAM_SETS: dict[str, VehicleParams] = {"eq21": EQ21, "table1": TABLE1}
 
-# field -> (low, high, low_open, unit)
-_FIELD_RANGES = {
-    "yaw_inertia_kgm2": (MIN_YAW_INERTIA_KGM2, 1e6, False, "kg m^2"),
-    "cornering_stiffness_front_npr": (0.0, 1e7, True, "N/rad"),
-    "cornering_stiffness_rear_npr": (0.0, 1e7, True, "N/rad"),
-    "cg_to_front_axle_m": (MIN_AXLE_DISTANCE_M, 20.0, False, "m"),
-    "cg_to_rear_axle_m": (MIN_AXLE_DISTANCE_M, 20.0, False, "m"),
-    "preview_distance_m": (0.0, 100.0, False, "m"),
-    "nominal_mass_kg": (MIN_MASS_KG, 1e5, False, "kg"),
-    "nominal_speed_kmh": (MIN_SPEED_KMH, 300.0, False, "km/h"),
-    "nominal_friction": (MIN_FRICTION, 2.0, False, ""),
-}
+# A parameter file's fields (a TOML file, or ``[vehicle.params]`` in a scenario), every one required
+PARAMS_SCHEMA = (
+    Field("yaw_inertia_kgm2", "float", MIN_YAW_INERTIA_KGM2, 1e6, unit="kg m^2", help="J, the yaw inertia"),
+    Field("cornering_stiffness_front_npr", "float", 0.0, 1e7, low_open=True, unit="N/rad",
+          help="c_f, the front axle's cornering stiffness"),
+    Field("cornering_stiffness_rear_npr", "float", 0.0, 1e7, low_open=True, unit="N/rad",
+          help="c_r, the rear axle's cornering stiffness"),
+    Field("cg_to_front_axle_m", "float", MIN_AXLE_DISTANCE_M, 20.0, unit="m", help="l_f, CG to the front axle"),
+    Field("cg_to_rear_axle_m", "float", MIN_AXLE_DISTANCE_M, 20.0, unit="m", help="l_r, CG to the rear axle"),
+    Field("preview_distance_m", "float", 0.0, 100.0, unit="m", help="l_s, where y is measured (eq. 1)"),
+    Field("nominal_mass_kg", "float", MIN_MASS_KG, 1e5, unit="kg", help="m, the controllers' nominal mass"),
+    Field("nominal_speed_kmh", "float", MIN_SPEED_KMH, 300.0, unit="km/h", help="V, the controllers' nominal speed"),
+    Field("nominal_friction", "float", MIN_FRICTION, 2.0, help="mu"),
+)
 
 
 def params_from_mapping(data, prefix: str = "params.", name: str | None = None) -> VehicleParams:
@@ -167,12 +170,10 @@ def params_from_mapping(data, prefix: str = "params.", name: str | None = None) 
     if not isinstance(label, str) or not label.strip():
         raise ParamsError(f"{prefix}name: must be a non-empty string")
     values["name"] = label.strip()
-    for key, (low, high, low_open, unit) in _FIELD_RANGES.items():
-        if key not in data:
-            raise ParamsError(f"{prefix}{key}: missing ({unit or 'dimensionless'})")
-        value = number(f"{prefix}{key}", data[key], ParamsError)
-        values[key] = in_range(f"{prefix}{key}", value, low, high, low_open=low_open, unit=unit, error=ParamsError,
-                               show=given)
+    for field in PARAMS_SCHEMA:
+        if field.name not in data:
+            raise ParamsError(f"{prefix}{field.name}: missing ({field.unit or 'dimensionless'})")
+        values[field.name] = field.check(data[field.name], prefix + field.name, ParamsError, given)
     return VehicleParams(**values)
 
 

@@ -23,13 +23,30 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from dobdrive.agent.errors import InputError
-from dobdrive.agent.presets import check_range, section_from_spec
+from dobdrive.agent.presets import section_from_spec
+from dobdrive.agent.validation import Field
 
 __all__ = ["SensorParams", "IDEAL_SENSORS", "AUTOWARE_SAMPLE_SENSORS", "SENSOR_PRESETS", "SENSOR_FIELDS",
-           "sensors_from_spec", "Sensor"]
+           "SENSOR_SCHEMA", "sensors_from_spec", "Sensor"]
 
 _BLOCK = 4096  # samples drawn at once from one (seed, stream, block) generator
 STREAMS = {"run": 0, "lead-in": 1, "warm-up": 2}
+
+# The [sensors] section's fields (``sensors.KEY`` in a sweep or an override), in the dataclass's order
+SENSOR_SCHEMA = (
+    Field("position_noise_m", "float", 0.0, 10.0, unit="m", section="sensors",
+          help="standard deviation of the lateral position's noise"),
+    Field("heading_noise_rad", "float", 0.0, 1.0, unit="rad", section="sensors",
+          help="standard deviation of the heading's noise"),
+    Field("position_bias_m", "float", -10.0, 10.0, unit="m", section="sensors",
+          help="constant error of the lateral position"),
+    Field("heading_bias_rad", "float", -1.0, 1.0, unit="rad", section="sensors", help="constant error of the heading"),
+    Field("update_rate_hz", "limit", 0.0, unit="Hz", inf_means="inf: every sample", section="sensors",
+          help="updates per second (the period a whole number of samples)"),
+    Field("dropout_probability", "float", 0.0, 1.0, high_open=True, section="sensors",
+          help="the chance that an update is lost"),
+    Field("seed", "int", 0, 2**31, high_open=True, section="sensors", help="seeds the noise and the dropouts"),
+)
 
 
 @dataclass(frozen=True)
@@ -63,17 +80,8 @@ class SensorParams:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        check_range("sensors", "position_noise_m", self.position_noise_m, 0.0, 10.0, "m")
-        check_range("sensors", "heading_noise_rad", self.heading_noise_rad, 0.0, 1.0, "rad")
-        check_range("sensors", "position_bias_m", self.position_bias_m, -10.0, 10.0, "m")
-        check_range("sensors", "heading_bias_rad", self.heading_bias_rad, -1.0, 1.0, "rad")
-        check_range("sensors", "dropout_probability", self.dropout_probability, 0.0, 1.0, "", high_open=True)
-        rate = self.update_rate_hz
-        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or math.isnan(rate) or not rate > 0.0:
-            raise InputError(f"sensors.update_rate_hz: must be > 0 Hz (inf: every sample) (got {rate!r})")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, float)) or self.seed != int(self.seed) \
-                or not 0 <= self.seed < 2**31:
-            raise InputError(f"sensors.seed: must be an integer in [0, 2147483648) (got {self.seed!r})")
+        for field in SENSOR_SCHEMA:
+            field.check(getattr(self, field.name), f"sensors.{field.name}")
 
     @property
     def ideal(self) -> bool:
@@ -104,7 +112,7 @@ IDEAL_SENSORS = SensorParams()
 # Autoware's simple planning simulator with measurement noise (pos_noise_stddev 0.01 m, rpy_noise_stddev 1e-4 rad)
 AUTOWARE_SAMPLE_SENSORS = SensorParams("autoware-sample", position_noise_m=0.01, heading_noise_rad=1e-4)
 SENSOR_PRESETS = {"ideal": IDEAL_SENSORS, "autoware-sample": AUTOWARE_SAMPLE_SENSORS}
-SENSOR_FIELDS = tuple(f.name for f in fields(SensorParams) if f.name != "name")
+SENSOR_FIELDS = tuple(field.name for field in SENSOR_SCHEMA)
 
 
 def sensors_from_spec(spec) -> SensorParams:

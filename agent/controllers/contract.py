@@ -53,7 +53,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from dobdrive.agent.params import VehicleParams
-from dobdrive.agent.validation import in_range
+from dobdrive.agent.validation import Field
 
 __all__ = ["Measurement", "ControllerContext", "HOOKS", "Hooks", "hooks_of", "option_in_range", "deviation_step"]
 
@@ -132,12 +132,15 @@ def option_in_range(name: str, value, low: float, high: float, low_open: bool = 
     """A controller option checked at construction: ``value`` as a float if it is a finite number in [low, high]
     (or (low, high] with ``low_open``).
 
+    The option is a :class:`~dobdrive.agent.validation.Field` declared here, as its bounds may depend on the
+    case (the sample time, another option), and checked by the code every field is checked by.
+
     Raises
     ------
     InputError
         ``name: must be in [low, high] (got value)``, one line for the user.
     """
-    return in_range(name, value, low, high, low_open=low_open)
+    return Field(name, "float", low, high, low_open=low_open).check(value)
 
 
 def deviation_step(controller):
