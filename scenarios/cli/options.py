@@ -1,18 +1,25 @@
-"""The argument types and option groups the ``dobdrive`` commands share (the CLI layer; no simulation here)."""
+"""The argument types and option groups the ``dobdrive`` commands share (the CLI layer; no simulation here).
+
+A flag that sets a scenario field is declared by the field (:func:`add_field_option`): its type, its choices
+and its help (with the unit and the range) come from the scenario schema (:mod:`dobdrive.scenarios.schema`),
+and its word is checked by the schema as the command line is read, so a bad value ends the command before
+anything runs, with the very line a scenario file's value gets (``speed_kmh: must be in [1, 300] km/h (got
+400)``), exit status 2.
+"""
 
 from __future__ import annotations
 
 import argparse
 
-from dobdrive.agent.choices import (BUILT_PLANTS, DISCRETIZATIONS, HOSTS, LONGITUDINAL_MODELS, NOMINAL_MODELS, PD_FORMS,
-                                    START_MODES)
-from dobdrive.agent.errors import DobdriveError
+from dobdrive.agent.errors import DobdriveError, ScenarioError, given
+from dobdrive.agent.validation import Field
+from dobdrive.scenarios.schema import SCENARIO_SCHEMA, ZONE_SCHEMA
 
-PLANT_HELP = ("lateral plant: " + ", ".join(BUILT_PLANTS)
-              + " or an installed plug-in's name (entry points dobdrive.plants)")
+PLANT_HELP = SCENARIO_SCHEMA["plant"].help
 
-__all__ = ["PLANT_HELP", "int_at_least", "finite_float", "sample_time", "controller_list", "add_case_options",
-           "add_real_car_options", "add_route_options", "add_point_options", "add_web_options"]
+__all__ = ["PLANT_HELP", "int_at_least", "finite_float", "sample_time", "controller_list", "FieldOption",
+           "add_field_option", "add_case_options", "add_real_car_options", "add_route_options", "add_point_options",
+           "add_web_options"]
 
 
 # -- argument types ---------------------------------------------------------------------------------------
@@ -59,6 +66,47 @@ def sample_time(name: str = "sample_time_s"):
     return parse
 
 
+class FieldOption(argparse.Action):
+    """The action of a flag that sets a field (:func:`add_field_option`): the word, checked by the field, is
+    the flag's value.
+
+    A bad word raises the field's :class:`ScenarioError` as the flag is read; argparse lets it through (it
+    turns only its own errors into usage lines), and the command line prints it as every
+    :class:`~dobdrive.agent.errors.DobdriveError`: one line, exit status 2.
+    """
+
+    def __init__(self, option_strings, dest, field: Field | None = None, label: str | None = None, **kwargs) -> None:
+        super().__init__(option_strings, dest, **kwargs)
+        self.field = field
+        self.label = label
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, self.field.parse(values, self.label, ScenarioError, given))
+
+
+def add_field_option(parser: argparse.ArgumentParser, flag: str, field: str | Field, *, label: str | None = None,
+                     what: str | None = None, note: str = "", **kwargs) -> None:
+    """Add ``flag``, setting the field ``field`` (a scenario field's name, or a :class:`Field`).
+
+    Parameters
+    ----------
+    flag : str
+        The option (``--speed-kmh``); its name, default (None: the scenario's) and ``dest`` are argparse's.
+    label : str, optional
+        The name a bad value's line gives (default: the field's, ``speed_kmh``).
+    what : str, optional
+        The help's words (default: the field's); the range and the unit are added (:meth:`Field.describe`).
+    note : str
+        Words after the range (`` (default 0)``).
+    **kwargs
+        More of ``add_argument`` (``metavar``); a choice's values are its metavar (``{zoh,tustin,...}``,
+        as argparse shows choices) unless the field takes plug-ins' names too.
+    """
+    field = SCENARIO_SCHEMA[field] if isinstance(field, str) else field
+    if field.kind == "choice" and field.more_choices is None:
+        kwargs.setdefault("metavar", "{" + ",".join(field.choices) + "}")
+    parser.add_argument(flag, action=FieldOption, field=field, label=label or field.name,
+                        help=(field.describe(what) + note).replace("%", "%%"), **kwargs)
 
 
 def controller_list() -> str:
@@ -72,24 +120,21 @@ def add_case_options(parser: argparse.ArgumentParser, default_scenario: str = "p
                         help="a shipped scenario name or a .toml path (default: %(default)s)")
     parser.add_argument("--params", metavar="NAME|FILE.toml",
                         help="vehicle parameter set: eq21, table1, or a TOML parameter file (default: the scenario's)")
-    parser.add_argument("--pd-form", choices=PD_FORMS, help="PD form of the paper's controllers")
-    parser.add_argument("--kp", type=finite_float("kp"), help="PD proportional gain [rad/m]")
-    parser.add_argument("--kd", type=finite_float("kd"), help="PD derivative gain [rad/m] (backward) or [rad s/m]")
-    parser.add_argument("--nominal-model", choices=NOMINAL_MODELS,
-                        help="the observers' nominal model G_n (with-actuator: pd+dob only, behind a nominal actuator)")
-    parser.add_argument("--discretization", choices=DISCRETIZATIONS,
-                        help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
+    add_field_option(parser, "--pd-form", "pd_form")
+    add_field_option(parser, "--kp", "kp")
+    add_field_option(parser, "--kd", "kd")
+    add_field_option(parser, "--nominal-model", "nominal_model")
+    add_field_option(parser, "--discretization", "discretization")
     parser.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
                         help="an option for the controllers (VALUE a TOML scalar; repeatable)")
-    parser.add_argument("--duration-s", type=finite_float("duration_s"), help="simulated time [s]")
-    parser.add_argument("--host", choices=HOSTS, help="simulation host")
-    parser.add_argument("--plant", metavar="PLANT",
-                        help=PLANT_HELP + " (default: linear without SUMO, nonlinear with SUMO)")
-    parser.add_argument("--longitudinal", choices=LONGITUDINAL_MODELS,
-                        help="SUMO host: the ego's speed in traffic from SUMO's car-following model or our IDM")
-    parser.add_argument("--vehicles", type=int_at_least("vehicles", 0, 500), help="background vehicles (built-in roads)")
-    parser.add_argument("--sublane", type=finite_float("sublane_resolution_m"), metavar="RES_M",
-                        help="turn on SUMO's sublane model with this lateral resolution [m]")
+    add_field_option(parser, "--duration-s", "duration_s")
+    add_field_option(parser, "--host", "host")
+    add_field_option(parser, "--plant", "plant", metavar="PLANT",
+                     what=PLANT_HELP + " (default: linear without SUMO, nonlinear with SUMO)")
+    add_field_option(parser, "--longitudinal", "longitudinal")
+    add_field_option(parser, "--vehicles", "traffic_vehicles")
+    add_field_option(parser, "--sublane", "sublane_resolution_m", metavar="RES_M",
+                     what="turn on SUMO's sublane model with this lateral resolution")
     parser.add_argument("--net-dir", help="SUMO host: a network folder from `dobdrive net build` (default: the cache)")
     add_real_car_options(parser)
     add_route_options(parser)
@@ -110,18 +155,19 @@ def add_route_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--net", metavar="FILE.net.xml", help="drive your own SUMO network (with --route)")
     parser.add_argument("--route", metavar="E1,E2,...|ROUTE_ID", help="the ego's route on --net: edge ids, or a route id")
     parser.add_argument("--route-file", metavar="FILE.rou.xml", help="the file that defines --route's route id")
-    parser.add_argument("--lane", type=int_at_least("lane", 0, 31), help="the ego's lane index on --net (default 0)")
-    parser.add_argument("--start-m", type=finite_float("start_m"), help="where the run starts along --route [m]")
+    add_field_option(parser, "--lane", "route_lane", what="the ego's lane index on --net", note=" (default 0)")
+    add_field_option(parser, "--start-m", "start_m", what="where the run starts along --route")
 
 
 def add_point_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--speed-kmh", type=finite_float("speed_kmh"), help="speed V [km/h]")
-    parser.add_argument("--mass-kg", type=finite_float("mass_kg"), help="virtual mass m~ = m / mu [kg]")
-    parser.add_argument("--friction", type=finite_float("friction"), help="road-tyre friction mu")
-    parser.add_argument("--delay-s", type=finite_float("actuator_delay_s"), help="actuator (CAN) delay [s]")
-    parser.add_argument("--sensor-delay-s", type=finite_float("sensor_delay_s"), help="sensor (CAN) delay [s]")
-    parser.add_argument("--wind-n", type=finite_float("wind_n"), help="crosswind force in every zone of the scenario [N]")
-    parser.add_argument("--start", choices=START_MODES, help="start at rest or in steady-state cornering")
+    add_field_option(parser, "--speed-kmh", "speed_kmh")
+    add_field_option(parser, "--mass-kg", "mass_kg")
+    add_field_option(parser, "--friction", "friction")
+    add_field_option(parser, "--delay-s", "actuator_delay_s")
+    add_field_option(parser, "--sensor-delay-s", "sensor_delay_s")
+    add_field_option(parser, "--wind-n", ZONE_SCHEMA["force_n"], label="crosswind.force_n",
+                     what="crosswind force in every zone of the scenario")
+    add_field_option(parser, "--start", "start")
 
 
 def add_web_options(parser: argparse.ArgumentParser) -> None:
