@@ -351,3 +351,29 @@ def test_an_hour_runs_in_the_memory_of_a_minute():
     assert load_scenario("paper-ellipse").with_overrides(duration_s=86400.0).steps == 8_640_000  # a day may be asked
     week = dobdrive("run", "--host", "none", "--duration-s", "604801")
     assert week.returncode == 2 and "duration_s: must be in (0, 604800] s (got 604801)" in week.stderr
+
+
+@pytest.mark.parametrize("flag, word, toml, label, file_label", [
+    ("--kp", "nan", "[controller]\nkp = nan\n", "kp", "kp"),
+    ("--speed-kmh", "400", "[[cases]]\nspeed_kmh = 400\n", "speed_kmh", "cases[0].speed_kmh"),
+    ("--speed-kmh", "fast", '[vehicle]\nspeed_kmh = "fast"\n', "speed_kmh", "speed_kmh"),
+    ("--vehicles", "2.5", "[traffic]\ntraffic_vehicles = 2.5\n", "traffic_vehicles", "traffic_vehicles"),
+    ("--pd-form", "forward", '[controller]\npd_form = "forward"\n', "pd_form", "pd_form"),
+    ("--duration-s", "-1", "[simulation]\nduration_s = -1\n", "duration_s", "duration_s"),
+    ("--lane", "40", "[path]\nlane = 40\n", "route_lane", "route_lane"),
+    ("--wind-n", "1e6", "[[crosswind]]\nstart_m = 0\nend_m = 10\nforce_n = 1e6\n", "crosswind.force_n",
+     "crosswind[0].force_n"),
+])
+def test_a_flag_out_of_range_is_the_schema_line_a_file_gets_before_anything_runs(flag, word, toml, label, file_label,
+                                                                                 tmp_path):
+    """Issue 26: a scenario field's flag is checked by the schema as the command line is read (the unknown
+    scenario and the recording after it are never reached), with the line the same value gets in a file."""
+    out = dobdrive("run", "--scenario", "no-such-scenario", flag, word, "--rerun", "x.rrd", cwd=tmp_path)
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert out.stderr.startswith(f"dobdrive: error: {label}: ") and not list(tmp_path.iterdir())
+    scenario = tmp_path / "bad.toml"
+    scenario.write_text('[path]\nkind = "ellipse"\n' + toml.replace("[path]\n", ""))
+    from_file = dobdrive("run", "--scenario", str(scenario))
+    assert from_file.returncode == 2 and from_file.stderr.startswith(f"dobdrive: error: {file_label}: ")
+    assert out.stderr.removeprefix(f"dobdrive: error: {label}") == \
+        from_file.stderr.removeprefix(f"dobdrive: error: {file_label}")
