@@ -70,12 +70,11 @@ from dobdrive.agent.bends import (
     wrap_angle,
 )
 from dobdrive.agent.errors import InputError
+from dobdrive.agent.limits import LANE_TOLERANCE_M, MAX_LANE_TOLERANCE_M  # re-exported
 
 __all__ = ["PolylineTrack", "wrap_angle", "ZonePolygons", "LaneSurface", "TANGENT_WINDOW_M", "LANE_TOLERANCE_M",
            "MAX_LANE_TOLERANCE_M", "KINK_SPREAD_MAX_M"]
 
-LANE_TOLERANCE_M = 0.01  # how far the road may leave its polyline to keep its heading continuous, by default [m]
-MAX_LANE_TOLERANCE_M = 0.05
 
 
 class PolylineTrack:
