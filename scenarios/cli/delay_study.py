@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import argparse
 
-from dobdrive.agent.choices import DISCRETIZATIONS, HOSTS, START_MODES
 from dobdrive.scenarios.cli.arguments import progress_command
-from dobdrive.scenarios.cli.options import PLANT_HELP, add_real_car_options, add_route_options, finite_float
+from dobdrive.scenarios.cli.options import (PLANT_HELP, add_field_option, add_real_car_options, add_route_options,
+                                            finite_float)
 from dobdrive.scenarios.cli.parsing import add_study_outputs
 
 __all__ = ["add_parser", "cmd_delay_study"]
@@ -23,14 +23,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     study.add_argument("--scenario", default="paper-delay", help="scenario (default: %(default)s)")
     study.add_argument("--controller", nargs="+", metavar="CONTROLLER",
                        help="controllers (default: pd pd+cdob pd+pdob pd+smith lqr+predictor)")
-    study.add_argument("--start", choices=START_MODES, default=None,
-                       help="start in steady-state cornering (the scenario's) or at rest (the blind bound is reported)")
-    study.add_argument("--offset-m", type=finite_float("offset_m"), default=None, metavar="D",
-                       help="a lateral offset step: the car starts D m to the left, in [-5, 5] (default: none)")
-    study.add_argument("--host", choices=HOSTS, default="none", help="simulation host (default: none)")
-    study.add_argument("--plant", metavar="PLANT", help=PLANT_HELP + " (with --host sumo; default: nonlinear)")
-    study.add_argument("--discretization", choices=DISCRETIZATIONS,
-                       help="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
+    add_field_option(study, "--start", "start", default=None,
+                     what="start in steady-state cornering (the scenario's) or at rest (the blind bound is reported)")
+    add_field_option(study, "--offset-m", "start_offset_m", label="offset_m", default=None, metavar="D",
+                     what="a lateral offset step: the car starts D m to the left", note=" (default: none)")
+    add_field_option(study, "--host", "host", default="none", note=" (default: none)")
+    add_field_option(study, "--plant", "plant", metavar="PLANT", what=PLANT_HELP + " (with --host sumo; default: nonlinear)")
+    add_field_option(study, "--discretization", "discretization",
+                     what="how the observers' nominal model and Q filters are discretised (default zoh, the paper's)")
     add_real_car_options(study)
     add_route_options(study)
     add_study_outputs(study, plot_help="write a PNG of RMS against delay", json_help="print the rows as JSON")

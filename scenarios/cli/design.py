@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import argparse
 
-from dobdrive.agent.choices import PD_FORMS, WEIGHT_METHODS
-from dobdrive.scenarios.cli.options import finite_float, int_at_least, sample_time
+from dobdrive.agent.choices import WEIGHT_METHODS
+from dobdrive.scenarios.cli.options import add_field_option, finite_float, int_at_least, sample_time
 
 MAX_FREQUENCIES = 200_000  # frequency points (each costs a few complex numbers per plant and per curve)
 
@@ -18,7 +18,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     des = subparsers.add_parser("design", help="robust PD design in the (kd, kp) parameter space (Section V, Figs. 8-10)")
     des.add_argument("--params", metavar="NAME|FILE.toml",
                      help="derive the plant(s) from this parameter set (default: the published G_n of eq. 21/23)")
-    des.add_argument("--pd-form", choices=PD_FORMS, default="backward", help="PD form (default: %(default)s)")
+    add_field_option(des, "--pd-form", "pd_form", default="backward", note=" (default: backward)")
     des.add_argument("--pm", type=finite_float("pm"), nargs=2, metavar=("MIN", "MAX"), default=[20.0, 80.0],
                      help="phase-margin range [deg] (default: 20 80)")
     des.add_argument("--ws", type=finite_float("ws"), nargs=3, metavar=("L", "H", "W"), default=[0.5, 4.0, 5.0],

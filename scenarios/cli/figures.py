@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import argparse
 
-from dobdrive.agent.choices import HOSTS
 from dobdrive.scenarios.cli.arguments import progress_from_args
+from dobdrive.scenarios.cli.options import add_field_option
 
 __all__ = ["add_parser", "cmd_figures"]
 
@@ -15,7 +15,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``figures`` and its options to the ``dobdrive`` parser's sub-parsers; return its parser."""
     figures = subparsers.add_parser("figures", help="write the paper's Figures 8-19 and Table II as PNG files")
     figures.add_argument("--out", default="figures", help="folder (created; default: %(default)s)")
-    figures.add_argument("--host", choices=HOSTS, default="none", help="simulation host (default: none)")
+    add_field_option(figures, "--host", "host", default="none", note=" (default: none)")
     figures.add_argument("--no-progress", action="store_true", help="no progress output on stderr")
     return figures
 

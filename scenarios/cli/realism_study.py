@@ -6,9 +6,8 @@ from __future__ import annotations
 import argparse
 import os
 
-from dobdrive.agent.choices import HOSTS, START_MODES
 from dobdrive.scenarios.cli.arguments import progress_command
-from dobdrive.scenarios.cli.options import int_at_least
+from dobdrive.scenarios.cli.options import add_field_option, int_at_least
 from dobdrive.scenarios.cli.parsing import add_study_outputs
 
 __all__ = ["add_parser", "cmd_realism_study"]
@@ -21,8 +20,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                       help="controllers (default: the built-ins and the designed PD, PD+DOB)")
     real.add_argument("--scenario", default="paper-ellipse", help="whose cases are the corners (default: %(default)s)")
     real.add_argument("--rungs", nargs="+", metavar="RUNG", help="a part of the ladder (default: all seven)")
-    real.add_argument("--start", choices=START_MODES, help="start (default: the scenario's)")
-    real.add_argument("--host", choices=HOSTS, help="simulation host (default: the scenario's)")
+    add_field_option(real, "--start", "start", note=" (default: the scenario's)")
+    add_field_option(real, "--host", "host", note=" (default: the scenario's)")
     real.add_argument("--workers", type=int_at_least("workers", 1, 64), default=min(2, os.cpu_count() or 1),
                       help="processes (default: 2, or 1 on one core)")
     add_study_outputs(real, plot_help="write a PNG of controllers x rungs", json_help="print the rows as JSON")

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import argparse
 
-from dobdrive.agent.choices import BATCH_MODES, DISCRETIZATIONS, HOSTS, PD_FORMS
+from dobdrive.agent.choices import BATCH_MODES
 from dobdrive.scenarios.cli.arguments import controller_options
 from dobdrive.scenarios.cli.exits import EXIT_INTERRUPTED, interrupted_status
-from dobdrive.scenarios.cli.options import (PLANT_HELP, add_real_car_options, add_route_options, finite_float,
+from dobdrive.scenarios.cli.options import (PLANT_HELP, add_field_option, add_real_car_options, add_route_options,
                                             int_at_least)
 
 __all__ = ["add_parser", "cmd_sweep"]
@@ -28,14 +28,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     sw.add_argument("--seed", type=int_at_least("seed", 0), default=0, help="Monte Carlo seed (default: %(default)s)")
     sw.add_argument("--ranges", nargs="+", metavar="NAME=MIN:MAX", help="Monte Carlo: uniform ranges")
     sw.add_argument("--params", metavar="NAME|FILE.toml", help="vehicle parameter set (default: the scenario's)")
-    sw.add_argument("--pd-form", choices=PD_FORMS, help="PD form")
-    sw.add_argument("--kp", type=finite_float("kp"), help="PD proportional gain [rad/m]")
-    sw.add_argument("--kd", type=finite_float("kd"), help="PD derivative gain")
-    sw.add_argument("--discretization", choices=DISCRETIZATIONS,
-                    help="the observers' discretisation")
-    sw.add_argument("--duration-s", type=finite_float("duration_s"), help="simulated time per case [s]")
-    sw.add_argument("--host", choices=HOSTS, help="simulation host (default: the scenario's)")
-    sw.add_argument("--plant", metavar="PLANT", help=PLANT_HELP)
+    add_field_option(sw, "--pd-form", "pd_form")
+    add_field_option(sw, "--kp", "kp")
+    add_field_option(sw, "--kd", "kd")
+    add_field_option(sw, "--discretization", "discretization")
+    add_field_option(sw, "--duration-s", "duration_s", what="simulated time per case")
+    add_field_option(sw, "--host", "host", note=" (default: the scenario's)")
+    add_field_option(sw, "--plant", "plant", metavar="PLANT", what=PLANT_HELP)
     add_real_car_options(sw)
     add_route_options(sw)
     sw.add_argument("--workers", type=int_at_least("workers", 1), metavar="K",
