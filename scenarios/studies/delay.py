@@ -23,6 +23,7 @@ its offset while it cannot steer).
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 from dobdrive.agent.errors import RunInterrupted
 from dobdrive.agent.params import NOMINAL_POINT, PAPER_BOX
@@ -119,61 +120,112 @@ def _study(rows, delays_s, base, points, controllers, on_result) -> None:
                     on_result(rows[-1])
 
 
+class _Rows(NamedTuple):
+    """The rows of a delay study, indexed for its findings."""
+
+    rows: list[dict]
+    by: dict  # (corner, controller, delay_s) -> row
+    corners: list[str]  # in the order of the rows
+    delays: list[float]  # sorted [s]
+
+    @classmethod
+    def of(cls, rows: list[dict]) -> "_Rows":
+        return cls(rows, {(r["corner"], r["controller"], r["delay_s"]): r for r in rows},
+                   list(dict.fromkeys(r["corner"] for r in rows)), sorted({r["delay_s"] for r in rows}))
+
+
 def findings(rows: list[dict]) -> list[str]:
     """Plain sentences about what the rows show (no claim is assumed)."""
-    out = []
-    by = {(r["corner"], r["controller"], r["delay_s"]): r for r in rows}
-    corners = list(dict.fromkeys(r["corner"] for r in rows))
-    delays = sorted({r["delay_s"] for r in rows})
-    for corner in corners:
-        if (corner, "pd", delays[0]) not in by:
-            continue
-        pd_unstable = [d for d in delays if by[(corner, "pd", d)]["stable"] is False]
-        if pd_unstable:
-            stable_below = [d for d in delays if d < pd_unstable[0]]
-            out.append(f"{corner}: PD alone is stable up to {max(stable_below):g} s and unstable from "
-                       f"{pd_unstable[0]:g} s of delay." if stable_below else
-                       f"{corner}: PD alone is unstable at every delay studied (from {pd_unstable[0]:g} s).")
-    cdob = [r for r in rows if r["controller"] == "pd+cdob"]
-    if cdob:
-        drifted = [r for r in cdob if r["stable"] is False]
-        out.append(f"Published CDOB: left the 10 m band in {len(drifted)} of {len(cdob)} cases "
-                   f"(earliest at t = {min(r['unstable_at_s'] for r in drifted):.2f} s); {CDOB_REASON}."
-                   if drifted else "Published CDOB: stayed within the 10 m band in every case.")
-    for controller in dict.fromkeys(r["controller"] for r in rows):
+    study = _Rows.of(rows)
+    return [line for finding, subject in _findings_in_order(study) if (line := finding(study, *subject)) is not None]
+
+
+def _findings_in_order(study: _Rows):
+    """(finding, its arguments after the rows) in the order the sentences are printed: PD's delay limit per
+    corner, the published CDOB, then each other controller's stability and its figures per corner."""
+    for corner in study.corners:
+        yield _pd_limit, (corner,)
+    yield _cdob_drift, ()
+    for controller in dict.fromkeys(r["controller"] for r in study.rows):
         if controller in ("pd", "pd+cdob"):
             continue
-        mine = [r for r in rows if r["controller"] == controller]
-        bad = [r for r in mine if r["stable"] is not True]
-        out.append(f"{controller}: stable in every case." if not bad else
-                   f"{controller}: NOT stable in {len(bad)} case{'' if len(bad) == 1 else 's'}: " + ", ".join(f"{r['corner']}@{r['delay_s']:g}s" for r in bad))
-        for corner in corners:
-            ok = [r for r in mine if r["corner"] == corner and r["stable"]]
-            if not ok:
-                continue
-            if ok[0]["blind_bound_m"] is not None:
-                bounded = [r for r in ok if r["max_over_bound"] is not None and r["delay_s"] > 0]
-                if bounded:
-                    worst = max(bounded, key=lambda r: r["max_over_bound"])
-                    out.append(f"{corner}: {controller} max |y| at most {worst['max_over_bound']:.2f} x the blind bound "
-                               f"(at {worst['delay_s']:g} s: {fmt_m(worst['max_lateral_m'])} against "
-                               f"{fmt_m(worst['blind_bound_m'])}).")
-                continue
-            ratios = [r["rms_lateral_m"] / r["reference_rms_m"] for r in ok if r["reference_rms_m"]]
-            if not ratios:  # the undelayed PD is unstable here (a real car): no reference to compare with
-                out.append(f"{corner}: {controller} RMS {fmt_m(min(r['rms_lateral_m'] for r in ok))} to "
-                           f"{fmt_m(max(r['rms_lateral_m'] for r in ok))} (the undelayed PD is unstable here)")
-                continue
-            worst = max(ratios)
-            line = f"{corner}: {controller} RMS at most {worst:.3g} x the undelayed PD's"
-            lo, hi = by.get((corner, controller, 0.1)), by.get((corner, controller, 1.0))
-            if lo and hi and lo["stable"] and hi["stable"]:
-                line += f"; RMS(1.0 s) / RMS(0.1 s) = {hi['rms_lateral_m'] / lo['rms_lateral_m']:.3g}"
-                lo0 = by.get((corner, controller, 0.0))
-                if lo0 and lo0["stable"]:
-                    line += f", RMS(1.0 s) / RMS(0 s) = {hi['rms_lateral_m'] / lo0['rms_lateral_m']:.3g}"
-            out.append(line + ".")
-    return out
+        yield _stability, (controller,)
+        for corner in study.corners:
+            yield _corner_figures, (controller, corner)
+
+
+def _pd_limit(study: _Rows, corner: str) -> str | None:
+    """Up to which delay PD alone is stable at ``corner`` (None if it is stable at every delay or not run)."""
+    if (corner, "pd", study.delays[0]) not in study.by:
+        return None
+    pd_unstable = [d for d in study.delays if study.by[(corner, "pd", d)]["stable"] is False]
+    if not pd_unstable:
+        return None
+    stable_below = [d for d in study.delays if d < pd_unstable[0]]
+    if stable_below:
+        return (f"{corner}: PD alone is stable up to {max(stable_below):g} s and unstable from "
+                f"{pd_unstable[0]:g} s of delay.")
+    return f"{corner}: PD alone is unstable at every delay studied (from {pd_unstable[0]:g} s)."
+
+
+def _cdob_drift(study: _Rows) -> str | None:
+    """How often the published CDOB left the 10 m band, and why (None if it was not run)."""
+    cdob = [r for r in study.rows if r["controller"] == "pd+cdob"]
+    if not cdob:
+        return None
+    drifted = [r for r in cdob if r["stable"] is False]
+    if not drifted:
+        return "Published CDOB: stayed within the 10 m band in every case."
+    return (f"Published CDOB: left the 10 m band in {len(drifted)} of {len(cdob)} cases "
+            f"(earliest at t = {min(r['unstable_at_s'] for r in drifted):.2f} s); {CDOB_REASON}.")
+
+
+def _stability(study: _Rows, controller: str) -> str:
+    """Whether ``controller`` is stable in every case, or in which it is not."""
+    bad = [r for r in study.rows if r["controller"] == controller and r["stable"] is not True]
+    if not bad:
+        return f"{controller}: stable in every case."
+    return (f"{controller}: NOT stable in {len(bad)} case{'' if len(bad) == 1 else 's'}: "
+            + ", ".join(f"{r['corner']}@{r['delay_s']:g}s" for r in bad))
+
+
+def _corner_figures(study: _Rows, controller: str, corner: str) -> str | None:
+    """``controller``'s figures at ``corner`` over its stable runs: against the blind bound (a rest start or an
+    offset step), else against the undelayed PD (None if no run was stable)."""
+    ok = [r for r in study.rows if r["controller"] == controller and r["corner"] == corner and r["stable"]]
+    if not ok:
+        return None
+    if ok[0]["blind_bound_m"] is not None:
+        return _against_blind_bound(controller, corner, ok)
+    ratios = [r["rms_lateral_m"] / r["reference_rms_m"] for r in ok if r["reference_rms_m"]]
+    if not ratios:  # the undelayed PD is unstable here (a real car): no reference to compare with
+        return (f"{corner}: {controller} RMS {fmt_m(min(r['rms_lateral_m'] for r in ok))} to "
+                f"{fmt_m(max(r['rms_lateral_m'] for r in ok))} (the undelayed PD is unstable here)")
+    return (f"{corner}: {controller} RMS at most {max(ratios):.3g} x the undelayed PD's"
+            + _delay_growth(study, controller, corner) + ".")
+
+
+def _against_blind_bound(controller: str, corner: str, ok: list[dict]) -> str | None:
+    """The worst max |y| / blind bound of the delayed stable runs ``ok`` (None if none has a ratio)."""
+    bounded = [r for r in ok if r["max_over_bound"] is not None and r["delay_s"] > 0]
+    if not bounded:
+        return None
+    worst = max(bounded, key=lambda r: r["max_over_bound"])
+    return (f"{corner}: {controller} max |y| at most {worst['max_over_bound']:.2f} x the blind bound "
+            f"(at {worst['delay_s']:g} s: {fmt_m(worst['max_lateral_m'])} against "
+            f"{fmt_m(worst['blind_bound_m'])}).")
+
+
+def _delay_growth(study: _Rows, controller: str, corner: str) -> str:
+    """'; RMS(1.0 s) / RMS(0.1 s) = ...' (and against 0 s) when those runs are there and stable, else ''."""
+    lo, hi = study.by.get((corner, controller, 0.1)), study.by.get((corner, controller, 1.0))
+    if not (lo and hi and lo["stable"] and hi["stable"]):
+        return ""
+    text = f"; RMS(1.0 s) / RMS(0.1 s) = {hi['rms_lateral_m'] / lo['rms_lateral_m']:.3g}"
+    lo0 = study.by.get((corner, controller, 0.0))
+    if lo0 and lo0["stable"]:
+        text += f", RMS(1.0 s) / RMS(0 s) = {hi['rms_lateral_m'] / lo0['rms_lateral_m']:.3g}"
+    return text
 
 
 def _cell(row) -> str:
@@ -193,28 +245,43 @@ def format_table(rows: list[dict]) -> str:
     lines = []
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     for corner in dict.fromkeys(r["corner"] for r in rows):
-        sub = [r for r in rows if r["corner"] == corner]
-        first = sub[0]
-        offset = f" with a {first['start_offset_m']:+g} m offset step" if first.get("start_offset_m") else ""
-        lines.append(f"{corner}: {first['speed_kmh']:g} km/h, {first['mass_kg']:g} kg, {first['start']} start{offset}; "
-                     f"undelayed PD reference RMS {fmt_m(first['reference_rms_m'])}; cells: RMS/max [m]")
-        rest = first["blind_bound_m"] is not None or first["start"] == "rest"
-        dead = (first.get("blind_delay_s") or 0.0) - first["delay_s"]
-        if rest and dead > 1e-9:
-            lines.append(f"  the blind bound counts the actuator's dead time: T = CAN delay + {dead:g} s")
-        lines.append(f"  {'delay s':>8}" + "".join(f"{c:>22}" for c in controllers)
-                     + (f"{'blind bound':>13}" if rest else "") + f"{'N^ s':>8}")
-        for delay in dict.fromkeys(r["delay_s"] for r in sub):
-            cells = {r["controller"]: r for r in sub if r["delay_s"] == delay}
-            est = next((r["delay_estimate_s"] for r in cells.values() if r["delay_estimate_s"] is not None), None)
-            bound = next(iter(cells.values()))["blind_bound_m"]
-            lines.append(f"  {delay:>8g}" + "".join(f"{_cell(cells[c]):>22}" for c in controllers)
-                         + (f"{bound:>13.3g}" if rest and bound is not None else "")
-                         + (f"{est:>8.2f}" if est is not None else ""))
-        for r in sub:
-            if r["event"] and "lead-in" in r["event"]:
-                lines.append(f"  {r['controller']} at {r['delay_s']:g} s: {r['event']}")
+        lines += _corner_block([r for r in rows if r["corner"] == corner], controllers)
     return "\n".join(lines)
+
+
+def _corner_block(sub: list[dict], controllers: list[str]) -> list[str]:
+    """The table's lines of one corner: its heading, a line per delay, the lead-in events."""
+    first = sub[0]
+    rest = first["blind_bound_m"] is not None or first["start"] == "rest"
+    lines = _block_heading(first, rest)
+    lines.append(f"  {'delay s':>8}" + "".join(f"{c:>22}" for c in controllers)
+                 + (f"{'blind bound':>13}" if rest else "") + f"{'N^ s':>8}")
+    for delay in dict.fromkeys(r["delay_s"] for r in sub):
+        lines.append(_delay_line(delay, {r["controller"]: r for r in sub if r["delay_s"] == delay}, controllers, rest))
+    lines += [f"  {r['controller']} at {r['delay_s']:g} s: {r['event']}" for r in sub
+              if r["event"] and "lead-in" in r["event"]]
+    return lines
+
+
+def _block_heading(first: dict, rest: bool) -> list[str]:
+    """A corner's first line (its speed, mass, start and the undelayed PD's RMS), and from rest the actuator's
+    dead time that the blind bound counts."""
+    offset = f" with a {first['start_offset_m']:+g} m offset step" if first.get("start_offset_m") else ""
+    lines = [f"{first['corner']}: {first['speed_kmh']:g} km/h, {first['mass_kg']:g} kg, {first['start']} start{offset}; "
+             f"undelayed PD reference RMS {fmt_m(first['reference_rms_m'])}; cells: RMS/max [m]"]
+    dead = (first.get("blind_delay_s") or 0.0) - first["delay_s"]
+    if rest and dead > 1e-9:
+        lines.append(f"  the blind bound counts the actuator's dead time: T = CAN delay + {dead:g} s")
+    return lines
+
+
+def _delay_line(delay: float, cells: dict, controllers: list[str], rest: bool) -> str:
+    """One line of a corner's block: the delay [s], a cell per controller, the blind bound [m] and N^ [s]."""
+    est = next((r["delay_estimate_s"] for r in cells.values() if r["delay_estimate_s"] is not None), None)
+    bound = next(iter(cells.values()))["blind_bound_m"]
+    return (f"  {delay:>8g}" + "".join(f"{_cell(cells[c]):>22}" for c in controllers)
+            + (f"{bound:>13.3g}" if rest and bound is not None else "")
+            + (f"{est:>8.2f}" if est is not None else ""))
 
 
 def plot(rows: list[dict], path) -> None:
@@ -228,20 +295,7 @@ def plot(rows: list[dict], path) -> None:
     fig, axes = plt.subplots(1, len(corners), figsize=(3.6 * len(corners), 3.6), sharey=True, squeeze=False)
     top = max((r["rms_lateral_m"] for r in rows if r["stable"]), default=1.0) * 3
     for ax, corner in zip(axes[0], corners):
-        sub = [r for r in rows if r["corner"] == corner]
-        for lane, controller in enumerate(dict.fromkeys(r["controller"] for r in sub)):
-            pts = [r for r in sub if r["controller"] == controller]
-            xs = [r["delay_s"] for r in pts if r["stable"]]
-            ys = [r["rms_lateral_m"] for r in pts if r["stable"]]
-            line, = ax.plot(xs, ys, marker="o", label=controller)
-            bad = [r["delay_s"] for r in pts if not r["stable"]]
-            if bad:
-                ax.plot(bad, [top * 2.0**lane] * len(bad), "x", color=line.get_color(), markersize=9)
-        ax.axhline(sub[0]["reference_rms_m"], color="k", linestyle="--", label="undelayed PD")
-        ax.set_yscale("log")
-        ax.set_xlabel("CAN delay [s]")
-        ax.set_title(f"{corner}: {sub[0]['speed_kmh']:g} km/h, {sub[0]['mass_kg']:g} kg")
-        ax.grid(True, which="both", alpha=0.3)
+        _plot_corner(ax, [r for r in rows if r["corner"] == corner], top)
     axes[0][0].set_ylabel("RMS lateral deviation [m] (x: unstable)")
     axes[0][-1].legend(fontsize=8)
     fig.suptitle(f"{rows[0]['start']} start: lateral RMS against actuator delay")
@@ -250,46 +304,64 @@ def plot(rows: list[dict], path) -> None:
     plt.close(fig)
 
 
+def _plot_corner(ax, sub: list[dict], top: float) -> None:
+    """One corner's panel: a line per controller over its stable runs, x at ``top`` [m] (a lane each) for the
+    unstable ones, the undelayed PD dashed."""
+    for lane, controller in enumerate(dict.fromkeys(r["controller"] for r in sub)):
+        pts = [r for r in sub if r["controller"] == controller]
+        xs = [r["delay_s"] for r in pts if r["stable"]]
+        ys = [r["rms_lateral_m"] for r in pts if r["stable"]]
+        line, = ax.plot(xs, ys, marker="o", label=controller)
+        bad = [r["delay_s"] for r in pts if not r["stable"]]
+        if bad:
+            ax.plot(bad, [top * 2.0**lane] * len(bad), "x", color=line.get_color(), markersize=9)
+    ax.axhline(sub[0]["reference_rms_m"], color="k", linestyle="--", label="undelayed PD")
+    ax.set_yscale("log")
+    ax.set_xlabel("CAN delay [s]")
+    ax.set_title(f"{sub[0]['corner']}: {sub[0]['speed_kmh']:g} km/h, {sub[0]['mass_kg']:g} kg")
+    ax.grid(True, which="both", alpha=0.3)
+
+
 def run_delay_study_command(args, progress) -> int:
     """``dobdrive delay-study``."""
     from dobdrive.scenarios.output.files import check_writable, report_study
+    from dobdrive.scenarios.studies.command import study_rows
 
     delays = tuple(args.delays) if args.delays else DEFAULT_DELAYS_S
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
+    scenario = _scenario_of(args)
+    for delay in delays:
+        scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
+    controllers = _checked_controllers(scenario, args.controller)
+    points = study_points()[:1] if args.corners == "nominal" else study_points()
+    t0 = time.perf_counter()
+    rows = study_rows(lambda on_result: delay_study(delays, scenario, points, controllers, on_result=on_result),
+                      len(points) * len(delays) * len(controllers), "delay-study", progress, args.json, format_table)
+    wall = time.perf_counter() - t0
+    text, lines = ("", []) if args.json else (format_table(rows), findings(rows))
+    return report_study(rows, text, lines, f"{len(rows)} runs in {wall:.3g} s", plot_path, plot, args.json)
+
+
+def _scenario_of(args) -> Scenario:
+    """``--scenario`` with the command line's host, plant, start, offset step, discretisation, route and real
+    parts (``--actuator``, ``--sensors``)."""
     from dobdrive.scenarios.config import nested_overrides, route_overrides
 
     real = {}
     for section in ("actuator", "sensors"):
         if getattr(args, section, None):
             real.update(nested_overrides(section, getattr(args, section)))
-    scenario = load_scenario(args.scenario).with_overrides(host=args.host, plant=args.plant, start=args.start,
-                                                           start_offset_m=args.offset_m,
-                                                           discretization=args.discretization, **route_overrides(args),
-                                                           **real)
-    for delay in delays:
-        scenario.with_overrides(actuator_delay_s=delay)  # validates every delay before the runs
-    controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))
+    return load_scenario(args.scenario).with_overrides(host=args.host, plant=args.plant, start=args.start,
+                                                       start_offset_m=args.offset_m,
+                                                       discretization=args.discretization, **route_overrides(args),
+                                                       **real)
+
+
+def _checked_controllers(scenario: Scenario, names) -> tuple[str, ...]:
+    """``--controller`` (default :data:`STUDY_CONTROLLERS`) without repeats, each checked to exist before the runs."""
     from dobdrive.scenarios.api import controller_class
 
+    controllers = tuple(dict.fromkeys(names or STUDY_CONTROLLERS))
     for name in controllers:
         controller_class(scenario, name)
-    points = study_points()[:1] if args.corners == "nominal" else study_points()
-    t0 = time.perf_counter()
-    from dobdrive.scenarios.output.progress import stdout_to_stderr
-
-    total = len(points) * len(delays) * len(controllers)
-    interrupted = False
-    with progress.bar(total, "delay-study") as bar, stdout_to_stderr(args.json):
-        try:
-            rows = delay_study(delays, scenario, points, controllers, on_result=lambda row: bar.update(1))
-        except RunInterrupted as stop:
-            rows, interrupted = stop.partial or [], True
-    if interrupted:  # what finished is printed, then the command line says "interrupted"
-        if rows:
-            import json
-
-            print(json.dumps(rows) if args.json else format_table(rows))
-        raise RunInterrupted(note=f"{len(rows)} of {total} runs finished" + (" (printed above)" if rows else ""))
-    wall = time.perf_counter() - t0
-    text, lines = ("", []) if args.json else (format_table(rows), findings(rows))
-    return report_study(rows, text, lines, f"{len(rows)} runs in {wall:.3g} s", plot_path, plot, args.json)
+    return controllers
