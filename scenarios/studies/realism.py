@@ -134,11 +134,16 @@ def _cell(row) -> str:
     return fmt_m(row["rms_lateral_m"], 2).removesuffix(" m")
 
 
+def _rungs_of(rows) -> list[str]:
+    """The rungs the rows hold, in the ladder's order."""
+    return [rung for rung in RUNGS if any(r["rung"] == rung for r in rows)]
+
+
 def format_table(rows) -> str:
     """One block per controller: rungs down, corners across (RMS of the true deviation [m])."""
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     corners = list(dict.fromkeys(r["corner"] for r in rows))
-    rungs = [rung for rung in RUNGS if any(r["rung"] == rung for r in rows)]
+    rungs = _rungs_of(rows)
     index = {(r["controller"], r["rung"], r["corner"]): r for r in rows}
     lines = ["RMS of the true lateral deviation [m] per rung of the ladder (each rung adds to the ones above)"]
     for controller in controllers:
@@ -150,30 +155,49 @@ def format_table(rows) -> str:
     return "\n".join(lines)
 
 
+# the paper's claim PD+DOB <= 0.55 PD, checked for its gains and for the designed ones: (PD, PD+DOB, whose)
+_DOB_CLAIMS = (("pd", "pd+dob", "the paper's"), ("pd (designed)", "pd+dob (designed, with-actuator)", "the designed"))
+
+
 def findings(rows) -> list[str]:
     """Per rung, which controllers survive at every corner; the paper's claims against the ladder."""
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
-    rungs = [rung for rung in RUNGS if any(r["rung"] == rung for r in rows)]
-    out = []
-    for rung in rungs:
-        alive = [c for c in controllers if all(r["stable"] for r in rows if r["controller"] == c and r["rung"] == rung)]
-        out.append(f"{rung}: {', '.join(alive) if alive else 'no controller'} stable at every corner")
-    for pd_name, dob_name, label in (("pd", "pd+dob", "the paper's"),
-                                     ("pd (designed)", "pd+dob (designed, with-actuator)", "the designed")):
-        pd, dob = ({(r["rung"], r["corner"]): r for r in rows if r["controller"] == name} for name in (pd_name, dob_name))
-        if not (pd and dob):
-            continue
-        for rung in rungs:
-            pairs = [(pd.get((rung, c)), dob.get((rung, c))) for c in dict.fromkeys(r["corner"] for r in rows)]
-            ratios = [b["rms_lateral_m"] / a["rms_lateral_m"] for a, b in pairs
-                      if a and b and a["stable"] and b["stable"] and a["rms_lateral_m"] and b["rms_lateral_m"]]
-            if len(ratios) == len(pairs) and ratios:
-                verdict = "holds" if max(ratios) <= 0.55 else "does NOT hold"
-                out.append(f"{label} PD+DOB <= 0.55 PD at {rung}: PD+DOB / PD {min(ratios):.2f}-{max(ratios):.2f}, "
-                           f"{verdict}")
-            else:
-                out.append(f"{label} PD+DOB <= 0.55 PD at {rung}: cannot be checked (a loop is unstable)")
+    rungs = _rungs_of(rows)
+    out = [_survivors(rows, controllers, rung) for rung in rungs]
+    for pd_name, dob_name, label in _DOB_CLAIMS:
+        out += _dob_claim(rows, rungs, pd_name, dob_name, label)
     return out
+
+
+def _survivors(rows, controllers: list[str], rung: str) -> str:
+    """Which controllers are stable at every corner of ``rung``."""
+    alive = [c for c in controllers if all(r["stable"] for r in rows if r["controller"] == c and r["rung"] == rung)]
+    return f"{rung}: {', '.join(alive) if alive else 'no controller'} stable at every corner"
+
+
+def _dob_claim(rows, rungs: list[str], pd_name: str, dob_name: str, label: str) -> list[str]:
+    """PD+DOB <= 0.55 PD at each rung, for the pair ``pd_name``, ``dob_name`` (nothing if either was not run)."""
+    pd, dob = ({(r["rung"], r["corner"]): r for r in rows if r["controller"] == name} for name in (pd_name, dob_name))
+    if not (pd and dob):
+        return []
+    corners = list(dict.fromkeys(r["corner"] for r in rows))
+    return [_dob_claim_at(rung, [(pd.get((rung, c)), dob.get((rung, c))) for c in corners], label) for rung in rungs]
+
+
+def _dob_claim_at(rung: str, pairs: list, label: str) -> str:
+    """The claim at one rung from its (PD row, PD+DOB row) per corner: the range of RMS ratios and whether the
+    claim holds, or that it cannot be checked (a pair is missing, unstable or without an RMS)."""
+    ratios = [b["rms_lateral_m"] / a["rms_lateral_m"] for a, b in pairs if _both_have_rms(a, b)]
+    if len(ratios) == len(pairs) and ratios:
+        verdict = "holds" if max(ratios) <= 0.55 else "does NOT hold"
+        return (f"{label} PD+DOB <= 0.55 PD at {rung}: PD+DOB / PD {min(ratios):.2f}-{max(ratios):.2f}, "
+                f"{verdict}")
+    return f"{label} PD+DOB <= 0.55 PD at {rung}: cannot be checked (a loop is unstable)"
+
+
+def _both_have_rms(a, b) -> bool:
+    """Whether both rows are there, stable and with a nonzero RMS."""
+    return bool(a and b and a["stable"] and b["stable"] and a["rms_lateral_m"] and b["rms_lateral_m"])
 
 
 def plot(rows, path) -> None:
@@ -185,22 +209,11 @@ def plot(rows, path) -> None:
     import numpy as np
 
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
-    rungs = [rung for rung in RUNGS if any(r["rung"] == rung for r in rows)]
-    worst = np.full((len(controllers), len(rungs)), np.nan)
-    broken = np.zeros_like(worst, dtype=bool)
-    for i, c in enumerate(controllers):
-        for j, rung in enumerate(rungs):
-            cells = [r for r in rows if r["controller"] == c and r["rung"] == rung]
-            if any(r["stable"] is False for r in cells):
-                broken[i, j] = True
-            elif cells and all(r["rms_lateral_m"] for r in cells):
-                worst[i, j] = max(r["rms_lateral_m"] for r in cells)
+    rungs = _rungs_of(rows)
+    worst, broken = _worst_corners(rows, controllers, rungs)
     fig, ax = plt.subplots(figsize=(10, 0.6 * len(controllers) + 2.5))
     image = ax.imshow(np.log10(worst), cmap="viridis_r", aspect="auto", vmin=-5, vmax=0)
-    for i in range(len(controllers)):
-        for j in range(len(rungs)):
-            text = "unstable" if broken[i, j] else (f"{worst[i, j]:.2g}" if np.isfinite(worst[i, j]) else "-")
-            ax.text(j, i, text, ha="center", va="center", fontsize=8, color="red" if broken[i, j] else "white")
+    _label_cells(ax, worst, broken)
     ax.set_xticks(range(len(rungs)), rungs, rotation=25, ha="right")
     ax.set_yticks(range(len(controllers)), controllers)
     fig.colorbar(image, ax=ax, label="log10 worst-corner RMS of the true deviation [m]")
@@ -210,11 +223,37 @@ def plot(rows, path) -> None:
     plt.close(fig)
 
 
+def _worst_corners(rows, controllers: list[str], rungs: list[str]):
+    """(worst, broken), controllers x rungs: the worst corner's RMS [m] (NaN if a cell has none) and whether the
+    controller is unstable at some corner of the rung."""
+    import numpy as np
+
+    worst = np.full((len(controllers), len(rungs)), np.nan)
+    broken = np.zeros_like(worst, dtype=bool)
+    for i, c in enumerate(controllers):
+        for j, rung in enumerate(rungs):
+            cells = [r for r in rows if r["controller"] == c and r["rung"] == rung]
+            if any(r["stable"] is False for r in cells):
+                broken[i, j] = True
+            elif cells and all(r["rms_lateral_m"] for r in cells):
+                worst[i, j] = max(r["rms_lateral_m"] for r in cells)
+    return worst, broken
+
+
+def _label_cells(ax, worst, broken) -> None:
+    """Each cell's text: 'unstable' in red, else the worst RMS [m] (or '-')."""
+    import numpy as np
+
+    for i in range(worst.shape[0]):
+        for j in range(worst.shape[1]):
+            text = "unstable" if broken[i, j] else (f"{worst[i, j]:.2g}" if np.isfinite(worst[i, j]) else "-")
+            ax.text(j, i, text, ha="center", va="center", fontsize=8, color="red" if broken[i, j] else "white")
+
+
 def run_command(args, progress) -> int:
     """``dobdrive realism-study``."""
-    from dobdrive.scenarios.api import controller_class
     from dobdrive.scenarios.output.files import check_writable, report_study
-    from dobdrive.scenarios.output.progress import stdout_to_stderr
+    from dobdrive.scenarios.studies.command import study_rows
 
     plot_path = check_writable(args.plot, "plot", suffixes=(".png",)) if args.plot else None
     base = load_scenario(args.scenario)
@@ -222,31 +261,36 @@ def run_command(args, progress) -> int:
         base = base.with_overrides(host=args.host)
     if args.start:
         base = base.with_overrides(start=args.start)
-    controllers = tuple(dict.fromkeys(args.controller or STUDY_CONTROLLERS))
-    for name in controllers:
+    controllers = _checked_entries(base, args.controller)
+    rungs = _checked_rungs(args.rungs)
+    total = len(controllers) * len(rungs) * len(base.case_names())
+    t0 = time.perf_counter()
+    rows = study_rows(lambda on_result: realism_study(base, controllers, rungs, args.workers, on_result=on_result),
+                      total, "realism-study", progress, args.json, format_table)
+    wall = time.perf_counter() - t0
+    text, lines = ("", []) if args.json else (format_table(rows), findings(rows))
+    return report_study(rows, text, lines, f"{len(rows)} runs in {wall:.3g} s on {base.name}", plot_path, plot,
+                        args.json)
+
+
+def _checked_entries(base: Scenario, names) -> tuple[str, ...]:
+    """``--controller`` (default :data:`STUDY_CONTROLLERS`) without repeats, each entry checked to exist (a
+    controller's name, or one of :data:`CONFIGURED`) before the runs."""
+    from dobdrive.scenarios.api import controller_class
+
+    entries = tuple(dict.fromkeys(names or STUDY_CONTROLLERS))
+    for name in entries:
         scenario, controller = _configured(base, name)
         controller_class(scenario, controller)
-    rungs = tuple(args.rungs) if args.rungs else RUNGS
+    return entries
+
+
+def _checked_rungs(names) -> tuple[str, ...]:
+    """``--rungs`` (default all of :data:`RUNGS`), each checked to be a rung of the ladder."""
+    rungs = tuple(names) if names else RUNGS
     for rung in rungs:
         if rung not in RUNGS:
             from dobdrive.agent.errors import ScenarioError
 
             raise ScenarioError(f"rungs: unknown rung {rung!r} (allowed: {', '.join(repr(r) for r in RUNGS)})")
-    total = len(controllers) * len(rungs) * len(base.case_names())
-    t0 = time.perf_counter()
-    interrupted = False
-    with progress.bar(total, "realism-study") as bar, stdout_to_stderr(args.json):
-        try:
-            rows = realism_study(base, controllers, rungs, args.workers, on_result=lambda row: bar.update(1))
-        except RunInterrupted as stop:
-            rows, interrupted = stop.partial or [], True
-    if interrupted:
-        if rows:
-            import json
-
-            print(json.dumps(rows) if args.json else format_table(rows))
-        raise RunInterrupted(note=f"{len(rows)} of {total} runs finished" + (" (printed above)" if rows else ""))
-    wall = time.perf_counter() - t0
-    text, lines = ("", []) if args.json else (format_table(rows), findings(rows))
-    return report_study(rows, text, lines, f"{len(rows)} runs in {wall:.3g} s on {base.name}", plot_path, plot,
-                        args.json)
+    return rungs
