@@ -129,7 +129,8 @@ class _Rows(NamedTuple):
     delays: list[float]  # sorted [s]
 
     @classmethod
-    def of(cls, rows: list[dict]) -> "_Rows":
+    def of(cls, rows: list[dict]) -> _Rows:
+        """The rows with their index and their corners and delays."""
         return cls(rows, {(r["corner"], r["controller"], r["delay_s"]): r for r in rows},
                    list(dict.fromkeys(r["corner"] for r in rows)), sorted({r["delay_s"] for r in rows}))
 
