@@ -316,7 +316,8 @@ def _plot_corner(ax, sub: list[dict], top: float) -> None:
         bad = [r["delay_s"] for r in pts if not r["stable"]]
         if bad:
             ax.plot(bad, [top * 2.0**lane] * len(bad), "x", color=line.get_color(), markersize=9)
-    ax.axhline(sub[0]["reference_rms_m"], color="k", linestyle="--", label="undelayed PD")
+    if sub[0]["reference_rms_m"] is not None:  # None: the undelayed PD itself is unstable here (a result)
+        ax.axhline(sub[0]["reference_rms_m"], color="k", linestyle="--", label="undelayed PD")
     ax.set_yscale("log")
     ax.set_xlabel("CAN delay [s]")
     ax.set_title(f"{sub[0]['corner']}: {sub[0]['speed_kmh']:g} km/h, {sub[0]['mass_kg']:g} kg")

@@ -120,6 +120,17 @@ def test_cli_delay_study_json(tmp_path):
     assert missing.returncode == 2 and "plot" in missing.stderr
 
 
+def test_cli_delay_study_plots_when_the_undelayed_pd_is_unstable(tmp_path):
+    """On the real car the undelayed PD reference is unstable (its RMS is None): a result, drawn without the
+    reference line; the plot used to crash after every run had finished, losing the table too."""
+    plot = tmp_path / "delay.png"
+    out = run_dobdrive("delay-study", "--scenario", "real-car", "--corners", "nominal", "--delays", "0", "0.3",
+                       "--controller", "pd", "pd+pdob", "--plot", str(plot), "--no-progress")
+    assert out.returncode == 0 and "Traceback" not in out.stderr, out.stderr
+    assert "the undelayed PD is unstable here" in out.stdout
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 # --- recovery from a disturbed state (lqr+predictor): within 2x what physics forces ---------------------------
 
 def _bound(scenario):
