@@ -31,18 +31,11 @@ from xml.sax.saxutils import quoteattr
 from dobdrive.agent.errors import NetworkError
 from dobdrive.agent.geometry import LANE_TOLERANCE_M, LaneSurface
 from dobdrive.agent.road import CrosswindZone, PolylineRoad
-from dobdrive.sumo_net.builder import (
-    BUILDER_VERSION,
-    POLYGON_LAYER,
-    _file_digest,
-    _fmt_shape,
-    _usable_cache,
-    cache_dir,
-    find_netconvert,
-    friction_polygons_xml,
-    xml_header,
-    zone_polygon,
-)
+from dobdrive.sumo_net.builder import find_netconvert
+from dobdrive.sumo_net.network_config import BUILDER_VERSION
+from dobdrive.sumo_net.network_files import _usable_cache, cache_dir
+from dobdrive.sumo_net.network_files import file_digest as _file_digest
+from dobdrive.sumo_net.network_xml import POLYGON_LAYER, _fmt_shape, friction_polygons_xml, xml_header, zone_polygon
 from dobdrive.sumo_net.routes import (
     EGO_WIDTH_M,
     RouteGeometry,
@@ -245,16 +238,19 @@ def _remove_empty(folders) -> None:
             pass
 
 
-def import_opendrive(xodr, out) -> dict:
-    """Convert an OpenDRIVE file into a SUMO network in folder ``out`` (netconvert ``--opendrive-files``)."""
-    source = Path(xodr)
+def _check_opendrive(source: Path) -> None:
+    """:class:`NetworkError` unless ``source`` is a file that holds an ``<OpenDRIVE>`` element near its start."""
     if not source.is_file():
         raise NetworkError(f"file: no file {str(source)!r}")
     with open(source, "rb") as handle:
         head = handle.read(4096)
     if b"<OpenDRIVE" not in head:
         raise NetworkError(f"file: {str(source)!r} is not an OpenDRIVE file (no <OpenDRIVE> element)")
-    folder = Path(out)
+
+
+def _temporary_net_file(folder: Path) -> tuple[str, list[Path]]:
+    """A new temporary ``.net.xml`` in ``folder`` (created with its parents) and the folders this made (innermost
+    first), removed again when the folder cannot be written."""
     if folder.exists() and not folder.is_dir():
         raise NetworkError(f"out: {str(folder)!r} is a file, not a folder")
     created = [p for p in (folder, *folder.parents) if not p.exists()]  # removed again if the import fails
@@ -265,19 +261,34 @@ def import_opendrive(xodr, out) -> dict:
         _remove_empty(created)
         raise NetworkError(f"out: cannot write in {str(folder)!r} ({exc.strerror or exc})") from None
     os.close(handle)
+    return temporary, created
+
+
+def _convert_opendrive(source: Path, temporary: str, target: Path) -> subprocess.CompletedProcess:
+    """netconvert ``source`` into ``temporary``, then move it to ``target`` with a written file's usual mode."""
+    done = subprocess.run([find_netconvert(), "--opendrive-files", str(source), "-o", temporary,
+                           "--precision", "4", "--offset.disable-normalization", "true",
+                           "--opendrive.curve-resolution", "1.0"],
+                          capture_output=True, text=True, env=_sumo_environment())
+    if done.returncode != 0:
+        tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
+        raise NetworkError(f"file: netconvert could not convert {source.name} ({tail[0]})")
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(temporary, 0o666 & ~umask)  # the usual mode of a written file, not mkstemp's 0600
+    os.replace(temporary, target)
+    return done
+
+
+def import_opendrive(xodr, out) -> dict:
+    """Convert an OpenDRIVE file into a SUMO network in folder ``out`` (netconvert ``--opendrive-files``)."""
+    source = Path(xodr)
+    _check_opendrive(source)
+    folder = Path(out)
+    temporary, created = _temporary_net_file(folder)
     target = folder / (source.name.removesuffix(".xodr") + ".net.xml")
     try:
-        done = subprocess.run([find_netconvert(), "--opendrive-files", str(source), "-o", temporary,
-                               "--precision", "4", "--offset.disable-normalization", "true",
-                               "--opendrive.curve-resolution", "1.0"],
-                              capture_output=True, text=True, env=_sumo_environment())
-        if done.returncode != 0:
-            tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
-            raise NetworkError(f"file: netconvert could not convert {source.name} ({tail[0]})")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # the usual mode of a written file, not mkstemp's 0600
-        os.replace(temporary, target)
+        done = _convert_opendrive(source, temporary, target)
     except BaseException:  # a failed or interrupted import leaves no folder it made
         if os.path.exists(temporary):
             os.unlink(temporary)
