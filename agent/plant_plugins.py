@@ -24,9 +24,8 @@ of the same name.
 
 from __future__ import annotations
 
-import pkgutil
-
 from dobdrive.agent.choices import PLANTS
+from dobdrive.agent.entry_points import call_plugin, installed_plugins
 from dobdrive.agent.errors import InputError
 from dobdrive.agent.protocols import Plant
 
@@ -40,9 +39,7 @@ def plugin_plants() -> dict[str, str]:
 
     Read from the installed distributions' metadata each time; a plug-in named like a built-in is left out.
     """
-    from importlib.metadata import entry_points
-
-    return {ep.name: ep.value for ep in entry_points(group=PLANT_ENTRY_POINT_GROUP) if ep.name not in PLANTS}
+    return installed_plugins(PLANT_ENTRY_POINT_GROUP, PLANTS)
 
 
 def plant_names() -> tuple[str, ...]:
@@ -62,14 +59,7 @@ def build_plugin_plant(name: str, **arguments) -> Plant:
     target = plugin_plants().get(name)
     if target is None:
         raise InputError(f"plant: unknown plant {name!r} (allowed: {', '.join(plant_names())})")
-    try:
-        factory = pkgutil.resolve_name(target)
-    except Exception as exc:  # the user's package: any failure to import is reported, as one line
-        raise InputError(f"plant: plug-in {name!r} ({target}) does not import: {type(exc).__name__}: {exc}") from None
-    try:
-        plant = factory(**arguments)
-    except Exception as exc:
-        raise InputError(f"plant: plug-in {name!r} ({target}) raised: {type(exc).__name__}: {exc}") from None
+    plant = call_plugin(f"plant: plug-in {name!r} ({target})", target, arguments, InputError)
     if not isinstance(plant, Plant):
         missing = [m for m in ("start_at", "step", "pose", "yaw_rate_rps") if not hasattr(plant, m)]
         raise InputError(f"plant: plug-in {name!r} ({target}) returned {type(plant).__name__}, not a plant "

@@ -35,7 +35,14 @@ from dobdrive.sumo_net.builder import find_netconvert
 from dobdrive.sumo_net.network_config import BUILDER_VERSION
 from dobdrive.sumo_net.network_files import _usable_cache, cache_dir
 from dobdrive.sumo_net.network_files import file_digest as _file_digest
-from dobdrive.sumo_net.network_xml import POLYGON_LAYER, _fmt_shape, friction_polygons_xml, xml_header, zone_polygon
+from dobdrive.sumo_net.network_xml import (
+    POLYGON_LAYER,
+    SUMOCFG_REPORT,
+    _fmt_shape,
+    friction_polygons_xml,
+    xml_header,
+    zone_polygon,
+)
 from dobdrive.sumo_net.routes import (
     EGO_WIDTH_M,
     RouteGeometry,
@@ -149,13 +156,7 @@ def _sumocfg_xml(net_file: str, route_files: list[str], additional: str) -> str:
         <time-to-teleport value="-1"/>
         <ignore-route-errors value="true"/>
     </processing>
-    <report>
-        <no-step-log value="true"/>
-        <no-warnings value="true"/>
-        <duration-log.disable value="true"/>
-    </report>
-</configuration>
-"""
+""" + SUMOCFG_REPORT
 
 
 def scenario_sumocfg(scenario, route: ScenarioRoute, progress=None) -> Path:

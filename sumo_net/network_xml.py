@@ -13,10 +13,18 @@ import numpy as np
 from dobdrive.agent.params import MPS_PER_KMH
 from dobdrive.agent.road import CrosswindZone
 
-__all__ = ["POLYGON_LAYER", "xml_header", "zone_polygon", "friction_polygons_xml", "nodes_xml", "edges_xml",
-           "routes_xml", "zones_xml", "sumocfg_xml"]
+__all__ = ["POLYGON_LAYER", "SUMOCFG_REPORT", "xml_header", "zone_polygon", "friction_polygons_xml", "nodes_xml",
+           "edges_xml", "routes_xml", "zones_xml", "sumocfg_xml"]
 
 POLYGON_LAYER = 4  # sumo-gui draws the road at layer 0-2; polygons from layer 3 up are visible above it
+# how every .sumocfg dobdrive writes ends: SUMO quiet (no step log, no warnings, no duration log)
+SUMOCFG_REPORT = """    <report>
+        <no-step-log value="true"/>
+        <no-warnings value="true"/>
+        <duration-log.disable value="true"/>
+    </report>
+</configuration>
+"""
 
 
 def xml_header(root: str, schema: str) -> str:
@@ -172,10 +180,4 @@ def sumocfg_xml(names) -> str:
         <collision.check-junctions value="true"/>
         <time-to-teleport value="-1"/>
     </processing>
-    <report>
-        <no-step-log value="true"/>
-        <no-warnings value="true"/>
-        <duration-log.disable value="true"/>
-    </report>
-</configuration>
-"""
+""" + SUMOCFG_REPORT
