@@ -31,7 +31,8 @@ everything else a road needs from where it lives: :mod:`dobdrive.agent.polyline_
 (:class:`PolylineRoad`, :func:`lane_at`), :mod:`dobdrive.agent.zones` (the crosswind
 and friction zones along a road), :mod:`dobdrive.agent.builtin_roads` (the double
 lane change and the clothoid highway) and :mod:`dobdrive.agent.curvature_table`
-(the float curvature lookup, :func:`wrap_lap`).
+(the float curvature lookup, :func:`wrap_lap`).  Roads from installed packages:
+:mod:`dobdrive.agent.road_plugins`.
 """
 
 from __future__ import annotations

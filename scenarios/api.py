@@ -67,7 +67,8 @@ KINK_WARNING_RAD = np.radians(1.0)  # a kink in the lane this sharp is a warning
 
 
 def make_road(scenario: Scenario):
-    """The road of a scenario (a SUMO route's is read from its network, once)."""
+    """The road of a scenario (a SUMO route's is read from its network, once; a plug-in's is made by its entry point
+    from ``[path.options]``, :mod:`dobdrive.agent.road_plugins`)."""
     kind = scenario.path_kind
     if kind == "ellipse":
         return EllipseRoad(scenario.semi_axis_x_m, scenario.semi_axis_y_m)
@@ -77,6 +78,13 @@ def make_road(scenario: Scenario):
         return double_lane_change_road()
     if kind == "clothoid-highway":
         return clothoid_highway_road()
+    if kind != "sumo":  # an installed plug-in (validated by the scenario)
+        from dobdrive.agent.road_plugins import build_plugin_road
+
+        try:
+            return build_plugin_road(kind, **dict(scenario.path_options))
+        except InputError as exc:  # reported as scenario content
+            raise ScenarioError(str(exc)) from None
     from dobdrive.sumo_net.imports import scenario_route
 
     return scenario_route(scenario).road

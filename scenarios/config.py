@@ -67,7 +67,7 @@ class OperatingPoint:
 # field -> (section, kind, ...): "float" (low, high, low_open, unit), "int" (low, high), "choice" (choices),
 # "str", "path" (a file), "edges" (a list of edge ids or one route id), "paths" (a list of files)
 _SCHEMA: dict[str, tuple] = {
-    "path_kind": ("path", "choice", PATH_KINDS),
+    "path_kind": ("path", "road"),  # PATH_KINDS or an installed plug-in (dobdrive.agent.road_plugins)
     "semi_axis_x_m": ("path", "float", 1.0, 1e5, False, "m"),
     "semi_axis_y_m": ("path", "float", 1.0, 1e5, False, "m"),
     "straight_length_m": ("path", "float", 1.0, 1e6, False, "m"),
@@ -121,6 +121,7 @@ _TOML_ALIASES = {("path", "kind"): "path_kind", ("path", "length_m"): "straight_
                  ("path", "lane"): "route_lane"}
 _FIELD_TO_TOML = {v: k[1] for k, v in _TOML_ALIASES.items()}
 _PATH_FIELDS = ("net_file", "route_file")
+_OPTION_TABLES = {("controller", "options"): "controller_options", ("path", "options"): "path_options"}
 
 
 NESTED_SECTIONS = {"actuator": ACTUATOR_FIELDS, "sensors": SENSOR_FIELDS}  # "actuator.time_constant_s" etc.
@@ -144,8 +145,8 @@ def _check_field(name: str, value, prefix: str = ""):
         if value not in spec[2]:
             raise ScenarioError(f"{label}: unknown value {value!r} (allowed: {', '.join(spec[2])})")
         return value
-    if kind == "plant":
-        return _check_plant(label, value)
+    if kind in _NAMED_KINDS:  # a built-in or an installed plug-in's name
+        return _check_name(kind, label, value)
     if kind == "float":
         return _check_float(label, value, *spec[2:])
     if kind == "int":
@@ -176,16 +177,38 @@ def _check_field(name: str, value, prefix: str = ""):
     return value
 
 
-def _check_plant(label: str, value) -> str:
-    """A built-in plant, or an installed plug-in's name (the entry points are read only for another name)."""
-    if value in PLANTS:
-        return value
+def _plant_names() -> tuple[str, ...]:
     from dobdrive.agent.plant_plugins import plant_names
 
-    names = plant_names()
+    return plant_names()
+
+
+def _road_names() -> tuple[str, ...]:
+    from dobdrive.agent.road_plugins import road_names
+
+    return road_names()
+
+
+# schema kind -> (the built-in names, every name including the installed plug-ins')
+_NAMED_KINDS = {"plant": (PLANTS, _plant_names), "road": (PATH_KINDS, _road_names)}
+
+
+def _check_name(kind: str, label: str, value) -> str:
+    """A built-in plant or path kind, or an installed plug-in's name (the entry points are read only for another
+    name)."""
+    builtins, every_name = _NAMED_KINDS[kind]
+    if value in builtins:
+        return value
+    names = every_name()
     if not isinstance(value, str) or value not in names:
         raise ScenarioError(f"{label}: unknown value {value!r} (allowed: {', '.join(names)})")
     return value
+
+
+def _check_path_options(kind: str, options) -> None:
+    """``[path.options]`` are a plug-in road's keyword arguments: refused with a built-in path kind."""
+    if options and kind in PATH_KINDS:
+        raise ScenarioError(f"path.options: only a plug-in road takes options (path.kind = {kind!r} is built in)")
 
 
 def _whole_samples(name: str, delay_s: float, sample_time_s: float) -> int:
@@ -236,6 +259,7 @@ class Scenario:
     route_lane: int = 0  # kind = "sumo": the ego's start lane (its index on the first edge; SUMO's connections the rest)
     start_m: float = 0.0  # kind = "sumo": where the run starts, along the route [m]
     lane_tolerance_m: float = LANE_TOLERANCE_M  # kind = "sumo": how far the road may leave SUMO's lane polyline [m]
+    path_options: tuple[tuple[str, object], ...] = ()  # [path.options]: a plug-in road's keyword arguments
     params: VehicleParams | str = "eq21"  # a shipped name, a TOML parameter file, or a VehicleParams
     speed_kmh: float = 60.0  # V [km/h]
     mass_kg: float = 2000.0  # virtual mass m~ [kg]
@@ -285,8 +309,8 @@ class Scenario:
 
     def __post_init__(self) -> None:
         self._check_fields(_SCHEMA)
-        self._check_special(("params", "controller", "controller_options", "crosswind", "friction_zones", "actuator",
-                             "sensors", "cases"))
+        self._check_special(("params", "controller", "controller_options", "path_options", "crosswind",
+                             "friction_zones", "actuator", "sensors", "cases"))
         self._check_together()
 
     def _check_fields(self, names) -> None:
@@ -304,6 +328,8 @@ class Scenario:
             resolve_controller(self.controller)
         if "controller_options" in names:
             object.__setattr__(self, "controller_options", _check_options(self.controller_options))
+        if "path_options" in names:
+            object.__setattr__(self, "path_options", _check_options(self.path_options, "path.options"))
         if "crosswind" in names:
             object.__setattr__(self, "crosswind", tuple(self.crosswind))
             for index, zone in enumerate(self.crosswind):
@@ -349,6 +375,7 @@ class Scenario:
                                 f"(allowed: 0..{self.lanes - 1})")
         if self.path_kind == "ellipse" and self.semi_axis_x_m < self.semi_axis_y_m:
             raise ScenarioError("semi_axis_x_m: must be >= semi_axis_y_m (the x axis is the major axis)")
+        _check_path_options(self.path_kind, self.path_options)
         if self.path_kind == "sumo":
             if not self.net_file:
                 raise ScenarioError("net_file: path.kind = 'sumo' needs net_file (a .net.xml)")
@@ -471,13 +498,14 @@ def scenario_from_dict(data: dict, source: str = "scenario", base_dir: Path | No
                 if (key, sub_key) == ("controller", "controller"):
                     kwargs["controller"] = _controller_value(sub_value, base_dir)
                     continue
-                if (key, sub_key) == ("controller", "options"):
-                    kwargs["controller_options"] = _check_options(sub_value)
+                if (key, sub_key) in _OPTION_TABLES:  # [controller.options], [path.options]
+                    kwargs[_OPTION_TABLES[key, sub_key]] = _check_options(sub_value, f"{key}.options")
                     continue
                 field_name = _TOML_ALIASES.get((key, sub_key), sub_key)
                 if field_name not in _SCHEMA or _SCHEMA[field_name][0] != key:
                     allowed = sorted(_FIELD_TO_TOML.get(f, f) for f, s in _SCHEMA.items() if s[0] == key)
-                    allowed += {"vehicle": ["params"], "controller": ["controller", "options"]}.get(key, [])
+                    allowed += {"vehicle": ["params"], "controller": ["controller", "options"],
+                                "path": ["options"]}.get(key, [])
                     raise ScenarioError(f"{key}.{sub_key}: unknown key (allowed: {', '.join(sorted(allowed))})")
                 kwargs[field_name] = _resolve_paths(field_name, sub_value, base_dir)
         elif key == "crosswind":

@@ -233,7 +233,8 @@ class SweepSpec:
 
 def scenario_digest(scenario: Scenario) -> str:
     """A hash of every field of a resolved scenario (a resume must run the same scenario)."""
-    values = {f.name: repr(getattr(scenario, f.name)) for f in fields(scenario)}
+    values = {f.name: repr(getattr(scenario, f.name)) for f in fields(scenario)
+              if f.name != "path_options" or scenario.path_options}  # (digests from before path options stay)
     return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:16]
 
 

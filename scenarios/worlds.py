@@ -2,8 +2,9 @@
 
 Built-in roads (``ellipse``, ``straight``, ``double-lane-change``,
 ``clothoid-highway``) are built by :mod:`dobdrive.sumo_net.builder` into the cache (or
-read from ``--net-dir``); a ``path.kind = "sumo"`` scenario drives your own
-network and route (:mod:`dobdrive.sumo_net.imports`).
+read from ``--net-dir``), and so is a plug-in road's network, from its sampled
+centre line; a ``path.kind = "sumo"`` scenario drives your own network and route
+(:mod:`dobdrive.sumo_net.imports`).
 """
 
 from __future__ import annotations
@@ -20,21 +21,38 @@ from dobdrive.agent.sumo_host import SumoHost
 from dobdrive.scenarios.config import Scenario
 from dobdrive.sumo_net.builder import NetworkConfig, TrafficConfig, cached_network, read_network
 from dobdrive.sumo_net.routes import route_geometry
+from dobdrive.sumo_net.sampled_road import sample_road
 
 __all__ = ["network_config", "net_build_command", "sumo_host", "ROAD_DEFAULTS"]
 
 # per built-in road: (speed limit [km/h], edges)
 ROAD_DEFAULTS = {"ellipse": (110.0, 32), "straight": (130.0, 20), "double-lane-change": (100.0, 12),
                  "clothoid-highway": (120.0, 31)}
+PLUGIN_ROAD_SPEED_LIMIT_KMH = 130.0  # a plug-in road's network: its speed limit
+PLUGIN_ROAD_EDGE_M = 100.0  # ... and about this long an edge (at least 4 edges)
 
 
-def network_config(scenario: Scenario) -> NetworkConfig:
-    """The SUMO network a scenario on a built-in road needs (road, lanes, zones, traffic)."""
+def network_config(scenario: Scenario, road=None) -> NetworkConfig:
+    """The SUMO network a scenario on a built-in or plug-in road needs (road, lanes, zones, traffic).
+
+    A plug-in road's network is built from its own centre line (``road``, made from the scenario's entry point
+    when not given), sampled along its arc length (:func:`dobdrive.sumo_net.sampled_road.sample_road`).
+    """
     if scenario.path_kind == "sumo":
         raise ScenarioError("net: a path.kind = 'sumo' scenario brings its own network (net_file)")
-    limit, edges = ROAD_DEFAULTS[scenario.path_kind]
+    geometry = None
+    if scenario.path_kind in ROAD_DEFAULTS:
+        limit, edges = ROAD_DEFAULTS[scenario.path_kind]
+    else:  # an installed plug-in (validated by the scenario)
+        if road is None:
+            from dobdrive.agent.road_plugins import build_plugin_road
+
+            road = build_plugin_road(scenario.path_kind, **dict(scenario.path_options))
+        geometry = sample_road(road)
+        limit, edges = PLUGIN_ROAD_SPEED_LIMIT_KMH, max(4, math.ceil(float(road.length_m) / PLUGIN_ROAD_EDGE_M))
     return NetworkConfig(
         road=scenario.path_kind,
+        geometry=geometry,
         semi_axis_x_m=scenario.semi_axis_x_m,
         semi_axis_y_m=scenario.semi_axis_y_m,
         length_m=scenario.straight_length_m,
@@ -105,7 +123,7 @@ def sumo_host(scenario: Scenario, road, net_dir=None, traffic_every: int = 0, gu
         world = {"net_file": scenario.net_file, "route": list(route.geometry.edges)}
         folder = str(config_file.parent)
     else:
-        config = network_config(scenario)
+        config = network_config(scenario, road)
         if net_dir:
             files = read_network(net_dir, expect=config, rebuild_hint=net_build_command(scenario, str(net_dir)))
         else:

@@ -13,6 +13,12 @@ Roads (:class:`NetworkConfig` ``road``):
 ``clothoid-highway``
     straight - clothoid - arc (R = 500 m) - clothoid - straight and the reversed
     curve, three lanes, 120 km/h (the ego lane's centre line is the designed curve).
+any other name, with ``geometry``
+    A road no builder here knows (a plug-in's, :mod:`dobdrive.agent.road_plugins`),
+    given as its centre line sampled along its arc length
+    (:class:`dobdrive.sumo_net.sampled_road.SampledRoad`): the ego lane's centre
+    line is that polyline, as for the clothoid highway; the geometry's digest is
+    part of the configuration's.
 
 Generated files (all reproducible from the configuration, each declaring its
 XML schema so that ``sumo -X always`` accepts it):
@@ -171,7 +177,7 @@ def _build_into(folder: Path, config: NetworkConfig, netconvert: str) -> None:
     """Every file of the network into ``folder``: netconvert's input, its output, the routes, zones, ``.sumocfg``
     and ``build.json``."""
     net_name, routes_name, zones_name, config_name = names = file_names(config.road)
-    stem = config.road
+    stem = net_name.removesuffix(".net.xml")
     road = config.lane_road()
     length = road.length_m
     left = config.lane_group_left_m
@@ -200,6 +206,8 @@ def _build_into(folder: Path, config: NetworkConfig, netconvert: str) -> None:
         "traffic": asdict(config.traffic),
         "files": {name: file_digest(folder / name) for name in names},
     }
+    if config.geometry is not None:  # a sampled road (a plug-in's): what it was built from
+        report["geometry_digest"] = config.geometry.digest
     _write(folder / "build.json", json.dumps(report, indent=2))
 
 

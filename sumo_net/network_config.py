@@ -1,6 +1,7 @@
-"""What a built-in road's SUMO network is built from: :class:`NetworkConfig` (the road, its lanes, zones and
-traffic) and :class:`TrafficConfig`; its :meth:`NetworkConfig.digest` names the network in the cache.
-:mod:`dobdrive.sumo_net.builder` builds it."""
+"""What a road's SUMO network is built from: :class:`NetworkConfig` (the road, its lanes, zones and traffic) and
+:class:`TrafficConfig`; its :meth:`NetworkConfig.digest` names the network in the cache.  A built-in road is
+named (``ROADS``); any other road (a plug-in's) comes as its sampled centre line
+(:class:`dobdrive.sumo_net.sampled_road.SampledRoad`).  :mod:`dobdrive.sumo_net.builder` builds it."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from dobdrive.agent.road import (
     check_zones_on_road,
     clothoid_highway_road,
 )
+from dobdrive.sumo_net.sampled_road import SampledRoad
 
 __all__ = ["BUILDER_VERSION", "ROADS", "DLC_X_RANGE_M", "TrafficConfig", "NetworkConfig"]
 
@@ -53,10 +55,14 @@ class NetworkConfig:
     friction_zones: tuple = ()  # FrictionZone: drawn in sumo-gui (the plant reads them by arc length)
     traffic: TrafficConfig = field(default_factory=TrafficConfig)
     laps: int = 400  # loops: route repetitions (enough for hours)
+    geometry: SampledRoad | None = None  # a road no builder knows (a plug-in's): its sampled centre line
 
     def __post_init__(self) -> None:
-        if self.road not in ROADS:
-            raise NetworkError(f"road: unknown road {self.road!r} (allowed: {', '.join(ROADS)})")
+        if self.geometry is None and self.road not in ROADS:
+            raise NetworkError(f"road: unknown road {self.road!r} (allowed: {', '.join(ROADS)}, or any road's "
+                               "sampled geometry)")
+        if self.geometry is not None and self.road in ROADS:
+            raise NetworkError(f"geometry: {self.road!r} is a built-in road (its network is built from its design)")
         if self.lanes < 1:
             raise NetworkError(f"lanes: must be >= 1 (got {self.lanes})")
         if not 0 <= self.ego_lane < self.lanes:
@@ -76,18 +82,24 @@ class NetworkConfig:
 
     @property
     def closed(self) -> bool:
-        return self.road == "ellipse"
+        return self.geometry.closed if self.geometry is not None else self.road == "ellipse"
 
     def digest(self) -> str:
-        """Hash of the configuration and the builder version."""
+        """Hash of the configuration and the builder version (a sampled road's geometry by its digest)."""
         data = asdict(self)
         if not data["friction_zones"]:
             del data["friction_zones"]  # networks built before friction zones existed stay valid
+        del data["geometry"]  # (the built-in roads' networks stay valid)
+        if self.geometry is not None:
+            data["geometry_digest"] = self.geometry.digest
         data["builder_version"] = BUILDER_VERSION
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def lane_road(self):
-        """The road whose centre line is the ego lane (for the double lane change: the straight lanes)."""
+        """The road whose centre line is the ego lane (for the double lane change: the straight lanes; for a sampled
+        road: its samples as a polyline)."""
+        if self.geometry is not None:
+            return self.geometry.road
         if self.road == "ellipse":
             return EllipseRoad(self.semi_axis_x_m, self.semi_axis_y_m)
         if self.road == "straight":

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shlex
 import tempfile
 from dataclasses import dataclass
@@ -41,8 +42,10 @@ class NetworkFiles:
 
 
 def file_names(road: str) -> tuple[str, str, str, str]:
-    """(network, routes, zones, configuration) file names of a built road."""
-    return f"{road}.net.xml", f"{road}.rou.xml", "crosswind.add.xml", f"{road}.sumocfg"
+    """(network, routes, zones, configuration) file names of a built road (named after it; a character other than
+    a letter, digit, ``.``, ``_`` or ``-`` in a plug-in road's name is ``_`` there)."""
+    stem = re.sub(r"[^\w.-]", "_", road, flags=re.ASCII).lstrip(".") or "road"
+    return f"{stem}.net.xml", f"{stem}.rou.xml", "crosswind.add.xml", f"{stem}.sumocfg"
 
 
 def file_digest(path: Path) -> str:
@@ -75,12 +78,28 @@ def read_network(folder: str | os.PathLike, expect: NetworkConfig | None = None,
         report = json.loads(build_json.read_text(encoding="utf-8"))
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise NetworkError(f"network: unreadable {build_json}: {exc}{hint}") from None
-    if not isinstance(report, dict) or report.get("builder_version") != BUILDER_VERSION or report.get("road") not in ROADS:
+    if not _ours(report):
         raise NetworkError(f"network: {folder} was built by another dobdrive version{hint}")
     if expect is not None and report.get("config_digest") != expect.digest():
         raise NetworkError(f"network: {folder} is stale (built from another configuration){hint}")
     names = file_names(report["road"])
-    recorded = report.get("files") or {}
+    _check_intact(folder, names, report.get("files") or {}, hint)
+    net, routes, zones, sumocfg = (folder / name for name in names)
+    return NetworkFiles(folder, net, routes, zones, sumocfg, report)
+
+
+def _ours(report) -> bool:
+    """A ``build.json`` of this builder's version, of a built-in road or of a sampled one (it has the geometry's
+    digest)."""
+    if not isinstance(report, dict) or report.get("builder_version") != BUILDER_VERSION:
+        return False
+    road = report.get("road")
+    return road in ROADS or (isinstance(road, str) and isinstance(report.get("geometry_digest"), str))
+
+
+def _check_intact(folder: Path, names, recorded: dict, hint: str) -> None:
+    """:class:`NetworkError` for a file of ``names`` that is missing, unreadable or not what the build wrote
+    (its SHA-256 is not the ``recorded`` one)."""
     for name in names:
         path = folder / name
         if not path.is_file():
@@ -91,8 +110,6 @@ def read_network(folder: str | os.PathLike, expect: NetworkConfig | None = None,
             raise NetworkError(f"network: unreadable {path}: {exc.strerror}{hint}") from None
         if recorded.get(name) != actual:
             raise NetworkError(f"network: {path} is damaged (its content changed since the build){hint}")
-    net, routes, zones, sumocfg = (folder / name for name in names)
-    return NetworkFiles(folder, net, routes, zones, sumocfg, report)
 
 
 def cache_dir() -> Path:
