@@ -95,6 +95,7 @@ class Scenario:
     route_lane: int = 0  # kind = "sumo": the ego's start lane (its index on the first edge; SUMO's connections the rest)
     start_m: float = 0.0  # kind = "sumo": where the run starts, along the route [m]
     lane_tolerance_m: float = LANE_TOLERANCE_M  # kind = "sumo": how far the road may leave SUMO's lane polyline [m]
+    path_options: tuple[tuple[str, object], ...] = ()  # [path.options]: a plug-in road's keyword arguments
     params: VehicleParams | str = "eq21"  # a shipped name, a TOML parameter file, or a VehicleParams
     speed_kmh: float = 60.0  # V [km/h]
     mass_kg: float = 2000.0  # virtual mass m~ [kg]
@@ -144,8 +145,8 @@ class Scenario:
 
     def __post_init__(self) -> None:
         self._check_fields(SCENARIO_SCHEMA)
-        self._check_special(("params", "controller", "controller_options", "crosswind", "friction_zones", "actuator",
-                             "sensors", "cases"))
+        self._check_special(("params", "controller", "controller_options", "path_options", "crosswind",
+                             "friction_zones", "actuator", "sensors", "cases"))
         self._check_together()
 
     def _check_fields(self, names) -> None:
@@ -164,6 +165,8 @@ class Scenario:
             resolve_controller(self.controller)
         if "controller_options" in names:
             object.__setattr__(self, "controller_options", check_options(self.controller_options))
+        if "path_options" in names:
+            object.__setattr__(self, "path_options", check_options(self.path_options, "path.options"))
         if "crosswind" in names:
             object.__setattr__(self, "crosswind", tuple(self.crosswind))
             for index, zone in enumerate(self.crosswind):
@@ -217,6 +220,9 @@ class Scenario:
                                 f"(allowed: 0..{self.lanes - 1})")
         if self.path_kind == "ellipse" and self.semi_axis_x_m < self.semi_axis_y_m:
             raise ScenarioError("semi_axis_x_m: must be >= semi_axis_y_m (the x axis is the major axis)")
+        if self.path_options and self.path_kind in PATH_KINDS:
+            raise ScenarioError(f"path.options: only a plug-in road takes options (path.kind = {self.path_kind!r} "
+                                "is built in)")
         if self.path_kind == "sumo":
             if not self.net_file:
                 raise ScenarioError("net_file: path.kind = 'sumo' needs net_file (a .net.xml)")

@@ -179,10 +179,15 @@ def _options_value(value, base_dir: Path | None):
     return check_options(value)
 
 
+def _path_options_value(value, base_dir: Path | None):
+    return check_options(value, "path.options")
+
+
 # (section, key) -> (the scenario's field, its reader): the keys of a section that are no schema field
 _SPECIAL_KEYS = {("vehicle", "params"): ("params", _params_value),
                  ("controller", "controller"): ("controller", _controller_value),
-                 ("controller", "options"): ("controller_options", _options_value)}
+                 ("controller", "options"): ("controller_options", _options_value),
+                 ("path", "options"): ("path_options", _path_options_value)}
 # the document's top-level keys, in the order the messages list them
 _TOP_LEVEL = {"name": _text, "description": _text, **{section: _section for section in SECTIONS},
               "actuator": _nested, "sensors": _nested, "crosswind": _crosswind, "friction_zone": _friction_zones,

@@ -37,6 +37,13 @@ def _plant_names() -> tuple[str, ...]:
     return plant_names()
 
 
+def _road_names() -> tuple[str, ...]:
+    """The built-in path kinds and the installed road plug-ins' (read only for a name that is not built in)."""
+    from dobdrive.agent.road_plugins import road_names
+
+    return road_names()
+
+
 def _in(section: str, *fields: Field) -> tuple[Field, ...]:
     """The fields of one table of a scenario file (``[vehicle]``)."""
     return tuple(replace(field, section=section) for field in fields)
@@ -44,7 +51,8 @@ def _in(section: str, *fields: Field) -> tuple[Field, ...]:
 
 _FIELDS = (
     *_in("path",
-         Field("path_kind", "choice", choices=PATH_KINDS, key="kind", help="the road"),
+         Field("path_kind", "choice", choices=PATH_KINDS, more_choices=_road_names, key="kind",
+               help="the road: a built-in kind or an installed plug-in's name (entry points dobdrive.roads)"),
          Field("semi_axis_x_m", "float", 1.0, 1e5, unit="m", help="the ellipse's semi-axis along x"),
          Field("semi_axis_y_m", "float", 1.0, 1e5, unit="m", help="the ellipse's semi-axis along y"),
          Field("straight_length_m", "float", 1.0, 1e6, unit="m", key="length_m", help="the straight road's length"),
