@@ -25,7 +25,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        help="controllers (default: pd pd+cdob pd+pdob pd+smith lqr+predictor)")
     add_field_option(study, "--start", "start", default=None,
                      what="start in steady-state cornering (the scenario's) or at rest (the blind bound is reported)")
-    add_field_option(study, "--offset-m", "start_offset_m", label="offset_m", default=None, metavar="D",
+    add_field_option(study, "--offset-m", "start_offset_m", default=None, metavar="D",
                      what="a lateral offset step: the car starts D m to the left", note=" (default: none)")
     add_field_option(study, "--host", "host", default="none", note=" (default: none)")
     add_field_option(study, "--plant", "plant", metavar="PLANT", what=PLANT_HELP + " (with --host sumo; default: nonlinear)")
