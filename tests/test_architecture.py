@@ -186,3 +186,49 @@ def test_the_rooms_of_scenarios_import_only_what_their_rule_allows():
         for dep in _imports(path, name, modules):
             other = _room(dep)
             assert other in (None, room) or other in ROOM_MAY_IMPORT[room], f"{name} ({room}) imports {dep} ({other})"
+
+
+MAX_MODULE_LINES = 500
+MAX_FUNCTION_LINES = 60  # the def line to the last line, its docstring included
+MAX_COMPLEXITY = 15  # radon's cyclomatic complexity
+# the functions allowed over a limit, each with why; an entry that is no longer over its limit fails the test
+LIMIT_EXCEPTIONS = {
+    "scenarios/cli/bench_floor.py:plain_float_loop": "the plain-float floor of `bench --only loop`: the engine's "
+    "per-step work written as one plain Python loop with no calls, on purpose (a helper call per step would be "
+    "work the floor does not do)",
+}
+
+
+def _package_sources():
+    for package in PACKAGES:
+        for path in sorted((REPO / package).rglob("*.py")):
+            yield path.relative_to(REPO).as_posix(), path.read_text(encoding="utf-8")
+
+
+def _function_blocks(source: str):
+    """(qualified name, lines, complexity) of every function and method, by radon."""
+    from radon.complexity import cc_visit
+
+    for block in cc_visit(source):
+        for item in [block, *getattr(block, "methods", [])]:
+            if item.__class__.__name__ != "Class":
+                yield item.fullname, item.endline - item.lineno + 1, item.complexity
+
+
+def test_no_module_over_500_lines_no_function_over_60_lines_or_complexity_15():
+    """The house's size rules (radon's cyclomatic complexity), with every exception named above and why."""
+    over, seen = [], set()
+    for relative, source in _package_sources():
+        lines = len(source.splitlines())
+        if lines > MAX_MODULE_LINES and relative not in LIMIT_EXCEPTIONS:
+            over.append(f"{relative}: {lines} lines")
+        for name, length, complexity in _function_blocks(source):
+            key = f"{relative}:{name}"
+            if length > MAX_FUNCTION_LINES or complexity > MAX_COMPLEXITY:
+                seen.add(key)
+                if key not in LIMIT_EXCEPTIONS:
+                    over.append(f"{key}: {length} lines, complexity {complexity}")
+        if lines > MAX_MODULE_LINES:
+            seen.add(relative)
+    assert not over, "\n".join(over)
+    assert set(LIMIT_EXCEPTIONS) <= seen, f"no longer over a limit, drop: {sorted(set(LIMIT_EXCEPTIONS) - seen)}"
