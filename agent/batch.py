@@ -66,8 +66,17 @@ def batchable(case) -> bool:
         return False  # an angle or rate limit, a dead band: the engine's path
     if case.sensor is not None:
         return False  # noise, a held or lost update: the engine's path
+    if _reaches_the_end_of_the_road(case):
+        return False  # the engine ends the run there with a note; the batch steps on: the engine's path
     realise = getattr(case.controller, "state_space", None)
     return realise is not None and realise() is not None
+
+
+def _reaches_the_end_of_the_road(case) -> bool:
+    """Whether a run on an open road could reach where the engine ends it within its samples (one sample's
+    advance to spare) [m]."""
+    dt = case.plant.dt
+    return case.speed_mps * dt * (case.steps + 1) >= case.host.end_of_road_m
 
 
 def _plant_states(case) -> int:

@@ -108,10 +108,15 @@ class NoHost:
     def placement(self):
         return self.road.track(), 0.0
 
+    @property
+    def end_of_road_m(self) -> float:
+        """Where a run ends along this road [m]: inf on a loop, else ``end_m`` or the road's length."""
+        return math.inf if self.road.closed else float(self.road.length_m if self._end is None else self._end)
+
     def open(self, plant) -> None:
         self._track = self.road.track()
         self._path_frame = isinstance(plant, PathFramePlant)
-        self._end_m = math.inf if self.road.closed else float(self.road.length_m if self._end is None else self._end)
+        self._end_m = self.end_of_road_m
         self.watch.reset()
         self.event = None
 

@@ -290,3 +290,18 @@ def test_a_resume_with_another_batch_path_is_refused(tmp_path):
     assert out.read_bytes() == before
     same = dobdrive(*args, "--batch", "off", "--workers", "1", "--resume", check=True)
     assert "3 already done" in same.stdout
+
+
+def test_a_run_that_reaches_the_end_of_an_open_road_takes_the_engine_path():
+    """The engine ends a run where an open road ends (a note, the RMS up to there); the batch stepped on past it
+    (found by the plug-in road work: clothoid-highway at 100 km/h for 130 s, PD RMS 0.0360 batched against
+    0.0389 by the engine). Such a run is the engine's now; a run that stays on the road is still batched."""
+    def results(duration_s: str, batch: str) -> list[dict]:
+        done = dobdrive("sweep", "--scenario", "clothoid-highway", "--host", "none", "--duration-s", duration_s,
+                        "--grid", "speed_kmh=100:100:1", "--batch", batch, "--json", "--no-progress", check=True)
+        return json.loads(done.stdout)["results"]
+
+    auto, engine = results("130", "auto"), results("130", "off")
+    assert [r["path"] for r in auto] == ["engine", "engine"]
+    assert [(r["status"], r["rms_lateral_m"]) for r in auto] == [(r["status"], r["rms_lateral_m"]) for r in engine]
+    assert [r["path"] for r in results("20", "auto")] == ["batch", "batch"]
