@@ -15,9 +15,9 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 from dobdrive.agent.errors import InputError
-from dobdrive.agent.validation import in_range, key_values
+from dobdrive.agent.validation import key_values
 
-__all__ = ["section_from_spec", "check_range"]
+__all__ = ["section_from_spec"]
 
 
 def section_from_spec(spec, *, section: str, presets: dict, ideal, integers=()):
@@ -69,9 +69,3 @@ def _from_mapping(data, base, name: str, section: str, integers):
             value = float(value)
         values[key] = value
     return replace(base, name=str(data.get("name", name)), **values)
-
-
-def check_range(section: str, key: str, value, low: float, high: float, unit: str, high_open: bool = False) -> None:
-    """:class:`InputError` unless ``value`` is a finite number in [low, high] (or [low, high)): ``section.key: must
-    be in [low, high] unit (got value)``."""
-    in_range(f"{section}.{key}", value, low, high, high_open=high_open, unit=unit)
