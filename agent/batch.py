@@ -119,7 +119,7 @@ class _Group:
     chunk ends (a run that left its divergence limit stops counting there).
     """
 
-    def __init__(self, cases, realisations, index, delayed: bool, chunk_steps: int) -> None:
+    def __init__(self, cases, realisations, index, delayed: bool, chunk_steps: int, matrices=None) -> None:
         count = len(index)
         self.index = np.asarray(index)
         n_c = realisations[0][0].shape[0]
@@ -127,8 +127,10 @@ class _Group:
         self.delayed = delayed
         n_p = self.n_p = _plant_states(cases[0])  # 4, or 5 with the actuator's lag (the front-wheel angle)
         plant = np.empty((n_p, n_p + 3, count))  # [A_p | B_u B_rho B_w]
-        # the engine's own plant objects' matrices, discretised together (one stacked exponential)
-        matrices = path_frame_matrices_many([case.plant for case in cases], [case.speed_mps for case in cases])
+        # the engine's own plant objects' matrices, discretised together (one stacked exponential; ``matrices``:
+        # the batch's, already)
+        if matrices is None:
+            matrices = path_frame_matrices_many([case.plant for case in cases], [case.speed_mps for case in cases])
         for j, (ad, bd) in enumerate(matrices):
             plant[:, :n_p, j], plant[:, n_p:, j] = ad, bd
         self.plant = plant
@@ -399,10 +401,12 @@ def _groups(cases, realisations, chunk_steps: int) -> list[_Group]:
         layout.setdefault((realisation[0].shape[0], delayed, _plant_states(case)), []).append(j)
     groups = []
     keys: dict[int, tuple] = {}  # id of a realisation -> its key (controllers share memoised realisations)
+    # every plant's matrices at once: a case's controllers drive one car, discretised once for all its groups
+    matrices = path_frame_matrices_many([case.plant for case in cases], [case.speed_mps for case in cases])
     for (_, delayed, _), index in layout.items():
         for part in _by_realisation(index, realisations, keys):
             groups.append(_Group([cases[j] for j in part], [realisations[j] for j in part], part, delayed,
-                                 chunk_steps))
+                                 chunk_steps, [matrices[j] for j in part]))
     return groups
 
 

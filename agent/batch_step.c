@@ -60,13 +60,6 @@ static double curvature(double x, const double *table, int64_t last, double inve
     return table[j] * (1.0 - frac) + table[j + 1] * frac;
 }
 
-static double wind(double x, const double *edges, const double *forces, int64_t count) {
-    int64_t segment = -1;
-    for (int64_t i = 0; i < count; i++)
-        if (edges[i] <= x) segment = i;
-    return segment >= 0 ? forces[segment] : 0.0;
-}
-
 /* out[r] = sum over row r's entries of values[e] * x[cols[e]] in every lane */
 static inline __attribute__((always_inline)) void products(int64_t rows, const int64_t *ptr, const int64_t *cols,
                                                             const lanes_t *values, const lanes_t *x, lanes_t *out) {
@@ -102,6 +95,8 @@ typedef struct {  /* each lane's drive: road and crosswind */
     const double *table[LANES], *edges[LANES], *forces[LANES];
     int64_t last[LANES], edge_count[LANES], edge_count_max;
     lanes_t edge_rows[EDGE_ROWS];  /* edge i of every lane (infinite past its last), up to EDGE_ROWS edges */
+    lanes_t force_rows[EDGE_ROWS];  /* the force from edge i on of every lane (0 past its last) */
+    int same_lap;  /* every lane's zones repeat with its road's lap: the road's wrapped arc length serves both */
 } lane_drives;
 
 static void drives_of(const batch_args *a, const int64_t *drive, lane_drives *d) {
@@ -121,7 +116,25 @@ static void drives_of(const batch_args *a, const int64_t *drive, lane_drives *d)
         if (d->edge_count[l] > d->edge_count_max) d->edge_count_max = d->edge_count[l];
     }
     for (int64_t i = 0; i < EDGE_ROWS && i < d->edge_count_max; i++)
-        for (int l = 0; l < LANES; l++) d->edge_rows[i][l] = i < d->edge_count[l] ? d->edges[l][i] : INFINITY;
+        for (int l = 0; l < LANES; l++) {
+            d->edge_rows[i][l] = i < d->edge_count[l] ? d->edges[l][i] : INFINITY;
+            d->force_rows[i][l] = i < d->edge_count[l] ? d->forces[l][i] : 0.0;
+        }
+    d->same_lap = 1;
+    for (int l = 0; l < LANES; l++) d->same_lap &= d->zone_lap[l] == d->lap[l];
+}
+
+/* floor(pos) of every lane where 0 <= pos < 2^51 (exact: the nearest integer, one less where that is above) */
+static inline __attribute__((always_inline)) lanes_t floor_lanes(lanes_t pos) {
+    const lanes_t magic = {0x1p52, 0x1p52, 0x1p52, 0x1p52}, one = {1.0, 1.0, 1.0, 1.0}, zero = {0.0};
+    lanes_t nearest = (pos + magic) - magic;
+    return nearest - where(nearest > pos, one, zero);
+}
+
+/* the integer value of every lane of whole numbers in [0, 2^52) (its bits above 2^52's) */
+static inline __attribute__((always_inline)) mask_t whole_lanes(lanes_t whole) {
+    const lanes_t magic = {0x1p52, 0x1p52, 0x1p52, 0x1p52};
+    return (mask_t)(whole + magic) - (mask_t)magic;
 }
 
 /* wrapped() of every lane: s - lap on the second lap, s on the first (or without a lap), fmod beyond */
@@ -140,18 +153,23 @@ static inline __attribute__((always_inline)) void road_inputs(lane_drives *d, la
     lanes_t x = wrapped_lanes(d->s, d->lap), pos = x * d->inverse, low, high;
     const lanes_t zero = {0.0};
     mask_t inside = (pos >= zero) & (pos < d->end);  /* then 0 <= int(pos) <= last */
-    mask_t j = __builtin_convertvector(pos, mask_t) & inside;
+    lanes_t whole = floor_lanes(where(inside, pos, zero));  /* int(pos) inside (pos >= 0), else 0 */
+    mask_t j = whole_lanes(whole);
     for (int l = 0; l < LANES; l++) {
         low[l] = d->table[l][j[l]];
         high[l] = d->table[l][j[l] + 1];
     }
-    lanes_t frac = pos - __builtin_convertvector(j, lanes_t);
+    lanes_t frac = pos - whole;
     lanes_t k = low * (1.0 - frac) + high * frac;  /* as curvature() */
     if (any(~inside))
         for (int l = 0; l < LANES; l++)
             if (!inside[l]) k[l] = curvature(x[l], d->table[l], d->last[l], d->inverse[l]);
     *kappa = k;
-    if (d->edge_count_max > 0) {  /* the segment: how many edges lie at or before x, less one */
+    if (d->edge_count_max > 0 && d->edge_count_max <= EDGE_ROWS) {  /* the force from the last edge at or before x */
+        lanes_t xz = d->same_lap ? x : wrapped_lanes(d->s, d->zone_lap), f = zero;  /* (the edges ascend) */
+        for (int64_t i = 0; i < d->edge_count_max; i++) f = where(d->edge_rows[i] <= xz, d->force_rows[i], f);
+        *force = f;
+    } else if (d->edge_count_max > 0) {  /* the segment: how many edges lie at or before x, less one */
         lanes_t xz = wrapped_lanes(d->s, d->zone_lap), edge;
         mask_t segment = (mask_t){0} - 1;
         for (int64_t i = 0; i < d->edge_count_max; i++) {
@@ -170,9 +188,12 @@ static inline __attribute__((always_inline)) void road_inputs(lane_drives *d, la
     d->s = after;
 }
 
-__attribute__((target_clones("avx2", "default")))
-static void step_block(const batch_args *a, int64_t first, int used, block_state *b) {
-    const int64_t n_p = a->n_p, width = a->width, n_z = a->n_z, ring = a->ring;
+/* One block of LANES runs through all their samples; n_p, width and n_z are constants in the common layouts'
+ * copies below (their loops unrolled), the arithmetic the same in every copy. */
+static inline __attribute__((always_inline)) void step_block_body(const batch_args *a, int64_t first, int used,
+                                                                   block_state *b, const int64_t n_p,
+                                                                   const int64_t width, const int64_t n_z) {
+    const int64_t ring = a->ring;
     const int64_t p_entries = n_p * width, m_entries = a->m_ptr[n_z];
     int64_t length[LANES] = {0}, drive[LANES] = {0}, act[LANES] = {0}, sen[LANES] = {0}, horizon = 0;
     const lanes_t zero = {0.0};
@@ -263,6 +284,35 @@ static void step_block(const batch_args *a, int64_t first, int used, block_state
     }
 }
 
+__attribute__((target_clones("avx2", "default")))
+static void step_block(const batch_args *a, int64_t first, int used, block_state *b) {
+    step_block_body(a, first, used, b, a->n_p, a->width, a->n_z);
+}
+
+/* the layouts of the built-in controllers on the path-frame plant (4 states; 5 with a steering lag): pd (one
+ * controller state), pd+dob (eight), pd+cdob */
+#define STEP_BLOCK_OF(N_P, N_Z)                                                                      \
+    __attribute__((target_clones("avx2", "default")))                                                \
+    static void step_block_##N_P##_##N_Z(const batch_args *a, int64_t first, int used, block_state *b) { \
+        step_block_body(a, first, used, b, N_P, N_P + 3, N_Z);                                       \
+    }
+STEP_BLOCK_OF(4, 2)
+STEP_BLOCK_OF(4, 9)
+STEP_BLOCK_OF(5, 2)
+STEP_BLOCK_OF(5, 9)
+
+typedef void (*step_block_fn)(const batch_args *, int64_t, int, block_state *);
+
+static step_block_fn step_block_for(const batch_args *a) {
+    if (a->width == a->n_p + 3) {
+        if (a->n_p == 4 && a->n_z == 2) return step_block_4_2;
+        if (a->n_p == 4 && a->n_z == 9) return step_block_4_9;
+        if (a->n_p == 5 && a->n_z == 2) return step_block_5_2;
+        if (a->n_p == 5 && a->n_z == 9) return step_block_5_9;
+    }
+    return step_block;
+}
+
 /* Step every run; returns 0, or -1 when the work space could not be allocated. */
 int batch_step_runs(const batch_args *a) {
     const int64_t p_entries = a->n_p * a->width, m_entries = a->m_ptr[a->n_z];
@@ -278,9 +328,10 @@ int batch_step_runs(const batch_args *a) {
     b.w = b.z + a->n_z;
     b.y_ring = b.w + a->n_z;
     b.u_ring = b.y_ring + a->ring;
+    step_block_fn step = step_block_for(a);
     for (int64_t first = 0; first < a->runs; first += LANES) {
         int64_t used = a->runs - first < LANES ? a->runs - first : LANES;
-        step_block(a, first, (int)used, &b);
+        step(a, first, (int)used, &b);
     }
     free(space);
     return 0;

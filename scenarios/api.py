@@ -160,27 +160,38 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
     """Assemble the engine's parts for one run (nothing runs yet); ``trace_tail``: see :func:`run_case`;
     ``warnings=False``: skip :func:`case_warnings` (the batched sweep, whose rows carry none).
 
-    ``shared``: a dict kept for the cases of one scenario (its controllers), which then share one plant and
-    one host, made by the first: for the batched sweep, which only reads them.  Cases built so must never
+    ``shared``: a dict kept for the cases of one scenario (its controllers), which then share one road,
+    controller context, plant, host, delay lines and sensor, made by the first: for the batched sweep, which
+    only reads them.  Cases built so must never
     be run by the engine (they would step the same plant).
     """
     _check_host_options(scenario, net_dir, gui, screenshot)
-    road = checked_road(scenario, road)
-    lead, context = controller_context(scenario, road)
+    if shared is not None and "road" in shared:  # the scenario's other controllers: its parts made once
+        road, (lead, context) = shared["road"], shared["context"]
+    else:
+        road = checked_road(scenario, road)
+        lead, context = controller_context(scenario, road)
     spec, instance = scenario_controller(scenario, controller, context)
     plant_kind = plant_kind_of(scenario)
     plant, warmup = case_plants(scenario, plant_kind, road, shared)
     host, world = case_host(scenario, road, shared, net_dir=net_dir, traffic_every=traffic_every, gui=gui,
                             progress=progress, screenshot=screenshot)
-    if shared is not None:  # the first case of a scenario leaves its plant and host to the others
+    if shared is not None and "road" in shared:
+        actuator_delay, sensor_delay, sensor, friction = shared["signals"]
+    else:
+        actuator_delay, sensor_delay = _actuator_delay(scenario), DelayLine(scenario.sensor_delay_steps)
+        sensor, friction = _sensor(scenario), friction_along(scenario, road)
+    if shared is not None:  # the first case of a scenario leaves its parts (read only) to the others
         shared.setdefault("plant", plant)
         shared.setdefault("host", host)
+        shared.setdefault("road", road)
+        shared.setdefault("context", (lead, context))
+        shared.setdefault("signals", (actuator_delay, sensor_delay, sensor, friction))
     reference_m = _reference_samples(reference_m, scenario.steps)
-    case = Case(instance, spec.label, context, road, plant, host, scenario.steps, _actuator_delay(scenario),
-                DelayLine(scenario.sensor_delay_steps), scenario.divergence_limit_m, scenario.start, lead, warmup,
-                reference_m, sink, realtime_factor, traffic_every, scenario.start_offset_m, trace_tail,
-                SLOWED_FRACTION_OF_SET_SPEED * scenario.speed_mps, _sensor(scenario), scenario.friction,
-                friction_along(scenario, road))
+    case = Case(instance, spec.label, context, road, plant, host, scenario.steps, actuator_delay, sensor_delay,
+                scenario.divergence_limit_m, scenario.start, lead, warmup, reference_m, sink, realtime_factor,
+                traffic_every, scenario.start_offset_m, trace_tail, SLOWED_FRACTION_OF_SET_SPEED * scenario.speed_mps,
+                sensor, scenario.friction, friction)
     return BuiltCase(case, spec, plant_kind, case_warnings(scenario, road) if warnings else [], world)
 
 

@@ -41,6 +41,20 @@ def _table(rows, parameters):
                     schema=schema)
 
 
+def _in_case_order(table) -> bool:
+    """Whether the rows of ``table`` are sorted by (case_id, controller) already."""
+    import numpy as np
+
+    case = table.column("case_id").to_numpy()
+    controller = table.column("controller").to_numpy()  # (objects: str, or None)
+    if len(case) < 2:
+        return True
+    if np.any(case[1:] < case[:-1]):
+        return False
+    same = np.flatnonzero(case[1:] == case[:-1])
+    return all(a is not None and b is not None and a <= b for a, b in zip(controller[same], controller[same + 1]))
+
+
 def read_results(path) -> list[dict]:
     """Rows of a results file (Parquet or CSV by extension)."""
     path = Path(path)
@@ -171,7 +185,8 @@ class ResultStore:
             import pyarrow as pa
 
             table = pa.concat_tables(self._tables) if self._tables else _table([], self.parameters)
-            table = table.sort_by([("case_id", "ascending"), ("controller", "ascending")])
+            if not _in_case_order(table):  # (a batch's chunks come in order: no sort, no pyarrow.compute)
+                table = table.sort_by([("case_id", "ascending"), ("controller", "ascending")])
         else:
             rows = sorted(self.rows, key=lambda r: (int(r["case_id"]), r["controller"]))
             table = _table(rows, self.parameters)

@@ -20,6 +20,7 @@ from numpy.testing import assert_allclose
 
 from dobdrive.agent import batch_kernel
 from dobdrive.agent.batch import batchable, run_batch
+from dobdrive.agent.road import CrosswindZone
 from dobdrive.scenarios.api import build_case
 from dobdrive.scenarios.config import load_scenario
 from test_batch import GRID as BATCH_GRID
@@ -35,9 +36,15 @@ def _grid():
     """test_batch's grid (the three controllers, delays, speeds, masses, winds, unstable runs, a shorter run)
     and what it lacks: a run that diverges at once, an actuator lag (a fifth plant state), another road."""
     base = load_scenario("paper-crosswind").with_overrides(duration_s=8.0)
+    # lanes of one block with other zone layouts (more edges, a zone from s = 0, none at all): the force of
+    # the last edge at or before s, lane by lane
+    zones = (CrosswindZone(0.0, 60.0, 300.0), CrosswindZone(90.0, 120.0, -800.0), CrosswindZone(150.0, 151.0, 5e3))
     return BATCH_GRID + [(base.with_overrides(kp=50.0), "pd"),
                          (base.with_overrides(actuator=["time_constant_s=0.27"]), "pd+dob"),
-                         (load_scenario("paper-ellipse").with_overrides(duration_s=8.0), "pd+cdob")]
+                         (load_scenario("paper-ellipse").with_overrides(duration_s=8.0), "pd+cdob"),
+                         (base.with_overrides(crosswind=zones, speed_kmh=75.0), "pd+dob"),
+                         (load_scenario("paper-ellipse").with_overrides(duration_s=8.0), "pd+dob"),
+                         (base.with_overrides(crosswind=zones[1:], speed_kmh=85.0), "pd+dob")]
 
 
 GRID = _grid()

@@ -305,3 +305,24 @@ def test_a_run_that_reaches_the_end_of_an_open_road_takes_the_engine_path():
     assert [r["path"] for r in auto] == ["engine", "engine"]
     assert [(r["status"], r["rms_lateral_m"]) for r in auto] == [(r["status"], r["rms_lateral_m"]) for r in engine]
     assert [r["path"] for r in results("20", "auto")] == ["batch", "batch"]
+
+
+def test_the_results_file_is_sorted_by_case_whatever_order_the_chunks_came_in(tmp_path):
+    """The consolidated file is in (case_id, controller) order: chunks in that order are taken as they are
+    (no sort), others are sorted; checked on the file as pyarrow reads it back."""
+    from dobdrive.scenarios.sweep.store import ResultStore
+
+    spec = SweepSpec("paper-ellipse", ("pd+dob", "pd"), grid=(Axis.parse("speed_kmh=60:100:3"),))
+    row = {"status": "ok", "stable": True, "rms_lateral_m": 0.01, "max_lateral_m": 0.02, "wall_s": 0.0,
+           "host": "none", "plant": "linear", "path": "batch"}
+    in_order = [(0, "pd"), (0, "pd+dob"), (1, "pd"), (1, "pd+dob"), (2, "pd"), (2, "pd+dob")]
+    for name, chunks in (("ordered", [in_order[:4], in_order[4:]]),
+                         ("cases", [in_order[4:], in_order[:4]]),
+                         ("controllers", [[in_order[1], in_order[0]], in_order[2:]])):
+        store = ResultStore(tmp_path / f"{name}.parquet", spec, ["speed_kmh"])
+        for chunk in chunks:
+            store.extend([{**row, "case_id": case, "controller": controller, "speed_kmh": 60.0 + 20 * case}
+                          for case, controller in chunk])
+        store.consolidate()
+        rows = read_results(tmp_path / f"{name}.parquet")
+        assert [(r["case_id"], r["controller"]) for r in rows] == in_order, name
