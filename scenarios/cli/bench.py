@@ -83,13 +83,10 @@ BOUNDS = {
     "soak.none_rss_ratio": (1.5, "peak memory of a long `run --host none` (1 h; --soak-full: 24 h) / a 60 s one"),
     "soak.sumo_rss_ratio": (1.5, "peak memory of a long SUMO `traffic-loop` run (10 min; --soak-full: 1 h) / a 60 s one"),
 }
+LOOP_PAIRS = 9  # engine/floor pairs the loop part times at least
 MC_RANGES = ["speed_kmh=50:90", "mass_kg=1600:3200", "friction=0.5:1", "wind_n=0:1000"]
 SOAK_S = {False: {"none": 3600.0, "sumo": 600.0}, True: {"none": 86400.0, "sumo": 3600.0}}  # --soak-full: True
-
-
 SOAK_QUICK_S = {"none": 600.0, "sumo": 30.0}  # --quick: the mechanism, not the figures (against 10 s runs)
-
-
 SOAK_SUMMARY_KEYS = ("status", "steps", "rms_lateral_m", "max_lateral_m", "zone_rms_lateral_m", "slowed_fraction",
                      "min_speed_kmh")
 
@@ -167,24 +164,39 @@ def _setup(repeat: int, quick: bool, work: str, progress) -> dict:
             "libsumo_floor_ratio": (none_s + floor_s) / none_s, "libsumo_share": floor_s / sumo_s, "walls_s": walls}
 
 
+def _engine_and_floor(scenario, floor_first: bool) -> tuple[int, float, float]:
+    """One pair: the engine's loop on ``scenario`` under ``pd+dob`` and the plain-float floor on the same case,
+    in the order asked; (samples, the engine loop's wall time [s], the floor's [s])."""
+    from dobdrive.agent.engine import run
+    from dobdrive.scenarios.api import build_case
+    from dobdrive.scenarios.cli.bench_floor import floor_inputs, plain_float_loop
+
+    case = build_case(scenario, "pd+dob").case
+    inputs = floor_inputs(case)
+    if floor_first:
+        _, floor_wall = plain_float_loop(inputs, case.steps)
+    trace, _, _ = run(case)
+    if not floor_first:
+        _, floor_wall = plain_float_loop(inputs, case.steps)
+    return case.steps, trace.extra["loop_wall_s"], floor_wall
+
+
 def _loop(repeat: int, quick: bool, work: str, progress) -> dict:
     from dobdrive.agent.batch import run_batch
     from dobdrive.agent.engine import run
     from dobdrive.scenarios.api import build_case
-    from dobdrive.scenarios.cli.bench_floor import floor_inputs, plain_float_loop
     from dobdrive.scenarios.config import load_scenario
     from dobdrive.scenarios.sweep import Range, SweepSpec, case_scenario
 
     scenario = load_scenario("paper-ellipse")
     rates, floor_us, ratios = [], [], []
-    for _ in range(max(repeat, 3)):  # the engine and the plain-float floor, one after the other, each repeat
-        case = build_case(scenario, "pd+dob").case
-        inputs = floor_inputs(case)
-        trace, outcome, _ = run(case)
-        _, floor_wall = plain_float_loop(inputs, case.steps)
-        rates.append(case.steps / trace.extra["loop_wall_s"])
-        floor_us.append(1e6 * floor_wall / case.steps)
-        ratios.append(trace.extra["loop_wall_s"] / floor_wall)
+    # the engine and the plain-float floor side by side, in many short pairs (a run is some 50 ms, and this VM's
+    # speed drifts within a second), each pair in the other order than the last; the median of the pairs' ratios
+    for pair in range(max(3 * repeat, LOOP_PAIRS)):
+        steps, engine_wall, floor_wall = _engine_and_floor(scenario, floor_first=bool(pair % 2))
+        rates.append(steps / engine_wall)
+        floor_us.append(1e6 * floor_wall / steps)
+        ratios.append(engine_wall / floor_wall)
     # the real car's path (issue 24): a lag only (the exact ZOH with the angle a state), and the whole Autoware
     # actuator with its sensors (a stable controller: pd+pdob)
     real = {}
