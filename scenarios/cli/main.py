@@ -78,12 +78,34 @@ def _version() -> str:
 def main(argv=None) -> int:
     """Entry point of the ``dobdrive`` console script."""
     status = _main(argv)
+    if argv is None:  # the program itself (not a call from Python): what is left is the interpreter's shutdown
+        _leave_at_the_next_interrupt()
     recording = sys.modules.get("dobdrive.scenarios.output.recording")
     if recording is not None and recording.abandoned_streams():  # rerun would wait at exit for a server that
         sys.stdout.flush()  # stopped answering, as long as it lives: everything is written, so end now
         sys.stderr.flush()
         os._exit(status)
     return status
+
+
+def _leave_at_the_next_interrupt() -> None:
+    """Everything is written and the status known; the interpreter's shutdown is left (rerun's exit hook flushes
+    its global state there).  An interrupt landing in it (Ctrl-C or SIGTERM, again and again) would be raised
+    inside that hook and printed as a traceback: instead the process ends at once, its output flushed, with
+    the interrupt's status (130, 143)."""
+    if not threading_is_main():
+        return
+
+    def leave(signum, frame) -> None:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a reader gone, a stream closed: leaving anyway
+                pass
+        os._exit(128 + signum)
+
+    signal.signal(signal.SIGTERM, leave)
+    signal.signal(signal.SIGINT, leave)
 
 
 def _main(argv=None) -> int:

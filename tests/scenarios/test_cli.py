@@ -2,8 +2,10 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -377,3 +379,25 @@ def test_a_flag_out_of_range_is_the_schema_line_a_file_gets_before_anything_runs
     assert from_file.returncode == 2 and from_file.stderr.startswith(f"dobdrive: error: {file_label}: ")
     assert out.stderr.removeprefix(f"dobdrive: error: {label}") == \
         from_file.stderr.removeprefix(f"dobdrive: error: {file_label}")
+
+
+@pytest.mark.parametrize("signum, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_an_interrupt_during_the_interpreters_shutdown_ends_it_quietly(signum, status):
+    """The command is done, the interpreter shuts down (rerun flushes its global state in an exit hook; here a
+    hook that takes three seconds stands for it), and an interrupt lands then, again and again: the process ends
+    at once with the interrupt's status, its output complete, and no traceback."""
+    script = ("import atexit, sys, time\n"
+              "atexit.register(time.sleep, 3.0)  # registered first: runs last, after every other exit hook\n"
+              "from dobdrive.scenarios.cli import main\n"
+              "sys.argv = ['dobdrive', '--version']\n"
+              "sys.exit(main())\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.5)  # the version is printed within a second, then the three-second hook
+    started = time.monotonic()
+    while proc.poll() is None and time.monotonic() - started < 10.0:
+        proc.send_signal(signum)
+        time.sleep(0.05)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == status, err
+    assert out.startswith("dobdrive "), out
+    assert "Traceback" not in err and "Exception ignored" not in err, err
