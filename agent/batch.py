@@ -119,7 +119,7 @@ class _Group:
     chunk ends (a run that left its divergence limit stops counting there).
     """
 
-    def __init__(self, cases, realisations, index, delayed: bool, chunk_steps: int, matrices=None) -> None:
+    def __init__(self, cases, realisations, index, delayed: bool, chunk_steps: int, matrices) -> None:
         count = len(index)
         self.index = np.asarray(index)
         n_c = realisations[0][0].shape[0]
@@ -127,10 +127,7 @@ class _Group:
         self.delayed = delayed
         n_p = self.n_p = _plant_states(cases[0])  # 4, or 5 with the actuator's lag (the front-wheel angle)
         plant = np.empty((n_p, n_p + 3, count))  # [A_p | B_u B_rho B_w]
-        # the engine's own plant objects' matrices, discretised together (one stacked exponential; ``matrices``:
-        # the batch's, already)
-        if matrices is None:
-            matrices = path_frame_matrices_many([case.plant for case in cases], [case.speed_mps for case in cases])
+        # ``matrices``: the engine's own plant objects' (Ad, Bd), discretised together for the batch (_groups)
         for j, (ad, bd) in enumerate(matrices):
             plant[:, :n_p, j], plant[:, n_p:, j] = ad, bd
         self.plant = plant

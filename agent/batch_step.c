@@ -290,7 +290,7 @@ static void step_block(const batch_args *a, int64_t first, int used, block_state
 }
 
 /* the layouts of the built-in controllers on the path-frame plant (4 states; 5 with a steering lag): pd (one
- * controller state), pd+dob (eight), pd+cdob */
+ * controller state, n_z = 2), pd+dob (eight, n_z = 9), pd+cdob (nine, n_z = 10) */
 #define STEP_BLOCK_OF(N_P, N_Z)                                                                      \
     __attribute__((target_clones("avx2", "default")))                                                \
     static void step_block_##N_P##_##N_Z(const batch_args *a, int64_t first, int used, block_state *b) { \
@@ -300,6 +300,8 @@ STEP_BLOCK_OF(4, 2)
 STEP_BLOCK_OF(4, 9)
 STEP_BLOCK_OF(5, 2)
 STEP_BLOCK_OF(5, 9)
+STEP_BLOCK_OF(4, 10)
+STEP_BLOCK_OF(5, 10)
 
 typedef void (*step_block_fn)(const batch_args *, int64_t, int, block_state *);
 
@@ -309,6 +311,8 @@ static step_block_fn step_block_for(const batch_args *a) {
         if (a->n_p == 4 && a->n_z == 9) return step_block_4_9;
         if (a->n_p == 5 && a->n_z == 2) return step_block_5_2;
         if (a->n_p == 5 && a->n_z == 9) return step_block_5_9;
+        if (a->n_p == 4 && a->n_z == 10) return step_block_4_10;
+        if (a->n_p == 5 && a->n_z == 10) return step_block_5_10;
     }
     return step_block;
 }

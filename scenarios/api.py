@@ -166,7 +166,8 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
     be run by the engine (they would step the same plant).
     """
     _check_host_options(scenario, net_dir, gui, screenshot)
-    if shared is not None and "road" in shared:  # the scenario's other controllers: its parts made once
+    reused = shared is not None and "road" in shared  # the scenario's other controllers: its parts made once
+    if reused:
         road, (lead, context) = shared["road"], shared["context"]
     else:
         road = checked_road(scenario, road)
@@ -176,7 +177,7 @@ def build_case(scenario: Scenario, controller: str | None = None, *, reference_m
     plant, warmup = case_plants(scenario, plant_kind, road, shared)
     host, world = case_host(scenario, road, shared, net_dir=net_dir, traffic_every=traffic_every, gui=gui,
                             progress=progress, screenshot=screenshot)
-    if shared is not None and "road" in shared:
+    if reused:
         actuator_delay, sensor_delay, sensor, friction = shared["signals"]
     else:
         actuator_delay, sensor_delay = _actuator_delay(scenario), DelayLine(scenario.sensor_delay_steps)
