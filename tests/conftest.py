@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -117,6 +120,52 @@ def run_dobdrive(*args, check=False, timeout=600, cwd=None, env=None):
     """Run ``dobdrive`` as a user runs it (a subprocess)."""
     return subprocess.run(dobdrive_command(*args), capture_output=True, text=True, timeout=timeout, check=check,
                           cwd=cwd, env=env)
+
+
+def interrupt_mid_run(args, signum, *, after: float, total: str | None = None, repeat_s: float | None = None,
+                      cwd=None, timeout_s: float = 300.0):
+    """Start ``dobdrive *args`` (its progress bar on stderr) and send ``signum`` once the bar shows ``after`` or
+    more (simulated seconds for ``run``; finished runs for a study, whose bar ends in ``/total``): the interrupt
+    lands inside the loop whatever this machine's speed (a fixed sleep lets a fast machine finish first).  The bar
+    redraws at most ten times a second, so it may step over ``after``.  With ``repeat_s`` the signal goes again
+    every ``repeat_s`` seconds until the process ends.
+
+    Returns
+    -------
+    (returncode, stdout, stderr, shown)
+        ``shown`` is what the bar showed when the first signal went, None if the process ended before that.
+    """
+    counts = re.compile(rb"\| (\d+(?:\.\d+)?)/" + (re.escape(total.encode()) + rb"\b" if total else b""))
+    proc = subprocess.Popen(dobdrive_command(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=cwd)
+    err, out = bytearray(), bytearray()
+    reached, shown = threading.Event(), []
+
+    def read_stderr() -> None:
+        while chunk := proc.stderr.read1(4096):
+            err.extend(chunk)
+            values = [float(v) for v in counts.findall(err[-400:])]
+            if not reached.is_set() and values and values[-1] >= after:
+                shown.append(values[-1])
+                reached.set()
+        reached.set()  # stderr closed: the process ended before the bar got that far
+
+    readers = [threading.Thread(target=read_stderr, daemon=True),
+               threading.Thread(target=lambda: out.extend(proc.stdout.read()), daemon=True)]
+    for reader in readers:
+        reader.start()
+    if not reached.wait(timeout_s):
+        proc.kill()
+        raise AssertionError(f"dobdrive {' '.join(map(str, args))}: the bar did not reach {after} in {timeout_s} s")
+    if shown:
+        proc.send_signal(signum)
+        while repeat_s is not None and proc.poll() is None:
+            time.sleep(repeat_s)
+            if proc.poll() is None:
+                proc.send_signal(signum)
+    proc.wait(timeout=timeout_s)
+    for reader in readers:
+        reader.join(timeout_s)
+    return proc.returncode, out.decode(), err.decode(errors="replace"), (shown or [None])[0]
 
 
 def _mount(*args) -> bool:

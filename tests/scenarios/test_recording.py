@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import dobdrive_command, run_dobdrive
+from conftest import interrupt_mid_run, run_dobdrive
 
 from dobdrive.scenarios import load_scenario, run_case
 from dobdrive.scenarios.output.recording import (
@@ -88,12 +88,10 @@ def test_a_run_that_ends_early_still_gives_a_valid_recording(tmp_path):
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_an_interrupt_flushes_the_recording(tmp_path, sig, status):
     path = tmp_path / "interrupted.rrd"
-    proc = subprocess.Popen(dobdrive_command("run", "--scenario", "traffic-loop", "--rerun", str(path), "--no-progress"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)
-    proc.send_signal(sig)
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode == status, err
+    returncode, out, err, sim_s = interrupt_mid_run(("run", "--scenario", "traffic-loop", "--rerun", str(path)), sig,
+                                                    after=5.0)
+    assert sim_s is not None, f"the run ended before its progress showed 5 s: {err}"
+    assert returncode == status, err
     assert "Traceback" not in err and "interrupted (the recording holds what was simulated)" in err
     assert "interrupted at t = " in out
     check_recording(path)  # the whole stream reads back (`rerun rrd verify` checks the smaller recordings above)
@@ -107,16 +105,12 @@ def test_sigterm_during_the_recording_write_leaves_no_temporary_file(tmp_path):
     """SIGTERM, again and again, until the process ends: the old recording is intact or the new one complete."""
     path = tmp_path / "target.rrd"
     path.write_bytes(b"precious")
-    proc = subprocess.Popen(dobdrive_command("run", "--scenario", "traffic-loop", "--rerun", str(path), "--no-progress"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)
-    while proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        time.sleep(0.05)
-    _, err = proc.communicate(timeout=60)
+    returncode, _, err, sim_s = interrupt_mid_run(("run", "--scenario", "traffic-loop", "--rerun", str(path)),
+                                                  signal.SIGTERM, after=5.0, repeat_s=0.05)
+    assert sim_s is not None, f"the run ended before its progress showed 5 s: {err}"
     # 143 from dobdrive; a SIGTERM that lands while the interpreter is already shutting down (after every
     # output is written) ends it by the signal itself, which a shell reports as the same 143 (Python: -15)
-    assert proc.returncode in (143, -signal.SIGTERM), err
+    assert returncode in (143, -signal.SIGTERM), err
     assert "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["target.rrd"]
     if path.read_bytes() != b"precious":

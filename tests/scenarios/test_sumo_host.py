@@ -3,13 +3,11 @@
 import json
 import os
 import signal
-import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import dobdrive_command, run_dobdrive
+from conftest import interrupt_mid_run, run_dobdrive
 
 from dobdrive.scenarios import load_scenario, run_case
 from dobdrive.scenarios.studies.table2 import table_rows
@@ -171,15 +169,15 @@ def test_an_unusable_cache_names_dobdrive_cache(tmp_path, where):
 def test_an_interrupted_sumo_run_is_interrupted_not_unstable(tmp_path, sig, status):
     record = tmp_path / "keep.rrd"
     record.write_bytes(b"precious")
-    proc = subprocess.Popen(dobdrive_command("run", "--scenario", "traffic-loop", "--json", "--no-progress"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    time.sleep(6.0)
-    proc.send_signal(sig)
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode == status, err
+    # an hour of simulated time (tens of seconds on a fast machine): the signal lands in the loop, at 5 s simulated
+    returncode, out, err, sim_s = interrupt_mid_run(("run", "--scenario", "traffic-loop", "--json",
+                                                     "--duration-s", "3600"), sig, after=5.0, cwd=tmp_path)
+    assert sim_s is not None, f"the run ended before its progress showed 5 s: {err}"
+    assert returncode == status, err
     summary = json.loads(out)
     assert summary["status"] == "interrupted" and summary["stable"] is None and summary["unstable_at_s"] is None
     assert summary["event"].startswith("interrupted at t = ") and "Traceback" not in err
+    assert sim_s <= float(summary["event"].removeprefix("interrupted at t = ").split()[0].rstrip("s")) < 3600
     assert "dobdrive: interrupted" in err and "recording" not in err  # there was no recording
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.rrd"] and record.read_bytes() == b"precious"
 
@@ -264,33 +262,6 @@ def test_a_run_closed_between_its_move_and_its_step_leaves_libsumo_usable():
     assert result.summary["status"] == "ok" and result.summary["steps"] == 100
 
 
-def _signal_after_progress(command, marker: str, sig, timeout_s: float = 120.0):
-    """Start ``command``, send ``sig`` once its progress bar on stderr shows ``marker`` (``"| K/N"``) or a later
-    count (the bar redraws at most ten times a second, so it may go from K - 1 to K + 1); (status, stdout, stderr)."""
-    import re
-    import threading
-
-    done, total = (int(part) for part in marker.split()[-1].split("/"))
-    counts = re.compile(rb"\| (\d+)/" + str(total).encode() + rb"\b")
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    seen, err = threading.Event(), bytearray()
-
-    def read():
-        while chunk := proc.stderr.read1(4096):
-            err.extend(chunk)
-            if any(int(count) >= done for count in counts.findall(err)):
-                seen.set()
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    assert seen.wait(timeout_s), err.decode(errors="replace")
-    proc.send_signal(sig)
-    out = proc.stdout.read()
-    proc.wait(timeout=60)
-    reader.join(timeout=10)
-    return proc.returncode, out.decode(), err.decode(errors="replace")
-
-
 @pytest.mark.parametrize("command, marker, sig, status", [
     (("table2", "--host", "sumo"), "| 3/8", signal.SIGINT, 130),
     (("delay-study", "--host", "sumo", "--corners", "nominal", "--delays", "0", "0.1", "0.2"), "| 2/15",
@@ -299,7 +270,8 @@ def _signal_after_progress(command, marker: str, sig, timeout_s: float = 120.0):
 def test_an_interrupted_study_in_sumo_stops_and_prints_what_finished(command, marker, sig, status):
     """Issue 23: Ctrl-C or SIGTERM during table2 or delay-study with SUMO was reported as a route error (libsumo
     kept the interrupted run's pending move), or ignored (the interrupted run became a cell, exit 0)."""
-    code, out, err = _signal_after_progress(dobdrive_command(*command), marker, sig)
+    done, total = marker.split()[-1].split("/")
+    code, out, err, _ = interrupt_mid_run(command, sig, after=int(done), total=total)
     assert code == status, err
     lines = [line for line in err.replace("\r", "\n").splitlines() if line.startswith("dobdrive:")]
     assert len(lines) == 1 and lines[0].startswith("dobdrive: interrupted: ") and "runs finished" in lines[0], err
