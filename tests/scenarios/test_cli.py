@@ -391,13 +391,15 @@ def test_an_interrupt_during_the_interpreters_shutdown_ends_it_quietly(signum, s
               "from dobdrive.scenarios.cli import main\n"
               "sys.argv = ['dobdrive', '--version']\n"
               "sys.exit(main())\n")
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.5)  # the version is printed within a second, then the three-second hook
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    first = proc.stdout.readline()  # the version is printed (unbuffered): main() has returned, the hook begins
+    time.sleep(0.2)
     started = time.monotonic()
     while proc.poll() is None and time.monotonic() - started < 10.0:
         proc.send_signal(signum)
         time.sleep(0.05)
-    out, err = proc.communicate(timeout=30)
+    rest, err = proc.communicate(timeout=30)
     assert proc.returncode == status, err
-    assert out.startswith("dobdrive "), out
+    assert first.startswith("dobdrive ") and rest == "", (first, rest)
     assert "Traceback" not in err and "Exception ignored" not in err, err
