@@ -160,8 +160,7 @@ def interrupt_mid_run(args, signum, *, after: float, total: str | None = None, r
         proc.send_signal(signum)
         while repeat_s is not None and proc.poll() is None:
             time.sleep(repeat_s)
-            if proc.poll() is None:
-                proc.send_signal(signum)
+            proc.send_signal(signum)  # (Popen sends nothing to a process it has seen end)
     proc.wait(timeout=timeout_s)
     for reader in readers:
         reader.join(timeout_s)

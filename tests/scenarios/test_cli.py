@@ -393,8 +393,8 @@ def test_an_interrupt_during_the_interpreters_shutdown_ends_it_quietly(signum, s
               "sys.exit(main())\n")
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    first = proc.stdout.readline()  # the version is printed (unbuffered): main() has returned, the hook begins
-    time.sleep(0.2)
+    first = proc.stdout.readline()  # the version is printed (unbuffered) inside main(); 0.2 s later main() has
+    time.sleep(0.2)  # returned and the three-second hook runs
     started = time.monotonic()
     while proc.poll() is None and time.monotonic() - started < 10.0:
         proc.send_signal(signum)

@@ -177,7 +177,7 @@ def test_an_interrupted_sumo_run_is_interrupted_not_unstable(tmp_path, sig, stat
     summary = json.loads(out)
     assert summary["status"] == "interrupted" and summary["stable"] is None and summary["unstable_at_s"] is None
     assert summary["event"].startswith("interrupted at t = ") and "Traceback" not in err
-    assert sim_s <= float(summary["event"].removeprefix("interrupted at t = ").split()[0].rstrip("s")) < 3600
+    assert sim_s <= float(summary["event"].removeprefix("interrupted at t = ").split()[0]) < 3600
     assert "dobdrive: interrupted" in err and "recording" not in err  # there was no recording
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.rrd"] and record.read_bytes() == b"precious"
 
@@ -262,22 +262,21 @@ def test_a_run_closed_between_its_move_and_its_step_leaves_libsumo_usable():
     assert result.summary["status"] == "ok" and result.summary["steps"] == 100
 
 
-@pytest.mark.parametrize("command, marker, sig, status", [
-    (("table2", "--host", "sumo"), "| 3/8", signal.SIGINT, 130),
-    (("delay-study", "--host", "sumo", "--corners", "nominal", "--delays", "0", "0.1", "0.2"), "| 2/15",
+@pytest.mark.parametrize("command, done, total, sig, status", [
+    (("table2", "--host", "sumo"), 3, "8", signal.SIGINT, 130),
+    (("delay-study", "--host", "sumo", "--corners", "nominal", "--delays", "0", "0.1", "0.2"), 2, "15",
      signal.SIGTERM, 143),
 ])
-def test_an_interrupted_study_in_sumo_stops_and_prints_what_finished(command, marker, sig, status):
+def test_an_interrupted_study_in_sumo_stops_and_prints_what_finished(command, done, total, sig, status):
     """Issue 23: Ctrl-C or SIGTERM during table2 or delay-study with SUMO was reported as a route error (libsumo
     kept the interrupted run's pending move), or ignored (the interrupted run became a cell, exit 0)."""
-    done, total = marker.split()[-1].split("/")
-    code, out, err, _ = interrupt_mid_run(command, sig, after=int(done), total=total)
-    assert code == status, err
+    code, out, err, shown = interrupt_mid_run(command, sig, after=done, total=total)  # the bar at "| done/total"
+    assert shown is not None and code == status, err
     lines = [line for line in err.replace("\r", "\n").splitlines() if line.startswith("dobdrive:")]
     assert len(lines) == 1 and lines[0].startswith("dobdrive: interrupted: ") and "runs finished" in lines[0], err
     assert "Traceback" not in err and "route" not in err
     finished = int(lines[0].split("interrupted: ")[1].split(" of ")[0])
-    assert finished >= int(marker.split()[-1].split("/")[0])  # at least what the bar had shown
+    assert finished >= done  # at least what the bar had shown
     if command[0] == "table2":
         assert out.startswith("RMS lateral deviation [m] on paper-ellipse, host sumo") and "\na " in out
     else:
